@@ -1,0 +1,2 @@
+//! Criterion benches of the DARE solver.
+fn main() {}

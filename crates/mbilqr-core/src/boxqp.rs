@@ -1,0 +1,380 @@
+//! The box-constrained quadratic program of control-limited DDP
+//!
+//! ```text
+//! min_x  1/2 x'Hx + g'x      subject to  lower <= x <= upper
+//! ```
+//!
+//! solved by the projected-Newton method of Tassa, Mansard & Todorov, "Control-Limited
+//! Differential Dynamic Programming" (ICRA 2014), Algorithm 3. Each iteration splits the
+//! variables into *clamped* ones (at a bound with the gradient pushing outwards) and *free*
+//! ones, takes a Newton step on the free subspace with the Cholesky factor of `H_ff`, and
+//! backtracks along the projected arc with an Armijo test. The factor of the final free block
+//! is kept, so that the iLQR gains `K_f = -H_ff^-1 Q_ux,f` cost one more triangular solve.
+//!
+//! Matrices are flat, row-major `m x m` slices.
+
+use crate::error::{Error, Result};
+
+/// Tolerances of [`BoxQp::solve`].
+#[derive(Debug, Clone, Copy)]
+pub struct BoxQpOptions {
+    /// The most projected-Newton iterations.
+    pub max_iter: usize,
+    /// Stop when the free gradient norm falls below this.
+    pub min_grad: f64,
+    /// Stop when an iteration improves the objective by less than this, relatively.
+    pub min_rel_improve: f64,
+    /// The backtracking factor of the line search.
+    pub step_dec: f64,
+    /// Give up the line search below this step.
+    pub min_step: f64,
+    /// The Armijo constant: accept when the decrease is at least this share of the predicted.
+    pub armijo: f64,
+}
+
+impl Default for BoxQpOptions {
+    fn default() -> Self {
+        Self {
+            max_iter: 100,
+            min_grad: 1e-8,
+            min_rel_improve: 1e-8,
+            step_dec: 0.6,
+            min_step: 1e-22,
+            armijo: 0.1,
+        }
+    }
+}
+
+/// Why [`BoxQp::solve`] stopped (every status leaves a feasible `x`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BoxQpStatus {
+    /// The Newton direction was not a descent direction.
+    NoDescent,
+    /// The iteration limit was reached.
+    MaxIterations,
+    /// The line search step fell below `min_step`.
+    StepTooSmall,
+    /// The relative improvement fell below `min_rel_improve`.
+    SmallImprovement,
+    /// The free gradient norm fell below `min_grad`.
+    SmallGradient,
+    /// Every variable is clamped.
+    AllClamped,
+}
+
+/// A reusable box-QP solver for `m` variables; it allocates only in [`BoxQp::new`].
+#[derive(Debug, Clone)]
+pub struct BoxQp {
+    m: usize,
+    options: BoxQpOptions,
+    free: Vec<bool>,
+    free_idx: Vec<usize>,
+    chol: Vec<f64>,
+    grad: Vec<f64>,
+    search: Vec<f64>,
+    trial: Vec<f64>,
+    rhs: Vec<f64>,
+}
+
+impl BoxQp {
+    /// A solver for QPs of dimension `m`.
+    pub fn new(m: usize, options: BoxQpOptions) -> Self {
+        Self {
+            m,
+            options,
+            free: vec![true; m],
+            free_idx: Vec::with_capacity(m),
+            chol: vec![0.0; m * m],
+            grad: vec![0.0; m],
+            search: vec![0.0; m],
+            trial: vec![0.0; m],
+            rhs: vec![0.0; m],
+        }
+    }
+
+    /// Minimises `1/2 x'Hx + g'x` over `lower <= x <= upper`, starting from `x` (clamped
+    /// first) and overwriting it with the solution.
+    ///
+    /// Returns [`Error::NotPositiveDefinite`] when the free block `H_ff` has no Cholesky factor.
+    pub fn solve(
+        &mut self,
+        h: &[f64],
+        g: &[f64],
+        lower: &[f64],
+        upper: &[f64],
+        x: &mut [f64],
+    ) -> Result<BoxQpStatus> {
+        let m = self.m;
+        for i in 0..m {
+            x[i] = x[i].clamp(lower[i], upper[i]);
+        }
+        let mut value = objective(h, g, x);
+        let mut old_value = value;
+        let mut factored = false;
+        for iter in 0..self.options.max_iter {
+            if iter > 0 && old_value - value < self.options.min_rel_improve * old_value.abs() {
+                return Ok(BoxQpStatus::SmallImprovement);
+            }
+            old_value = value;
+            gradient(h, g, x, &mut self.grad);
+            let changed = self.update_free_set(x, lower, upper);
+            if self.free_idx.is_empty() {
+                return Ok(BoxQpStatus::AllClamped);
+            }
+            if changed || !factored {
+                self.factor(h)?;
+                factored = true;
+            }
+            let gnorm = self
+                .free_idx
+                .iter()
+                .map(|&i| self.grad[i] * self.grad[i])
+                .sum::<f64>()
+                .sqrt();
+            if gnorm < self.options.min_grad {
+                return Ok(BoxQpStatus::SmallGradient);
+            }
+            let sdotg = self.newton_direction(h, g, x);
+            if sdotg >= 0.0 {
+                return Ok(BoxQpStatus::NoDescent);
+            }
+            match self.line_search(h, g, lower, upper, x, value, sdotg) {
+                Some(v) => value = v,
+                None => return Ok(BoxQpStatus::StepTooSmall),
+            }
+        }
+        Ok(BoxQpStatus::MaxIterations)
+    }
+
+    /// `free[i]` is false for variables clamped at the solution of the last [`BoxQp::solve`].
+    pub fn free(&self) -> &[bool] {
+        &self.free
+    }
+
+    /// Overwrites `rhs` (one value per free variable, in index order) with `H_ff^-1 rhs`,
+    /// using the factor of the last [`BoxQp::solve`].
+    pub fn solve_free(&self, rhs: &mut [f64]) {
+        chol_solve(&self.chol, self.free_idx.len(), rhs);
+    }
+
+    /// Marks `i` clamped when `x_i` sits at a bound and the gradient points out of the box;
+    /// returns whether the free set changed.
+    fn update_free_set(&mut self, x: &[f64], lower: &[f64], upper: &[f64]) -> bool {
+        let mut changed = false;
+        self.free_idx.clear();
+        for i in 0..self.m {
+            let clamped = (x[i] == lower[i] && self.grad[i] > 0.0)
+                || (x[i] == upper[i] && self.grad[i] < 0.0);
+            changed |= self.free[i] == clamped;
+            self.free[i] = !clamped;
+            if !clamped {
+                self.free_idx.push(i);
+            }
+        }
+        changed
+    }
+
+    /// Cholesky-factors the free block `H_ff` into `self.chol`.
+    fn factor(&mut self, h: &[f64]) -> Result<()> {
+        let nf = self.free_idx.len();
+        for (a, &i) in self.free_idx.iter().enumerate() {
+            for (b, &j) in self.free_idx.iter().enumerate() {
+                self.chol[a * nf + b] = h[i * self.m + j];
+            }
+        }
+        if cholesky_in_place(&mut self.chol[..nf * nf], nf) {
+            Ok(())
+        } else {
+            Err(Error::NotPositiveDefinite(
+                "the free block of the box-QP Hessian".into(),
+            ))
+        }
+    }
+
+    /// The projected Newton direction `s_f = -H_ff^-1 (g + H x_c)_f - x_f`, `s_c = 0` (x_c is x
+    /// with its free entries zeroed); returns `s' grad`.
+    fn newton_direction(&mut self, h: &[f64], g: &[f64], x: &[f64]) -> f64 {
+        let m = self.m;
+        let nf = self.free_idx.len();
+        for (a, &i) in self.free_idx.iter().enumerate() {
+            let clamped_part: f64 = (0..m)
+                .filter(|&j| !self.free[j])
+                .map(|j| h[i * m + j] * x[j])
+                .sum();
+            self.rhs[a] = g[i] + clamped_part;
+        }
+        chol_solve(&self.chol, nf, &mut self.rhs[..nf]);
+        self.search.fill(0.0);
+        for (a, &i) in self.free_idx.iter().enumerate() {
+            self.search[i] = -self.rhs[a] - x[i];
+        }
+        self.search
+            .iter()
+            .zip(&self.grad)
+            .map(|(s, gr)| s * gr)
+            .sum()
+    }
+
+    /// Backtracks `x + step * s`, projected on the box, until the Armijo test passes; updates
+    /// `x` and returns the new objective, or `None` when the step underflows.
+    #[allow(clippy::too_many_arguments)]
+    fn line_search(
+        &mut self,
+        h: &[f64],
+        g: &[f64],
+        lower: &[f64],
+        upper: &[f64],
+        x: &mut [f64],
+        value: f64,
+        sdotg: f64,
+    ) -> Option<f64> {
+        let mut step = 1.0;
+        loop {
+            for i in 0..self.m {
+                self.trial[i] = (x[i] + step * self.search[i]).clamp(lower[i], upper[i]);
+            }
+            let trial_value = objective(h, g, &self.trial);
+            if (trial_value - value) / (step * sdotg) >= self.options.armijo {
+                x.copy_from_slice(&self.trial);
+                return Some(trial_value);
+            }
+            step *= self.options.step_dec;
+            if step < self.options.min_step {
+                return None;
+            }
+        }
+    }
+}
+
+/// `1/2 x'Hx + g'x`.
+fn objective(h: &[f64], g: &[f64], x: &[f64]) -> f64 {
+    let m = x.len();
+    (0..m)
+        .map(|i| x[i] * (g[i] + 0.5 * (0..m).map(|j| h[i * m + j] * x[j]).sum::<f64>()))
+        .sum()
+}
+
+/// `grad = g + Hx`.
+fn gradient(h: &[f64], g: &[f64], x: &[f64], grad: &mut [f64]) {
+    let m = x.len();
+    for i in 0..m {
+        grad[i] = g[i] + (0..m).map(|j| h[i * m + j] * x[j]).sum::<f64>();
+    }
+}
+
+/// Overwrites the lower triangle of the row-major `n x n` matrix `a` with its Cholesky factor
+/// `L` (`a = L L'`); false if `a` is not numerically positive definite.
+pub(crate) fn cholesky_in_place(a: &mut [f64], n: usize) -> bool {
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for k in 0..j {
+            d -= a[j * n + k] * a[j * n + k];
+        }
+        if !(d > 0.0) {
+            return false;
+        }
+        let d = d.sqrt();
+        a[j * n + j] = d;
+        for i in j + 1..n {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= a[i * n + k] * a[j * n + k];
+            }
+            a[i * n + j] = s / d;
+        }
+    }
+    true
+}
+
+/// Solves `L L' y = b` in place, with `L` the factor written by [`cholesky_in_place`].
+pub(crate) fn chol_solve(l: &[f64], n: usize, b: &mut [f64]) {
+    for i in 0..n {
+        let s: f64 = (0..i).map(|k| l[i * n + k] * b[k]).sum();
+        b[i] = (b[i] - s) / l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let s: f64 = (i + 1..n).map(|k| l[k * n + i] * b[k]).sum();
+        b[i] = (b[i] - s) / l[i * n + i];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// A random SPD `m x m` Hessian, a gradient and a box.
+    fn arb_qp() -> impl Strategy<Value = (usize, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)> {
+        (1usize..=6).prop_flat_map(|m| {
+            (
+                Just(m),
+                proptest::collection::vec(-1.0f64..1.0, m * m),
+                proptest::collection::vec(-5.0f64..5.0, m),
+                proptest::collection::vec(0.05f64..2.0, m),
+                proptest::collection::vec(0.05f64..2.0, m),
+            )
+                .prop_map(|(m, l, g, lo, hi)| {
+                    let mut h = vec![0.0; m * m];
+                    for i in 0..m {
+                        for j in 0..m {
+                            h[i * m + j] = (0..m).map(|k| l[i * m + k] * l[j * m + k]).sum::<f64>();
+                        }
+                        h[i * m + i] += 0.1;
+                    }
+                    (m, h, g, lo.iter().map(|v| -v).collect(), hi)
+                })
+        })
+    }
+
+    proptest! {
+        /// The solution is feasible and satisfies the KKT conditions: zero gradient on free
+        /// variables, an outward gradient on variables at a bound.
+        #[test]
+        fn solution_satisfies_kkt((m, h, g, lower, upper) in arb_qp()) {
+            let mut qp = BoxQp::new(m, BoxQpOptions::default());
+            let mut x = vec![0.0; m];
+            qp.solve(&h, &g, &lower, &upper, &mut x).unwrap();
+            let mut grad = vec![0.0; m];
+            gradient(&h, &g, &x, &mut grad);
+            let scale = 1e-6 * (1.0 + g.iter().map(|v| v.abs()).fold(0.0, f64::max));
+            for i in 0..m {
+                prop_assert!(lower[i] <= x[i] && x[i] <= upper[i]);
+                if x[i] > lower[i] && x[i] < upper[i] {
+                    prop_assert!(grad[i].abs() <= scale, "free grad {} at {}", grad[i], i);
+                } else if x[i] == lower[i] {
+                    prop_assert!(grad[i] >= -scale);
+                } else {
+                    prop_assert!(grad[i] <= scale);
+                }
+            }
+        }
+
+        /// Without active bounds, the result is the Newton point `-H^-1 g`.
+        #[test]
+        fn unconstrained_matches_newton((m, h, g, _lo, _hi) in arb_qp()) {
+            let inf = vec![f64::INFINITY; m];
+            let ninf = vec![f64::NEG_INFINITY; m];
+            let mut qp = BoxQp::new(m, BoxQpOptions::default());
+            let mut x = vec![0.0; m];
+            qp.solve(&h, &g, &ninf, &inf, &mut x).unwrap();
+            let mut l = h.clone();
+            prop_assert!(cholesky_in_place(&mut l, m));
+            let mut newton: Vec<f64> = g.iter().map(|v| -v).collect();
+            chol_solve(&l, m, &mut newton);
+            for i in 0..m {
+                prop_assert!((x[i] - newton[i]).abs() <= 1e-8 * (1.0 + newton[i].abs()));
+            }
+        }
+    }
+
+    #[test]
+    fn indefinite_free_block_is_reported() {
+        let h = [1.0, 0.0, 0.0, -1.0];
+        let mut qp = BoxQp::new(2, BoxQpOptions::default());
+        let mut x = [0.0, 0.0];
+        let err = qp
+            .solve(&h, &[1.0, 1.0], &[-1.0, -1.0], &[1.0, 1.0], &mut x)
+            .unwrap_err();
+        assert!(matches!(err, Error::NotPositiveDefinite(_)));
+    }
+}

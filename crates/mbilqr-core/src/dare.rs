@@ -1,0 +1,408 @@
+//! The discrete algebraic Riccati equation (DARE)
+//!
+//! ```text
+//! P = Q + A'PA - A'PB (R + B'PB)^-1 B'PA,        K = (R + B'PB)^-1 B'PA
+//! ```
+//!
+//! solved for its stabilizing solution (the closed loop `A - BK` has spectral radius < 1) by
+//! the structure-preserving doubling algorithm (SDA) of Chu, Fan, Lin & Wang (2004). Every
+//! solution is checked before it is returned: the relative residual must be small and the closed
+//! loop must be stable. Otherwise the caller gets [`Error::Unstabilizable`] (diagnosed by the
+//! Popov-Belevitch-Hautus test) or [`Error::NoConvergence`], never a wrong `P`.
+
+use nalgebra::{Complex, DMatrix};
+
+use crate::error::{Error, Result, ensure_finite};
+
+/// The stabilizing DARE solution `P` and its gain `K = (R + B'PB)^-1 B'PA`.
+#[derive(Debug, Clone)]
+pub struct Dare {
+    /// The symmetric positive semidefinite solution `P` (n x n).
+    pub p: DMatrix<f64>,
+    /// The optimal state-feedback gain `K` (m x n), for the control law `u = -K x`.
+    pub k: DMatrix<f64>,
+    /// The number of doubling steps taken.
+    pub iterations: usize,
+}
+
+/// Iteration limits and tolerances of [`solve_dare_with`].
+#[derive(Debug, Clone, Copy)]
+pub struct DareOptions {
+    /// Stop when `||H_{j+1} - H_j||_F <= tol * max(1, ||H_{j+1}||_F)`.
+    pub tol: f64,
+    /// The most doubling steps; SDA converges quadratically, so a few dozen is plenty.
+    pub max_iter: usize,
+    /// The largest accepted relative residual `||P - ric(P)||_F / max(1, ||P||_F)`.
+    pub residual_tol: f64,
+}
+
+impl Default for DareOptions {
+    fn default() -> Self {
+        Self {
+            tol: 1e-14,
+            max_iter: 64,
+            residual_tol: 1e-8,
+        }
+    }
+}
+
+/// Solves the DARE with [`DareOptions::default`]; see [`solve_dare_with`].
+pub fn solve_dare(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> Result<Dare> {
+    solve_dare_with(a, b, q, r, &DareOptions::default())
+}
+
+/// Solves `P = Q + A'PA - A'PB (R + B'PB)^-1 B'PA` for the stabilizing `P`.
+///
+/// `A` is n x n, `B` n x m, `Q` n x n symmetric positive semidefinite and `R` m x m symmetric
+/// positive definite. The doubling iteration, with `A_0 = A`, `G_0 = B R^-1 B'`, `H_0 = Q` and
+/// `W_j = I + G_j H_j`, is
+///
+/// ```text
+/// A_{j+1} = A_j W_j^-1 A_j
+/// G_{j+1} = G_j + A_j W_j^-1 G_j A_j'
+/// H_{j+1} = H_j + A_j' H_j W_j^-1 A_j            (H_j -> P)
+/// ```
+pub fn solve_dare_with(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    options: &DareOptions,
+) -> Result<Dare> {
+    let (n, m) = check_shapes(a, b, q, r)?;
+    for (name, mat) in [("A", a), ("B", b), ("Q", q), ("R", r)] {
+        ensure_finite(name, mat.as_slice())?;
+    }
+    let q = symmetric_psd("Q", q, false)?;
+    let r = symmetric_psd("R", r, true)?;
+    let r_chol = r
+        .clone()
+        .cholesky()
+        .ok_or_else(|| Error::NotPositiveDefinite("R".into()))?;
+    let g = b * r_chol.solve(&b.transpose());
+    let (p, iterations) = doubling(a, g, q.clone(), options).ok_or_else(|| diagnose(a, b))?;
+    let k = gain(a, b, &r, &p)?;
+    verify(a, b, &q, &r, &p, &k, options)?;
+    debug_assert_eq!(k.shape(), (m, n));
+    Ok(Dare { p, k, iterations })
+}
+
+/// Checks that `A` is n x n, `B` n x m, `Q` n x n and `R` m x m with n, m >= 1.
+fn check_shapes(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> Result<(usize, usize)> {
+    let (n, m) = (a.nrows(), b.ncols());
+    let ok = n > 0
+        && m > 0
+        && a.shape() == (n, n)
+        && b.nrows() == n
+        && q.shape() == (n, n)
+        && r.shape() == (m, m);
+    if ok {
+        Ok((n, m))
+    } else {
+        Err(Error::Shape(format!(
+            "DARE needs A n x n, B n x m, Q n x n, R m x m with n, m >= 1; got A {:?}, B {:?}, Q {:?}, R {:?}",
+            a.shape(),
+            b.shape(),
+            q.shape(),
+            r.shape()
+        )))
+    }
+}
+
+/// Returns `(M + M')/2` after checking that `M` is symmetric and positive semidefinite
+/// (`definite = false`) or positive definite (`definite = true`), up to round-off.
+pub(crate) fn symmetric_psd(
+    name: &str,
+    mat: &DMatrix<f64>,
+    definite: bool,
+) -> Result<DMatrix<f64>> {
+    let scale = mat.amax().max(f64::MIN_POSITIVE);
+    if (mat - mat.transpose()).amax() > 1e-10 * scale.max(1.0) {
+        return Err(Error::InvalidArgument(format!("{name} is not symmetric")));
+    }
+    let sym = (mat + mat.transpose()) * 0.5;
+    let lowest = sym.symmetric_eigenvalues().min();
+    let bad = if definite {
+        lowest <= 1e-14 * scale || sym.clone().cholesky().is_none()
+    } else {
+        lowest < -1e-12 * scale
+    };
+    if bad {
+        let kind = if definite { "definite" } else { "semidefinite" };
+        return Err(Error::NotPositiveDefinite(format!(
+            "{name} is not positive {kind} (smallest eigenvalue {lowest:e})"
+        )));
+    }
+    Ok(sym)
+}
+
+/// Runs the doubling iteration; `None` if it diverges or does not converge in time.
+fn doubling(
+    a: &DMatrix<f64>,
+    mut g: DMatrix<f64>,
+    mut h: DMatrix<f64>,
+    options: &DareOptions,
+) -> Option<(DMatrix<f64>, usize)> {
+    let n = a.nrows();
+    let mut a = a.clone();
+    let blow_up = 1e14 * h.norm().max(1.0);
+    for iter in 1..=options.max_iter {
+        let w = DMatrix::identity(n, n) + &g * &h;
+        let lu = w.lu();
+        let w_inv_a = lu.solve(&a)?;
+        let w_inv_g_at = lu.solve(&(&g * a.transpose()))?;
+        let h_next = &h + a.transpose() * &h * &w_inv_a;
+        g += &a * w_inv_g_at;
+        a = &a * w_inv_a;
+        let step = (&h_next - &h).norm();
+        h = (&h_next + h_next.transpose()) * 0.5;
+        g = (&g + g.transpose()) * 0.5;
+        if !h.iter().all(|v| v.is_finite()) || h.norm() > blow_up {
+            return None;
+        }
+        if step <= options.tol * h.norm().max(1.0) {
+            return Some((h, iter));
+        }
+    }
+    None
+}
+
+/// `K = (R + B'PB)^-1 B'PA` by a Cholesky solve.
+fn gain(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    p: &DMatrix<f64>,
+) -> Result<DMatrix<f64>> {
+    let bt_p = b.transpose() * p;
+    let s = r + &bt_p * b;
+    let chol = s
+        .cholesky()
+        .ok_or_else(|| Error::NotPositiveDefinite("R + B'PB".into()))?;
+    Ok(chol.solve(&(bt_p * a)))
+}
+
+/// Accepts `P` only if its relative residual is small and `A - BK` is Schur stable.
+fn verify(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    p: &DMatrix<f64>,
+    k: &DMatrix<f64>,
+    options: &DareOptions,
+) -> Result<()> {
+    let residual = (riccati_map(a, b, q, r, p) - p).norm() / p.norm().max(1.0);
+    if !(residual <= options.residual_tol) {
+        return Err(Error::NoConvergence(format!(
+            "DARE residual {residual:e} exceeds {:e}",
+            options.residual_tol
+        )));
+    }
+    let rho = spectral_radius(&(a - b * k));
+    if !(rho < 1.0) {
+        return Err(Error::Unstabilizable(format!(
+            "no stabilizing solution: the closed loop A - BK has spectral radius {rho}"
+        )));
+    }
+    Ok(())
+}
+
+/// The right-hand side `Q + A'PA - A'PB (R + B'PB)^-1 B'PA` of the DARE.
+fn riccati_map(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    p: &DMatrix<f64>,
+) -> DMatrix<f64> {
+    let at_p = a.transpose() * p;
+    let s = r + b.transpose() * p * b;
+    let at_p_b = &at_p * b;
+    let correction = match s.clone().cholesky() {
+        Some(chol) => &at_p_b * chol.solve(&at_p_b.transpose()),
+        None => DMatrix::from_element(a.nrows(), a.nrows(), f64::NAN),
+    };
+    q + at_p * a - correction
+}
+
+/// `max |lambda_i(M)|` over the (complex) eigenvalues of a square matrix.
+fn spectral_radius(m: &DMatrix<f64>) -> f64 {
+    m.complex_eigenvalues()
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max)
+}
+
+/// Explains a failed doubling iteration: [`Error::Unstabilizable`] when some eigenvalue
+/// `|lambda| >= 1` of `A` fails the PBH rank test `rank [A - lambda I, B] = n`, otherwise
+/// [`Error::NoConvergence`].
+fn diagnose(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Error {
+    match uncontrollable_unstable_mode(a, b) {
+        Some(lambda) => Error::Unstabilizable(format!(
+            "(A, B) is not stabilizable: the mode lambda = {lambda} (|lambda| >= 1) is uncontrollable"
+        )),
+        None => Error::NoConvergence(
+            "the doubling iteration did not converge; (A, Q) may have unobservable modes on the unit circle"
+                .into(),
+        ),
+    }
+}
+
+/// An eigenvalue `lambda` of `A` with `|lambda| >= 1` for which `[A - lambda I, B]` loses rank.
+pub(crate) fn uncontrollable_unstable_mode(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+) -> Option<Complex<f64>> {
+    let n = a.nrows();
+    let scale = a.norm().max(b.norm()).max(1.0);
+    a.complex_eigenvalues()
+        .iter()
+        .copied()
+        .filter(|lambda| lambda.norm() >= 1.0 - 1e-9)
+        .find(|&lambda| {
+            let pbh = DMatrix::from_fn(n, n + b.ncols(), |i, j| {
+                if j < n {
+                    let diag = if i == j {
+                        lambda
+                    } else {
+                        Complex::new(0.0, 0.0)
+                    };
+                    Complex::new(a[(i, j)], 0.0) - diag
+                } else {
+                    Complex::new(b[(i, j - n)], 0.0)
+                }
+            });
+            pbh.singular_values().min() <= 1e-9 * scale
+        })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn residual(
+        a: &DMatrix<f64>,
+        b: &DMatrix<f64>,
+        q: &DMatrix<f64>,
+        r: &DMatrix<f64>,
+        p: &DMatrix<f64>,
+    ) -> f64 {
+        (riccati_map(a, b, q, r, p) - p).norm() / p.norm().max(1.0)
+    }
+
+    #[test]
+    fn scalar_case_matches_closed_form() {
+        // x' = a x + b u, q, r: p = q + a^2 p - a^2 b^2 p^2 / (r + b^2 p).
+        let (a, b, q, r) = (1.2, 0.5, 2.0, 0.3);
+        let sol = solve_dare(
+            &DMatrix::from_element(1, 1, a),
+            &DMatrix::from_element(1, 1, b),
+            &DMatrix::from_element(1, 1, q),
+            &DMatrix::from_element(1, 1, r),
+        )
+        .unwrap();
+        // Quadratic b^2 p^2 + (r - a^2 r - q b^2) p - q r = 0, positive root.
+        let (qa, qb, qc) = (b * b, r - a * a * r - q * b * b, -q * r);
+        let exact = (-qb + (qb * qb - 4.0 * qa * qc).sqrt()) / (2.0 * qa);
+        assert!((sol.p[(0, 0)] - exact).abs() < 1e-12 * exact);
+    }
+
+    #[test]
+    fn unstabilizable_pair_is_an_error() {
+        let a = DMatrix::from_row_slice(2, 2, &[2.0, 0.0, 0.0, 0.5]);
+        let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+        let err =
+            solve_dare(&a, &b, &DMatrix::identity(2, 2), &DMatrix::identity(1, 1)).unwrap_err();
+        assert!(matches!(err, Error::Unstabilizable(_)), "{err}");
+    }
+
+    #[test]
+    fn unstable_mode_hidden_from_q_is_still_an_error() {
+        // The unstable mode is uncontrollable and unweighted: a P exists but does not stabilize.
+        let a = DMatrix::from_row_slice(2, 2, &[1.5, 0.0, 0.0, 0.5]);
+        let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+        let q = DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 0.0, 1.0]);
+        let err = solve_dare(&a, &b, &q, &DMatrix::identity(1, 1)).unwrap_err();
+        assert!(matches!(err, Error::Unstabilizable(_)), "{err}");
+    }
+
+    #[test]
+    fn bad_inputs_are_typed_errors() {
+        let i2 = DMatrix::<f64>::identity(2, 2);
+        let b = DMatrix::from_element(2, 1, 1.0);
+        let r = DMatrix::identity(1, 1);
+        let mut nan = i2.clone();
+        nan[(0, 1)] = f64::NAN;
+        assert!(matches!(
+            solve_dare(&nan, &b, &i2, &r),
+            Err(Error::NonFinite(_))
+        ));
+        assert!(matches!(
+            solve_dare(&i2, &b, &i2, &i2),
+            Err(Error::Shape(_))
+        ));
+        let neg = -DMatrix::<f64>::identity(1, 1);
+        assert!(matches!(
+            solve_dare(&i2, &b, &i2, &neg),
+            Err(Error::NotPositiveDefinite(_))
+        ));
+        let asym = DMatrix::from_row_slice(2, 2, &[1.0, 0.5, 0.0, 1.0]);
+        assert!(matches!(
+            solve_dare(&i2, &b, &asym, &r),
+            Err(Error::InvalidArgument(_))
+        ));
+    }
+
+    fn arb_system()
+    -> impl Strategy<Value = (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>)> {
+        (1usize..=6, 1usize..=3).prop_flat_map(|(n, m)| {
+            (
+                proptest::collection::vec(-1.5f64..1.5, n * n),
+                proptest::collection::vec(-1.0f64..1.0, n * m),
+                proptest::collection::vec(-1.0f64..1.0, n * n),
+                proptest::collection::vec(-1.0f64..1.0, m * m),
+            )
+                .prop_map(move |(a, b, q, r)| {
+                    let lq = DMatrix::from_row_slice(n, n, &q);
+                    let lr = DMatrix::from_row_slice(m, m, &r);
+                    (
+                        DMatrix::from_row_slice(n, n, &a),
+                        DMatrix::from_row_slice(n, m, &b),
+                        &lq * lq.transpose() + DMatrix::identity(n, n) * 0.1,
+                        &lr * lr.transpose() + DMatrix::identity(m, m) * 0.1,
+                    )
+                })
+        })
+    }
+
+    proptest! {
+        /// Whatever it returns is a verified stabilizing solution; when (A, B) is stabilizable,
+        /// it returns one.
+        #[test]
+        fn solutions_are_stabilizing_with_small_residual((a, b, q, r) in arb_system()) {
+            match solve_dare(&a, &b, &q, &r) {
+                Ok(sol) => {
+                    prop_assert!(residual(&a, &b, &q, &r, &sol.p) < 1e-8);
+                    prop_assert!(spectral_radius(&(&a - &b * &sol.k)) < 1.0);
+                    prop_assert!(sol.p.symmetric_eigenvalues().min() > -1e-9 * sol.p.norm());
+                }
+                Err(Error::Unstabilizable(_)) => {
+                    prop_assert!(uncontrollable_unstable_mode(&a, &b).is_some());
+                }
+                Err(e) => prop_assert!(false, "unexpected error {e}"),
+            }
+        }
+    }
+}

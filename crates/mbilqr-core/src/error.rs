@@ -1,0 +1,76 @@
+//! The one error type of `mbilqr-core`.
+//!
+//! Every fallible public function returns [`Result<T>`]. The Python binding maps each
+//! variant onto one exception class of `mbilqr` (see `crates/mbilqr-py/src/error.rs`).
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in `mbilqr-core`.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// An array or matrix has the wrong shape or length.
+    #[error("shape mismatch: {0}")]
+    Shape(String),
+    /// An input holds NaN or an infinity where a finite number is required.
+    #[error("non-finite value in {0}")]
+    NonFinite(String),
+    /// An argument is out of its valid range (e.g. a negative tolerance, lower > upper).
+    #[error("invalid argument: {0}")]
+    InvalidArgument(String),
+    /// A matrix that must be symmetric positive (semi)definite is not.
+    #[error("not positive definite: {0}")]
+    NotPositiveDefinite(String),
+    /// The Riccati data have no stabilizing solution: (A, B) is not stabilizable.
+    #[error("unstabilizable: {0}")]
+    Unstabilizable(String),
+    /// An iterative method did not converge to a solution that passes its checks.
+    #[error("no convergence: {0}")]
+    NoConvergence(String),
+    /// A user-supplied dynamics model failed or returned bad data.
+    #[error("dynamics failed: {0}")]
+    Dynamics(String),
+    /// An operation needs at least one exemplar, and the memory has none.
+    #[error("the memory is empty")]
+    EmptyMemory,
+    /// A memory file is truncated, corrupted, or not a memory file at all.
+    #[error("corrupt memory file: {0}")]
+    Corrupt(String),
+    /// A memory file was written by a newer, unsupported version of the format.
+    #[error("unsupported memory file version {found} (this build reads up to {supported})")]
+    UnsupportedVersion {
+        /// The version stored in the file.
+        found: u32,
+        /// The newest version this build can read.
+        supported: u32,
+    },
+    /// Saving would overwrite an existing file and `overwrite` was not requested.
+    #[error("file exists: {0} (pass overwrite=True to replace it)")]
+    FileExists(PathBuf),
+    /// An operating-system I/O error.
+    #[error("I/O error: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// `Result` specialised to [`Error`].
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Returns [`Error::NonFinite`] naming `what` unless every value is finite.
+pub fn ensure_finite(what: &str, values: &[f64]) -> Result<()> {
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(Error::NonFinite(what.to_owned()))
+    }
+}
+
+/// Returns [`Error::Shape`] unless `values.len() == expected`.
+pub fn ensure_len(what: &str, values: &[f64], expected: usize) -> Result<()> {
+    if values.len() == expected {
+        Ok(())
+    } else {
+        Err(Error::Shape(format!(
+            "{what} has {} values, expected {expected}",
+            values.len()
+        )))
+    }
+}

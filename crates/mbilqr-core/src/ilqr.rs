@@ -1,0 +1,629 @@
+//! Control-limited iLQR (Li & Todorov 2004; box-QP backward pass of Tassa et al. 2014).
+//!
+//! Each iteration linearizes the dynamics along the nominal trajectory, runs the
+//! [`BackwardPass`](crate::backward::BackwardPass) with Levenberg-Marquardt regularization `μ`
+//! on `Q_uu`, and line-searches the update law
+//! `u_k = clip(ū_k + α k_k + K_k (x_k - x̄_k))` over `α ∈ {1, ..., 10^-3}`. A step is accepted
+//! only if it lowers the true cost, so the cost never increases. `μ` follows Tassa's schedule:
+//! `δ ← max(f, δf), μ ← max(μ_min, μδ)` on failure, `δ ← min(1/f, δ/f), μ ← μδ` (or 0 below
+//! `μ_min`) on success.
+//!
+//! After the loop, one more backward pass at the final trajectory gives the gains `K_k` that
+//! belong to it. [`Ilqr::solve`] can also return the paper's time-independent gains
+//! (section II-D): the backward pass rerun with the terminal value `V_H = P_G`, the DARE
+//! solution of the dynamics linearized at the goal.
+
+use nalgebra::DMatrix;
+
+use crate::backward::{BackwardPass, Gains, PassInputs};
+use crate::cost::{QuadraticCost, StageDerivatives, value_derivatives};
+use crate::dare::solve_dare;
+use crate::dynamics::{AffinePolicy, Dynamics};
+use crate::error::{Error, Result, ensure_finite, ensure_len};
+
+/// How candidate trajectories are produced in the line search.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ForwardPass {
+    /// Closed-loop through [`Dynamics::rollout_policy`] when the model offers it, else
+    /// [`ForwardPass::LinearModel`].
+    #[default]
+    Auto,
+    /// Propagate `δx_{k+1} = A_k δx_k + B_k δu_k` through the update law, then replay the
+    /// resulting controls open-loop with [`Dynamics::rollout`] (one batched call per step size).
+    LinearModel,
+}
+
+/// Options of the iLQR loop.
+#[derive(Debug, Clone)]
+pub struct IlqrOptions {
+    /// The iteration cap (the paper runs 100).
+    pub max_iter: usize,
+    /// Converged when an accepted step lowers the cost by less than `tol * |J|`.
+    pub tol: f64,
+    /// Converged when `mean_k max_i |k_ki| / (|u_ki| + 1) < grad_tol` (and `μ < 1e-5`).
+    pub grad_tol: f64,
+    /// The initial regularization `μ`.
+    pub mu_init: f64,
+    /// Below this, `μ` drops to zero.
+    pub mu_min: f64,
+    /// Above this, the solver gives up improving and returns the best trajectory.
+    pub mu_max: f64,
+    /// The regularization growth factor `f`.
+    pub mu_factor: f64,
+    /// The step sizes tried, in order.
+    pub alphas: Vec<f64>,
+    /// How line-search candidates are rolled out.
+    pub forward: ForwardPass,
+}
+
+impl Default for IlqrOptions {
+    fn default() -> Self {
+        Self {
+            max_iter: 100,
+            tol: 1e-9,
+            grad_tol: 1e-6,
+            mu_init: 1.0,
+            mu_min: 1e-6,
+            mu_max: 1e10,
+            mu_factor: 1.6,
+            alphas: (0..11).map(|i| 10f64.powf(-0.3 * i as f64)).collect(),
+            forward: ForwardPass::Auto,
+        }
+    }
+}
+
+/// A solved trajectory with its feedback gains (all arrays flat, row-major).
+#[derive(Debug, Clone)]
+pub struct Solution {
+    /// The state dimension n.
+    pub n: usize,
+    /// The control dimension m.
+    pub m: usize,
+    /// States x_k, (H+1) x n.
+    pub xs: Vec<f64>,
+    /// Controls u_k, H x m.
+    pub us: Vec<f64>,
+    /// Time-dependent gains K_k of the final trajectory, H x m x n.
+    pub gains: Vec<f64>,
+    /// Time-independent gains (terminal value `V_H = P_G`), H x m x n, when requested.
+    pub ti_gains: Option<Vec<f64>>,
+    /// The final cost J.
+    pub cost: f64,
+    /// The cost after each accepted step, starting with the initial cost (never increasing).
+    pub cost_history: Vec<f64>,
+    /// The iterations run.
+    pub iterations: usize,
+    /// Whether a convergence test passed before the iteration cap.
+    pub converged: bool,
+    /// `||x_H - x_G||_2`.
+    pub terminal_distance: f64,
+}
+
+impl Solution {
+    /// The horizon H.
+    pub fn horizon(&self) -> usize {
+        self.us.len() / self.m
+    }
+}
+
+/// A control-limited iLQR problem: a quadratic cost and box bounds on the controls.
+#[derive(Debug, Clone)]
+pub struct Ilqr {
+    cost: QuadraticCost,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    options: IlqrOptions,
+}
+
+impl Ilqr {
+    /// A solver for `cost` with `lower <= u <= upper` (infinite bounds allowed).
+    pub fn new(
+        cost: QuadraticCost,
+        lower: Vec<f64>,
+        upper: Vec<f64>,
+        options: IlqrOptions,
+    ) -> Result<Self> {
+        let m = cost.control_dim();
+        ensure_len("lower", &lower, m)?;
+        ensure_len("upper", &upper, m)?;
+        if lower.iter().chain(&upper).any(|v| v.is_nan())
+            || lower.iter().zip(&upper).any(|(l, u)| l > u)
+        {
+            return Err(Error::InvalidArgument(
+                "control bounds need lower <= upper, without NaN".into(),
+            ));
+        }
+        let bad_options = options.max_iter == 0
+            || options.alphas.is_empty()
+            || options.alphas.iter().any(|a| !(*a > 0.0 && *a <= 1.0))
+            || !(options.mu_factor > 1.0)
+            || !(options.mu_min > 0.0 && options.mu_min <= options.mu_max)
+            || !(options.mu_init >= 0.0)
+            || !(options.tol >= 0.0 && options.grad_tol >= 0.0);
+        if bad_options {
+            return Err(Error::InvalidArgument(
+                "iLQR options need max_iter >= 1, step sizes in (0, 1], mu_factor > 1, 0 < mu_min <= mu_max, mu_init >= 0 and tolerances >= 0".into(),
+            ));
+        }
+        Ok(Self {
+            cost,
+            lower,
+            upper,
+            options,
+        })
+    }
+
+    /// The cost.
+    pub fn cost(&self) -> &QuadraticCost {
+        &self.cost
+    }
+
+    /// The lower control bound.
+    pub fn lower(&self) -> &[f64] {
+        &self.lower
+    }
+
+    /// The upper control bound.
+    pub fn upper(&self) -> &[f64] {
+        &self.upper
+    }
+
+    /// The options.
+    pub fn options(&self) -> &IlqrOptions {
+        &self.options
+    }
+
+    /// Runs iLQR from `x0` (n) with the initial controls `u_init` (H x m, clipped to the
+    /// bounds); with `time_independent`, also computes the paper's TI gains.
+    pub fn solve<D: Dynamics + ?Sized>(
+        &self,
+        dynamics: &mut D,
+        x0: &[f64],
+        u_init: &[f64],
+        time_independent: bool,
+    ) -> Result<Solution> {
+        let (n, m) = self.check_problem(dynamics, x0, u_init)?;
+        let mut run = Run::new(self, dynamics, x0, u_init)?;
+        let mut converged = false;
+        let mut iterations = 0;
+        while iterations < self.options.max_iter && !converged {
+            iterations += 1;
+            match run.iterate()? {
+                Step::Continue => {}
+                Step::Converged => converged = true,
+                Step::Stalled => break,
+            }
+        }
+        let gains = run.final_gains(None)?;
+        let ti_gains = if time_independent {
+            let p_goal = self.goal_riccati(run.dynamics)?;
+            Some(run.final_gains(Some(&p_goal))?)
+        } else {
+            None
+        };
+        let terminal_distance = distance(&run.xs[run.h * n..], self.cost.goal());
+        debug_assert_eq!(run.us.len(), run.h * m);
+        Ok(Solution {
+            n,
+            m,
+            terminal_distance,
+            cost: run.cost,
+            cost_history: run.history,
+            xs: run.xs,
+            us: run.us,
+            gains,
+            ti_gains,
+            iterations,
+            converged,
+        })
+    }
+
+    /// The DARE solution `P_G` (n x n) of the dynamics linearized at `(x_G, u_G)` (with `u_G`
+    /// clipped to the bounds), with the running weights `Q` and `R`.
+    pub fn goal_riccati<D: Dynamics + ?Sized>(&self, dynamics: &mut D) -> Result<DMatrix<f64>> {
+        let (n, m) = (self.cost.state_dim(), self.cost.control_dim());
+        let goal = self.cost.goal();
+        let xs: Vec<f64> = goal.iter().chain(goal).copied().collect();
+        let us: Vec<f64> = (0..m)
+            .map(|i| self.cost.u_goal()[i].clamp(self.lower[i], self.upper[i]))
+            .collect();
+        let (mut a, mut b) = (vec![0.0; n * n], vec![0.0; n * m]);
+        dynamics.linearize(&xs, &us, &mut a, &mut b)?;
+        ensure_finite("the goal linearization", &a)?;
+        ensure_finite("the goal linearization", &b)?;
+        let a = DMatrix::from_row_slice(n, n, &a);
+        let b = DMatrix::from_row_slice(n, m, &b);
+        Ok(solve_dare(&a, &b, self.cost.q(), self.cost.r())?.p)
+    }
+
+    /// Checks dimensions and finiteness of the problem data; returns (n, m).
+    fn check_problem<D: Dynamics + ?Sized>(
+        &self,
+        dynamics: &D,
+        x0: &[f64],
+        u_init: &[f64],
+    ) -> Result<(usize, usize)> {
+        let (n, m) = (self.cost.state_dim(), self.cost.control_dim());
+        if dynamics.state_dim() != n || dynamics.control_dim() != m {
+            return Err(Error::Shape(format!(
+                "the dynamics have n = {}, m = {} but the cost has n = {n}, m = {m}",
+                dynamics.state_dim(),
+                dynamics.control_dim()
+            )));
+        }
+        ensure_len("x0", x0, n)?;
+        if u_init.is_empty() || !u_init.len().is_multiple_of(m) {
+            return Err(Error::Shape(format!(
+                "U has {} values, expected H x {m} with H >= 1",
+                u_init.len()
+            )));
+        }
+        ensure_finite("x0", x0)?;
+        ensure_finite("U", u_init)?;
+        Ok((n, m))
+    }
+}
+
+/// `||x - y||_2`.
+fn distance(x: &[f64], y: &[f64]) -> f64 {
+    x.iter()
+        .zip(y)
+        .map(|(a, b)| (a - b) * (a - b))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// What one iteration achieved.
+enum Step {
+    Continue,
+    Converged,
+    Stalled,
+}
+
+/// The state of one solve: the nominal trajectory, its derivatives and the workspaces.
+struct Run<'p, D: ?Sized> {
+    problem: &'p Ilqr,
+    dynamics: &'p mut D,
+    x0: Vec<f64>,
+    h: usize,
+    xs: Vec<f64>,
+    us: Vec<f64>,
+    cost: f64,
+    history: Vec<f64>,
+    a: Vec<f64>,
+    b: Vec<f64>,
+    derivs: StageDerivatives,
+    pass: BackwardPass,
+    gains: Gains,
+    trial_xs: Vec<f64>,
+    trial_us: Vec<f64>,
+    dx: Vec<f64>,
+    dx_next: Vec<f64>,
+    mu: f64,
+    dmu: f64,
+}
+
+impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
+    /// Clips `u_init`, rolls it out and evaluates its cost.
+    fn new(problem: &'p Ilqr, dynamics: &'p mut D, x0: &[f64], u_init: &[f64]) -> Result<Self> {
+        let (n, m) = (problem.cost.state_dim(), problem.cost.control_dim());
+        let h = u_init.len() / m;
+        let us: Vec<f64> = u_init
+            .iter()
+            .enumerate()
+            .map(|(i, u)| u.clamp(problem.lower[i % m], problem.upper[i % m]))
+            .collect();
+        let mut xs = vec![0.0; (h + 1) * n];
+        dynamics.rollout(x0, &us, &mut xs)?;
+        ensure_finite("the initial rollout", &xs)?;
+        let cost = problem.cost.total(&xs, &us)?;
+        Ok(Self {
+            problem,
+            dynamics,
+            x0: x0.to_vec(),
+            h,
+            trial_xs: xs.clone(),
+            trial_us: us.clone(),
+            xs,
+            us,
+            cost,
+            history: vec![cost],
+            a: vec![0.0; h * n * n],
+            b: vec![0.0; h * n * m],
+            derivs: StageDerivatives::zeros(h, n, m),
+            pass: BackwardPass::new(n, m),
+            gains: Gains::zeros(h, n, m),
+            dx: vec![0.0; n],
+            dx_next: vec![0.0; n],
+            mu: problem.options.mu_init,
+            dmu: 1.0,
+        })
+    }
+
+    /// One iLQR iteration: linearize, backward pass (raising `μ` until it succeeds), line search.
+    fn iterate(&mut self) -> Result<Step> {
+        self.linearize()?;
+        if !self.backward(None)? {
+            return Ok(Step::Stalled);
+        }
+        let opts = &self.problem.options;
+        if self.feedforward_norm() < opts.grad_tol && self.mu < 1e-5 {
+            self.decrease_mu();
+            return Ok(Step::Converged);
+        }
+        match self.line_search()? {
+            Some(improvement) => {
+                self.decrease_mu();
+                std::mem::swap(&mut self.xs, &mut self.trial_xs);
+                std::mem::swap(&mut self.us, &mut self.trial_us);
+                self.cost -= improvement;
+                self.history.push(self.cost);
+                let tol = self.problem.options.tol;
+                Ok(if improvement < tol * self.cost.abs() {
+                    Step::Converged
+                } else {
+                    Step::Continue
+                })
+            }
+            None => Ok(if self.increase_mu() {
+                Step::Continue
+            } else {
+                Step::Stalled
+            }),
+        }
+    }
+
+    /// `A_k, B_k` and the cost derivatives along the nominal trajectory.
+    fn linearize(&mut self) -> Result<()> {
+        self.dynamics
+            .linearize(&self.xs, &self.us, &mut self.a, &mut self.b)?;
+        ensure_finite("the linearization A", &self.a)?;
+        ensure_finite("the linearization B", &self.b)?;
+        self.problem
+            .cost
+            .stage_derivatives(&self.xs, &self.us, &mut self.derivs);
+        Ok(())
+    }
+
+    /// Runs the backward pass with terminal value `2 Qf (x_H - x_G)` (or `2 P (x_H - x_G)`
+    /// when `p_terminal` is given), raising `μ` on failure. False once `μ > μ_max`.
+    fn backward(&mut self, p_terminal: Option<&DMatrix<f64>>) -> Result<bool> {
+        let n = self.problem.cost.state_dim();
+        let weight = p_terminal.unwrap_or(self.problem.cost.qf());
+        let (vx, vxx) = value_derivatives(weight, &self.xs[self.h * n..], self.problem.cost.goal());
+        loop {
+            let inputs = PassInputs {
+                a: &self.a,
+                b: &self.b,
+                derivs: &self.derivs,
+                vx_final: &vx,
+                vxx_final: &vxx,
+                us: &self.us,
+                lower: &self.problem.lower,
+                upper: &self.problem.upper,
+            };
+            match self.pass.run(&inputs, self.mu, &mut self.gains) {
+                Ok(()) => return Ok(true),
+                Err(Error::NotPositiveDefinite(_)) => {
+                    if !self.increase_mu() {
+                        return Ok(false);
+                    }
+                }
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
+    /// `mean_k max_i |k_ki| / (|u_ki| + 1)`, Tassa's gradient-norm convergence measure.
+    fn feedforward_norm(&self) -> f64 {
+        let m = self.problem.cost.control_dim();
+        let total: f64 = (0..self.h)
+            .map(|k| {
+                (0..m)
+                    .map(|i| self.gains.kff[k * m + i].abs() / (self.us[k * m + i].abs() + 1.0))
+                    .fold(0.0, f64::max)
+            })
+            .sum();
+        total / self.h as f64
+    }
+
+    /// Tries each step size until the true cost drops; the candidate is left in `trial_*`.
+    /// Returns the cost reduction of the accepted step.
+    fn line_search(&mut self) -> Result<Option<f64>> {
+        for i in 0..self.problem.options.alphas.len() {
+            let alpha = self.problem.options.alphas[i];
+            if !self.candidate(alpha)? || !self.trial_xs.iter().all(|v| v.is_finite()) {
+                continue;
+            }
+            let trial_cost = self.problem.cost.total(&self.trial_xs, &self.trial_us)?;
+            let improvement = self.cost - trial_cost;
+            if improvement > 0.0 {
+                return Ok(Some(improvement));
+            }
+        }
+        Ok(None)
+    }
+
+    /// Rolls out the update law with step `alpha` into `trial_*`; false if the model failed
+    /// on this candidate (it is then skipped like a diverging one).
+    fn candidate(&mut self, alpha: f64) -> Result<bool> {
+        let policy = AffinePolicy {
+            xs: &self.xs,
+            us: &self.us,
+            kff: &self.gains.kff,
+            gains: &self.gains.gains,
+            alpha,
+            lower: &self.problem.lower,
+            upper: &self.problem.upper,
+        };
+        if self.problem.options.forward == ForwardPass::Auto
+            && let Some(result) = self.dynamics.rollout_policy(
+                &self.x0,
+                &policy,
+                &mut self.trial_xs,
+                &mut self.trial_us,
+            )
+        {
+            return result.map(|()| true);
+        }
+        linear_model_controls(
+            &policy,
+            &self.a,
+            &self.b,
+            &mut self.dx,
+            &mut self.dx_next,
+            &mut self.trial_us,
+        );
+        self.dynamics
+            .rollout(&self.x0, &self.trial_us, &mut self.trial_xs)?;
+        Ok(true)
+    }
+
+    /// One more backward pass at the final trajectory; returns its gains.
+    fn final_gains(&mut self, p_terminal: Option<&DMatrix<f64>>) -> Result<Vec<f64>> {
+        self.linearize()?;
+        self.gains.kff.fill(0.0);
+        self.mu = 0.0;
+        self.dmu = 1.0;
+        if !self.backward(p_terminal)? {
+            return Err(Error::NotPositiveDefinite(
+                "Q_uu stays indefinite at the final trajectory even with mu = mu_max".into(),
+            ));
+        }
+        Ok(self.gains.gains.clone())
+    }
+
+    /// `δ ← max(f, δf)`, `μ ← max(μ_min, μδ)`; false once `μ > μ_max`.
+    fn increase_mu(&mut self) -> bool {
+        let o = &self.problem.options;
+        self.dmu = o.mu_factor.max(self.dmu * o.mu_factor);
+        self.mu = o.mu_min.max(self.mu * self.dmu);
+        self.mu <= o.mu_max
+    }
+
+    /// `δ ← min(1/f, δ/f)`, `μ ← μδ`, or 0 below `μ_min`.
+    fn decrease_mu(&mut self) {
+        let o = &self.problem.options;
+        self.dmu = (1.0 / o.mu_factor).min(self.dmu / o.mu_factor);
+        self.mu *= self.dmu;
+        if self.mu < o.mu_min {
+            self.mu = 0.0;
+        }
+    }
+}
+
+/// Controls of the update law along the linearized model: `δx_0 = 0`,
+/// `u_k = policy(k, x̄_k + δx_k)`, `δx_{k+1} = A_k δx_k + B_k (u_k - ū_k)`.
+fn linear_model_controls(
+    policy: &AffinePolicy<'_>,
+    a: &[f64],
+    b: &[f64],
+    dx: &mut [f64],
+    dx_next: &mut [f64],
+    us: &mut [f64],
+) {
+    let (n, m) = (dx.len(), policy.lower.len());
+    dx.fill(0.0);
+    let mut x = vec![0.0; n];
+    for k in 0..policy.horizon() {
+        for i in 0..n {
+            x[i] = policy.xs[k * n + i] + dx[i];
+        }
+        policy.control(k, &x, &mut us[k * m..(k + 1) * m]);
+        let (ak, bk) = (
+            &a[k * n * n..(k + 1) * n * n],
+            &b[k * n * m..(k + 1) * n * m],
+        );
+        for i in 0..n {
+            let ax: f64 = (0..n).map(|j| ak[i * n + j] * dx[j]).sum();
+            let bu: f64 = (0..m)
+                .map(|j| bk[i * m + j] * (us[k * m + j] - policy.us[k * m + j]))
+                .sum();
+            dx_next[i] = ax + bu;
+        }
+        dx.copy_from_slice(dx_next);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A double integrator `x' = x + dt v, v' = v + dt u`.
+    struct DoubleIntegrator;
+
+    impl Dynamics for DoubleIntegrator {
+        fn state_dim(&self) -> usize {
+            2
+        }
+        fn control_dim(&self) -> usize {
+            1
+        }
+        fn rollout(&mut self, x0: &[f64], us: &[f64], xs: &mut [f64]) -> Result<()> {
+            xs[..2].copy_from_slice(x0);
+            for (k, u) in us.iter().enumerate() {
+                xs[2 * k + 2] = xs[2 * k] + 0.1 * xs[2 * k + 1];
+                xs[2 * k + 3] = xs[2 * k + 1] + 0.1 * u;
+            }
+            Ok(())
+        }
+        fn linearize(
+            &mut self,
+            _xs: &[f64],
+            us: &[f64],
+            a: &mut [f64],
+            b: &mut [f64],
+        ) -> Result<()> {
+            for k in 0..us.len() {
+                a[4 * k..4 * k + 4].copy_from_slice(&[1.0, 0.1, 0.0, 1.0]);
+                b[2 * k..2 * k + 2].copy_from_slice(&[0.0, 0.1]);
+            }
+            Ok(())
+        }
+    }
+
+    fn problem(bound: f64) -> Ilqr {
+        let cost = QuadraticCost::new(
+            DMatrix::identity(2, 2),
+            DMatrix::identity(1, 1) * 0.1,
+            DMatrix::identity(2, 2) * 100.0,
+            vec![0.0, 0.0],
+            vec![0.0],
+        )
+        .unwrap();
+        Ilqr::new(cost, vec![-bound], vec![bound], IlqrOptions::default()).unwrap()
+    }
+
+    #[test]
+    fn linear_problem_converges_and_respects_bounds() {
+        let sol = problem(1.0)
+            .solve(&mut DoubleIntegrator, &[1.0, 0.0], &[0.0; 50], false)
+            .unwrap();
+        assert!(sol.converged);
+        assert!(sol.us.iter().all(|u| u.abs() <= 1.0));
+        assert!(sol.cost_history.windows(2).all(|w| w[1] <= w[0]));
+        assert!(sol.terminal_distance < 0.1, "{}", sol.terminal_distance);
+    }
+
+    #[test]
+    fn bad_inputs_are_typed_errors() {
+        let p = problem(1.0);
+        assert!(matches!(
+            p.solve(&mut DoubleIntegrator, &[1.0], &[0.0; 5], false),
+            Err(Error::Shape(_))
+        ));
+        assert!(matches!(
+            p.solve(&mut DoubleIntegrator, &[1.0, 0.0], &[], false),
+            Err(Error::Shape(_))
+        ));
+        assert!(matches!(
+            p.solve(&mut DoubleIntegrator, &[f64::NAN, 0.0], &[0.0; 5], false),
+            Err(Error::NonFinite(_))
+        ));
+        let cost = p.cost().clone();
+        assert!(matches!(
+            Ilqr::new(cost, vec![1.0], vec![-1.0], IlqrOptions::default()),
+            Err(Error::InvalidArgument(_))
+        ));
+    }
+}

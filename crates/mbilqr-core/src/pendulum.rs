@@ -1,0 +1,252 @@
+//! The paper's torque-limited pendulum (Table I) as analytic dynamics in the feature state
+//! `x = [sin θ, cos θ, θ̇]`, with θ = 0 hanging down.
+//!
+//! The physics is `I θ̈ = -m g L sin θ - b θ̇ + τ` with `I = m L²`, discretized exactly as
+//! MuJoCo's Euler integrator does it (joint damping implicit):
+//!
+//! ```text
+//! θ̇' = (θ̇ + dt (τ - m g L sin θ) / I) / (1 + dt b / I)
+//! θ'  = θ + dt θ̇'
+//! ```
+//!
+//! so that it matches a MuJoCo model of the same pendulum step for step. The angle is read
+//! back from the features as `θ = atan2(sin θ, cos θ)`.
+
+use crate::dynamics::{AffinePolicy, Dynamics};
+use crate::error::{Error, Result, ensure_len};
+
+/// The torque-limited pendulum; the torque bound itself is the iLQR problem's business.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pendulum {
+    /// The time step dt (s).
+    pub dt: f64,
+    /// The bob mass m (kg), a point mass.
+    pub mass: f64,
+    /// The rod length L (m).
+    pub length: f64,
+    /// The viscous joint damping b (N m s / rad).
+    pub damping: f64,
+    /// The gravitational acceleration g (m / s²).
+    pub gravity: f64,
+}
+
+impl Default for Pendulum {
+    /// Table I of the paper (L = 0.61 m, m = 0.15 kg, b = 0.05) at dt = 0.02 s, g = 9.81.
+    fn default() -> Self {
+        Self {
+            dt: 0.02,
+            mass: 0.15,
+            length: 0.61,
+            damping: 0.05,
+            gravity: 9.81,
+        }
+    }
+}
+
+/// The partial derivatives of one step in the angle coordinates `(θ, θ̇)`.
+struct StepJacobian {
+    th_th: f64,
+    th_thd: f64,
+    th_u: f64,
+    thd_th: f64,
+    thd_thd: f64,
+    thd_u: f64,
+}
+
+impl Pendulum {
+    /// A pendulum with the given parameters; all must be finite, dt, m, L > 0 and b >= 0.
+    pub fn new(dt: f64, mass: f64, length: f64, damping: f64, gravity: f64) -> Result<Self> {
+        let ok = [dt, mass, length, damping, gravity]
+            .iter()
+            .all(|v| v.is_finite())
+            && dt > 0.0
+            && mass > 0.0
+            && length > 0.0
+            && damping >= 0.0;
+        if !ok {
+            return Err(Error::InvalidArgument(
+                "pendulum parameters must be finite with dt, mass, length > 0 and damping >= 0"
+                    .into(),
+            ));
+        }
+        Ok(Self {
+            dt,
+            mass,
+            length,
+            damping,
+            gravity,
+        })
+    }
+
+    /// The moment of inertia `I = m L²` about the pivot.
+    pub fn inertia(&self) -> f64 {
+        self.mass * self.length * self.length
+    }
+
+    /// One step `(θ, θ̇, τ) -> (θ', θ̇')`.
+    pub fn step_angle(&self, th: f64, thd: f64, tau: f64) -> (f64, f64) {
+        let i = self.inertia();
+        let mgl = self.mass * self.gravity * self.length;
+        let thd_next =
+            (thd + self.dt * (tau - mgl * th.sin()) / i) / (1.0 + self.dt * self.damping / i);
+        (th + self.dt * thd_next, thd_next)
+    }
+
+    /// One step in the features: `x' = f(x, τ)`.
+    pub fn step(&self, x: &[f64], tau: f64, next: &mut [f64]) {
+        let (th, thd) = self.step_angle(x[0].atan2(x[1]), x[2], tau);
+        next[0] = th.sin();
+        next[1] = th.cos();
+        next[2] = thd;
+    }
+
+    /// The Jacobian of [`Pendulum::step_angle`] at `θ`.
+    fn angle_jacobian(&self, th: f64) -> StepJacobian {
+        let i = self.inertia();
+        let c = 1.0 / (1.0 + self.dt * self.damping / i);
+        let thd_th = -c * self.dt * self.mass * self.gravity * self.length * th.cos() / i;
+        let thd_u = c * self.dt / i;
+        StepJacobian {
+            th_th: 1.0 + self.dt * thd_th,
+            th_thd: self.dt * c,
+            th_u: self.dt * thd_u,
+            thd_th,
+            thd_thd: c,
+            thd_u,
+        }
+    }
+
+    /// `A = df/dx` (3 x 3, row-major) and `B = df/dτ` (3) at `(x, τ)` by the chain rule
+    /// `x -> (θ, θ̇) -> (θ', θ̇') -> x'`, with `dθ/d(s, c) = (c, -s) / (s² + c²)`.
+    pub fn jacobian(&self, x: &[f64], tau: f64, a: &mut [f64], b: &mut [f64]) {
+        let (s, c, thd) = (x[0], x[1], x[2]);
+        let r2 = s * s + c * c;
+        let th = s.atan2(c);
+        let j = self.angle_jacobian(th);
+        let (th_next, _) = self.step_angle(th, thd, tau);
+        let (ds, dc) = (th_next.cos(), -th_next.sin());
+        // Rows of d(θ', θ̇') / d(s, c, θ̇).
+        let dth_dx = [j.th_th * c / r2, -j.th_th * s / r2, j.th_thd];
+        let dthd_dx = [j.thd_th * c / r2, -j.thd_th * s / r2, j.thd_thd];
+        for col in 0..3 {
+            a[col] = ds * dth_dx[col];
+            a[3 + col] = dc * dth_dx[col];
+            a[6 + col] = dthd_dx[col];
+        }
+        b[0] = ds * j.th_u;
+        b[1] = dc * j.th_u;
+        b[2] = j.thd_u;
+    }
+}
+
+impl Dynamics for Pendulum {
+    fn state_dim(&self) -> usize {
+        3
+    }
+
+    fn control_dim(&self) -> usize {
+        1
+    }
+
+    fn rollout(&mut self, x0: &[f64], us: &[f64], xs: &mut [f64]) -> Result<()> {
+        ensure_len("x0", x0, 3)?;
+        ensure_len("X", xs, 3 * (us.len() + 1))?;
+        xs[..3].copy_from_slice(x0);
+        for (k, &u) in us.iter().enumerate() {
+            let (cur, next) = xs[3 * k..3 * k + 6].split_at_mut(3);
+            self.step(cur, u, next);
+        }
+        Ok(())
+    }
+
+    fn linearize(&mut self, xs: &[f64], us: &[f64], a: &mut [f64], b: &mut [f64]) -> Result<()> {
+        let h = us.len();
+        ensure_len("X", xs, 3 * (h + 1))?;
+        ensure_len("A", a, 9 * h)?;
+        ensure_len("B", b, 3 * h)?;
+        for (k, &u) in us.iter().enumerate() {
+            self.jacobian(
+                &xs[3 * k..3 * k + 3],
+                u,
+                &mut a[9 * k..9 * k + 9],
+                &mut b[3 * k..3 * k + 3],
+            );
+        }
+        Ok(())
+    }
+
+    fn rollout_policy(
+        &mut self,
+        x0: &[f64],
+        policy: &AffinePolicy<'_>,
+        xs: &mut [f64],
+        us: &mut [f64],
+    ) -> Option<Result<()>> {
+        let h = policy.horizon();
+        if x0.len() != 3 || xs.len() != 3 * (h + 1) || us.len() != h {
+            return Some(Err(Error::Shape(
+                "closed-loop rollout buffers do not match the policy".into(),
+            )));
+        }
+        xs[..3].copy_from_slice(x0);
+        for k in 0..h {
+            let (cur, next) = xs[3 * k..3 * k + 6].split_at_mut(3);
+            policy.control(k, cur, &mut us[k..k + 1]);
+            self.step(cur, us[k], next);
+        }
+        Some(Ok(()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The analytic Jacobian matches central finite differences of the step.
+        #[test]
+        fn jacobian_matches_finite_differences(th in -3.1f64..3.1, thd in -8.0f64..8.0, tau in -0.4f64..0.4) {
+            let p = Pendulum::default();
+            let x = [th.sin(), th.cos(), thd];
+            let (mut a, mut b) = ([0.0; 9], [0.0; 3]);
+            p.jacobian(&x, tau, &mut a, &mut b);
+            let eps = 1e-6;
+            let mut hi = [0.0; 3];
+            let mut lo = [0.0; 3];
+            for col in 0..3 {
+                let (mut xp, mut xm) = (x, x);
+                xp[col] += eps;
+                xm[col] -= eps;
+                p.step(&xp, tau, &mut hi);
+                p.step(&xm, tau, &mut lo);
+                for row in 0..3 {
+                    let fd = (hi[row] - lo[row]) / (2.0 * eps);
+                    prop_assert!((a[3 * row + col] - fd).abs() < 1e-6, "A[{row},{col}] {} vs {fd}", a[3 * row + col]);
+                }
+            }
+            p.step(&x, tau + eps, &mut hi);
+            p.step(&x, tau - eps, &mut lo);
+            for row in 0..3 {
+                prop_assert!((b[row] - (hi[row] - lo[row]) / (2.0 * eps)).abs() < 1e-6);
+            }
+        }
+    }
+
+    #[test]
+    fn torque_gain_is_the_implicit_damping_value() {
+        // dθ̇'/dτ = dt / (I + dt b) = 0.352 at dt = 0.02 (FACTS.md), not dt / I = 0.358.
+        let p = Pendulum::default();
+        let expected = p.dt / (p.inertia() + p.dt * p.damping);
+        let (mut a, mut b) = ([0.0; 9], [0.0; 3]);
+        p.jacobian(&[0.0, 1.0, 0.0], 0.0, &mut a, &mut b);
+        assert!((b[2] - expected).abs() < 1e-14);
+        assert!((expected - 0.352).abs() < 1e-3);
+    }
+
+    #[test]
+    fn bad_parameters_are_rejected() {
+        assert!(Pendulum::new(0.0, 0.15, 0.61, 0.05, 9.81).is_err());
+        assert!(Pendulum::new(0.02, f64::NAN, 0.61, 0.05, 9.81).is_err());
+    }
+}
