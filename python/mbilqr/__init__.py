@@ -1,0 +1,44 @@
+"""mbilqr: memory-based global iterative LQR.
+
+Many locally optimal, control-limited iLQR solutions are stored as exemplars (state, control,
+feedback gain); at run time the nearest exemplar's controller is applied. After Nikovski, Zhong
+& Yerazunis, "Memory-Based Global Iterative Linear Quadratic Control" (CoDIT 2024).
+"""
+
+from __future__ import annotations
+
+from mbilqr import errors
+from mbilqr._core import (
+    ILQR,
+    AnalyticPendulum,
+    Solution,
+    __version__,
+    backward_pass,
+    box_qp,
+    solve_dare,
+)
+from mbilqr.errors import (
+    DynamicsError,
+    MbilqrError,
+    NonFiniteError,
+    RiccatiError,
+    ShapeError,
+    UnstabilizableError,
+)
+
+__all__ = [
+    "ILQR",
+    "AnalyticPendulum",
+    "DynamicsError",
+    "MbilqrError",
+    "NonFiniteError",
+    "RiccatiError",
+    "ShapeError",
+    "Solution",
+    "UnstabilizableError",
+    "__version__",
+    "backward_pass",
+    "box_qp",
+    "errors",
+    "solve_dare",
+]

@@ -1,0 +1,176 @@
+"""Type stubs of the compiled extension ``mbilqr._core`` (checked with mypy.stubtest)."""
+
+from collections.abc import Sequence
+from typing import Any, Literal, Protocol, final
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+FloatArray = npt.NDArray[np.float64]
+ArrayLike = npt.ArrayLike
+
+class BatchedDynamics(Protocol):
+    """What ``ILQR`` needs of a Python dynamics model (float64 arrays, H steps)."""
+
+    def rollout(self, x0: FloatArray, U: FloatArray, /) -> ArrayLike:
+        """X[0] = x0, X[k+1] = f(X[k], U[k]); x0 (n,), U (H, m) -> X (H+1, n)."""
+
+    def linearize(self, X: FloatArray, U: FloatArray, /) -> tuple[ArrayLike, ArrayLike]:
+        """A[k] = df/dx, B[k] = df/du; -> A (H, n, n), B (H, n, m)."""
+
+def solve_dare(
+    a: ArrayLike, b: ArrayLike, q: ArrayLike, r: ArrayLike
+) -> tuple[FloatArray, FloatArray]:
+    """Stabilizing P of P = Q + A'PA - A'PB (R + B'PB)^-1 B'PA and K = (R + B'PB)^-1 B'PA."""
+
+def backward_pass(
+    A: ArrayLike,
+    B: ArrayLike,
+    lx: ArrayLike,
+    lu: ArrayLike,
+    lxx: ArrayLike,
+    luu: ArrayLike,
+    lux: ArrayLike,
+    Vx: ArrayLike,
+    Vxx: ArrayLike,
+    U: ArrayLike,
+    lower: ArrayLike,
+    upper: ArrayLike,
+    *,
+    mu: float = 0.0,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """One control-limited backward pass; returns (k (H, m), K (H, m, n), dV (2,))."""
+
+def box_qp(
+    H: ArrayLike,
+    g: ArrayLike,
+    lower: ArrayLike,
+    upper: ArrayLike,
+    x0: ArrayLike | None = None,
+) -> tuple[FloatArray, list[bool]]:
+    """min 1/2 x'Hx + g'x s.t. lower <= x <= upper; returns (x, free)."""
+
+@final
+class AnalyticPendulum:
+    """The paper's torque-limited pendulum in features [sin th, cos th, thdot]."""
+
+    def __new__(
+        cls,
+        dt: float = 0.02,
+        mass: float = 0.15,
+        length: float = 0.61,
+        damping: float = 0.05,
+        gravity: float = 9.81,
+        torque_limit: float = 0.4,
+    ) -> AnalyticPendulum: ...
+    @property
+    def dt(self) -> float: ...
+    @property
+    def mass(self) -> float: ...
+    @property
+    def length(self) -> float: ...
+    @property
+    def damping(self) -> float: ...
+    @property
+    def gravity(self) -> float: ...
+    @property
+    def torque_limit(self) -> float: ...
+    @property
+    def lower(self) -> FloatArray: ...
+    @property
+    def upper(self) -> FloatArray: ...
+    @property
+    def state_dim(self) -> int: ...
+    @property
+    def control_dim(self) -> int: ...
+    def rollout(self, x0: ArrayLike, u: ArrayLike) -> FloatArray: ...
+    def linearize(self, x: ArrayLike, u: ArrayLike) -> tuple[FloatArray, FloatArray]: ...
+    def __reduce__(self) -> tuple[Any, tuple[float, float, float, float, float, float]]: ...
+
+@final
+class Solution:
+    """An iLQR solution: X (H+1, n), U (H, m), K (H, m, n), K_ti (H, m, n) or None."""
+
+    def __new__(
+        cls,
+        X: ArrayLike,
+        U: ArrayLike,
+        K: ArrayLike,
+        K_ti: ArrayLike | None,
+        cost: float,
+        cost_history: Sequence[float],
+        iterations: int,
+        converged: bool,
+        terminal_distance: float,
+    ) -> Solution: ...
+    @property
+    def X(self) -> FloatArray: ...
+    @property
+    def U(self) -> FloatArray: ...
+    @property
+    def K(self) -> FloatArray: ...
+    @property
+    def K_ti(self) -> FloatArray | None: ...
+    @property
+    def cost(self) -> float: ...
+    @property
+    def cost_history(self) -> list[float]: ...
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def converged(self) -> bool: ...
+    @property
+    def terminal_distance(self) -> float: ...
+    @property
+    def horizon(self) -> int: ...
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]: ...
+
+@final
+class ILQR:
+    """Control-limited iLQR over an AnalyticPendulum or a BatchedDynamics object."""
+
+    def __new__(
+        cls,
+        dynamics: AnalyticPendulum | BatchedDynamics,
+        Q: ArrayLike,
+        R: ArrayLike,
+        Qf: ArrayLike,
+        goal: ArrayLike,
+        *,
+        lower: ArrayLike | None = None,
+        upper: ArrayLike | None = None,
+        u_goal: ArrayLike | None = None,
+        max_iter: int = 100,
+        tol: float = 1e-9,
+        grad_tol: float = 1e-6,
+        mu_init: float = 1.0,
+        mu_min: float = 1e-6,
+        mu_max: float = 1e10,
+        mu_factor: float = 1.6,
+        alphas: Sequence[float] | None = None,
+        forward: Literal["auto", "linear"] = "auto",
+    ) -> ILQR: ...
+    def solve(
+        self, x0: ArrayLike, U0: ArrayLike, *, time_independent: bool = False
+    ) -> Solution: ...
+    def goal_riccati(self) -> FloatArray: ...
+    @property
+    def dynamics(self) -> Any: ...
+    @property
+    def state_dim(self) -> int: ...
+    @property
+    def control_dim(self) -> int: ...
+    @property
+    def lower(self) -> FloatArray: ...
+    @property
+    def upper(self) -> FloatArray: ...
+    @property
+    def goal(self) -> FloatArray: ...
+    @property
+    def Q(self) -> FloatArray: ...
+    @property
+    def R(self) -> FloatArray: ...
+    @property
+    def Qf(self) -> FloatArray: ...

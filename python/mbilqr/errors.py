@@ -1,0 +1,81 @@
+"""The exceptions of mbilqr.
+
+Every error raised by the Rust core is a :class:`MbilqrError`. Classes for bad input also derive
+from :class:`ValueError`, so ``except ValueError`` keeps working for callers that do not know
+mbilqr. I/O failures are the builtin :class:`OSError` subclasses (``FileNotFoundError``, ...).
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ConvergenceError",
+    "CorruptFileError",
+    "DynamicsError",
+    "EmptyMemoryError",
+    "FormatError",
+    "InvalidArgumentError",
+    "MbilqrError",
+    "MemoryFileExistsError",
+    "NonFiniteError",
+    "NotPositiveDefiniteError",
+    "RiccatiError",
+    "ShapeError",
+    "UnstabilizableError",
+    "UnsupportedVersionError",
+]
+
+
+class MbilqrError(Exception):
+    """The base class of every mbilqr error."""
+
+
+class ShapeError(MbilqrError, ValueError):
+    """An array has the wrong shape, dimension or length."""
+
+
+class NonFiniteError(MbilqrError, ValueError):
+    """An input holds NaN or an infinity where finite numbers are required."""
+
+
+class InvalidArgumentError(MbilqrError, ValueError):
+    """An argument is outside its valid range (e.g. lower > upper, a negative tolerance)."""
+
+
+class NotPositiveDefiniteError(MbilqrError, ValueError):
+    """A matrix that must be symmetric positive (semi)definite is not (R, Q, or Q_uu)."""
+
+
+class RiccatiError(MbilqrError, ArithmeticError):
+    """The DARE has no acceptable stabilizing solution."""
+
+
+class UnstabilizableError(RiccatiError):
+    """(A, B) is not stabilizable: some mode with |lambda| >= 1 is uncontrollable."""
+
+
+class ConvergenceError(RiccatiError):
+    """The Riccati iteration did not converge to a solution that passes its checks."""
+
+
+class DynamicsError(MbilqrError, RuntimeError):
+    """A dynamics model failed or returned bad data; the original exception is the cause."""
+
+
+class EmptyMemoryError(MbilqrError, ValueError):
+    """The operation needs at least one exemplar and the memory has none."""
+
+
+class FormatError(MbilqrError, ValueError):
+    """A memory file cannot be read."""
+
+
+class CorruptFileError(FormatError):
+    """A memory file is truncated, corrupted, or not a memory file at all."""
+
+
+class UnsupportedVersionError(FormatError):
+    """A memory file was written by a newer version of the format."""
+
+
+class MemoryFileExistsError(MbilqrError, FileExistsError):
+    """Saving would overwrite an existing file and ``overwrite=True`` was not given."""
