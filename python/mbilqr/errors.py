@@ -16,10 +16,12 @@ __all__ = [
     "InvalidArgumentError",
     "MbilqrError",
     "MemoryFileExistsError",
+    "ModelError",
     "NonFiniteError",
     "NotPositiveDefiniteError",
     "RiccatiError",
     "ShapeError",
+    "SpecError",
     "UnstabilizableError",
     "UnsupportedVersionError",
 ]
@@ -79,3 +81,11 @@ class UnsupportedVersionError(FormatError):
 
 class MemoryFileExistsError(MbilqrError, FileExistsError):
     """Saving would overwrite an existing file and ``overwrite=True`` was not given."""
+
+
+class ModelError(MbilqrError, ValueError):
+    """A MuJoCo model does not compile, or cannot be controlled by mbilqr (no actuator, ...)."""
+
+
+class SpecError(MbilqrError, ValueError):
+    """A system spec file is malformed: a missing or unknown key, a wrong type or size."""

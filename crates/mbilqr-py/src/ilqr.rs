@@ -12,7 +12,9 @@ use numpy::{PyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use crate::convert::{Array, matrix, matrix_to_numpy, read, read_vec_or, to_numpy};
+use crate::convert::{
+    Array, NdArray, NdPair, matrix, matrix_to_numpy, read, read_vec_or, to_numpy,
+};
 use crate::error::{CoreResultExt, to_py};
 
 /// Registers the classes and functions of this module.
@@ -25,7 +27,8 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     Ok(())
 }
 
-type NdArray<'py> = Bound<'py, PyArrayDyn<f64>>;
+/// The constructor arguments of `AnalyticPendulum`, for pickling.
+type PendulumArgs = (f64, f64, f64, f64, f64, f64);
 
 /// The paper's torque-limited pendulum (Table I), in the features [sin θ, cos θ, θ̇], with the
 /// Euler / implicit-damping discretization of MuJoCo.
@@ -141,7 +144,7 @@ impl PyPendulum {
         py: Python<'py>,
         x: &Bound<'py, PyAny>,
         u: &Bound<'py, PyAny>,
-    ) -> PyResult<(NdArray<'py>, NdArray<'py>)> {
+    ) -> PyResult<NdPair<'py>> {
         let u = read(u, "U", &[None, Some(1)])?;
         let h = u.shape[0];
         let x = read(x, "X", &[Some(h + 1), Some(3)])?;
@@ -153,9 +156,7 @@ impl PyPendulum {
         Ok((to_numpy(py, a, &[h, 3, 3])?, to_numpy(py, b, &[h, 3, 1])?))
     }
 
-    fn __reduce__<'py>(
-        slf: &Bound<'py, Self>,
-    ) -> PyResult<(Bound<'py, PyAny>, (f64, f64, f64, f64, f64, f64))> {
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, PendulumArgs)> {
         let p = slf.get();
         let i = p.inner;
         Ok((
@@ -434,7 +435,9 @@ impl PyIlqr {
         let upper = bound(dynamics, upper, "upper", m, f64::INFINITY)?;
         let problem = Ilqr::new(cost, lower, upper, options).py()?;
         let analytic = dynamics.cast::<PyPendulum>().ok().map(|p| p.get().inner);
-        if analytic.is_some() && (n, m) != (3, 1) {
+        if analytic.is_none() {
+            PyDynamics::new(dynamics, n, m)?;
+        } else if (n, m) != (3, 1) {
             return Err(to_py(Error::Shape(format!(
                 "the pendulum has n = 3, m = 1, but the cost has n = {n}, m = {m}"
             ))));

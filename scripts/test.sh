@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# Runs every test of mbilqr: the Rust tests of the workspace, then pytest against the built
+# extension, then mypy's stubtest of mbilqr/_core.pyi. It installs what it needs into ./.venv
+# from the project's own files (Cargo.lock, pyproject.toml).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+python3 -m venv .venv
+.venv/bin/python -m pip install -q --upgrade pip
+.venv/bin/python -m pip install -q -e ".[test]"
+
+cargo test --workspace --release --locked
+.venv/bin/python -m pytest -q
+.venv/bin/python -m mypy.stubtest mbilqr._core --allowlist .ci/stubtest-allowlist.txt
