@@ -9,7 +9,14 @@
 //! - [`backward`]: the control-limited backward pass over a whole trajectory;
 //! - [`ilqr`]: control-limited iLQR (Li & Todorov 2004) over a batched [`ilqr::Dynamics`]
 //!   trait, with the time-independent gains of the paper's section II-D;
-//! - [`pendulum`]: the paper's torque-limited pendulum as analytic dynamics.
+//! - [`pendulum`]: the paper's torque-limited pendulum as analytic dynamics;
+//! - [`kdtree`]: an exact static k-d tree (weighted Euclidean k-NN, ties to the lower index,
+//!   optional single-use exclusion of spent points);
+//! - [`memory`]: the memory of exemplars (state, control, TD and TI gains, provenance) with
+//!   its metadata, of the paper's section II-C;
+//! - [`controller`]: the A / C-TD / C-TI memory-based controllers, k-NN or kernel (LWL)
+//!   averaging, clipping and the single-use remedy;
+//! - [`format`]: the versioned, checksummed memory file format and atomic saving.
 //!
 //! All matrices that cross the public API as slices are dense and **row-major**, the layout of
 //! a C-contiguous NumPy array: a trajectory of `H` matrices of shape `r x c` is one slice of
@@ -20,11 +27,15 @@
 
 pub mod backward;
 pub mod boxqp;
+pub mod controller;
 pub mod cost;
 pub mod dare;
 pub mod dynamics;
 pub mod error;
+pub mod format;
 pub mod ilqr;
+pub mod kdtree;
+pub mod memory;
 pub mod pendulum;
 
 pub use error::{Error, Result};

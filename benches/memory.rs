@@ -1,0 +1,2 @@
+//! Criterion benches of the exemplar memory.
+fn main() {}

@@ -1,0 +1,434 @@
+//! The memory-based controllers of the paper (sections II-C and II-D).
+//!
+//! For a state `x`, let `i_1, ..., i_k` be its `k` nearest exemplars under the memory's
+//! metric, at weighted distances `d_1 <= ... <= d_k`. Each exemplar proposes
+//!
+//! - **A** (MBiLQR-A): `y_j = u_j`;
+//! - **C-TD** (MBiLQR-C): `y_j = u_j + K_j (x - x_j)` with the time-dependent gain;
+//! - **C-TI**: `y_j = u_j + K^TI_j (x - x_j)` with the time-independent gain;
+//!
+//! and the control is `u = clip(Σ_j c_j y_j / Σ_j c_j, lower, upper)` with
+//! [`Averaging::Mean`] `c_j = 1` (the paper's k-NN average) or [`Averaging::Gaussian`]
+//! `c_j = exp(-(d_j² - d_1²) / (2 h²))`, the LWL kernel `C(d) = exp(-d² / 2h²)` restricted to
+//! the `k` nearest (the shift by `d_1²` cancels in the ratio and keeps `c_1 = 1`).
+//!
+//! With `single_use`, the controller keeps the paper's remedy for switching ("each reference
+//! point is chosen only a single time during a single control run"): the neighbours are the
+//! `k` nearest *unused* exemplars, which are then marked used until [`Controller::reset`].
+
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+
+use rayon::prelude::*;
+
+use crate::error::{Error, Result, ensure_finite};
+use crate::kdtree::{Neighbor, Scratch, UsedMask};
+use crate::memory::Memory;
+
+/// Which output the exemplars propose (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Variant {
+    /// `y_j = u_j`.
+    A,
+    /// `y_j = u_j + K_j (x - x_j)`.
+    CTd,
+    /// `y_j = u_j + K^TI_j (x - x_j)`.
+    CTi,
+}
+
+impl Variant {
+    /// Parses the paper's names `"A"`, `"C-TD"`, `"C-TI"` ([`Error::InvalidArgument`]
+    /// otherwise).
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "A" => Ok(Variant::A),
+            "C-TD" => Ok(Variant::CTd),
+            "C-TI" => Ok(Variant::CTi),
+            _ => Err(Error::InvalidArgument(format!(
+                "unknown variant {name:?} (expected \"A\", \"C-TD\" or \"C-TI\")"
+            ))),
+        }
+    }
+
+    /// The paper's name of the variant.
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::A => "A",
+            Variant::CTd => "C-TD",
+            Variant::CTi => "C-TI",
+        }
+    }
+}
+
+/// How the `k` proposals are averaged (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Averaging {
+    /// `c_j = 1`.
+    Mean,
+    /// `c_j = exp(-(d_j² - d_1²) / (2 h²))` with bandwidth `h > 0`.
+    Gaussian {
+        /// The bandwidth `h`.
+        bandwidth: f64,
+    },
+}
+
+/// The configuration of a [`Controller`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControllerOptions {
+    /// The proposal of each exemplar.
+    pub variant: Variant,
+    /// The number of neighbours `k >= 1`.
+    pub k: usize,
+    /// The average over the neighbours.
+    pub averaging: Averaging,
+    /// Whether each exemplar may be used only once until [`Controller::reset`].
+    pub single_use: bool,
+}
+
+impl Default for ControllerOptions {
+    /// The paper's best variant: C-TI, `k = 1`, reusable exemplars.
+    fn default() -> Self {
+        ControllerOptions {
+            variant: Variant::CTi,
+            k: 1,
+            averaging: Averaging::Mean,
+            single_use: false,
+        }
+    }
+}
+
+/// A memory-based controller `x -> u` (see the module docs). Cheap to share between
+/// threads: the memory is behind an [`Arc`], the single-use state behind a [`Mutex`].
+#[derive(Debug)]
+pub struct Controller {
+    memory: Arc<Memory>,
+    options: ControllerOptions,
+    used: Option<Mutex<UsedMask>>,
+}
+
+/// Rows of a batch processed by one rayon task.
+const BATCH_CHUNK: usize = 512;
+
+impl Controller {
+    /// A controller over `memory`.
+    ///
+    /// Errors: an empty memory ([`Error::EmptyMemory`]), `k == 0`, a bandwidth that is not
+    /// finite and `> 0`, or C-TI on a memory without TI gains ([`Error::InvalidArgument`]).
+    pub fn new(memory: Arc<Memory>, options: ControllerOptions) -> Result<Self> {
+        if memory.is_empty() {
+            return Err(Error::EmptyMemory);
+        }
+        if options.k == 0 {
+            return Err(Error::InvalidArgument("k must be at least 1".into()));
+        }
+        if let Averaging::Gaussian { bandwidth } = options.averaging
+            && !(bandwidth > 0.0 && bandwidth.is_finite())
+        {
+            return Err(Error::InvalidArgument(format!(
+                "bandwidth {bandwidth} must be finite and > 0"
+            )));
+        }
+        if options.variant == Variant::CTi && memory.exemplars().ti_gains.is_none() {
+            return Err(Error::InvalidArgument(
+                "variant C-TI needs a memory with time-independent gains".into(),
+            ));
+        }
+        let used = options
+            .single_use
+            .then(|| Mutex::new(UsedMask::new(memory.tree())));
+        Ok(Controller {
+            memory,
+            options,
+            used,
+        })
+    }
+
+    /// The memory.
+    pub fn memory(&self) -> &Arc<Memory> {
+        &self.memory
+    }
+
+    /// The configuration.
+    pub fn options(&self) -> &ControllerOptions {
+        &self.options
+    }
+
+    /// Writes the control for state `x` (`n`) into `u` (`m`).
+    ///
+    /// Errors: a wrong length ([`Error::Shape`]), a non-finite state ([`Error::NonFinite`]),
+    /// every exemplar spent in single-use mode ([`Error::EmptyMemory`]).
+    pub fn control(&self, x: &[f64], u: &mut [f64], scratch: &mut Scratch) -> Result<()> {
+        crate::error::ensure_len("u", u, self.memory.control_dim())?;
+        let tree = self.memory.tree();
+        match &self.used {
+            None => {
+                let found = tree.knn(x, self.options.k, scratch)?;
+                self.combine(x, found, u);
+            }
+            Some(mask) => {
+                let mut mask = lock(mask);
+                let found = tree.knn_unused(x, self.options.k, &mask, scratch)?;
+                if found.is_empty() {
+                    return Err(Error::EmptyMemory);
+                }
+                self.combine(x, found, u);
+                found.iter().for_each(|nb| mask.mark(tree, nb.index));
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the controls for the states `xs` (`B x n`) into `us` (`B x m`), in parallel
+    /// on the current rayon pool; in single-use mode the rows are served in order, as `B`
+    /// consecutive calls of [`Controller::control`].
+    ///
+    /// Every row is checked before any is served, so an error leaves `us` unspecified and
+    /// the single-use marks untouched.
+    pub fn batch(&self, xs: &[f64], us: &mut [f64]) -> Result<()> {
+        let (n, m) = (self.memory.state_dim(), self.memory.control_dim());
+        if !xs.len().is_multiple_of(n) || us.len() != xs.len() / n * m {
+            return Err(Error::Shape(format!(
+                "a batch of {} state values and {} control values does not fit n = {n}, m = {m}",
+                xs.len(),
+                us.len()
+            )));
+        }
+        ensure_finite("states", xs)?;
+        if self.used.is_some() {
+            let mut scratch = Scratch::default();
+            return xs
+                .chunks_exact(n)
+                .zip(us.chunks_exact_mut(m))
+                .try_for_each(|(x, u)| self.control(x, u, &mut scratch));
+        }
+        xs.par_chunks(BATCH_CHUNK * n)
+            .zip(us.par_chunks_mut(BATCH_CHUNK * m))
+            .try_for_each_init(Scratch::default, |scratch, (xc, uc)| {
+                xc.chunks_exact(n)
+                    .zip(uc.chunks_exact_mut(m))
+                    .try_for_each(|(x, u)| self.control(x, u, scratch))
+            })
+    }
+
+    /// Forgets every single-use mark (a no-op without `single_use`).
+    pub fn reset(&self) {
+        if let Some(mask) = &self.used {
+            lock(mask).reset(self.memory.tree());
+        }
+    }
+
+    /// The original indices of the exemplars spent since the last reset, ascending.
+    pub fn used(&self) -> Vec<u32> {
+        let Some(mask) = &self.used else {
+            return Vec::new();
+        };
+        let mask = lock(mask);
+        let tree = self.memory.tree();
+        (0..self.memory.len() as u32)
+            .filter(|&i| mask.is_used(tree, i))
+            .collect()
+    }
+
+    /// Marks the exemplars `indices` as spent (restores a saved single-use state).
+    ///
+    /// Errors: an index `>= N`, or a controller without `single_use`
+    /// ([`Error::InvalidArgument`]).
+    pub fn mark_used(&self, indices: &[u32]) -> Result<()> {
+        let Some(mask) = &self.used else {
+            return Err(Error::InvalidArgument(
+                "the controller is not single-use".into(),
+            ));
+        };
+        let len = self.memory.len();
+        if let Some(bad) = indices.iter().find(|&&i| i as usize >= len) {
+            return Err(Error::InvalidArgument(format!(
+                "index {bad} out of range for {len} exemplars"
+            )));
+        }
+        let mut mask = lock(mask);
+        indices
+            .iter()
+            .for_each(|&i| mask.mark(self.memory.tree(), i));
+        Ok(())
+    }
+
+    /// `u = clip(Σ c_j y_j / Σ c_j)` over the neighbours `found` (non-empty).
+    fn combine(&self, x: &[f64], found: &[Neighbor], u: &mut [f64]) {
+        let meta = self.memory.metadata();
+        if let [only] = found {
+            self.propose(x, only.index as usize, 1.0, u, true);
+        } else {
+            u.fill(0.0);
+            let d1 = found[0].dist2;
+            let mut total = 0.0;
+            for nb in found {
+                let c = match self.options.averaging {
+                    Averaging::Mean => 1.0,
+                    Averaging::Gaussian { bandwidth } => {
+                        (-(nb.dist2 - d1) / (2.0 * bandwidth * bandwidth)).exp()
+                    }
+                };
+                total += c;
+                self.propose(x, nb.index as usize, c, u, false);
+            }
+            u.iter_mut().for_each(|v| *v /= total);
+        }
+        for ((v, lo), hi) in u.iter_mut().zip(&meta.lower).zip(&meta.upper) {
+            *v = v.max(*lo).min(*hi);
+        }
+    }
+
+    /// `u <- c y_i` (`overwrite`) or `u <- u + c y_i` for exemplar `i`.
+    #[inline(always)]
+    fn propose(&self, x: &[f64], i: usize, c: f64, u: &mut [f64], overwrite: bool) {
+        let data = self.memory.exemplars();
+        let (n, m) = (data.state_dim, data.control_dim);
+        let ui = &data.controls[i * m..i * m + m];
+        let gains = match self.options.variant {
+            Variant::A => None,
+            Variant::CTd => Some(&data.gains),
+            Variant::CTi => data.ti_gains.as_ref(),
+        };
+        let xi = &data.states[i * n..i * n + n];
+        for (r, v) in u.iter_mut().enumerate() {
+            let mut y = ui[r];
+            if let Some(g) = gains {
+                let row = &g[(i * m + r) * n..(i * m + r) * n + n];
+                y += row
+                    .iter()
+                    .zip(x.iter().zip(xi))
+                    .map(|(k, (a, b))| k * (a - b))
+                    .sum::<f64>();
+            }
+            *v = if overwrite { c * y } else { *v + c * y };
+        }
+    }
+}
+
+/// Locks the single-use mask; a panic elsewhere cannot leave it inconsistent, so a poisoned
+/// lock is taken over.
+fn lock(mask: &Mutex<UsedMask>) -> MutexGuard<'_, UsedMask> {
+    mask.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::memory::{Exemplars, Metadata};
+
+    /// Three exemplars on a line, n = 2, m = 1.
+    fn memory() -> Arc<Memory> {
+        let data = Exemplars {
+            state_dim: 2,
+            control_dim: 1,
+            states: vec![0.0, 0.0, 1.0, 0.0, 3.0, 0.0],
+            controls: vec![0.1, 0.2, 0.3],
+            gains: vec![1.0, 0.0, 2.0, 0.0, 3.0, 0.0],
+            ti_gains: Some(vec![-1.0, 1.0, -2.0, 1.0, -3.0, 1.0]),
+            solution_ids: vec![0, 0, 1],
+            steps: vec![0, 1, 0],
+        };
+        let mut meta = Metadata::unbounded(2, 1);
+        meta.lower = vec![-0.4];
+        meta.upper = vec![0.4];
+        Arc::new(Memory::new(data, meta).unwrap())
+    }
+
+    fn run(opts: ControllerOptions, x: &[f64]) -> f64 {
+        let c = Controller::new(memory(), opts).unwrap();
+        let mut u = [0.0];
+        c.control(x, &mut u, &mut Scratch::default()).unwrap();
+        u[0]
+    }
+
+    #[test]
+    fn variants_follow_their_formulas() {
+        let o = ControllerOptions::default();
+        let a = ControllerOptions {
+            variant: Variant::A,
+            ..o
+        };
+        let td = ControllerOptions {
+            variant: Variant::CTd,
+            ..o
+        };
+        assert_eq!(run(a, &[0.9, 0.1]), 0.2);
+        assert!((run(td, &[0.9, 0.1]) - (0.2 + 2.0 * -0.1)).abs() < 1e-15);
+        assert!((run(o, &[0.95, 0.05]) - (0.2 + -2.0 * -0.05 + 0.05)).abs() < 1e-14);
+        assert_eq!(run(td, &[1.5, 0.0]), 0.4, "clipped to the upper bound");
+        let mean = ControllerOptions { k: 2, ..a };
+        assert!((run(mean, &[0.4, 0.0]) - 0.15).abs() < 1e-15);
+        let lwl = ControllerOptions {
+            averaging: Averaging::Gaussian { bandwidth: 1.0 },
+            ..mean
+        };
+        let c = (-(0.36 - 0.16) / 2.0f64).exp();
+        assert!((run(lwl, &[0.4, 0.0]) - (0.1 + 0.2 * c) / (1.0 + c)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn single_use_walks_the_memory_then_resets() {
+        let opts = ControllerOptions {
+            variant: Variant::A,
+            single_use: true,
+            ..Default::default()
+        };
+        let c = Controller::new(memory(), opts).unwrap();
+        let (mut u, mut s) = ([0.0], Scratch::default());
+        let mut seen = Vec::new();
+        for _ in 0..3 {
+            c.control(&[0.0, 0.0], &mut u, &mut s).unwrap();
+            seen.push(u[0]);
+        }
+        assert_eq!(seen, vec![0.1, 0.2, 0.3]);
+        assert_eq!(c.used(), vec![0, 1, 2]);
+        assert!(matches!(
+            c.control(&[0.0, 0.0], &mut u, &mut s),
+            Err(Error::EmptyMemory)
+        ));
+        c.reset();
+        c.control(&[3.0, 0.0], &mut u, &mut s).unwrap();
+        assert_eq!(c.used(), vec![2]);
+    }
+
+    #[test]
+    fn batch_equals_single_calls() {
+        let c = Controller::new(memory(), ControllerOptions::default()).unwrap();
+        let xs: Vec<f64> = (0..4000).map(|i| (i as f64 * 0.37).sin() * 3.0).collect();
+        let mut us = vec![0.0; 2000];
+        c.batch(&xs, &mut us).unwrap();
+        let mut s = Scratch::default();
+        for (x, u) in xs.chunks(2).zip(&us) {
+            let mut one = [0.0];
+            c.control(x, &mut one, &mut s).unwrap();
+            assert_eq!(one[0], *u);
+        }
+        assert!(matches!(
+            c.batch(&xs[..3], &mut us[..1]),
+            Err(Error::Shape(_))
+        ));
+    }
+
+    #[test]
+    fn bad_options_are_typed() {
+        let bad_k = ControllerOptions {
+            k: 0,
+            ..Default::default()
+        };
+        assert!(matches!(
+            Controller::new(memory(), bad_k),
+            Err(Error::InvalidArgument(_))
+        ));
+        let bad_h = ControllerOptions {
+            averaging: Averaging::Gaussian { bandwidth: 0.0 },
+            ..Default::default()
+        };
+        assert!(matches!(
+            Controller::new(memory(), bad_h),
+            Err(Error::InvalidArgument(_))
+        ));
+        assert!(matches!(
+            Variant::parse("B"),
+            Err(Error::InvalidArgument(_))
+        ));
+    }
+}

@@ -1,0 +1,796 @@
+//! An exact, static k-d tree over the exemplar states.
+//!
+//! **Metric.** With per-dimension weights `w_j >= 0` and scales `s_j = sqrt(w_j)`, the squared
+//! distance between a query `q` and a point `p` is
+//! `d²(q, p) = Σ_j (s_j q_j - s_j p_j)²`, summed in index order `j = 0, 1, ...` in `f64`
+//! (points are scaled once at build time, queries once per query). Without weights, `s_j = 1`.
+//!
+//! **Exactness.** [`KdTree::knn`] returns the `k` points that come first in the order
+//! "smaller `d²` first, then smaller index", exactly as a brute-force scan that computes `d²` by
+//! the formula above: pruning keeps a relative slack of `1e-12` over the rounding error of the
+//! incremental box bound, and a subtree whose bound equals the current worst is still searched,
+//! so that a tie with a lower index is never lost.
+//!
+//! **Layout.** A balanced tree of median splits on the widest dimension, stored implicitly
+//! (node `i` has children `2i + 1`, `2i + 2`, every leaf at the same depth), with all leaves
+//! holding at most [`LEAF_SIZE`] points. The scaled points are reordered so that each leaf is
+//! one contiguous run of rows, and the original index of each row is kept beside it. Node
+//! ranges are recomputed on the way down (`mid = lo + (hi - lo) / 2`), so an internal node
+//! stores only its split dimension and value.
+//!
+//! **Single use.** [`UsedMask`] marks exemplars as spent; [`KdTree::knn_unused`] then finds
+//! the nearest *unused* points with the same exactness, skipping spent rows and whole spent
+//! leaves.
+
+use crate::error::{Error, Result, ensure_finite};
+
+/// The most points in one leaf.
+pub const LEAF_SIZE: usize = 8;
+
+/// Relative slack on the pruning bound (see the module docs).
+const PRUNE_SLACK: f64 = 1.0 + 1e-12;
+
+/// One neighbour: its original index and its squared (weighted) distance `d²`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Neighbor {
+    /// The row of the point in the data the tree was built from.
+    pub index: u32,
+    /// `d²(q, p)` as defined in the module docs.
+    pub dist2: f64,
+}
+
+impl Neighbor {
+    /// The order of the result: smaller `dist2` first, ties by smaller `index`.
+    #[inline(always)]
+    fn before(&self, other: &Neighbor) -> bool {
+        self.dist2 < other.dist2 || (self.dist2 == other.dist2 && self.index < other.index)
+    }
+}
+
+/// Reusable per-thread buffers of a query (the scaled query, the box offsets, the results).
+#[derive(Debug, Default, Clone)]
+pub struct Scratch {
+    query: Vec<f64>,
+    offsets: Vec<f64>,
+    found: Vec<Neighbor>,
+}
+
+/// The static k-d tree (see the module docs for the metric, the exactness and the layout).
+#[derive(Debug, Clone)]
+pub struct KdTree {
+    dim: usize,
+    depth: u32,
+    scale: Option<Vec<f64>>,
+    split_dim: Vec<u32>,
+    split_val: Vec<f64>,
+    points: Vec<f64>,
+    index: Vec<u32>,
+    position: Vec<u32>,
+}
+
+/// A dimension known at compile time ([`Fixed`]) or only at run time ([`Dynamic`]), so that
+/// the distance loop of common dimensions is fully unrolled.
+trait Dim: Copy {
+    /// The dimension.
+    fn get(self) -> usize;
+}
+
+#[derive(Clone, Copy)]
+struct Fixed<const D: usize>;
+
+impl<const D: usize> Dim for Fixed<D> {
+    #[inline(always)]
+    fn get(self) -> usize {
+        D
+    }
+}
+
+#[derive(Clone, Copy)]
+struct Dynamic(usize);
+
+impl Dim for Dynamic {
+    #[inline(always)]
+    fn get(self) -> usize {
+        self.0
+    }
+}
+
+/// Which rows a search may return.
+trait Mask {
+    /// True when every row of leaf `leaf` is excluded.
+    fn leaf_spent(&self, leaf: usize) -> bool;
+    /// True when the row at tree position `pos` is excluded.
+    fn spent(&self, pos: usize) -> bool;
+}
+
+/// Every row may be returned.
+struct NoMask;
+
+impl Mask for NoMask {
+    #[inline(always)]
+    fn leaf_spent(&self, _leaf: usize) -> bool {
+        false
+    }
+    #[inline(always)]
+    fn spent(&self, _pos: usize) -> bool {
+        false
+    }
+}
+
+/// Exemplars spent by a single-use control run (the paper's "each reference point is chosen
+/// only a single time during a single control run"), with a count of unspent rows per leaf.
+#[derive(Debug, Clone)]
+pub struct UsedMask {
+    used: Vec<bool>,
+    leaf_left: Vec<u32>,
+    n_used: usize,
+}
+
+impl Mask for UsedMask {
+    #[inline(always)]
+    fn leaf_spent(&self, leaf: usize) -> bool {
+        self.leaf_left[leaf] == 0
+    }
+    #[inline(always)]
+    fn spent(&self, pos: usize) -> bool {
+        self.used[pos]
+    }
+}
+
+impl UsedMask {
+    /// An empty mask (nothing spent) for `tree`.
+    pub fn new(tree: &KdTree) -> Self {
+        let mut mask = UsedMask {
+            used: vec![false; tree.len()],
+            leaf_left: Vec::new(),
+            n_used: 0,
+        };
+        mask.reset(tree);
+        mask
+    }
+
+    /// Clears every mark: `used_i = false` for all `i`.
+    pub fn reset(&mut self, tree: &KdTree) {
+        self.used.fill(false);
+        self.n_used = 0;
+        self.leaf_left = vec![0; 1 << tree.depth];
+        tree.for_each_leaf(0, 0, tree.len(), &mut |leaf, lo, hi| {
+            self.leaf_left[leaf] = (hi - lo) as u32;
+        });
+    }
+
+    /// Marks the exemplar with original index `index` as spent (a no-op if it already is).
+    pub fn mark(&mut self, tree: &KdTree, index: u32) {
+        let pos = tree.position[index as usize] as usize;
+        if !self.used[pos] {
+            self.used[pos] = true;
+            self.n_used += 1;
+            self.leaf_left[tree.leaf_of(pos)] -= 1;
+        }
+    }
+
+    /// Whether the exemplar with original index `index` is spent.
+    pub fn is_used(&self, tree: &KdTree, index: u32) -> bool {
+        self.used[tree.position[index as usize] as usize]
+    }
+
+    /// The number of spent exemplars.
+    pub fn n_used(&self) -> usize {
+        self.n_used
+    }
+}
+
+/// The best `k` candidates so far, sorted by [`Neighbor::before`].
+trait Collector {
+    /// The `d²` a candidate must not exceed to enter (infinite while fewer than `k` are held).
+    fn worst(&self) -> f64;
+    /// Offers a candidate with `dist2 <= worst()`.
+    fn offer(&mut self, n: Neighbor);
+}
+
+/// The `k = 1` collector.
+struct One(Neighbor);
+
+impl Collector for One {
+    #[inline(always)]
+    fn worst(&self) -> f64 {
+        self.0.dist2
+    }
+    #[inline(always)]
+    fn offer(&mut self, n: Neighbor) {
+        if n.before(&self.0) {
+            self.0 = n;
+        }
+    }
+}
+
+/// The `k > 1` collector: a sorted list of at most `k` candidates.
+struct Many<'a> {
+    k: usize,
+    items: &'a mut Vec<Neighbor>,
+}
+
+impl Collector for Many<'_> {
+    #[inline(always)]
+    fn worst(&self) -> f64 {
+        if self.items.len() < self.k {
+            f64::INFINITY
+        } else {
+            self.items[self.k - 1].dist2
+        }
+    }
+    fn offer(&mut self, n: Neighbor) {
+        if self.items.len() == self.k {
+            if !n.before(&self.items[self.k - 1]) {
+                return;
+            }
+            self.items.pop();
+        }
+        let at = self.items.partition_point(|e| e.before(&n));
+        self.items.insert(at, n);
+    }
+}
+
+/// One running search: the tree, the (scaled) query, the box offsets and the collector.
+struct Search<'a, D: Dim, M: Mask, C: Collector> {
+    tree: &'a KdTree,
+    dim: D,
+    mask: &'a M,
+    query: &'a [f64],
+    offsets: &'a mut [f64],
+    best: C,
+}
+
+impl<D: Dim, M: Mask, C: Collector> Search<'_, D, M, C> {
+    /// Visits `node` (covering tree rows `lo..hi`) whose box is at squared distance `rd`.
+    fn node(&mut self, node: usize, lo: usize, hi: usize, rd: f64) {
+        let tree = self.tree;
+        if node >= tree.split_val.len() {
+            return self.leaf(node - tree.split_val.len(), lo, hi);
+        }
+        let mid = lo + (hi - lo) / 2;
+        let sd = tree.split_dim[node] as usize;
+        let diff = self.query[sd] - tree.split_val[node];
+        let (left, right) = (2 * node + 1, 2 * node + 2);
+        let (near, far) = if diff < 0.0 {
+            ((left, lo, mid), (right, mid, hi))
+        } else {
+            ((right, mid, hi), (left, lo, mid))
+        };
+        self.node(near.0, near.1, near.2, rd);
+        let old = self.offsets[sd];
+        let far_rd = rd - old * old + diff * diff;
+        if far_rd <= self.best.worst() * PRUNE_SLACK {
+            self.offsets[sd] = diff;
+            self.node(far.0, far.1, far.2, far_rd);
+            self.offsets[sd] = old;
+        }
+    }
+
+    /// Scans the rows `lo..hi` of leaf `leaf`.
+    fn leaf(&mut self, leaf: usize, lo: usize, hi: usize) {
+        if self.mask.leaf_spent(leaf) {
+            return;
+        }
+        let d = self.dim.get();
+        let q = &self.query[..d];
+        for pos in lo..hi {
+            if self.mask.spent(pos) {
+                continue;
+            }
+            let dist2 = squared_distance(q, &self.tree.points[pos * d..pos * d + d]);
+            if dist2 <= self.best.worst() {
+                let index = self.tree.index[pos];
+                self.best.offer(Neighbor { index, dist2 });
+            }
+        }
+    }
+}
+
+/// `Σ_j (a_j - b_j)²` in index order: the one distance formula of the tree and its tests.
+#[inline(always)]
+pub fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for (x, y) in a.iter().zip(b) {
+        let t = x - y;
+        s += t * t;
+    }
+    s
+}
+
+impl KdTree {
+    /// Builds the tree over `points` (`len x dim`, row-major) with optional weights `w`
+    /// (`dim` values, each finite and `>= 0`; the metric of the module docs).
+    ///
+    /// Errors: `dim == 0` or a length mismatch ([`Error::Shape`]), non-finite points or
+    /// weights ([`Error::NonFinite`]), a negative weight ([`Error::InvalidArgument`]), more
+    /// than `u32::MAX` points ([`Error::InvalidArgument`]).
+    pub fn new(points: &[f64], dim: usize, weights: Option<&[f64]>) -> Result<Self> {
+        if dim == 0 || !points.len().is_multiple_of(dim) {
+            return Err(Error::Shape(format!(
+                "{} point values do not form rows of dimension {dim}",
+                points.len()
+            )));
+        }
+        let len = points.len() / dim;
+        if len > u32::MAX as usize {
+            return Err(Error::InvalidArgument(format!(
+                "{len} points exceed u32::MAX"
+            )));
+        }
+        ensure_finite("points", points)?;
+        let scale = weights.map(|w| scales(w, dim)).transpose()?;
+        let mut scaled = points.to_vec();
+        if let Some(s) = &scale {
+            scaled
+                .chunks_exact_mut(dim)
+                .for_each(|row| scale_row(row, s));
+        }
+        Ok(Self::from_scaled(scaled, dim, scale))
+    }
+
+    /// Builds the tree over already scaled, validated rows.
+    fn from_scaled(mut points: Vec<f64>, dim: usize, scale: Option<Vec<f64>>) -> Self {
+        let len = points.len() / dim;
+        let depth = tree_depth(len);
+        let internal = (1usize << depth) - 1;
+        let mut index: Vec<u32> = (0..len as u32).collect();
+        let mut split_dim = vec![0u32; internal];
+        let mut split_val = vec![0.0; internal];
+        let mut builder = Builder {
+            dim,
+            points: &mut points,
+            index: &mut index,
+            split_dim: &mut split_dim,
+            split_val: &mut split_val,
+            keys: Vec::new(),
+            rows: Vec::new(),
+            ids: Vec::new(),
+        };
+        builder.build(0, 0, len);
+        let mut position = vec![0u32; len];
+        for (pos, &i) in index.iter().enumerate() {
+            position[i as usize] = pos as u32;
+        }
+        KdTree {
+            dim,
+            depth,
+            scale,
+            split_dim,
+            split_val,
+            points,
+            index,
+            position,
+        }
+    }
+
+    /// The dimension of the points.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// The number of points.
+    pub fn len(&self) -> usize {
+        self.index.len()
+    }
+
+    /// True when the tree holds no points.
+    pub fn is_empty(&self) -> bool {
+        self.index.is_empty()
+    }
+
+    /// The `min(k, len)` nearest points to `q` in the order of the module docs, written to
+    /// (and borrowed from) `scratch`.
+    ///
+    /// Errors: a wrong query length ([`Error::Shape`]), a non-finite query
+    /// ([`Error::NonFinite`]), `k == 0` ([`Error::InvalidArgument`]), an empty tree
+    /// ([`Error::EmptyMemory`]).
+    pub fn knn<'s>(&self, q: &[f64], k: usize, scratch: &'s mut Scratch) -> Result<&'s [Neighbor]> {
+        self.check_query(q, k)?;
+        self.dispatch(q, k, &NoMask, scratch);
+        Ok(&scratch.found)
+    }
+
+    /// As [`KdTree::knn`], over the exemplars that `mask` has not marked: the
+    /// `min(k, unused)` nearest unused points (none when every point is spent).
+    pub fn knn_unused<'s>(
+        &self,
+        q: &[f64],
+        k: usize,
+        mask: &UsedMask,
+        scratch: &'s mut Scratch,
+    ) -> Result<&'s [Neighbor]> {
+        self.check_query(q, k)?;
+        if mask.n_used == self.len() {
+            scratch.found.clear();
+        } else {
+            self.dispatch(q, k, mask, scratch);
+        }
+        Ok(&scratch.found)
+    }
+
+    /// The checks shared by the queries.
+    fn check_query(&self, q: &[f64], k: usize) -> Result<()> {
+        crate::error::ensure_len("query", q, self.dim)?;
+        ensure_finite("query", q)?;
+        if k == 0 {
+            return Err(Error::InvalidArgument("k must be at least 1".into()));
+        }
+        if self.is_empty() {
+            return Err(Error::EmptyMemory);
+        }
+        Ok(())
+    }
+
+    /// Runs the search with the distance loop unrolled for dimensions 1 to 8.
+    fn dispatch<M: Mask>(&self, q: &[f64], k: usize, mask: &M, scratch: &mut Scratch) {
+        match self.dim {
+            1 => self.search(Fixed::<1>, q, k, mask, scratch),
+            2 => self.search(Fixed::<2>, q, k, mask, scratch),
+            3 => self.search(Fixed::<3>, q, k, mask, scratch),
+            4 => self.search(Fixed::<4>, q, k, mask, scratch),
+            5 => self.search(Fixed::<5>, q, k, mask, scratch),
+            6 => self.search(Fixed::<6>, q, k, mask, scratch),
+            7 => self.search(Fixed::<7>, q, k, mask, scratch),
+            8 => self.search(Fixed::<8>, q, k, mask, scratch),
+            d => self.search(Dynamic(d), q, k, mask, scratch),
+        }
+    }
+
+    /// Scales the query into `scratch` and searches from the root.
+    fn search<D: Dim, M: Mask>(&self, dim: D, q: &[f64], k: usize, m: &M, s: &mut Scratch) {
+        s.query.clear();
+        s.query.extend_from_slice(q);
+        if let Some(scale) = &self.scale {
+            scale_row(&mut s.query, scale);
+        }
+        s.offsets.clear();
+        s.offsets.resize(self.dim, 0.0);
+        s.found.clear();
+        if k == 1 {
+            let none = Neighbor {
+                index: u32::MAX,
+                dist2: f64::INFINITY,
+            };
+            let mut run = self.start(dim, m, &s.query, &mut s.offsets, One(none));
+            run.node(0, 0, self.len(), 0.0);
+            if run.best.0.index != u32::MAX {
+                s.found.push(run.best.0);
+            }
+        } else {
+            let many = Many {
+                k,
+                items: &mut s.found,
+            };
+            self.start(dim, m, &s.query, &mut s.offsets, many)
+                .node(0, 0, self.len(), 0.0);
+        }
+    }
+
+    /// A search over this tree.
+    fn start<'a, D: Dim, M: Mask, C: Collector>(
+        &'a self,
+        dim: D,
+        mask: &'a M,
+        query: &'a [f64],
+        offsets: &'a mut [f64],
+        best: C,
+    ) -> Search<'a, D, M, C> {
+        Search {
+            tree: self,
+            dim,
+            mask,
+            query,
+            offsets,
+            best,
+        }
+    }
+
+    /// Calls `f(leaf, lo, hi)` for every leaf below `node` (covering rows `lo..hi`).
+    fn for_each_leaf(
+        &self,
+        node: usize,
+        lo: usize,
+        hi: usize,
+        f: &mut impl FnMut(usize, usize, usize),
+    ) {
+        let internal = self.split_val.len();
+        if node >= internal {
+            return f(node - internal, lo, hi);
+        }
+        let mid = lo + (hi - lo) / 2;
+        self.for_each_leaf(2 * node + 1, lo, mid, f);
+        self.for_each_leaf(2 * node + 2, mid, hi, f);
+    }
+
+    /// The leaf holding tree row `pos`.
+    fn leaf_of(&self, pos: usize) -> usize {
+        let (mut node, mut lo, mut hi) = (0, 0, self.len());
+        while node < self.split_val.len() {
+            let mid = lo + (hi - lo) / 2;
+            if pos < mid {
+                (node, hi) = (2 * node + 1, mid);
+            } else {
+                (node, lo) = (2 * node + 2, mid);
+            }
+        }
+        node - self.split_val.len()
+    }
+}
+
+/// `s_j = sqrt(w_j)`, after checking the weights.
+fn scales(w: &[f64], dim: usize) -> Result<Vec<f64>> {
+    crate::error::ensure_len("weights", w, dim)?;
+    ensure_finite("weights", w)?;
+    if w.iter().any(|&v| v < 0.0) {
+        return Err(Error::InvalidArgument("weights must be >= 0".into()));
+    }
+    Ok(w.iter().map(|v| v.sqrt()).collect())
+}
+
+/// `row_j <- s_j row_j`.
+#[inline(always)]
+fn scale_row(row: &mut [f64], s: &[f64]) {
+    row.iter_mut().zip(s).for_each(|(x, s)| *x *= s);
+}
+
+/// The smallest depth whose leaves hold at most [`LEAF_SIZE`] of `len` points.
+fn tree_depth(len: usize) -> u32 {
+    let mut depth = 0;
+    while len.div_ceil(1 << depth) > LEAF_SIZE {
+        depth += 1;
+    }
+    depth
+}
+
+/// The state of a build: the rows being reordered and the split arrays being filled.
+struct Builder<'a> {
+    dim: usize,
+    points: &'a mut [f64],
+    index: &'a mut [u32],
+    split_dim: &'a mut [u32],
+    split_val: &'a mut [f64],
+    keys: Vec<(f64, u32)>,
+    rows: Vec<f64>,
+    ids: Vec<u32>,
+}
+
+impl Builder<'_> {
+    /// Splits rows `lo..hi` at their median on the widest dimension, then recurses.
+    fn build(&mut self, node: usize, lo: usize, hi: usize) {
+        if node >= self.split_val.len() {
+            return;
+        }
+        let mid = lo + (hi - lo) / 2;
+        let sd = self.widest(lo, hi);
+        self.partition(lo, hi, mid, sd);
+        self.split_dim[node] = sd as u32;
+        self.split_val[node] = self.points[mid * self.dim + sd];
+        self.build(2 * node + 1, lo, mid);
+        self.build(2 * node + 2, mid, hi);
+    }
+
+    /// The dimension with the largest `max - min` over rows `lo..hi` (the first on ties).
+    fn widest(&self, lo: usize, hi: usize) -> usize {
+        let d = self.dim;
+        let rows = &self.points[lo * d..hi * d];
+        let mut best = (0, f64::NEG_INFINITY);
+        for j in 0..d {
+            let (mut min, mut max) = (f64::INFINITY, f64::NEG_INFINITY);
+            for v in rows.iter().skip(j).step_by(d) {
+                min = min.min(*v);
+                max = max.max(*v);
+            }
+            if max - min > best.1 {
+                best = (j, max - min);
+            }
+        }
+        best.0
+    }
+
+    /// Reorders rows `lo..hi` so that coordinate `sd` of every row before `mid` is `<=` that
+    /// of row `mid`, which is `<=` that of every row after it.
+    fn partition(&mut self, lo: usize, hi: usize, mid: usize, sd: usize) {
+        let d = self.dim;
+        self.keys.clear();
+        self.keys
+            .extend((lo..hi).map(|r| (self.points[r * d + sd], r as u32)));
+        self.keys
+            .select_nth_unstable_by(mid - lo, |a, b| a.0.total_cmp(&b.0));
+        self.rows.clear();
+        self.ids.clear();
+        for &(_, r) in &self.keys {
+            let r = r as usize;
+            self.rows.extend_from_slice(&self.points[r * d..r * d + d]);
+            self.ids.push(self.index[r]);
+        }
+        self.points[lo * d..hi * d].copy_from_slice(&self.rows);
+        self.index[lo..hi].copy_from_slice(&self.ids);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The brute-force reference: every point, `d²` by [`squared_distance`] on scaled rows,
+    /// sorted by `(d², index)`.
+    fn brute(
+        points: &[f64],
+        dim: usize,
+        w: Option<&[f64]>,
+        q: &[f64],
+        k: usize,
+        skip: &[bool],
+    ) -> Vec<Neighbor> {
+        let s: Vec<f64> = w.map_or(vec![1.0; dim], |w| w.iter().map(|v| v.sqrt()).collect());
+        let sq: Vec<f64> = q.iter().zip(&s).map(|(a, b)| a * b).collect();
+        let mut all: Vec<Neighbor> = points
+            .chunks_exact(dim)
+            .enumerate()
+            .filter(|(i, _)| !skip[*i])
+            .map(|(i, p)| {
+                let sp: Vec<f64> = p.iter().zip(&s).map(|(a, b)| a * b).collect();
+                Neighbor {
+                    index: i as u32,
+                    dist2: squared_distance(&sq, &sp),
+                }
+            })
+            .collect();
+        all.sort_by(|a, b| a.dist2.total_cmp(&b.dist2).then(a.index.cmp(&b.index)));
+        all.truncate(k);
+        all
+    }
+
+    /// Points on a few random smooth curves, like the states of iLQR solutions; values are
+    /// rounded to a grid of 1/8 so that duplicates and distance ties occur often.
+    fn trajectories(dim: usize, curves: usize, steps: usize, seed: &[f64]) -> Vec<f64> {
+        let mut out = Vec::with_capacity(dim * curves * steps);
+        for c in 0..curves {
+            for t in 0..steps {
+                for j in 0..dim {
+                    let a = seed[(c * dim + j) % seed.len()];
+                    let v = (a * 3.0 + (t as f64) * 0.05 * (1.0 + a)).sin() * 4.0;
+                    out.push((v * 8.0).round() / 8.0);
+                }
+            }
+        }
+        out
+    }
+
+    fn check(points: &[f64], dim: usize, w: Option<&[f64]>, queries: &[f64], k: usize) {
+        let tree = KdTree::new(points, dim, w).unwrap();
+        let mut scratch = Scratch::default();
+        let none = vec![false; tree.len()];
+        for q in queries.chunks_exact(dim) {
+            let got = tree.knn(q, k, &mut scratch).unwrap().to_vec();
+            assert_eq!(got, brute(points, dim, w, q, k, &none));
+        }
+    }
+
+    fn grid_values(len: usize) -> impl Strategy<Value = Vec<f64>> {
+        prop::collection::vec((-16i32..16).prop_map(|v| f64::from(v) / 4.0), len)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn knn_matches_brute_force_random(
+            dim in 1usize..11,
+            n in 0usize..300,
+            k in 1usize..12,
+            seed in prop::collection::vec(-3.0f64..3.0, 3000),
+            grid in prop::bool::ANY,
+            weighted in prop::bool::ANY,
+            w in prop::collection::vec(0.0f64..5.0, 10),
+        ) {
+            let n = n.max(1);
+            let mut pts: Vec<f64> = seed.iter().cycle().take(n * dim).copied().collect();
+            if grid {
+                pts.iter_mut().for_each(|v| *v = (*v * 2.0).round() / 2.0);
+            }
+            let queries: Vec<f64> = seed.iter().rev().take(20 * dim).map(|v| (v * 2.0).round() / 2.0).collect();
+            let w = weighted.then(|| w[..dim].to_vec());
+            check(&pts, dim, w.as_deref(), &queries, k);
+        }
+
+        #[test]
+        fn knn_matches_brute_force_trajectories(
+            dim in 2usize..7,
+            curves in 1usize..12,
+            steps in 1usize..80,
+            k in 1usize..6,
+            seed in prop::collection::vec(-1.0f64..1.0, 64),
+            queries in grid_values(60),
+            weighted in prop::bool::ANY,
+        ) {
+            let pts = trajectories(dim, curves, steps, &seed);
+            let q: Vec<f64> = queries.iter().take(10 * dim).copied().collect();
+            let w: Vec<f64> = (0..dim).map(|j| 1.0 + j as f64).collect();
+            check(&pts, dim, weighted.then_some(&w[..]), &q, k);
+        }
+
+        #[test]
+        fn duplicates_tie_to_lowest_index(dim in 1usize..5, copies in 1usize..40, k in 1usize..50) {
+            let mut pts = vec![0.5; dim * copies];
+            pts.extend(vec![1.5; dim * copies]);
+            check(&pts, dim, None, &vec![1.0; dim], k);
+            check(&pts, dim, None, &vec![0.5; dim], k);
+        }
+
+        #[test]
+        fn single_use_matches_brute_force(
+            dim in 1usize..6,
+            curves in 1usize..6,
+            steps in 1usize..60,
+            k in 1usize..4,
+            seed in prop::collection::vec(-1.0f64..1.0, 32),
+            queries in grid_values(400),
+        ) {
+            let pts = trajectories(dim, curves, steps, &seed);
+            let tree = KdTree::new(&pts, dim, None).unwrap();
+            let mut mask = UsedMask::new(&tree);
+            let mut spent = vec![false; tree.len()];
+            let mut scratch = Scratch::default();
+            for q in queries.chunks_exact(dim) {
+                let got = tree.knn_unused(q, k, &mask, &mut scratch).unwrap().to_vec();
+                prop_assert_eq!(&got, &brute(&pts, dim, None, q, k, &spent));
+                for n in got {
+                    mask.mark(&tree, n.index);
+                    spent[n.index as usize] = true;
+                }
+                prop_assert_eq!(mask.n_used(), spent.iter().filter(|s| **s).count());
+            }
+            mask.reset(&tree);
+            prop_assert_eq!(mask.n_used(), 0);
+        }
+    }
+
+    #[test]
+    fn bad_input_is_typed() {
+        assert!(matches!(
+            KdTree::new(&[1.0, 2.0, 3.0], 2, None),
+            Err(Error::Shape(_))
+        ));
+        assert!(matches!(
+            KdTree::new(&[1.0, f64::NAN], 2, None),
+            Err(Error::NonFinite(_))
+        ));
+        assert!(matches!(
+            KdTree::new(&[1.0, 2.0], 2, Some(&[1.0, -1.0])),
+            Err(Error::InvalidArgument(_))
+        ));
+        let empty = KdTree::new(&[], 2, None).unwrap();
+        let mut s = Scratch::default();
+        assert!(matches!(
+            empty.knn(&[0.0, 0.0], 1, &mut s),
+            Err(Error::EmptyMemory)
+        ));
+        let tree = KdTree::new(&[1.0, 2.0], 2, None).unwrap();
+        assert!(matches!(tree.knn(&[0.0], 1, &mut s), Err(Error::Shape(_))));
+        assert!(matches!(
+            tree.knn(&[0.0, f64::INFINITY], 1, &mut s),
+            Err(Error::NonFinite(_))
+        ));
+        assert!(matches!(
+            tree.knn(&[0.0, 0.0], 0, &mut s),
+            Err(Error::InvalidArgument(_))
+        ));
+    }
+
+    #[test]
+    fn all_spent_returns_nothing() {
+        let tree = KdTree::new(&[0.0, 1.0, 2.0], 1, None).unwrap();
+        let mut mask = UsedMask::new(&tree);
+        (0..3).for_each(|i| mask.mark(&tree, i));
+        let mut s = Scratch::default();
+        assert!(
+            tree.knn_unused(&[0.0], 1, &mask, &mut s)
+                .unwrap()
+                .is_empty()
+        );
+        assert!(mask.is_used(&tree, 1));
+    }
+}

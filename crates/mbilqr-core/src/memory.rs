@@ -1,0 +1,359 @@
+//! The memory of exemplars (the paper's data set `D = {(x_i, y_i)}`, section II-C).
+//!
+//! Exemplar `i` holds the state `x_i` (`n`), the control `u_i` (`m`), the time-dependent
+//! gain `K_i` (`m x n`), optionally the time-independent gain `K^TI_i` (`m x n`, section
+//! II-D), and its provenance: the solution id and the time index within that solution. The
+//! memory also holds the control bounds, the state weights of the metric, an optional goal
+//! and a free-form JSON object (system name, `dt`, costs, ...), and a [`KdTree`] over the
+//! states built with the weights.
+//!
+//! All arrays are row-major: `states` is `N x n`, `gains` is `N` blocks of `m x n`.
+
+use serde_json::{Map, Value};
+
+use crate::error::{Error, Result, ensure_finite, ensure_len};
+use crate::kdtree::KdTree;
+
+/// The per-exemplar arrays of a memory (row-major, `N` rows each).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Exemplars {
+    /// `n`, the state dimension.
+    pub state_dim: usize,
+    /// `m`, the control dimension.
+    pub control_dim: usize,
+    /// `x_i`, `N x n`.
+    pub states: Vec<f64>,
+    /// `u_i`, `N x m`.
+    pub controls: Vec<f64>,
+    /// `K_i`, `N x m x n`.
+    pub gains: Vec<f64>,
+    /// `K^TI_i`, `N x m x n`, if known.
+    pub ti_gains: Option<Vec<f64>>,
+    /// The id of the solution each exemplar came from (`N`).
+    pub solution_ids: Vec<u32>,
+    /// The time index of each exemplar within its solution (`N`).
+    pub steps: Vec<u32>,
+}
+
+impl Exemplars {
+    /// The number of exemplars `N`, `states.len() / n`.
+    pub fn len(&self) -> usize {
+        self.states.len() / self.state_dim.max(1)
+    }
+
+    /// True when there are no exemplars.
+    pub fn is_empty(&self) -> bool {
+        self.states.is_empty()
+    }
+
+    /// Checks `n, m >= 1`, every length against `N` and that every value is finite.
+    fn validate(&self) -> Result<()> {
+        let (n, m) = (self.state_dim, self.control_dim);
+        if n == 0 || m == 0 {
+            return Err(Error::Shape(format!(
+                "dimensions n = {n}, m = {m} must be >= 1"
+            )));
+        }
+        if !self.states.len().is_multiple_of(n) {
+            return Err(Error::Shape(format!(
+                "{} state values are not rows of {n}",
+                self.states.len()
+            )));
+        }
+        let len = self.len();
+        ensure_len("controls", &self.controls, len * m)?;
+        ensure_len("gains", &self.gains, len * m * n)?;
+        if let Some(ti) = &self.ti_gains {
+            ensure_len("ti_gains", ti, len * m * n)?;
+            ensure_finite("ti_gains", ti)?;
+        }
+        for (what, v) in [("solution_ids", &self.solution_ids), ("steps", &self.steps)] {
+            if v.len() != len {
+                return Err(Error::Shape(format!(
+                    "{what} has {} values, expected {len}",
+                    v.len()
+                )));
+            }
+        }
+        ensure_finite("states", &self.states)?;
+        ensure_finite("controls", &self.controls)?;
+        ensure_finite("gains", &self.gains)
+    }
+}
+
+/// The per-memory metadata.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Metadata {
+    /// The lower control bound (`m`; `-inf` where unbounded).
+    pub lower: Vec<f64>,
+    /// The upper control bound (`m`; `+inf` where unbounded).
+    pub upper: Vec<f64>,
+    /// The state weights `w_j >= 0` of the metric (`n`; ones for the plain Euclidean one).
+    pub weights: Vec<f64>,
+    /// The goal state (`n`), if known.
+    pub goal: Option<Vec<f64>>,
+    /// Free-form JSON: system name, `dt`, costs, ...
+    pub extra: Map<String, Value>,
+}
+
+impl Metadata {
+    /// Unbounded controls, unit weights, no goal and no extra fields for `n` states and
+    /// `m` controls.
+    pub fn unbounded(n: usize, m: usize) -> Self {
+        Metadata {
+            lower: vec![f64::NEG_INFINITY; m],
+            upper: vec![f64::INFINITY; m],
+            weights: vec![1.0; n],
+            goal: None,
+            extra: Map::new(),
+        }
+    }
+
+    /// Checks the lengths, that no value is NaN, `lower <= upper`, finite weights `>= 0` and
+    /// a finite goal.
+    fn validate(&self, n: usize, m: usize) -> Result<()> {
+        ensure_len("lower", &self.lower, m)?;
+        ensure_len("upper", &self.upper, m)?;
+        ensure_len("weights", &self.weights, n)?;
+        if self.lower.iter().chain(&self.upper).any(|v| v.is_nan()) {
+            return Err(Error::NonFinite("control bounds (NaN)".into()));
+        }
+        if self.lower.iter().zip(&self.upper).any(|(l, u)| l > u) {
+            return Err(Error::InvalidArgument(
+                "lower > upper in the control bounds".into(),
+            ));
+        }
+        ensure_finite("weights", &self.weights)?;
+        if self.weights.iter().any(|&w| w < 0.0) {
+            return Err(Error::InvalidArgument("weights must be >= 0".into()));
+        }
+        if let Some(goal) = &self.goal {
+            ensure_len("goal", goal, n)?;
+            ensure_finite("goal", goal)?;
+        }
+        Ok(())
+    }
+}
+
+/// A memory: exemplars, metadata and the k-d tree over the (weighted) states. Immutable;
+/// growing or pruning makes a new memory ([`Memory::concat`], [`Memory::select`]).
+#[derive(Debug, Clone)]
+pub struct Memory {
+    data: Exemplars,
+    meta: Metadata,
+    tree: KdTree,
+}
+
+impl Memory {
+    /// Validates the arrays and metadata and builds the tree.
+    ///
+    /// Errors: [`Error::Shape`] for a zero dimension or a length that does not match `N`,
+    /// [`Error::NonFinite`] for NaN/Inf in states, controls, gains, weights or goal (or NaN
+    /// in the bounds), [`Error::InvalidArgument`] for `lower > upper` or a negative weight.
+    /// An empty memory (`N = 0`) is valid; queries on it fail with [`Error::EmptyMemory`].
+    pub fn new(data: Exemplars, meta: Metadata) -> Result<Self> {
+        data.validate()?;
+        meta.validate(data.state_dim, data.control_dim)?;
+        let weights = (!meta.weights.iter().all(|&w| w == 1.0)).then_some(&meta.weights[..]);
+        let tree = KdTree::new(&data.states, data.state_dim, weights)?;
+        Ok(Memory { data, meta, tree })
+    }
+
+    /// The concatenation of `parts` in order (exemplar `i` of part `p` follows all of the
+    /// parts before it), with the metadata of the first part.
+    ///
+    /// Errors: no parts ([`Error::InvalidArgument`]), different dimensions
+    /// ([`Error::Shape`]), different bounds, weights or goal, or TI gains in some parts only
+    /// ([`Error::InvalidArgument`]).
+    pub fn concat(parts: &[&Memory]) -> Result<Self> {
+        let first = parts
+            .first()
+            .ok_or_else(|| Error::InvalidArgument("concat needs at least one memory".into()))?;
+        let with_ti = first.data.ti_gains.is_some();
+        for p in parts {
+            check_compatible(first, p, with_ti)?;
+        }
+        let cat = |f: fn(&Exemplars) -> &Vec<f64>| {
+            parts
+                .iter()
+                .flat_map(|p| f(&p.data).iter().copied())
+                .collect()
+        };
+        let cat_u32 = |f: fn(&Exemplars) -> &Vec<u32>| {
+            parts
+                .iter()
+                .flat_map(|p| f(&p.data).iter().copied())
+                .collect()
+        };
+        let data = Exemplars {
+            state_dim: first.data.state_dim,
+            control_dim: first.data.control_dim,
+            states: cat(|d| &d.states),
+            controls: cat(|d| &d.controls),
+            gains: cat(|d| &d.gains),
+            ti_gains: with_ti.then(|| {
+                parts
+                    .iter()
+                    .flat_map(|p| p.data.ti_gains.iter().flatten().copied())
+                    .collect()
+            }),
+            solution_ids: cat_u32(|d| &d.solution_ids),
+            steps: cat_u32(|d| &d.steps),
+        };
+        Memory::new(data, first.meta.clone())
+    }
+
+    /// The memory of exemplars `indices` (in that order, repeats allowed), same metadata.
+    ///
+    /// Errors: an index `>= N` ([`Error::InvalidArgument`]).
+    pub fn select(&self, indices: &[usize]) -> Result<Self> {
+        let len = self.len();
+        if let Some(bad) = indices.iter().find(|&&i| i >= len) {
+            return Err(Error::InvalidArgument(format!(
+                "index {bad} out of range for {len} exemplars"
+            )));
+        }
+        let (n, m) = (self.state_dim(), self.control_dim());
+        let rows = |v: &[f64], w: usize| -> Vec<f64> {
+            indices
+                .iter()
+                .flat_map(|&i| v[i * w..i * w + w].iter().copied())
+                .collect()
+        };
+        let data = Exemplars {
+            state_dim: n,
+            control_dim: m,
+            states: rows(&self.data.states, n),
+            controls: rows(&self.data.controls, m),
+            gains: rows(&self.data.gains, m * n),
+            ti_gains: self.data.ti_gains.as_deref().map(|t| rows(t, m * n)),
+            solution_ids: indices.iter().map(|&i| self.data.solution_ids[i]).collect(),
+            steps: indices.iter().map(|&i| self.data.steps[i]).collect(),
+        };
+        Memory::new(data, self.meta.clone())
+    }
+
+    /// The number of exemplars `N`.
+    pub fn len(&self) -> usize {
+        self.tree.len()
+    }
+
+    /// True when the memory holds no exemplars.
+    pub fn is_empty(&self) -> bool {
+        self.tree.is_empty()
+    }
+
+    /// `n`, the state dimension.
+    pub fn state_dim(&self) -> usize {
+        self.data.state_dim
+    }
+
+    /// `m`, the control dimension.
+    pub fn control_dim(&self) -> usize {
+        self.data.control_dim
+    }
+
+    /// The exemplar arrays.
+    pub fn exemplars(&self) -> &Exemplars {
+        &self.data
+    }
+
+    /// The metadata.
+    pub fn metadata(&self) -> &Metadata {
+        &self.meta
+    }
+
+    /// The k-d tree over the weighted states.
+    pub fn tree(&self) -> &KdTree {
+        &self.tree
+    }
+
+    /// Takes the memory apart into its arrays and metadata.
+    pub fn into_parts(self) -> (Exemplars, Metadata) {
+        (self.data, self.meta)
+    }
+}
+
+/// Checks that `p` can be concatenated after `first`.
+fn check_compatible(first: &Memory, p: &Memory, with_ti: bool) -> Result<()> {
+    if (p.state_dim(), p.control_dim()) != (first.state_dim(), first.control_dim()) {
+        return Err(Error::Shape(format!(
+            "cannot concatenate memories of dimensions (n, m) = ({}, {}) and ({}, {})",
+            first.state_dim(),
+            first.control_dim(),
+            p.state_dim(),
+            p.control_dim()
+        )));
+    }
+    let (a, b) = (&first.meta, &p.meta);
+    if a.lower != b.lower || a.upper != b.upper || a.weights != b.weights || a.goal != b.goal {
+        return Err(Error::InvalidArgument(
+            "memories with different bounds, weights or goal cannot be concatenated".into(),
+        ));
+    }
+    if p.data.ti_gains.is_some() != with_ti {
+        return Err(Error::InvalidArgument(
+            "either every memory or none must hold time-independent gains".into(),
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small(ids: u32) -> Memory {
+        let data = Exemplars {
+            state_dim: 2,
+            control_dim: 1,
+            states: vec![0.0, 0.0, 1.0, 1.0],
+            controls: vec![0.5, -0.5],
+            gains: vec![1.0, 2.0, 3.0, 4.0],
+            ti_gains: None,
+            solution_ids: vec![ids; 2],
+            steps: vec![0, 1],
+        };
+        Memory::new(data, Metadata::unbounded(2, 1)).unwrap()
+    }
+
+    #[test]
+    fn concat_and_select_keep_rows_in_order() {
+        let (a, b) = (small(0), small(1));
+        let ab = Memory::concat(&[&a, &b]).unwrap();
+        assert_eq!(ab.len(), 4);
+        assert_eq!(ab.exemplars().solution_ids, vec![0, 0, 1, 1]);
+        let s = ab.select(&[3, 0]).unwrap();
+        assert_eq!(s.exemplars().states, vec![1.0, 1.0, 0.0, 0.0]);
+        assert_eq!(s.exemplars().gains, vec![3.0, 4.0, 1.0, 2.0]);
+        assert!(matches!(ab.select(&[4]), Err(Error::InvalidArgument(_))));
+        assert!(matches!(
+            Memory::concat(&[]),
+            Err(Error::InvalidArgument(_))
+        ));
+    }
+
+    #[test]
+    fn bad_arrays_are_typed() {
+        let (mut data, meta) = small(0).into_parts();
+        data.controls.push(1.0);
+        assert!(matches!(
+            Memory::new(data.clone(), meta.clone()),
+            Err(Error::Shape(_))
+        ));
+        data.controls.pop();
+        data.states[1] = f64::NAN;
+        assert!(matches!(
+            Memory::new(data.clone(), meta.clone()),
+            Err(Error::NonFinite(_))
+        ));
+        data.states[1] = 0.0;
+        let mut bad = meta.clone();
+        bad.lower = vec![1.0];
+        bad.upper = vec![0.0];
+        assert!(matches!(
+            Memory::new(data, bad),
+            Err(Error::InvalidArgument(_))
+        ));
+    }
+}
