@@ -7,7 +7,7 @@ feedback gain); at run time the nearest exemplar's controller is applied. After 
 
 from __future__ import annotations
 
-from mbilqr import errors
+from mbilqr import errors, systems
 from mbilqr._core import (
     ILQR,
     AnalyticPendulum,
@@ -25,6 +25,7 @@ from mbilqr.errors import (
     ShapeError,
     UnstabilizableError,
 )
+from mbilqr.system import System
 
 __all__ = [
     "ILQR",
@@ -35,10 +36,12 @@ __all__ = [
     "RiccatiError",
     "ShapeError",
     "Solution",
+    "System",
     "UnstabilizableError",
     "__version__",
     "backward_pass",
     "box_qp",
     "errors",
     "solve_dare",
+    "systems",
 ]

@@ -1,0 +1,110 @@
+"""The built-in systems: the paper's pendulum against mbilqr.AnalyticPendulum and the paper's
+Table I, and kept iLQR solutions replayed open-loop in plain MuJoCo."""
+
+from __future__ import annotations
+
+import math
+import pickle
+from collections.abc import Callable
+
+import mujoco
+import numpy as np
+import pytest
+
+import mbilqr
+from mbilqr import systems
+
+
+def replay(system: mbilqr.System, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """The features after each control of U applied open-loop with plain ``mj_step``."""
+    data = mujoco.MjData(system.model)
+    data.qpos[:], data.qvel[:] = system.from_features(x0)
+    states = [x0]
+    for u in U:
+        data.ctrl[:] = u
+        mujoco.mj_step(system.model, data)
+        states.append(system.to_features(data.qpos, data.qvel))
+    return np.array(states)
+
+
+def kept_solution(system: mbilqr.System, tries: int) -> tuple[np.ndarray, mbilqr.Solution]:
+    """The first of ``tries`` seeded random problems whose iLQR solution ends within eps."""
+    for seed in range(tries):
+        x0 = system.sample_starts(1, seed)[0]
+        solution = system.solve(x0, seed=10_000 + seed)
+        if solution.terminal_distance <= system.eps:
+            return x0, solution
+    pytest.fail(f"none of {tries} iLQR solutions of {system.name} reached the goal")
+
+
+def test_pendulum_is_the_papers_task() -> None:
+    system = systems.pendulum()
+    assert system.feature_names == ("sin(hinge)", "cos(hinge)", "hinge_vel")
+    np.testing.assert_array_equal(system.goal, [0.0, -1.0, 0.0])
+    np.testing.assert_array_equal(system.Q, np.diag([10.0, 100.0, 1.0]))
+    np.testing.assert_array_equal(system.R, [[0.01]])
+    np.testing.assert_array_equal(system.Qf, np.diag([10.0, 1000.0, 1000.0]))
+    assert (system.horizon, system.iterations, system.eps, system.timestep) == (200, 100, 0.2, 0.02)
+    np.testing.assert_allclose(system.start_low, [-math.pi / 2, -3.0])
+    np.testing.assert_allclose(system.start_high, [math.pi / 2, 3.0])
+    np.testing.assert_array_equal(system.lower, [-0.4])
+    np.testing.assert_array_equal(system.upper, [0.4])
+
+
+def test_pendulum_model_has_the_papers_physics() -> None:
+    model = systems.pendulum().model
+    analytic = mbilqr.AnalyticPendulum()
+    assert model.body_mass[1] == analytic.mass
+    np.testing.assert_allclose(model.body_ipos[1], [0.0, 0.0, -analytic.length])
+    assert model.dof_damping[0] == analytic.damping
+    assert -model.opt.gravity[2] == analytic.gravity
+    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    assert model.actuator_gear[0, 0] == 1.0
+    # the bob's own inertia about the hinge is negligible next to m L^2
+    assert model.body_inertia[1, 1] < 1e-12 * analytic.mass * analytic.length**2
+
+
+def test_pendulum_agrees_with_analytic_pendulum() -> None:
+    system = systems.pendulum()
+    analytic = mbilqr.AnalyticPendulum(dt=system.timestep)
+    rng = np.random.default_rng(0)
+    for x0 in system.sample_starts(5, rng):
+        U = rng.uniform(-0.6, 0.6, size=(system.horizon, 1))  # clipped to +-0.4 by both
+        X = system.rollout(x0, U)
+        np.testing.assert_allclose(X, analytic.rollout(x0, np.clip(U, -0.4, 0.4)), atol=1e-9)
+        A, B = system.linearize(X, U)
+        A_ref, B_ref = analytic.linearize(X, np.clip(U, -0.4, 0.4))
+        np.testing.assert_allclose(A, A_ref, atol=1e-6)
+        np.testing.assert_allclose(B, B_ref, atol=1e-8)
+
+
+def test_pendulum_ilqr_step_matches_the_analytic_pendulum() -> None:
+    """One iLQR iteration (same line search) lowers the cost the same on both models."""
+    system = systems.pendulum()
+    analytic = mbilqr.AnalyticPendulum(dt=system.timestep)
+    reference = mbilqr.ILQR(
+        analytic, system.Q, system.R, system.Qf, system.goal, max_iter=1, forward="linear"
+    )
+    for seed in range(4):
+        x0, U0 = system.sample_starts(1, seed)[0], system.random_controls(100 + seed)
+        ours = system.ilqr(max_iter=1, forward="linear").solve(x0, U0)
+        theirs = reference.solve(x0, U0)
+        np.testing.assert_allclose(ours.cost_history, theirs.cost_history, rtol=1e-6)
+
+
+@pytest.mark.parametrize(("make", "tries"), [(systems.pendulum, 12)])
+def test_kept_solution_replays_within_eps(make: Callable[[], mbilqr.System], tries: int) -> None:
+    system = make()
+    x0, solution = kept_solution(system, tries)
+    X = replay(system, x0, solution.U)
+    np.testing.assert_allclose(X, solution.X, atol=1e-9)
+    assert np.linalg.norm(X[-1] - system.goal) <= system.eps
+    assert np.all((solution.U >= system.lower) & (solution.U <= system.upper))
+
+
+@pytest.mark.parametrize("make", [systems.pendulum])
+def test_builtin_systems_pickle(make: Callable[[], mbilqr.System]) -> None:
+    system = make()
+    clone = pickle.loads(pickle.dumps(system))
+    x0, U = system.sample_starts(1, 0)[0], system.random_controls(0)
+    np.testing.assert_array_equal(clone.rollout(x0, U), system.rollout(x0, U))
