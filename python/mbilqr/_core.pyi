@@ -174,3 +174,142 @@ class ILQR:
     def R(self) -> FloatArray: ...
     @property
     def Qf(self) -> FloatArray: ...
+
+# --- Memory -----------------------------------------------------------------------------------
+
+import os  # noqa: E402
+
+UIntArray = npt.NDArray[np.uint32]
+IntArray = npt.NDArray[np.int64]
+
+@final
+class Memory:
+    """A memory of exemplars with an exact k-d tree over its states (immutable)."""
+
+    @staticmethod
+    def from_arrays(
+        states: ArrayLike,
+        controls: ArrayLike,
+        gains: ArrayLike,
+        *,
+        ti_gains: ArrayLike | None = None,
+        solution_ids: ArrayLike | None = None,
+        steps: ArrayLike | None = None,
+        lower: ArrayLike | None = None,
+        upper: ArrayLike | None = None,
+        weights: ArrayLike | None = None,
+        goal: ArrayLike | None = None,
+        meta: str | None = None,
+    ) -> Memory:
+        """Builds a memory; ``meta`` is a JSON object as text."""
+    @staticmethod
+    def from_bytes(data: bytes) -> Memory:
+        """Parses the bytes of a memory file."""
+    def to_bytes(self) -> bytes:
+        """The memory in the versioned, checksummed file format."""
+    @staticmethod
+    def load(path: str | os.PathLike[str]) -> Memory:
+        """Reads a memory file."""
+    def save(self, path: str | os.PathLike[str], overwrite: bool = False) -> None:
+        """Writes the memory file atomically."""
+    @staticmethod
+    def concat(memories: Sequence[Memory]) -> Memory:
+        """The memories in order, with the metadata of the first."""
+    def select(self, indices: ArrayLike) -> Memory:
+        """The memory of the exemplars ``indices``."""
+    def nearest(self, X: ArrayLike, k: int = 1) -> tuple[IntArray, FloatArray]:
+        """Indices and weighted distances of the k nearest exemplars."""
+    def controller(
+        self,
+        variant: str = "C-TI",
+        k: int = 1,
+        *,
+        kernel: str = "mean",
+        bandwidth: float | None = None,
+        single_use: bool = False,
+    ) -> Controller:
+        """A controller over this memory."""
+    def __len__(self) -> int: ...
+    @property
+    def dim(self) -> int:
+        """n, the state dimension."""
+    @property
+    def control_dim(self) -> int:
+        """m, the control dimension."""
+    @property
+    def states(self) -> FloatArray:
+        """The states x_i, (N, n), read-only."""
+    @property
+    def controls(self) -> FloatArray:
+        """The controls u_i, (N, m), read-only."""
+    @property
+    def gains(self) -> FloatArray:
+        """The TD gains K_i, (N, m, n), read-only."""
+    @property
+    def ti_gains(self) -> FloatArray | None:
+        """The TI gains, (N, m, n), read-only, or None."""
+    @property
+    def solution_ids(self) -> UIntArray:
+        """The solution id of each exemplar, (N,)."""
+    @property
+    def steps(self) -> UIntArray:
+        """The time index of each exemplar, (N,)."""
+    @property
+    def lower(self) -> FloatArray:
+        """The lower control bound, (m,)."""
+    @property
+    def upper(self) -> FloatArray:
+        """The upper control bound, (m,)."""
+    @property
+    def weights(self) -> FloatArray:
+        """The state weights of the metric, (n,)."""
+    @property
+    def goal(self) -> FloatArray | None:
+        """The goal state, (n,), or None."""
+    @property
+    def meta_json(self) -> str:
+        """The free-form metadata as JSON text."""
+    def __reduce__(self) -> tuple[Any, tuple[bytes]]: ...
+
+@final
+class Controller:
+    """A memory-based controller x -> u (variants A, C-TD, C-TI; k-NN or Gaussian LWL)."""
+
+    def __new__(
+        cls,
+        memory: Memory,
+        variant: str = "C-TI",
+        k: int = 1,
+        kernel: str = "mean",
+        bandwidth: float | None = None,
+        single_use: bool = False,
+        used: Sequence[int] | None = None,
+    ) -> Controller: ...
+    def __call__(self, x: ArrayLike) -> FloatArray:
+        """The control u (m,) for one state x (n,)."""
+    def batch(self, X: ArrayLike) -> FloatArray:
+        """The controls U (B, m) for the states X (B, n), without the GIL, on threads."""
+    def reset(self) -> None:
+        """Forgets the single-use marks."""
+    @property
+    def used(self) -> IntArray:
+        """The exemplars spent since the last reset."""
+    @property
+    def memory(self) -> Memory:
+        """The memory."""
+    @property
+    def variant(self) -> Literal["A", "C-TD", "C-TI"]:
+        """The variant."""
+    @property
+    def k(self) -> int:
+        """The number of neighbours."""
+    @property
+    def kernel(self) -> Literal["mean", "gaussian"]:
+        """The averaging kernel."""
+    @property
+    def bandwidth(self) -> float | None:
+        """The Gaussian bandwidth, or None."""
+    @property
+    def single_use(self) -> bool:
+        """Whether each exemplar serves once until reset()."""
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]: ...

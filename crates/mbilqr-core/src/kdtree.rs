@@ -22,6 +22,8 @@
 //! the nearest *unused* points with the same exactness, skipping spent rows and whole spent
 //! leaves.
 
+use rayon::prelude::*;
+
 use crate::error::{Error, Result, ensure_finite};
 
 /// The most points in one leaf.
@@ -409,6 +411,53 @@ impl KdTree {
         Ok(&scratch.found)
     }
 
+    /// The `k` nearest points of every row of `queries` (`B x dim`), in parallel on the
+    /// current rayon pool: row `b` of `index` and `dist` (`B x k`) holds the original indices
+    /// and the distances `d = sqrt(d²)` in the order of [`KdTree::knn`].
+    ///
+    /// Errors: as [`KdTree::knn`] (every row is checked before any is searched), plus
+    /// `k > len` ([`Error::InvalidArgument`]) and output lengths other than `B k`
+    /// ([`Error::Shape`]).
+    pub fn knn_batch(
+        &self,
+        queries: &[f64],
+        k: usize,
+        index: &mut [u32],
+        dist: &mut [f64],
+    ) -> Result<()> {
+        self.check_query(&vec![0.0; self.dim], k)?;
+        if k > self.len() {
+            return Err(Error::InvalidArgument(format!(
+                "k = {k} exceeds the {} points",
+                self.len()
+            )));
+        }
+        let rows = queries.len() / self.dim;
+        if !queries.len().is_multiple_of(self.dim)
+            || index.len() != rows * k
+            || dist.len() != rows * k
+        {
+            return Err(Error::Shape(format!(
+                "{} query values, {} index and {} distance slots do not fit dim = {}, k = {k}",
+                queries.len(),
+                index.len(),
+                dist.len(),
+                self.dim
+            )));
+        }
+        ensure_finite("queries", queries)?;
+        queries
+            .par_chunks(self.dim)
+            .zip(index.par_chunks_mut(k).zip(dist.par_chunks_mut(k)))
+            .for_each_init(Scratch::default, |scratch, (q, (ix, dx))| {
+                self.dispatch(q, k, &NoMask, scratch);
+                for ((i, d), nb) in ix.iter_mut().zip(dx.iter_mut()).zip(&scratch.found) {
+                    (*i, *d) = (nb.index, nb.dist2.sqrt());
+                }
+            });
+        Ok(())
+    }
+
     /// The checks shared by the queries.
     fn check_query(&self, q: &[f64], k: usize) -> Result<()> {
         crate::error::ensure_len("query", q, self.dim)?;
@@ -776,6 +825,25 @@ mod tests {
         ));
         assert!(matches!(
             tree.knn(&[0.0, 0.0], 0, &mut s),
+            Err(Error::InvalidArgument(_))
+        ));
+    }
+
+    #[test]
+    fn batch_matches_single_queries() {
+        let pts: Vec<f64> = (0..600).map(|i| ((i * 37) % 101) as f64 * 0.1).collect();
+        let tree = KdTree::new(&pts, 3, Some(&[1.0, 2.0, 0.5])).unwrap();
+        let qs: Vec<f64> = (0..90).map(|i| ((i * 13) % 29) as f64 * 0.3).collect();
+        let (mut ix, mut dx) = (vec![0; 60], vec![0.0; 60]);
+        tree.knn_batch(&qs, 2, &mut ix, &mut dx).unwrap();
+        let mut s = Scratch::default();
+        for (b, q) in qs.chunks(3).enumerate() {
+            let one = tree.knn(q, 2, &mut s).unwrap();
+            assert_eq!(ix[2 * b..2 * b + 2], [one[0].index, one[1].index]);
+            assert_eq!(dx[2 * b], one[0].dist2.sqrt());
+        }
+        assert!(matches!(
+            tree.knn_batch(&qs, 201, &mut [], &mut []),
             Err(Error::InvalidArgument(_))
         ));
     }

@@ -109,6 +109,22 @@ impl Metadata {
         }
     }
 
+    /// Replaces the free-form fields by the JSON object `json`
+    /// ([`Error::InvalidArgument`] if it is not valid JSON or not an object).
+    pub fn with_extra_json(mut self, json: &str) -> Result<Self> {
+        match serde_json::from_str(json) {
+            Ok(Value::Object(map)) => self.extra = map,
+            Ok(_) => return Err(Error::InvalidArgument("meta must be a JSON object".into())),
+            Err(e) => return Err(Error::InvalidArgument(format!("meta is not JSON: {e}"))),
+        }
+        Ok(self)
+    }
+
+    /// The free-form fields as compact JSON text.
+    pub fn extra_json(&self) -> String {
+        Value::Object(self.extra.clone()).to_string()
+    }
+
     /// Checks the lengths, that no value is NaN, `lower <= upper`, finite weights `>= 0` and
     /// a finite goal.
     fn validate(&self, n: usize, m: usize) -> Result<()> {

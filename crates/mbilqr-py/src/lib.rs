@@ -7,6 +7,7 @@ mod convert;
 mod dare;
 mod error;
 mod ilqr;
+mod memory;
 
 /// The extension module `mbilqr._core`.
 #[pymodule]
@@ -14,5 +15,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_function(wrap_pyfunction!(dare::py_solve_dare, m)?)?;
     ilqr::register(m)?;
+    memory::register(m)?;
     Ok(())
 }

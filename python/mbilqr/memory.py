@@ -1,0 +1,215 @@
+"""The exemplar memory of memory-based global iLQR (paper section II-C).
+
+:class:`Memory` stores exemplars ``(x_i, u_i, K_i, K^TI_i)`` with their provenance (solution id,
+time index) and metadata (control bounds, state weights, goal, free-form JSON), with an exact
+k-d tree over the states under the weighted metric ``d^2 = sum_j w_j (x_j - y_j)^2``.
+:meth:`Memory.controller` returns the run-time controller, a :class:`mbilqr._core.Controller`
+called directly (``ctrl(x)``, ``ctrl.batch(X)``) so that a control step costs no Python code.
+
+The class is a thin wrapper around :class:`mbilqr._core.Memory`; subclass it to add builders.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable, Mapping
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mbilqr import _core
+from mbilqr._core import Controller
+
+__all__ = ["Controller", "Memory"]
+
+_M = TypeVar("_M", bound="Memory")
+
+
+class Memory:
+    """An immutable memory of exemplars; see the module docs."""
+
+    __slots__ = ("_core",)
+
+    def __init__(self, core: _core.Memory) -> None:
+        """Wraps an already built :class:`mbilqr._core.Memory`."""
+        self._core = core
+
+    @classmethod
+    def from_arrays(
+        cls: type[_M],
+        states: ArrayLike,
+        controls: ArrayLike,
+        gains: ArrayLike,
+        *,
+        ti_gains: ArrayLike | None = None,
+        solution_ids: ArrayLike | None = None,
+        steps: ArrayLike | None = None,
+        lower: ArrayLike | None = None,
+        upper: ArrayLike | None = None,
+        weights: ArrayLike | None = None,
+        goal: ArrayLike | None = None,
+        meta: Mapping[str, Any] | None = None,
+    ) -> _M:
+        """Builds a memory from states (N, n), controls (N, m), TD gains (N, m, n).
+
+        ``ti_gains`` (N, m, n) serve the C-TI variant; ``solution_ids`` (default 0) and
+        ``steps`` (default 0..N-1) are integers in [0, 2^32); ``lower``/``upper`` (m) bound the
+        controls (default unbounded); ``weights`` (n, >= 0, default ones) weight the metric;
+        ``meta`` is a JSON-serializable dict (system name, dt, costs, ...). Raises
+        ``ShapeError``, ``NonFiniteError`` or ``InvalidArgumentError`` on bad input.
+        """
+        meta_json = None if meta is None else json.dumps(dict(meta), allow_nan=False)
+        core = _core.Memory.from_arrays(
+            states,
+            controls,
+            gains,
+            ti_gains=ti_gains,
+            solution_ids=solution_ids,
+            steps=steps,
+            lower=lower,
+            upper=upper,
+            weights=weights,
+            goal=goal,
+            meta=meta_json,
+        )
+        return cls(core)
+
+    @classmethod
+    def load(cls: type[_M], path: str | os.PathLike[str]) -> _M:
+        """Reads a memory file; ``CorruptFileError`` / ``UnsupportedVersionError`` if bad."""
+        return cls(_core.Memory.load(path))
+
+    @classmethod
+    def from_bytes(cls: type[_M], data: bytes) -> _M:
+        """Parses the bytes of a memory file (see :meth:`to_bytes`)."""
+        return cls(_core.Memory.from_bytes(data))
+
+    @classmethod
+    def concat(cls: type[_M], memories: Iterable[Memory]) -> _M:
+        """The exemplars of ``memories`` in order, with the metadata of the first.
+
+        All must share dimensions, bounds, weights and goal, and all or none hold TI gains.
+        """
+        return cls(_core.Memory.concat([m._core for m in memories]))
+
+    def select(self: _M, indices: ArrayLike) -> _M:
+        """The memory of exemplars ``indices`` in that order (for pruning)."""
+        return type(self)(self._core.select(indices))
+
+    def save(self, path: str | os.PathLike[str], overwrite: bool = False) -> None:
+        """Writes the file atomically; ``MemoryFileExistsError`` unless ``overwrite``."""
+        self._core.save(path, overwrite)
+
+    def to_bytes(self) -> bytes:
+        """The memory in the versioned, checksummed file format."""
+        return self._core.to_bytes()
+
+    def controller(
+        self,
+        variant: str = "C-TI",
+        k: int = 1,
+        *,
+        kernel: str = "mean",
+        bandwidth: float | None = None,
+        single_use: bool = False,
+    ) -> Controller:
+        """A controller ``ctrl(x) -> u``; see :class:`mbilqr._core.Controller`.
+
+        ``variant`` is ``"A"`` (u = u_i), ``"C-TD"`` (u = u_i + K_i (x - x_i)) or ``"C-TI"``
+        (the TI gains); ``k`` neighbours are averaged with ``kernel="mean"`` or
+        ``"gaussian"`` (weights exp(-(d_j^2 - d_1^2) / (2 bandwidth^2))); the result is clipped
+        to the bounds. ``single_use`` serves each exemplar once per run, until ``reset()``.
+        """
+        return self._core.controller(
+            variant, k, kernel=kernel, bandwidth=bandwidth, single_use=single_use
+        )
+
+    def nearest(self, X: ArrayLike, k: int = 1) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """Indices and weighted distances of the ``k`` nearest exemplars.
+
+        ``X`` is one state (n,) giving arrays (k,), or a batch (B, n) giving (B, k); nearest
+        first, ties to the lower index.
+        """
+        return self._core.nearest(X, k)
+
+    def __len__(self) -> int:
+        return len(self._core)
+
+    @property
+    def core(self) -> _core.Memory:
+        """The wrapped :class:`mbilqr._core.Memory`."""
+        return self._core
+
+    @property
+    def dim(self) -> int:
+        """n, the state dimension."""
+        return self._core.dim
+
+    @property
+    def control_dim(self) -> int:
+        """m, the control dimension."""
+        return self._core.control_dim
+
+    @property
+    def states(self) -> NDArray[np.float64]:
+        """The states x_i, (N, n), a read-only view."""
+        return self._core.states
+
+    @property
+    def controls(self) -> NDArray[np.float64]:
+        """The controls u_i, (N, m), a read-only view."""
+        return self._core.controls
+
+    @property
+    def gains(self) -> NDArray[np.float64]:
+        """The time-dependent gains K_i, (N, m, n), a read-only view."""
+        return self._core.gains
+
+    @property
+    def ti_gains(self) -> NDArray[np.float64] | None:
+        """The time-independent gains, (N, m, n), a read-only view, or None."""
+        return self._core.ti_gains
+
+    @property
+    def solution_ids(self) -> NDArray[np.uint32]:
+        """The solution id of each exemplar, (N,), a read-only view."""
+        return self._core.solution_ids
+
+    @property
+    def steps(self) -> NDArray[np.uint32]:
+        """The time index of each exemplar within its solution, (N,), a read-only view."""
+        return self._core.steps
+
+    @property
+    def lower(self) -> NDArray[np.float64]:
+        """The lower control bound, (m,) (-inf where unbounded)."""
+        return self._core.lower
+
+    @property
+    def upper(self) -> NDArray[np.float64]:
+        """The upper control bound, (m,) (+inf where unbounded)."""
+        return self._core.upper
+
+    @property
+    def weights(self) -> NDArray[np.float64]:
+        """The state weights w of the metric, (n,)."""
+        return self._core.weights
+
+    @property
+    def goal(self) -> NDArray[np.float64] | None:
+        """The goal state, (n,), or None."""
+        return self._core.goal
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        """The free-form metadata (a fresh dict on each access)."""
+        meta: dict[str, Any] = json.loads(self._core.meta_json)
+        return meta
+
+    def __reduce__(self) -> tuple[Any, tuple[bytes]]:
+        return (type(self).from_bytes, (self.to_bytes(),))
+
+    def __repr__(self) -> str:
+        return repr(self._core)
