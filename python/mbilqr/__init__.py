@@ -25,13 +25,16 @@ from mbilqr.errors import (
     ShapeError,
     UnstabilizableError,
 )
+from mbilqr.memory import Controller, Memory
 from mbilqr.system import System
 
 __all__ = [
     "ILQR",
     "AnalyticPendulum",
+    "Controller",
     "DynamicsError",
     "MbilqrError",
+    "Memory",
     "NonFiniteError",
     "RiccatiError",
     "ShapeError",

@@ -179,8 +179,8 @@ class ILQR:
 
 import os  # noqa: E402
 
-UIntArray = npt.NDArray[np.uint32]
-IntArray = npt.NDArray[np.int64]
+_UIntArray = npt.NDArray[np.uint32]
+_IntArray = npt.NDArray[np.int64]
 
 @final
 class Memory:
@@ -217,7 +217,7 @@ class Memory:
         """The memories in order, with the metadata of the first."""
     def select(self, indices: ArrayLike) -> Memory:
         """The memory of the exemplars ``indices``."""
-    def nearest(self, X: ArrayLike, k: int = 1) -> tuple[IntArray, FloatArray]:
+    def nearest(self, X: ArrayLike, k: int = 1) -> tuple[_IntArray, FloatArray]:
         """Indices and weighted distances of the k nearest exemplars."""
     def controller(
         self,
@@ -249,10 +249,10 @@ class Memory:
     def ti_gains(self) -> FloatArray | None:
         """The TI gains, (N, m, n), read-only, or None."""
     @property
-    def solution_ids(self) -> UIntArray:
+    def solution_ids(self) -> _UIntArray:
         """The solution id of each exemplar, (N,)."""
     @property
-    def steps(self) -> UIntArray:
+    def steps(self) -> _UIntArray:
         """The time index of each exemplar, (N,)."""
     @property
     def lower(self) -> FloatArray:
@@ -292,7 +292,7 @@ class Controller:
     def reset(self) -> None:
         """Forgets the single-use marks."""
     @property
-    def used(self) -> IntArray:
+    def used(self) -> _IntArray:
         """The exemplars spent since the last reset."""
     @property
     def memory(self) -> Memory:

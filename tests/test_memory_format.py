@@ -1,0 +1,126 @@
+"""The memory file: bit-exact round trips, damage detection, atomic and safe saving."""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mbilqr
+from mbilqr.errors import (
+    CorruptFileError,
+    FormatError,
+    MemoryFileExistsError,
+    UnsupportedVersionError,
+)
+
+
+def small_memory(count: int = 3, seed: int = 0) -> mbilqr.Memory:
+    rng = np.random.default_rng(seed)
+    return mbilqr.Memory.from_arrays(
+        rng.normal(size=(count, 2)),
+        rng.normal(size=(count, 1)),
+        rng.normal(size=(count, 1, 2)),
+        ti_gains=rng.normal(size=(count, 1, 2)),
+        solution_ids=np.arange(count) * 7,
+        steps=np.arange(count),
+        lower=[-0.4],
+        upper=[0.4],
+        weights=[1.0, 0.5],
+        goal=[0.0, -1.0],
+        meta={"system": "pendulum", "dt": 0.02, "nested": {"q": [1, 2]}},
+    )
+
+
+def assert_same(a: mbilqr.Memory, b: mbilqr.Memory) -> None:
+    for name in ("states", "controls", "gains", "ti_gains", "solution_ids", "steps"):
+        x, y = getattr(a, name), getattr(b, name)
+        if x is None or y is None:
+            assert x is None and y is None, name
+            continue
+        assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), name
+    for name in ("lower", "upper", "weights", "goal"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None and y is None) or x.tobytes() == y.tobytes(), name
+    assert a.meta == b.meta
+
+
+def test_round_trip_is_bit_exact(tmp_path: Path) -> None:
+    memory = small_memory(500, seed=3)
+    path = tmp_path / "m.mbm"
+    memory.save(path)
+    back = mbilqr.Memory.load(path)
+    assert_same(memory, back)
+    assert back.to_bytes() == path.read_bytes() == memory.to_bytes()
+    X = np.random.default_rng(1).normal(size=(50, 2))
+    np.testing.assert_array_equal(back.controller().batch(X), memory.controller().batch(X))
+
+
+def test_special_values_round_trip() -> None:
+    m = mbilqr.Memory.from_arrays(
+        np.array([[-0.0, 5e-324]]), np.array([[1e308]]), np.zeros((1, 1, 2))
+    )
+    back = mbilqr.Memory.from_bytes(m.to_bytes())
+    assert_same(m, back)
+    assert np.all(np.isneginf(back.lower)) and np.all(np.isposinf(back.upper))
+
+
+def test_every_byte_flip_is_detected() -> None:
+    data = small_memory(2).to_bytes()
+    for at in range(len(data)):
+        damaged = bytearray(data)
+        damaged[at] ^= 0xFF
+        with pytest.raises(FormatError):
+            mbilqr.Memory.from_bytes(bytes(damaged))
+
+
+def test_every_truncation_is_detected() -> None:
+    data = small_memory(2).to_bytes()
+    for length in range(len(data)):
+        with pytest.raises(CorruptFileError):
+            mbilqr.Memory.from_bytes(data[:length])
+    with pytest.raises(CorruptFileError):
+        mbilqr.Memory.from_bytes(data + b"\0")
+
+
+def test_foreign_and_newer_files(tmp_path: Path) -> None:
+    foreign = tmp_path / "foreign.npy"
+    np.save(foreign, np.zeros(100))
+    with pytest.raises(CorruptFileError):
+        mbilqr.Memory.load(foreign)
+    newer = bytearray(small_memory().to_bytes())
+    newer[8:12] = struct.pack("<I", 2)
+    with pytest.raises(UnsupportedVersionError):
+        mbilqr.Memory.from_bytes(bytes(newer))
+
+
+def test_huge_counts_fail_before_allocating() -> None:
+    data = bytearray(small_memory().to_bytes())
+    for offset in (16, 24, 32, 40):
+        bad = bytearray(data)
+        bad[offset : offset + 8] = struct.pack("<Q", 2**63 - 1)
+        with pytest.raises(CorruptFileError):
+            mbilqr.Memory.from_bytes(bytes(bad))
+
+
+def test_save_never_overwrites_unless_asked(tmp_path: Path) -> None:
+    path = tmp_path / "m.mbm"
+    first, second = small_memory(3, seed=1), small_memory(4, seed=2)
+    first.save(str(path))
+    with pytest.raises(MemoryFileExistsError):
+        second.save(path)
+    with pytest.raises(FileExistsError):
+        second.save(path)
+    assert len(mbilqr.Memory.load(path)) == 3
+    second.save(path, overwrite=True)
+    assert len(mbilqr.Memory.load(path)) == 4
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.mbm"]
+
+
+def test_missing_file_and_directory(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError):
+        mbilqr.Memory.load(tmp_path / "absent.mbm")
+    with pytest.raises(FileNotFoundError):
+        small_memory().save(tmp_path / "no" / "dir.mbm")
