@@ -1,2 +1,167 @@
-//! Criterion benches of the exemplar memory.
-fn main() {}
+//! Criterion benches of the exemplar memory: the control step (k-NN query, gain apply, clip)
+//! per dimension and size, batch throughput on 1 and 2 threads, and building a memory.
+//!
+//! Data are trajectory-shaped (random smooth curves, like iLQR solutions: `S` solutions of
+//! `H` steps) unless named `uniform`; queries are exemplars perturbed by up to ±0.05, as a
+//! closed-loop state near the stored solutions would be. Everything is seeded.
+
+use std::hint::black_box;
+use std::sync::Arc;
+use std::time::Duration;
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use mbilqr_core::controller::{Controller, ControllerOptions, Variant};
+use mbilqr_core::kdtree::Scratch;
+use mbilqr_core::memory::{Exemplars, Memory, Metadata};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+/// `solutions x steps` states of dimension `n` on random smooth curves
+/// `x_j(t) = c_j + a_j sin(w_j t + p_j)`, or uniform in `[-3, 3]^n`.
+fn states(n: usize, solutions: usize, steps: usize, uniform: bool, seed: u64) -> Vec<f64> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut out = Vec::with_capacity(n * solutions * steps);
+    for _ in 0..solutions {
+        let curve: Vec<[f64; 4]> = (0..n)
+            .map(|_| {
+                let c = rng.random_range(-1.5..1.5);
+                let a = rng.random_range(0.3..1.5);
+                [
+                    c,
+                    a,
+                    rng.random_range(0.005..0.05),
+                    rng.random_range(0.0..6.3),
+                ]
+            })
+            .collect();
+        for t in 0..steps {
+            for [c, a, w, p] in &curve {
+                let v = if uniform {
+                    rng.random_range(-3.0..3.0)
+                } else {
+                    c + a * (w * t as f64 + p).sin()
+                };
+                out.push(v);
+            }
+        }
+    }
+    out
+}
+
+/// A memory with `m = 1`, random gains and the pendulum's bounds ±0.4.
+fn memory(n: usize, solutions: usize, steps: usize, uniform: bool) -> Memory {
+    let len = solutions * steps;
+    let mut rng = StdRng::seed_from_u64(7);
+    let mut random =
+        |count: usize| -> Vec<f64> { (0..count).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    let data = Exemplars {
+        state_dim: n,
+        control_dim: 1,
+        states: states(n, solutions, steps, uniform, 42),
+        controls: random(len),
+        gains: random(len * n),
+        ti_gains: Some(random(len * n)),
+        solution_ids: (0..len as u32).map(|i| i / steps as u32).collect(),
+        steps: (0..len as u32).map(|i| i % steps as u32).collect(),
+    };
+    let mut meta = Metadata::unbounded(n, 1);
+    meta.lower = vec![-0.4];
+    meta.upper = vec![0.4];
+    Memory::new(data, meta).expect("valid memory")
+}
+
+/// `count` queries: random exemplars moved by up to ±0.05 per coordinate.
+fn queries(memory: &Memory, count: usize) -> Vec<f64> {
+    let mut rng = StdRng::seed_from_u64(3);
+    let (n, states) = (memory.state_dim(), &memory.exemplars().states);
+    let mut out = Vec::with_capacity(count * n);
+    for _ in 0..count {
+        let i = rng.random_range(0..memory.len());
+        for v in &states[i * n..i * n + n] {
+            out.push(v + rng.random_range(-0.05..0.05));
+        }
+    }
+    out
+}
+
+/// The C-TI controller with `k = 1`.
+fn controller(memory: Memory) -> Controller {
+    let opts = ControllerOptions {
+        variant: Variant::CTi,
+        ..Default::default()
+    };
+    Controller::new(Arc::new(memory), opts).expect("non-empty memory")
+}
+
+/// One control step per iteration, cycling through 4096 queries.
+fn control_step(c: &mut Criterion) {
+    let mut group = c.benchmark_group("control_step");
+    let cases = [
+        ("d3_N40k", 3, 200, 200, false),
+        ("d3_N40k_uniform", 3, 200, 200, true),
+        ("d3_N1M", 3, 5000, 200, false),
+        ("d6_N400k", 6, 2000, 200, false),
+    ];
+    for (name, n, solutions, steps, uniform) in cases {
+        let ctrl = controller(memory(n, solutions, steps, uniform));
+        let qs = queries(ctrl.memory(), 4096);
+        let (mut scratch, mut u, mut at) = (Scratch::default(), [0.0], 0);
+        group.bench_function(BenchmarkId::from_parameter(name), |b| {
+            b.iter(|| {
+                let x = &qs[at * n..at * n + n];
+                at = (at + 1) % 4096;
+                ctrl.control(black_box(x), &mut u, &mut scratch)
+                    .expect("valid query");
+                black_box(u[0])
+            })
+        });
+    }
+    group.finish();
+}
+
+/// `Controller::batch` over 65,536 states on rayon pools of 1 and 2 threads.
+fn batch(c: &mut Criterion) {
+    let mut group = c.benchmark_group("batch_d3_N40k");
+    let ctrl = controller(memory(3, 200, 200, false));
+    let qs = queries(ctrl.memory(), 65_536);
+    let mut us = vec![0.0; 65_536];
+    group.throughput(Throughput::Elements(65_536));
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        group.bench_function(BenchmarkId::new("threads", threads), |b| {
+            b.iter(|| {
+                pool.install(|| ctrl.batch(black_box(&qs), &mut us))
+                    .expect("valid batch")
+            })
+        });
+    }
+    group.finish();
+}
+
+/// `Memory::new` (validation and k-d tree) for 1,000,000 exemplars, d = 3.
+fn build(c: &mut Criterion) {
+    let mut group = c.benchmark_group("build");
+    group.sample_size(10);
+    let (data, meta) = memory(3, 5000, 200, false).into_parts();
+    group.bench_function("d3_N1M", |b| {
+        b.iter_batched(
+            || (data.clone(), meta.clone()),
+            |(d, m)| Memory::new(d, m).expect("valid memory"),
+            criterion::BatchSize::LargeInput,
+        )
+    });
+    group.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default()
+        .sample_size(30)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(3));
+    targets = control_step, batch, build
+}
+criterion_main!(benches);
