@@ -1,6 +1,8 @@
 """iLQR on the MuJoCo pendulum of the paper (H = 200): mbilqr against the plain NumPy reference.
 
 Usage: ``.venv/bin/python benches/ilqr_mujoco.py [--problems 20] [--closed-loop 30] [--share 300]``
+or, for the success share of another built-in system only,
+``.venv/bin/python benches/ilqr_mujoco.py --share-only cartpole --share 100``.
 
 1. The same ``--problems`` random problems (start in the paper's region, uniformly random initial
    controls) are solved by ``mbilqr.System.solve`` (the Rust iLQR over batched MuJoCo calls) and
@@ -223,7 +225,15 @@ def main() -> None:
     parser.add_argument("--closed-loop", type=int, default=30, help="line-search problems")
     parser.add_argument("--share", type=int, default=300, help="problems for the success share")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--share-only",
+        choices=sorted(systems.BUILTIN),
+        help="measure only the success share, of this built-in system",
+    )
     args = parser.parse_args()
+    if args.share_only:
+        print_share(systems.BUILTIN[args.share_only](), args.share, args.seed)
+        return
     system = systems.pendulum()
     print(
         f"mbilqr {mbilqr.__version__}, mujoco {mujoco.__version__}, numpy {np.__version__}, "
@@ -269,9 +279,15 @@ def main() -> None:
                 f"{row['kept']}/{args.closed_loop} |"
             )
         print()
-    s = success_share(system, args.share, args.seed)
+    print_share(system, args.share, args.seed)
+
+
+def print_share(system: mbilqr.System, starts: int, seed: int) -> None:
+    """Prints the success share of random problems of ``system``."""
+    s = success_share(system, starts, seed)
     print(
-        f"Success share: {s['kept']}/{s['starts']} = {100 * s['kept'] / s['starts']:.1f} % "
+        f"Success share ({system.name}): {s['kept']}/{s['starts']} = "
+        f"{100 * s['kept'] / s['starts']:.1f} % "
         f"(95 % interval {100 * s['low']:.1f}-{100 * s['high']:.1f} %) end within eps = "
         f"{system.eps}; {s['solve_s']:.3f} s per solve with TI gains."
     )

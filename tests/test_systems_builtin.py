@@ -92,7 +92,9 @@ def test_pendulum_ilqr_step_matches_the_analytic_pendulum() -> None:
         np.testing.assert_allclose(ours.cost_history, theirs.cost_history, rtol=1e-6)
 
 
-@pytest.mark.parametrize(("make", "tries"), [(systems.pendulum, 12)])
+@pytest.mark.parametrize(
+    ("make", "tries"), [(systems.pendulum, 12), (systems.cartpole, 20), (systems.acrobot, 30)]
+)
 def test_kept_solution_replays_within_eps(make: Callable[[], mbilqr.System], tries: int) -> None:
     system = make()
     x0, solution = kept_solution(system, tries)
@@ -102,9 +104,17 @@ def test_kept_solution_replays_within_eps(make: Callable[[], mbilqr.System], tri
     assert np.all((solution.U >= system.lower) & (solution.U <= system.upper))
 
 
-@pytest.mark.parametrize("make", [systems.pendulum])
+@pytest.mark.parametrize("make", list(systems.BUILTIN.values()))
 def test_builtin_systems_pickle(make: Callable[[], mbilqr.System]) -> None:
     system = make()
     clone = pickle.loads(pickle.dumps(system))
     x0, U = system.sample_starts(1, 0)[0], system.random_controls(0)
     np.testing.assert_array_equal(clone.rollout(x0, U), system.rollout(x0, U))
+
+
+@pytest.mark.parametrize("make", list(systems.BUILTIN.values()))
+def test_builtin_goals_are_upright_equilibria(make: Callable[[], mbilqr.System]) -> None:
+    """At the goal with zero control the model stays put: the goal is an equilibrium."""
+    system = make()
+    X = system.rollout(system.goal, np.zeros((5, system.control_dim)))
+    np.testing.assert_allclose(X, np.tile(system.goal, (6, 1)), atol=1e-12)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from mbilqr.system import System
 
-__all__ = ["ASSETS", "pendulum"]
+__all__ = ["ASSETS", "BUILTIN", "acrobot", "cartpole", "pendulum"]
 
 ASSETS = Path(__file__).resolve().parent / "assets"
 """The folder of the built-in MJCF models."""
@@ -44,3 +44,59 @@ def pendulum() -> System:
         timestep=0.02,
         name="pendulum",
     )
+
+
+def cartpole() -> System:
+    """Cart-pole swing-up: a 1 kg cart pushed with at most 10 N, a 0.1 kg point mass on a 1 m
+    pole, qpos = 0 the pole hanging down at the origin.
+
+    Features ``[x, sin th, cos th, xdot, thdot]``, goal ``[0, 0, -1, 0, 0]`` (upright, centred,
+    at rest), ``Q = diag(10, 10, 100, 1, 1)``, ``R = 0.1``, ``Qf = diag(100, 100, 1000, 100, 100)``,
+    dt = 0.03 s, H = 130 (3.9 s), 100 iterations; starts ``x in [-0.5, 0.5]``,
+    ``th in [-pi/4, pi/4]``, ``xdot, thdot in [-1, 1]``; eps = 0.2.
+    """
+    return System(
+        ASSETS / "cartpole.xml",
+        angle_joints=["pole"],
+        goal=[0.0, 0.0, -1.0, 0.0, 0.0],
+        Q=[10.0, 10.0, 100.0, 1.0, 1.0],
+        R=[0.1],
+        Qf=[100.0, 100.0, 1000.0, 100.0, 100.0],
+        horizon=130,
+        iterations=100,
+        eps=0.2,
+        start_low=[-0.5, -math.pi / 4, -1.0, -1.0],
+        start_high=[0.5, math.pi / 4, 1.0, 1.0],
+        timestep=0.03,
+        name="cartpole",
+    )
+
+
+def acrobot() -> System:
+    """Acrobot swing-up: two 1 kg, 1 m links, only the elbow driven (at most 20 N m),
+    qpos = 0 both links hanging down, the elbow angle relative to the upper link.
+
+    Features ``[sin q1, cos q1, sin q2, cos q2, q1dot, q2dot]``, goal ``[0, -1, 0, 1, 0, 0]``
+    (both links upright, at rest), ``Q = diag(1, 1, 1, 1, 0.1, 0.1)``, ``R = 0.01``,
+    ``Qf = 1000 I``, dt = 0.02 s, H = 200 (4 s), 100 iterations; starts
+    ``q1, q2 in [-pi/4, pi/4]``, ``q1dot, q2dot in [-1, 1]``; eps = 0.2.
+    """
+    return System(
+        ASSETS / "acrobot.xml",
+        angle_joints=["shoulder", "elbow"],
+        goal=[0.0, -1.0, 0.0, 1.0, 0.0, 0.0],
+        Q=[1.0, 1.0, 1.0, 1.0, 0.1, 0.1],
+        R=[0.01],
+        Qf=[1000.0] * 6,
+        horizon=200,
+        iterations=100,
+        eps=0.2,
+        start_low=[-math.pi / 4, -math.pi / 4, -1.0, -1.0],
+        start_high=[math.pi / 4, math.pi / 4, 1.0, 1.0],
+        timestep=0.02,
+        name="acrobot",
+    )
+
+
+BUILTIN = {"pendulum": pendulum, "cartpole": cartpole, "acrobot": acrobot}
+"""The built-in systems by name."""
