@@ -14,10 +14,9 @@
 //!
 //! (Tassa, Mansard & Todorov 2014, with the regularization on `Q_uu`.)
 
-use nalgebra::{DMatrix, DVector};
-
 use crate::boxqp::{BoxQp, BoxQpOptions};
 use crate::cost::StageDerivatives;
+use crate::dense::{dot, gemm, gemm_acc, gemm_tn_acc, gemv_acc, gemv_t_acc};
 use crate::error::{Error, Result, ensure_len};
 
 /// The output of a backward pass: feed-forward `k` (H x m), gains `K` (H x m x n), and the
@@ -44,27 +43,23 @@ impl Gains {
 }
 
 /// A reusable backward pass for n states and m controls; it allocates only in
-/// [`BackwardPass::new`].
+/// [`BackwardPass::new`]. All workspaces are flat and row-major.
 #[derive(Debug, Clone)]
 pub struct BackwardPass {
     n: usize,
     m: usize,
     qp: BoxQp,
-    vx: DVector<f64>,
-    vxx: DMatrix<f64>,
-    a: DMatrix<f64>,
-    b: DMatrix<f64>,
-    qx: DVector<f64>,
-    qu: DVector<f64>,
-    qxx: DMatrix<f64>,
-    quu: DMatrix<f64>,
-    qux: DMatrix<f64>,
-    vxx_a: DMatrix<f64>,
-    vxx_b: DMatrix<f64>,
-    k: DVector<f64>,
-    gain: DMatrix<f64>,
-    work_m: DVector<f64>,
-    work_mn: DMatrix<f64>,
+    vx: Vec<f64>,
+    vxx: Vec<f64>,
+    qx: Vec<f64>,
+    qu: Vec<f64>,
+    qxx: Vec<f64>,
+    quu: Vec<f64>,
+    qux: Vec<f64>,
+    vxx_a: Vec<f64>,
+    vxx_b: Vec<f64>,
+    work_m: Vec<f64>,
+    work_mn: Vec<f64>,
     quu_reg: Vec<f64>,
     du_lower: Vec<f64>,
     du_upper: Vec<f64>,
@@ -99,21 +94,17 @@ impl BackwardPass {
             n,
             m,
             qp: BoxQp::new(m, BoxQpOptions::default()),
-            vx: DVector::zeros(n),
-            vxx: DMatrix::zeros(n, n),
-            a: DMatrix::zeros(n, n),
-            b: DMatrix::zeros(n, m),
-            qx: DVector::zeros(n),
-            qu: DVector::zeros(m),
-            qxx: DMatrix::zeros(n, n),
-            quu: DMatrix::zeros(m, m),
-            qux: DMatrix::zeros(m, n),
-            vxx_a: DMatrix::zeros(n, n),
-            vxx_b: DMatrix::zeros(n, m),
-            k: DVector::zeros(m),
-            gain: DMatrix::zeros(m, n),
-            work_m: DVector::zeros(m),
-            work_mn: DMatrix::zeros(m, n),
+            vx: vec![0.0; n],
+            vxx: vec![0.0; n * n],
+            qx: vec![0.0; n],
+            qu: vec![0.0; m],
+            qxx: vec![0.0; n * n],
+            quu: vec![0.0; m * m],
+            qux: vec![0.0; m * n],
+            vxx_a: vec![0.0; n * n],
+            vxx_b: vec![0.0; n * m],
+            work_m: vec![0.0; m],
+            work_mn: vec![0.0; m * n],
             quu_reg: vec![0.0; m * m],
             du_lower: vec![0.0; m],
             du_upper: vec![0.0; m],
@@ -129,22 +120,23 @@ impl BackwardPass {
     pub fn run(&mut self, p: &PassInputs<'_>, mu: f64, out: &mut Gains) -> Result<()> {
         let (n, m) = (self.n, self.m);
         let h = self.check(p, out)?;
-        load_vec(&mut self.vx, p.vx_final);
-        load_rm(&mut self.vxx, p.vxx_final);
+        self.vx.copy_from_slice(p.vx_final);
+        self.vxx.copy_from_slice(p.vxx_final);
         out.dv = [0.0; 2];
         for k in (0..h).rev() {
-            load_rm(&mut self.a, &p.a[k * n * n..(k + 1) * n * n]);
-            load_rm(&mut self.b, &p.b[k * n * m..(k + 1) * n * m]);
-            self.q_terms(p.derivs, k);
-            self.solve_controls(p, k, mu, &mut out.kff[k * m..(k + 1) * m])
-                .map_err(|_| {
-                    Error::NotPositiveDefinite(format!("Q_uu + mu I at step {k} (mu = {mu:e})"))
-                })?;
-            store_rm(&self.gain, &mut out.gains[k * m * n..(k + 1) * m * n]);
-            out.dv[0] += self.k.dot(&self.qu);
-            self.work_m.gemv(1.0, &self.quu, &self.k, 0.0);
-            out.dv[1] += 0.5 * self.k.dot(&self.work_m);
-            self.update_value();
+            let a = &p.a[k * n * n..(k + 1) * n * n];
+            let b = &p.b[k * n * m..(k + 1) * n * m];
+            self.q_terms(a, b, p.derivs, k);
+            let kff = &mut out.kff[k * m..(k + 1) * m];
+            let gain = &mut out.gains[k * m * n..(k + 1) * m * n];
+            self.solve_controls(p, k, mu, kff, gain).map_err(|_| {
+                Error::NotPositiveDefinite(format!("Q_uu + mu I at step {k} (mu = {mu:e})"))
+            })?;
+            self.work_m.fill(0.0);
+            gemv_acc(&self.quu, m, m, kff, &mut self.work_m);
+            out.dv[0] += dot(kff, &self.qu);
+            out.dv[1] += 0.5 * dot(kff, &self.work_m);
+            self.update_value(kff, gain);
         }
         Ok(())
     }
@@ -171,56 +163,51 @@ impl BackwardPass {
     }
 
     /// Forms `Q_x, Q_u, Q_xx, Q_uu, Q_ux` at step k from `A, B, V_x, V_xx` and `l`.
-    fn q_terms(&mut self, d: &StageDerivatives, k: usize) {
+    fn q_terms(&mut self, a: &[f64], b: &[f64], d: &StageDerivatives, k: usize) {
         let (n, m) = (self.n, self.m);
-        load_vec(&mut self.qx, &d.lx[k * n..(k + 1) * n]);
-        self.qx.gemv_tr(1.0, &self.a, &self.vx, 1.0);
-        load_vec(&mut self.qu, &d.lu[k * m..(k + 1) * m]);
-        self.qu.gemv_tr(1.0, &self.b, &self.vx, 1.0);
-        self.vxx_a.gemm(1.0, &self.vxx, &self.a, 0.0);
-        self.vxx_b.gemm(1.0, &self.vxx, &self.b, 0.0);
-        load_rm(&mut self.qxx, &d.lxx[k * n * n..(k + 1) * n * n]);
-        self.qxx.gemm_tr(1.0, &self.a, &self.vxx_a, 1.0);
-        load_rm(&mut self.quu, &d.luu[k * m * m..(k + 1) * m * m]);
-        self.quu.gemm_tr(1.0, &self.b, &self.vxx_b, 1.0);
-        load_rm(&mut self.qux, &d.lux[k * m * n..(k + 1) * m * n]);
-        self.qux.gemm_tr(1.0, &self.b, &self.vxx_a, 1.0);
+        self.qx.copy_from_slice(&d.lx[k * n..(k + 1) * n]);
+        gemv_t_acc(a, n, n, &self.vx, &mut self.qx);
+        self.qu.copy_from_slice(&d.lu[k * m..(k + 1) * m]);
+        gemv_t_acc(b, n, m, &self.vx, &mut self.qu);
+        gemm(&self.vxx, n, n, a, n, &mut self.vxx_a);
+        gemm(&self.vxx, n, n, b, m, &mut self.vxx_b);
+        self.qxx.copy_from_slice(&d.lxx[k * n * n..(k + 1) * n * n]);
+        gemm_tn_acc(a, n, n, &self.vxx_a, n, &mut self.qxx);
+        self.quu.copy_from_slice(&d.luu[k * m * m..(k + 1) * m * m]);
+        gemm_tn_acc(b, n, m, &self.vxx_b, m, &mut self.quu);
+        self.qux.copy_from_slice(&d.lux[k * m * n..(k + 1) * m * n]);
+        gemm_tn_acc(b, n, m, &self.vxx_a, n, &mut self.qux);
     }
 
-    /// Solves the box-QP for `k` (warm-started from `kff`) and the gains `K` of the free rows.
+    /// Solves the box-QP for `k` (warm-started from `kff`) and the gains `K` of the free rows;
+    /// the rows of clamped controls are zero.
     fn solve_controls(
         &mut self,
         p: &PassInputs<'_>,
         k: usize,
         mu: f64,
         kff: &mut [f64],
+        gain: &mut [f64],
     ) -> Result<()> {
         let (n, m) = (self.n, self.m);
+        self.quu_reg.copy_from_slice(&self.quu);
         for i in 0..m {
-            for j in 0..m {
-                self.quu_reg[i * m + j] = self.quu[(i, j)] + if i == j { mu } else { 0.0 };
-            }
+            self.quu_reg[i * m + i] += mu;
             self.du_lower[i] = p.lower[i] - p.us[k * m + i];
             self.du_upper[i] = p.upper[i] - p.us[k * m + i];
         }
-        self.qp.solve(
-            &self.quu_reg,
-            self.qu.as_slice(),
-            &self.du_lower,
-            &self.du_upper,
-            kff,
-        )?;
-        load_vec(&mut self.k, kff);
-        self.gain.fill(0.0);
+        self.qp
+            .solve(&self.quu_reg, &self.qu, &self.du_lower, &self.du_upper, kff)?;
+        gain.fill(0.0);
         let free = self.qp.free();
         let nf = free.iter().filter(|&&f| f).count();
         for j in 0..n {
             for (a, i) in (0..m).filter(|&i| free[i]).enumerate() {
-                self.rhs[a] = -self.qux[(i, j)];
+                self.rhs[a] = -self.qux[i * n + j];
             }
             self.qp.solve_free(&mut self.rhs[..nf]);
             for (a, i) in (0..m).filter(|&i| free[i]).enumerate() {
-                self.gain[(i, j)] = self.rhs[a];
+                gain[i * n + j] = self.rhs[a];
             }
         }
         Ok(())
@@ -228,49 +215,25 @@ impl BackwardPass {
 
     /// `V_x = Q_x + K'(Q_uu k + Q_u) + Q_ux'k`, `V_xx = Q_xx + K'(Q_uu K + Q_ux) + Q_ux'K`,
     /// symmetrized.
-    fn update_value(&mut self) {
-        self.work_m.gemv(1.0, &self.quu, &self.k, 0.0);
-        self.work_m += &self.qu;
-        self.vx.copy_from(&self.qx);
-        self.vx.gemv_tr(1.0, &self.gain, &self.work_m, 1.0);
-        self.vx.gemv_tr(1.0, &self.qux, &self.k, 1.0);
-        self.work_mn.copy_from(&self.qux);
-        self.work_mn.gemm(1.0, &self.quu, &self.gain, 1.0);
-        self.vxx.copy_from(&self.qxx);
-        self.vxx.gemm_tr(1.0, &self.gain, &self.work_mn, 1.0);
-        self.vxx.gemm_tr(1.0, &self.qux, &self.gain, 1.0);
-        let n = self.n;
+    fn update_value(&mut self, kff: &[f64], gain: &[f64]) {
+        let (n, m) = (self.n, self.m);
+        for (w, q) in self.work_m.iter_mut().zip(&self.qu) {
+            *w += q;
+        }
+        self.vx.copy_from_slice(&self.qx);
+        gemv_t_acc(gain, m, n, &self.work_m, &mut self.vx);
+        gemv_t_acc(&self.qux, m, n, kff, &mut self.vx);
+        self.work_mn.copy_from_slice(&self.qux);
+        gemm_acc(&self.quu, m, m, gain, n, &mut self.work_mn);
+        self.vxx.copy_from_slice(&self.qxx);
+        gemm_tn_acc(gain, m, n, &self.work_mn, n, &mut self.vxx);
+        gemm_tn_acc(&self.qux, m, n, gain, n, &mut self.vxx);
         for i in 0..n {
             for j in i + 1..n {
-                let s = 0.5 * (self.vxx[(i, j)] + self.vxx[(j, i)]);
-                self.vxx[(i, j)] = s;
-                self.vxx[(j, i)] = s;
+                let s = 0.5 * (self.vxx[i * n + j] + self.vxx[j * n + i]);
+                self.vxx[i * n + j] = s;
+                self.vxx[j * n + i] = s;
             }
         }
     }
-}
-
-/// Copies a row-major slice into a column-major nalgebra matrix of the same shape.
-fn load_rm(dst: &mut DMatrix<f64>, src: &[f64]) {
-    let (r, c) = dst.shape();
-    for i in 0..r {
-        for j in 0..c {
-            dst[(i, j)] = src[i * c + j];
-        }
-    }
-}
-
-/// Copies a nalgebra matrix into a row-major slice.
-fn store_rm(src: &DMatrix<f64>, dst: &mut [f64]) {
-    let c = src.ncols();
-    for i in 0..src.nrows() {
-        for j in 0..c {
-            dst[i * c + j] = src[(i, j)];
-        }
-    }
-}
-
-/// Copies a slice into a vector of the same length.
-fn load_vec(dst: &mut DVector<f64>, src: &[f64]) {
-    dst.as_mut_slice().copy_from_slice(src);
 }

@@ -105,6 +105,9 @@ impl BoxQp {
         x: &mut [f64],
     ) -> Result<BoxQpStatus> {
         let m = self.m;
+        if m == 1 {
+            return self.solve_scalar(h[0], g[0], lower[0], upper[0], x);
+        }
         for i in 0..m {
             x[i] = x[i].clamp(lower[i], upper[i]);
         }
@@ -144,6 +147,32 @@ impl BoxQp {
             }
         }
         Ok(BoxQpStatus::MaxIterations)
+    }
+
+    /// The one-variable case in closed form: `x = clip(-g/h, lower, upper)`, clamped when the
+    /// clip is active (then the gradient `g + h x` points out of the box).
+    fn solve_scalar(
+        &mut self,
+        h: f64,
+        g: f64,
+        lower: f64,
+        upper: f64,
+        x: &mut [f64],
+    ) -> Result<BoxQpStatus> {
+        if !(h > 0.0) {
+            return Err(Error::NotPositiveDefinite("the box-QP Hessian".into()));
+        }
+        let newton = -g / h;
+        x[0] = newton.clamp(lower, upper);
+        let clamped = x[0] != newton;
+        self.free[0] = !clamped;
+        self.free_idx.clear();
+        if clamped {
+            return Ok(BoxQpStatus::AllClamped);
+        }
+        self.free_idx.push(0);
+        self.chol[0] = h.sqrt();
+        Ok(BoxQpStatus::SmallGradient)
     }
 
     /// `free[i]` is false for variables clamped at the solution of the last [`BoxQp::solve`].

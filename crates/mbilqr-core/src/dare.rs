@@ -32,7 +32,7 @@ pub struct DareOptions {
     pub tol: f64,
     /// The most doubling steps; SDA converges quadratically, so a few dozen is plenty.
     pub max_iter: usize,
-    /// The largest accepted relative residual `||P - ric(P)||_F / max(1, ||P||_F)`.
+    /// The largest accepted residual relative to the size of the DARE's terms.
     pub residual_tol: f64,
 }
 
@@ -85,11 +85,57 @@ pub fn solve_dare_with(
         .cholesky()
         .ok_or_else(|| Error::NotPositiveDefinite("R".into()))?;
     let g = b * r_chol.solve(&b.transpose());
-    let (p, iterations) = doubling(a, g, q.clone(), options).ok_or_else(|| diagnose(a, b))?;
+    let (mut p, iterations) = doubling(a, g, q.clone(), options).ok_or_else(|| diagnose(a, b))?;
+    for _ in 0..MAX_REFINEMENTS {
+        if relative_residual(a, b, &q, &r, &p) <= REFINE_BELOW {
+            break;
+        }
+        match newton_step(a, b, &q, &r, &p) {
+            Some(next) => p = next,
+            None => break,
+        }
+    }
     let k = gain(a, b, &r, &p)?;
     verify(a, b, &q, &r, &p, &k, options)?;
     debug_assert_eq!(k.shape(), (m, n));
     Ok(Dare { p, k, iterations })
+}
+
+/// At most this many Newton refinements follow the doubling iteration.
+const MAX_REFINEMENTS: usize = 3;
+
+/// Refine only while the relative residual exceeds this.
+const REFINE_BELOW: f64 = 1e-14;
+
+/// One Newton (Hewer) step `P + X` for `F(P) = ric(P) - P`, where `X` solves the Stein
+/// equation `X - Acl' X Acl = F(P)` with `Acl = A - BK(P)`, by Smith's doubling
+/// `X <- X + M'XM, M <- M^2` from `X = F(P), M = Acl`. `None` unless `Acl` is Schur stable
+/// (the doubling then converges).
+fn newton_step(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    p: &DMatrix<f64>,
+) -> Option<DMatrix<f64>> {
+    let k = gain(a, b, r, p).ok()?;
+    let mut m = a - b * &k;
+    let at_p_a = a.transpose() * p * a;
+    let correction = a.transpose() * p * b * &k;
+    let mut x = q + at_p_a - correction - p;
+    for _ in 0..64 {
+        let step = m.transpose() * &x * &m;
+        x += &step;
+        m = &m * &m;
+        if !x.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        if step.norm() <= 1e-17 * x.norm().max(f64::MIN_POSITIVE) + 1e-300 {
+            let next = p + &x;
+            return Some((&next + next.transpose()) * 0.5);
+        }
+    }
+    None
 }
 
 /// Checks that `A` is n x n, `B` n x m, `Q` n x n and `R` m x m with n, m >= 1.
@@ -202,7 +248,7 @@ fn verify(
     k: &DMatrix<f64>,
     options: &DareOptions,
 ) -> Result<()> {
-    let residual = (riccati_map(a, b, q, r, p) - p).norm() / p.norm().max(1.0);
+    let residual = relative_residual(a, b, q, r, p);
     if !(residual <= options.residual_tol) {
         return Err(Error::NoConvergence(format!(
             "DARE residual {residual:e} exceeds {:e}",
@@ -218,22 +264,27 @@ fn verify(
     Ok(())
 }
 
-/// The right-hand side `Q + A'PA - A'PB (R + B'PB)^-1 B'PA` of the DARE.
-fn riccati_map(
+/// The residual of the DARE relative to the size of its terms,
+/// `||Q + A'PA - C - P||_F / (||Q||_F + ||A'PA||_F + ||C||_F + ||P||_F)` with
+/// `C = A'PB (R + B'PB)^-1 B'PA`, so that rounding errors score about machine epsilon however
+/// ill-conditioned the data are. NaN if `R + B'PB` is not positive definite.
+pub(crate) fn relative_residual(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
     q: &DMatrix<f64>,
     r: &DMatrix<f64>,
     p: &DMatrix<f64>,
-) -> DMatrix<f64> {
+) -> f64 {
     let at_p = a.transpose() * p;
     let s = r + b.transpose() * p * b;
     let at_p_b = &at_p * b;
-    let correction = match s.clone().cholesky() {
-        Some(chol) => &at_p_b * chol.solve(&at_p_b.transpose()),
-        None => DMatrix::from_element(a.nrows(), a.nrows(), f64::NAN),
+    let Some(chol) = s.cholesky() else {
+        return f64::NAN;
     };
-    q + at_p * a - correction
+    let correction = &at_p_b * chol.solve(&at_p_b.transpose());
+    let at_p_a = at_p * a;
+    let residual = (q + &at_p_a - &correction - p).norm();
+    residual / (q.norm() + at_p_a.norm() + correction.norm() + p.norm()).max(f64::MIN_POSITIVE)
 }
 
 /// `max |lambda_i(M)|` over the (complex) eigenvalues of a square matrix.
@@ -291,16 +342,6 @@ pub(crate) fn uncontrollable_unstable_mode(
 mod tests {
     use super::*;
     use proptest::prelude::*;
-
-    fn residual(
-        a: &DMatrix<f64>,
-        b: &DMatrix<f64>,
-        q: &DMatrix<f64>,
-        r: &DMatrix<f64>,
-        p: &DMatrix<f64>,
-    ) -> f64 {
-        (riccati_map(a, b, q, r, p) - p).norm() / p.norm().max(1.0)
-    }
 
     #[test]
     fn scalar_case_matches_closed_form() {
@@ -394,7 +435,8 @@ mod tests {
         fn solutions_are_stabilizing_with_small_residual((a, b, q, r) in arb_system()) {
             match solve_dare(&a, &b, &q, &r) {
                 Ok(sol) => {
-                    prop_assert!(residual(&a, &b, &q, &r, &sol.p) < 1e-8);
+                    let res = relative_residual(&a, &b, &q, &r, &sol.p);
+                    prop_assert!(res < 1e-9, "residual {res:e}");
                     prop_assert!(spectral_radius(&(&a - &b * &sol.k)) < 1.0);
                     prop_assert!(sol.p.symmetric_eigenvalues().min() > -1e-9 * sol.p.norm());
                 }

@@ -30,6 +30,7 @@ pub mod boxqp;
 pub mod controller;
 pub mod cost;
 pub mod dare;
+mod dense;
 pub mod dynamics;
 pub mod error;
 pub mod format;

@@ -8,6 +8,12 @@ use pyo3::prelude::*;
 
 use crate::error::to_py;
 
+/// A NumPy float64 array of any dimension.
+pub(crate) type NdArray<'py> = Bound<'py, PyArrayDyn<f64>>;
+
+/// A pair of NumPy arrays.
+pub(crate) type NdPair<'py> = (NdArray<'py>, NdArray<'py>);
+
 /// A float64 array copied out of any array-like in C (row-major) order, with its shape.
 pub(crate) struct Array {
     /// The shape.

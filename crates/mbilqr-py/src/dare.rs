@@ -1,9 +1,8 @@
 //! `mbilqr.solve_dare`.
 
-use numpy::PyArrayDyn;
 use pyo3::prelude::*;
 
-use crate::convert::{matrix, matrix_to_numpy};
+use crate::convert::{NdPair, matrix, matrix_to_numpy};
 use crate::error::CoreResultExt;
 
 /// Solves P = Q + A'PA - A'PB (R + B'PB)^-1 B'PA for the stabilizing P; returns
@@ -16,7 +15,7 @@ pub(crate) fn py_solve_dare<'py>(
     b: &Bound<'py, PyAny>,
     q: &Bound<'py, PyAny>,
     r: &Bound<'py, PyAny>,
-) -> PyResult<(Bound<'py, PyArrayDyn<f64>>, Bound<'py, PyArrayDyn<f64>>)> {
+) -> PyResult<NdPair<'py>> {
     let (a, b) = (matrix(a, "A", None, None)?, matrix(b, "B", None, None)?);
     let (q, r) = (matrix(q, "Q", None, None)?, matrix(r, "R", None, None)?);
     let sol = py

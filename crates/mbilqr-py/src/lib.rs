@@ -1,6 +1,9 @@
 //! `mbilqr._core`: the PyO3 binding of `mbilqr-core`. Each submodule wraps pure core functions
 //! in thin `#[pyfunction]`s and `#[pyclass]`es; errors map onto `mbilqr.errors`.
 
+// `!(x > 0.0)` is deliberate: unlike `x <= 0.0`, it also rejects NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use pyo3::prelude::*;
 
 mod convert;
