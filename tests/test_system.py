@@ -6,7 +6,7 @@ import pickle
 from pathlib import Path
 from typing import Any
 
-import mujoco
+import mujoco  # type: ignore[import-untyped]
 import numpy as np
 import pytest
 

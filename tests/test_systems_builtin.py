@@ -7,7 +7,7 @@ import math
 import pickle
 from collections.abc import Callable
 
-import mujoco
+import mujoco  # type: ignore[import-untyped]
 import numpy as np
 import pytest
 
