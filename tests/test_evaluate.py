@@ -1,0 +1,146 @@
+"""Tests of mbilqr.evaluate: trivial controllers, lockstep equals one at a time, latency."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import mbilqr
+from mbilqr.evaluate import evaluate, measure_latency
+
+
+class Zero:
+    """A controller that never pushes; counts its batch calls."""
+
+    def __init__(self) -> None:
+        self.batches = 0
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return np.zeros(1)
+
+    def batch(self, X: np.ndarray) -> np.ndarray:
+        self.batches += 1
+        return np.zeros((len(X), 1))
+
+
+class Lqr:
+    """u = clip(-K (x - x_G)), the DARE gain at the pendulum's upright goal."""
+
+    def __init__(self, system: mbilqr.System) -> None:
+        A, B = system.linearize(np.array([system.goal, system.goal]), np.zeros((1, 1)))
+        _, self.K = mbilqr.solve_dare(A[0], B[0], system.Q, system.R)
+        self.system = system
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return self.batch(np.asarray(x)[None])[0]
+
+    def batch(self, X: np.ndarray) -> np.ndarray:
+        u = -(np.asarray(X) - self.system.goal) @ self.K.T
+        return np.clip(u, self.system.lower, self.system.upper)
+
+
+@pytest.fixture(scope="module")
+def system() -> mbilqr.System:
+    """The paper's pendulum in MuJoCo."""
+    return mbilqr.systems.pendulum()
+
+
+@pytest.fixture(scope="module")
+def memory(system: mbilqr.System) -> mbilqr.Memory:
+    """A memory of the first two successful iLQR solutions from seed 0."""
+    rng = np.random.default_rng(0)
+    solutions: list[mbilqr.Solution] = []
+    while len(solutions) < 2:
+        sol = system.solve(system.sample_starts(1, rng)[0], seed=rng)
+        if sol.terminal_distance <= system.eps:
+            solutions.append(sol)
+    H = system.horizon
+    return mbilqr.Memory.from_arrays(
+        np.concatenate([s.X[:H] for s in solutions]),
+        np.concatenate([s.U for s in solutions]),
+        np.concatenate([s.K for s in solutions]),
+        ti_gains=np.concatenate([s.K_ti for s in solutions]),
+        solution_ids=np.repeat(np.arange(len(solutions)), H),
+        lower=system.lower,
+        upper=system.upper,
+        goal=system.goal,
+    )
+
+
+def test_zero_controller_at_rest_never_succeeds(system: mbilqr.System) -> None:
+    ctrl = Zero()
+    result = evaluate(system, ctrl, starts=[[0.0, 1.0, 0.0]] * 3, steps=50, latency_calls=10)
+    assert ctrl.batches == 50
+    assert result.n_tests == 3 and result.steps == 50
+    assert result.success_rate == 0.0 and result.held_rate == 0.0
+    np.testing.assert_array_equal(result.final_distance, 2.0)
+    assert np.all(np.isnan(result.time_to_goal))
+    assert result.distances.shape == (3, 51)
+
+
+def test_lqr_near_the_goal_succeeds_and_holds(system: mbilqr.System) -> None:
+    th = np.pi + np.array([-0.05, 0.0, 0.1])
+    starts = system.to_features(th[:, None], np.array([[0.1], [0.0], [-0.1]]))
+    result = evaluate(system, Lqr(system), starts=starts, latency_calls=10)
+    assert result.steps == 2 * system.horizon
+    assert result.success.all() and result.held.all()
+    np.testing.assert_array_equal(result.time_to_goal, 0.0)
+    assert result.final_distance.max() < 1e-3
+
+
+def test_random_starts_are_the_systems(system: mbilqr.System) -> None:
+    result = evaluate(system, Zero(), n_tests=7, seed=3, steps=2, latency_calls=5)
+    np.testing.assert_array_equal(result.starts, system.sample_starts(7, 3))
+
+
+def test_held_needs_the_whole_last_second(system: mbilqr.System) -> None:
+    # Starting 0.1 rad off upright with no torque: inside eps at first, falls out later.
+    start = system.to_features([[np.pi - 0.1]], [[0.0]])
+    result = evaluate(system, Zero(), starts=start, steps=100, latency_calls=5)
+    assert result.time_to_goal[0] == 0.0
+    assert not result.held[0] and not result.success[0]
+
+
+@pytest.mark.parametrize("variant", ["A", "C-TD", "C-TI"])
+@pytest.mark.parametrize("single_use", [False, True])
+def test_lockstep_equals_one_at_a_time(
+    system: mbilqr.System, memory: mbilqr.Memory, variant: str, single_use: bool
+) -> None:
+    ctrl = memory.controller(variant, single_use=single_use)
+    together = evaluate(system, ctrl, n_tests=12, seed=5, steps=150, keep_trajectories=True)
+    assert together.trajectories is not None
+    for i, start in enumerate(together.starts):
+        alone = evaluate(system, ctrl, starts=start[None], steps=150, keep_trajectories=True)
+        assert alone.trajectories is not None
+        assert np.array_equal(alone.trajectories[0], together.trajectories[i])
+        assert alone.time_to_goal[0] == together.time_to_goal[i] or (
+            np.isnan(alone.time_to_goal[0]) and np.isnan(together.time_to_goal[i])
+        )
+
+
+def test_deterministic_given_the_seed(system: mbilqr.System, memory: mbilqr.Memory) -> None:
+    first = evaluate(system, memory.controller("C-TI"), n_tests=30, seed=1, steps=100)
+    second = evaluate(system, memory.controller("C-TI"), n_tests=30, seed=1, steps=100)
+    np.testing.assert_array_equal(first.distances, second.distances)
+    assert first.summary()["success_rate"] == second.success_rate
+
+
+def test_single_use_copies_leave_the_callers_controller_unspent(memory: mbilqr.Memory) -> None:
+    ctrl = memory.controller("C-TD", single_use=True)
+    system = mbilqr.systems.pendulum()
+    evaluate(system, ctrl, n_tests=3, steps=20, latency_calls=20)
+    assert len(ctrl.used) == 0
+
+
+def test_latency_statistics(memory: mbilqr.Memory) -> None:
+    latency = measure_latency(memory.controller("C-TI"), memory.states, calls=200)
+    assert latency.calls == 200
+    assert 0.0 < latency.median_us <= latency.p99_us <= latency.max_us
+    assert set(latency.to_dict()) == {"median_us", "p99_us", "max_us", "calls"}
+
+
+def test_bad_arguments(system: mbilqr.System) -> None:
+    with pytest.raises(mbilqr.errors.InvalidArgumentError):
+        evaluate(system, Zero(), n_tests=2, steps=0)
+    with pytest.raises(mbilqr.errors.InvalidArgumentError):
+        measure_latency(Zero(), np.empty((0, 3)))
