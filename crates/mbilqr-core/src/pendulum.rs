@@ -85,26 +85,35 @@ impl Pendulum {
 
     /// One step `(θ, θ̇, τ) -> (θ', θ̇')`.
     pub fn step_angle(&self, th: f64, thd: f64, tau: f64) -> (f64, f64) {
-        let i = self.inertia();
-        let mgl = self.mass * self.gravity * self.length;
-        let thd_next =
-            (thd + self.dt * (tau - mgl * th.sin()) / i) / (1.0 + self.dt * self.damping / i);
+        let thd_next = self.next_velocity(th.sin(), thd, tau);
         (th + self.dt * thd_next, thd_next)
     }
 
-    /// One step in the features: `x' = f(x, τ)`.
+    /// One step in the features: `x' = f(x, τ)`. With `(sin θ, cos θ) = (s, c) / |(s, c)|`
+    /// and `δ = dt θ̇'`, the new angle's features follow by rotation, without recovering θ:
+    /// `sin θ' = sin θ cos δ + cos θ sin δ`, `cos θ' = cos θ cos δ - sin θ sin δ`.
     pub fn step(&self, x: &[f64], tau: f64, next: &mut [f64]) {
-        let (th, thd) = self.step_angle(x[0].atan2(x[1]), x[2], tau);
-        next[0] = th.sin();
-        next[1] = th.cos();
+        let r = x[0].hypot(x[1]);
+        let (s, c) = (x[0] / r, x[1] / r);
+        let thd = self.next_velocity(s, x[2], tau);
+        let (sd, cd) = (self.dt * thd).sin_cos();
+        next[0] = s * cd + c * sd;
+        next[1] = c * cd - s * sd;
         next[2] = thd;
     }
 
-    /// The Jacobian of [`Pendulum::step_angle`] at `θ`.
-    fn angle_jacobian(&self, th: f64) -> StepJacobian {
+    /// `θ̇' = (θ̇ + dt (τ - m g L sin θ) / I) / (1 + dt b / I)`.
+    fn next_velocity(&self, sin_th: f64, thd: f64, tau: f64) -> f64 {
+        let i = self.inertia();
+        let mgl = self.mass * self.gravity * self.length;
+        (thd + self.dt * (tau - mgl * sin_th) / i) / (1.0 + self.dt * self.damping / i)
+    }
+
+    /// The Jacobian of [`Pendulum::step_angle`] at an angle with cosine `cos_th`.
+    fn angle_jacobian(&self, cos_th: f64) -> StepJacobian {
         let i = self.inertia();
         let c = 1.0 / (1.0 + self.dt * self.damping / i);
-        let thd_th = -c * self.dt * self.mass * self.gravity * self.length * th.cos() / i;
+        let thd_th = -c * self.dt * self.mass * self.gravity * self.length * cos_th / i;
         let thd_u = c * self.dt / i;
         StepJacobian {
             th_th: 1.0 + self.dt * thd_th,
@@ -117,14 +126,15 @@ impl Pendulum {
     }
 
     /// `A = df/dx` (3 x 3, row-major) and `B = df/dτ` (3) at `(x, τ)` by the chain rule
-    /// `x -> (θ, θ̇) -> (θ', θ̇') -> x'`, with `dθ/d(s, c) = (c, -s) / (s² + c²)`.
+    /// `x -> (θ, θ̇) -> (θ', θ̇') -> x'`, with `dθ/d(s, c) = (c, -s) / (s² + c²)` and
+    /// `d(sin θ', cos θ')/dθ' = (cos θ', -sin θ')`.
     pub fn jacobian(&self, x: &[f64], tau: f64, a: &mut [f64], b: &mut [f64]) {
-        let (s, c, thd) = (x[0], x[1], x[2]);
+        let (s, c) = (x[0], x[1]);
         let r2 = s * s + c * c;
-        let th = s.atan2(c);
-        let j = self.angle_jacobian(th);
-        let (th_next, _) = self.step_angle(th, thd, tau);
-        let (ds, dc) = (th_next.cos(), -th_next.sin());
+        let j = self.angle_jacobian(c / r2.sqrt());
+        let mut next = [0.0; 3];
+        self.step(x, tau, &mut next);
+        let (ds, dc) = (next[1], -next[0]);
         // Rows of d(θ', θ̇') / d(s, c, θ̇).
         let dth_dx = [j.th_th * c / r2, -j.th_th * s / r2, j.th_thd];
         let dthd_dx = [j.thd_th * c / r2, -j.thd_th * s / r2, j.thd_thd];
