@@ -25,7 +25,9 @@ from mbilqr.errors import (
     ShapeError,
     UnstabilizableError,
 )
+from mbilqr.evaluate import evaluate
 from mbilqr.memory import Controller, Memory
+from mbilqr.reproduce import reproduce
 from mbilqr.system import System
 
 __all__ = [
@@ -45,6 +47,8 @@ __all__ = [
     "backward_pass",
     "box_qp",
     "errors",
+    "evaluate",
+    "reproduce",
     "solve_dare",
     "systems",
 ]

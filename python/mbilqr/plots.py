@@ -1,0 +1,90 @@
+"""The paper's figures: Fig. 2 (phase portrait) and Fig. 3 (success against memory size).
+
+Both draw on bare :class:`matplotlib.figure.Figure` objects (no pyplot, so no GUI and no change
+to the caller's backend) into PNG files.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable, Mapping, Sequence
+
+import numpy as np
+import numpy.typing as npt
+from matplotlib.figure import Figure
+
+__all__ = ["fig2_phase", "fig3_success", "wrapped_angle"]
+
+FloatArray = npt.NDArray[np.float64]
+_COLORS = {"A": "tab:orange", "C-TD": "tab:blue", "C-TI": "tab:green"}
+
+
+def wrapped_angle(x: npt.ArrayLike) -> FloatArray:
+    """The pendulum angle of features ``[sin th, cos th, ...]`` in [0, 2 pi), so that the
+    upright goal th = pi sits in the middle of the plot."""
+    features = np.asarray(x, dtype=np.float64)
+    return np.mod(np.arctan2(features[..., 0], features[..., 1]), 2 * math.pi)
+
+
+def _broken(th: FloatArray, thd: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The polyline with NaN gaps where the wrapped angle jumps across 0 / 2 pi."""
+    cut = np.flatnonzero(np.abs(np.diff(th)) > math.pi) + 1
+    return np.insert(th, cut, np.nan), np.insert(thd, cut, np.nan)
+
+
+def fig2_phase(
+    trajectories: Iterable[npt.ArrayLike], run: npt.ArrayLike, path: str | os.PathLike[str]
+) -> None:
+    """Fig. 2: the training trajectories (blue) and one controller run (red) in (th, thdot).
+
+    ``trajectories`` are feature arrays (T, 3) of the stored solutions, ``run`` the features of
+    the closed-loop run. The stable equilibria (th = 0 and 2 pi, hanging) are solid dots and the
+    unstable goal (th = pi, upright) is hollow.
+    """
+    fig = Figure(figsize=(7, 4.5), dpi=110)
+    ax = fig.subplots()
+    for X in trajectories:
+        states = np.asarray(X)
+        ax.plot(*_broken(wrapped_angle(states), states[:, 2]), color="tab:blue", lw=0.6, alpha=0.5)
+    states = np.asarray(run)
+    ax.plot(*_broken(wrapped_angle(states), states[:, 2]), color="red", lw=1.6, label="MBiLQR run")
+    ax.plot([0.0, 2 * math.pi], [0.0, 0.0], "ko", ms=7, label="stable equilibria")
+    ax.plot([math.pi], [0.0], "o", mfc="white", mec="k", mew=1.5, ms=9, label="goal (unstable)")
+    ax.set_xlim(-0.1, 2 * math.pi + 0.1)
+    ax.set_xticks([0, math.pi / 2, math.pi, 3 * math.pi / 2, 2 * math.pi])
+    ax.set_xticklabels(["0", "π/2", "π", "3π/2", "2π"])
+    ax.set_xlabel("θ (rad, wrapped to [0, 2π))")
+    ax.set_ylabel("θ̇ (rad/s)")
+    ax.set_title("Training iLQR solutions (blue) and one MBiLQR-C-TI run (red)")
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def fig3_success(
+    rates: Mapping[str, Mapping[int, Sequence[float]]], path: str | os.PathLike[str]
+) -> None:
+    """Fig. 3: success rate against the number of solutions, mean +- std over seeds (shaded).
+
+    ``rates[variant][n_solutions]`` lists the success rate of each seed.
+    """
+    fig = Figure(figsize=(6.5, 4.2), dpi=110)
+    ax = fig.subplots()
+    for variant, by_size in rates.items():
+        sizes = np.array(sorted(by_size))
+        values = [np.asarray(by_size[s], dtype=np.float64) for s in sizes]
+        mean = np.array([v.mean() for v in values])
+        std = np.array([v.std() for v in values])
+        color = _COLORS.get(variant)
+        ax.plot(sizes, mean, "o-", color=color, label=f"MBiLQR-{variant}")
+        ax.fill_between(sizes, mean - std, mean + std, color=color, alpha=0.2)
+    ax.set_xscale("log")
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_xlabel("number of iLQR solutions in memory")
+    ax.set_ylabel("success rate")
+    ax.set_title("Success rate vs memory size (mean ± std over seeds)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="center right")
+    fig.tight_layout()
+    fig.savefig(path)

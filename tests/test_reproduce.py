@@ -1,0 +1,132 @@
+"""Tests of mbilqr.reproduce at a tiny scale: every file is written and holds what it should."""
+
+from __future__ import annotations
+
+import csv
+import json
+from concurrent.futures import Executor
+from pathlib import Path
+from typing import Any
+
+import matplotlib.image
+import numpy as np
+import pytest
+
+import mbilqr
+from mbilqr.reproduce import reproduce
+
+FILES = ("results.json", "results.csv", "fig2_phase.png", "fig3_success.png", "report.md")
+
+
+def small_build(
+    system: mbilqr.System,
+    n_solutions: int,
+    *,
+    seed: int,
+    executor: Executor | None,
+    progress: bool,
+    path: Path | None,
+) -> mbilqr.Memory:
+    """The first ``n_solutions`` successful iLQR solutions from ``seed``, in one process."""
+    rng = np.random.default_rng(seed)
+    solutions: list[mbilqr.Solution] = []
+    while len(solutions) < n_solutions:
+        sol = system.solve(system.sample_starts(1, rng)[0], seed=rng)
+        if sol.terminal_distance <= system.eps:
+            solutions.append(sol)
+    H = system.horizon
+    return mbilqr.Memory.from_arrays(
+        np.concatenate([s.X[:H] for s in solutions]),
+        np.concatenate([s.U for s in solutions]),
+        np.concatenate([s.K for s in solutions]),
+        ti_gains=np.concatenate([s.K_ti for s in solutions]),
+        solution_ids=np.repeat(np.arange(n_solutions), H),
+        lower=system.lower,
+        upper=system.upper,
+        goal=system.goal,
+        meta={"system": system.name},
+    )
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+    """A reproduction with 2 seeds, memories of 1 and 2 solutions, 20 tests."""
+    out = tmp_path_factory.mktemp("repro")
+    summary = reproduce(
+        out,
+        quick=True,
+        seeds=2,
+        sizes=[1, 2],
+        tests=20,
+        workers=1,
+        progress=False,
+        build=small_build,
+    )
+    return out, summary
+
+
+def test_every_file_is_written(run: tuple[Path, dict[str, Any]]) -> None:
+    out, _ = run
+    for name in FILES:
+        assert (out / name).stat().st_size > 0, name
+    assert len(list((out / "cache").glob("*.mbq"))) == 2
+
+
+def test_csv_has_the_columns_and_rates(run: tuple[Path, dict[str, Any]]) -> None:
+    out, _ = run
+    with (out / "results.csv").open() as f:
+        reader = csv.DictReader(f)
+        assert reader.fieldnames == ["variant", "n_solutions", "seed", "success_rate", "held_rate"]
+        rows = list(reader)
+    assert len(rows) == 3 * 2 * 2
+    assert {r["variant"] for r in rows} == {"A", "C-TD", "C-TI"}
+    assert {int(r["n_solutions"]) for r in rows} == {1, 2}
+    for r in rows:
+        assert 0.0 <= float(r["held_rate"]) <= float(r["success_rate"]) <= 1.0
+
+
+def test_json_matches_the_summary(run: tuple[Path, dict[str, Any]]) -> None:
+    out, summary = run
+    data = json.loads((out / "results.json").read_text())
+    assert data == summary
+    assert data["settings"]["sizes"] == [1, 2] and data["settings"]["tests"] == 20
+    timing = data["timing"]
+    assert timing["s_per_solve"] > 0 and 0 <= timing["kept_share"] <= 1
+    assert 0 < timing["latency_median_us"] <= timing["latency_p99_us"]
+    assert len(data["claims"]) == 5
+    assert all(c["verdict"] for c in data["claims"])
+
+
+def test_pngs_decode(run: tuple[Path, dict[str, Any]]) -> None:
+    out, _ = run
+    for name in ("fig2_phase.png", "fig3_success.png"):
+        image = matplotlib.image.imread(out / name)
+        assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 100
+
+
+def test_report_names_each_claim(run: tuple[Path, dict[str, Any]]) -> None:
+    out, _ = run
+    report = (out / "report.md").read_text()
+    for phrase in ("almost never", "not monotone", "almost no variance", "0.2 ms", "7.94 s"):
+        assert phrase in report
+    assert "fig3_success.png" in report
+
+
+def test_cached_memories_are_reused(run: tuple[Path, dict[str, Any]]) -> None:
+    out, first = run
+
+    def no_build(*args: Any, **kwargs: Any) -> mbilqr.Memory:
+        raise AssertionError("the cached memory should have been loaded")
+
+    again = reproduce(
+        out,
+        quick=True,
+        seeds=2,
+        sizes=[1, 2],
+        tests=20,
+        workers=1,
+        progress=False,
+        build=no_build,
+    )
+    assert again["timing"]["build_wall_s"] == 0.0
+    assert [r["success_rate"] for r in again["rows"]] == [r["success_rate"] for r in first["rows"]]
