@@ -8,6 +8,9 @@ mbilqr. I/O failures are the builtin :class:`OSError` subclasses (``FileNotFound
 from __future__ import annotations
 
 __all__ = [
+    "AttemptsExhaustedError",
+    "BuildError",
+    "BuildMismatchError",
     "ConvergenceError",
     "CorruptFileError",
     "DynamicsError",
@@ -89,3 +92,23 @@ class ModelError(MbilqrError, ValueError):
 
 class SpecError(MbilqrError, ValueError):
     """A system spec file is malformed: a missing or unknown key, a wrong type or size."""
+
+
+class BuildError(MbilqrError, RuntimeError):
+    """A memory build could not finish (an attempt kept failing on its workers, ...)."""
+
+
+class BuildMismatchError(BuildError, ValueError):
+    """A build's journal, output file or base memory belongs to a different build (another
+    system, seed or number of solutions), so it is neither resumed nor overwritten."""
+
+
+class AttemptsExhaustedError(BuildError):
+    """A build reached ``max_attempts`` before keeping enough solutions.
+
+    ``memory`` holds what was kept by then (all attempts tried are in its build log).
+    """
+
+    def __init__(self, message: str, *, memory: object = None) -> None:
+        super().__init__(message)
+        self.memory = memory

@@ -14,13 +14,17 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Iterable, Mapping
-from typing import Any, TypeVar
+from concurrent.futures import Executor
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mbilqr import _core
 from mbilqr._core import Controller
+
+if TYPE_CHECKING:
+    from mbilqr.system import System
 
 __all__ = ["Controller", "Memory"]
 
@@ -93,6 +97,65 @@ class Memory:
         All must share dimensions, bounds, weights and goal, and all or none hold TI gains.
         """
         return cls(_core.Memory.concat([m._core for m in memories]))
+
+    @classmethod
+    def build(
+        cls: type[_M],
+        system: System,
+        n_solutions: int,
+        *,
+        seed: int = 0,
+        executor: Executor | None = None,
+        progress: bool = True,
+        max_attempts: int | None = None,
+        path: str | os.PathLike[str] | None = None,
+        batch: int | None = None,
+    ) -> _M:
+        """The memory of the first ``n_solutions`` iLQR solutions of ``system`` that reach the
+        goal within eps, from seeded random starts, on any executor; resumable with ``path``.
+        See :func:`mbilqr.builder.build`."""
+        from mbilqr.builder import build
+
+        return build(
+            system,
+            n_solutions,
+            seed=seed,
+            executor=executor,
+            progress=progress,
+            max_attempts=max_attempts,
+            path=path,
+            batch=batch,
+            memory_class=cls,
+        )
+
+    def extend(
+        self: _M,
+        system: System,
+        n_more: int,
+        *,
+        seed: int | None = None,
+        executor: Executor | None = None,
+        progress: bool = True,
+        max_attempts: int | None = None,
+        path: str | os.PathLike[str] | None = None,
+        batch: int | None = None,
+    ) -> _M:
+        """This built memory grown by ``n_more`` kept solutions, the attempts continuing after
+        the last one tried (so build(n) then extend(m) equals build(n + m)).
+        See :func:`mbilqr.builder.extend`."""
+        from mbilqr.builder import extend
+
+        return extend(
+            self,
+            system,
+            n_more,
+            seed=seed,
+            executor=executor,
+            progress=progress,
+            max_attempts=max_attempts,
+            path=path,
+            batch=batch,
+        )
 
     def select(self: _M, indices: ArrayLike) -> _M:
         """The memory of exemplars ``indices`` in that order (for pruning)."""
