@@ -130,3 +130,13 @@ def test_cached_memories_are_reused(run: tuple[Path, dict[str, Any]]) -> None:
     )
     assert again["timing"]["build_wall_s"] == 0.0
     assert [r["success_rate"] for r in again["rows"]] == [r["success_rate"] for r in first["rows"]]
+
+
+def test_cli_evaluate_prints_json(run: tuple[Path, dict[str, Any]], capsys: Any) -> None:
+    from mbilqr.cli import main
+
+    out, _ = run
+    path = sorted((out / "cache").glob("*.mbq"))[0]
+    assert main(["evaluate", str(path), "--variant", "C-TD", "--tests", "5", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["n_tests"] == 5 and 0.0 <= data["success_rate"] <= 1.0
