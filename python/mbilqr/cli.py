@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 import mbilqr
+from mbilqr.cli_reproduce import add_evaluate, add_reproduce
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -66,6 +67,8 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]], None]] = [
     add_demo,
+    add_reproduce,
+    add_evaluate,
 ]
 
 
