@@ -46,10 +46,11 @@ def _claim_a(rows: Sequence[dict[str, Any]]) -> dict[str, str]:
         "why": ""
         if agrees
         else (
-            "A replays the nearest stored action open loop, so it succeeds only where the memory "
-            "is dense enough that the nearest exemplar's action is nearly right; with many "
-            "solutions on the 3-D pendulum that happens for a fair share of starts. It stays far "
-            "below both C variants, which is the paper's point."
+            "A is still state feedback: it switches between the stored actions of the "
+            "nearest states. Once enough solutions end near the upright, their exemplars lie on "
+            "both sides of the goal and the switching between their holding torques balances the "
+            "pendulum (the held rate shows it), so A's success grows with the memory; it stays "
+            "below both C variants, which use the gains."
         ),
     }
 
