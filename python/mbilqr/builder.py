@@ -676,8 +676,8 @@ def _run(
     while True:
         accepted, complete = _accept(done, first, needed, limit)
         kept = sum(a.kept for a in accepted)
+        bar.set_postfix(tried=len(accepted), refresh=False)
         bar.update(kept - bar.n)
-        bar.set_postfix(tried=len(accepted), refresh=True)
         if complete or first + len(accepted) >= limit:
             return accepted, complete
         while len(runner.inflight) < runner.capacity and submit_at < limit:

@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 import mbilqr
+from mbilqr.cli_build import add_build, add_info
 from mbilqr.cli_reproduce import add_evaluate, add_reproduce
 
 Handler = Callable[[argparse.Namespace], int]
@@ -69,6 +70,8 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]]
     add_demo,
     add_reproduce,
     add_evaluate,
+    add_build,
+    add_info,
 ]
 
 
