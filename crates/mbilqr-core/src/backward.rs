@@ -16,7 +16,7 @@
 
 use crate::boxqp::{BoxQp, BoxQpOptions};
 use crate::cost::StageDerivatives;
-use crate::dense::{dot, gemm, gemm_acc, gemm_tn_acc, gemv_acc, gemv_t_acc};
+use crate::dense::{Dim, Dynamic, Fixed, dot, gemm, gemm_acc, gemm_tn_acc, gemv_acc, gemv_t_acc};
 use crate::error::{Error, Result, ensure_len};
 
 /// The output of a backward pass: feed-forward `k` (H x m), gains `K` (H x m x n), and the
@@ -118,25 +118,52 @@ impl BackwardPass {
     /// [`Error::NotPositiveDefinite`] when some `Q_uu + μI` has a non-positive-definite free
     /// block, which tells the caller to raise `mu`.
     pub fn run(&mut self, p: &PassInputs<'_>, mu: f64, out: &mut Gains) -> Result<()> {
-        let (n, m) = (self.n, self.m);
         let h = self.check(p, out)?;
+        // Monomorphized for single-control systems with up to 8 states, so that the small
+        // kernels unroll; any other size takes the same code with run-time dimensions.
+        match (self.n, self.m) {
+            (1, 1) => self.run_dims(Fixed::<1>, Fixed::<1>, h, p, mu, out),
+            (2, 1) => self.run_dims(Fixed::<2>, Fixed::<1>, h, p, mu, out),
+            (3, 1) => self.run_dims(Fixed::<3>, Fixed::<1>, h, p, mu, out),
+            (4, 1) => self.run_dims(Fixed::<4>, Fixed::<1>, h, p, mu, out),
+            (5, 1) => self.run_dims(Fixed::<5>, Fixed::<1>, h, p, mu, out),
+            (6, 1) => self.run_dims(Fixed::<6>, Fixed::<1>, h, p, mu, out),
+            (7, 1) => self.run_dims(Fixed::<7>, Fixed::<1>, h, p, mu, out),
+            (8, 1) => self.run_dims(Fixed::<8>, Fixed::<1>, h, p, mu, out),
+            (n, m) => self.run_dims(Dynamic(n), Dynamic(m), h, p, mu, out),
+        }
+    }
+
+    /// The recursion of [`BackwardPass::run`] with the dimensions as `Dim`s.
+    #[inline(always)]
+    fn run_dims(
+        &mut self,
+        nd: impl Dim,
+        md: impl Dim,
+        h: usize,
+        p: &PassInputs<'_>,
+        mu: f64,
+        out: &mut Gains,
+    ) -> Result<()> {
+        let (n, m) = (nd.get(), md.get());
         self.vx.copy_from_slice(p.vx_final);
         self.vxx.copy_from_slice(p.vxx_final);
         out.dv = [0.0; 2];
         for k in (0..h).rev() {
             let a = &p.a[k * n * n..(k + 1) * n * n];
             let b = &p.b[k * n * m..(k + 1) * n * m];
-            self.q_terms(a, b, p.derivs, k);
+            self.q_terms(n, m, a, b, p.derivs, k);
             let kff = &mut out.kff[k * m..(k + 1) * m];
             let gain = &mut out.gains[k * m * n..(k + 1) * m * n];
-            self.solve_controls(p, k, mu, kff, gain).map_err(|_| {
-                Error::NotPositiveDefinite(format!("Q_uu + mu I at step {k} (mu = {mu:e})"))
-            })?;
+            self.solve_controls(n, m, p, k, mu, kff, gain)
+                .map_err(|_| {
+                    Error::NotPositiveDefinite(format!("Q_uu + mu I at step {k} (mu = {mu:e})"))
+                })?;
             self.work_m.fill(0.0);
             gemv_acc(&self.quu, m, m, kff, &mut self.work_m);
             out.dv[0] += dot(kff, &self.qu);
             out.dv[1] += 0.5 * dot(kff, &self.work_m);
-            self.update_value(kff, gain);
+            self.update_value(n, m, kff, gain);
         }
         Ok(())
     }
@@ -163,8 +190,16 @@ impl BackwardPass {
     }
 
     /// Forms `Q_x, Q_u, Q_xx, Q_uu, Q_ux` at step k from `A, B, V_x, V_xx` and `l`.
-    fn q_terms(&mut self, a: &[f64], b: &[f64], d: &StageDerivatives, k: usize) {
-        let (n, m) = (self.n, self.m);
+    #[inline(always)]
+    fn q_terms(
+        &mut self,
+        n: usize,
+        m: usize,
+        a: &[f64],
+        b: &[f64],
+        d: &StageDerivatives,
+        k: usize,
+    ) {
         self.qx.copy_from_slice(&d.lx[k * n..(k + 1) * n]);
         gemv_t_acc(a, n, n, &self.vx, &mut self.qx);
         self.qu.copy_from_slice(&d.lu[k * m..(k + 1) * m]);
@@ -181,15 +216,18 @@ impl BackwardPass {
 
     /// Solves the box-QP for `k` (warm-started from `kff`) and the gains `K` of the free rows;
     /// the rows of clamped controls are zero.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     fn solve_controls(
         &mut self,
+        n: usize,
+        m: usize,
         p: &PassInputs<'_>,
         k: usize,
         mu: f64,
         kff: &mut [f64],
         gain: &mut [f64],
     ) -> Result<()> {
-        let (n, m) = (self.n, self.m);
         self.quu_reg.copy_from_slice(&self.quu);
         for i in 0..m {
             self.quu_reg[i * m + i] += mu;
@@ -215,8 +253,8 @@ impl BackwardPass {
 
     /// `V_x = Q_x + K'(Q_uu k + Q_u) + Q_ux'k`, `V_xx = Q_xx + K'(Q_uu K + Q_ux) + Q_ux'K`,
     /// symmetrized.
-    fn update_value(&mut self, kff: &[f64], gain: &[f64]) {
-        let (n, m) = (self.n, self.m);
+    #[inline(always)]
+    fn update_value(&mut self, n: usize, m: usize, kff: &[f64], gain: &[f64]) {
         for (w, q) in self.work_m.iter_mut().zip(&self.qu) {
             *w += q;
         }

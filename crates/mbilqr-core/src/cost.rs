@@ -117,6 +117,12 @@ impl QuadraticCost {
     /// Writes the stage derivatives `l_x = 2Q(x - x_G)`, `l_u = 2R(u - u_G)`, `l_xx = 2Q`,
     /// `l_uu = 2R` and `l_ux = 0` along the trajectory into `d`.
     pub fn stage_derivatives(&self, xs: &[f64], us: &[f64], d: &mut StageDerivatives) {
+        self.stage_gradients(xs, us, d);
+        self.stage_hessians(d);
+    }
+
+    /// Writes only the gradients `l_x = 2Q(x - x_G)` and `l_u = 2R(u - u_G)` into `d`.
+    pub fn stage_gradients(&self, xs: &[f64], us: &[f64], d: &mut StageDerivatives) {
         let (n, m) = (self.state_dim(), self.control_dim());
         for k in 0..us.len() / m {
             affine(
@@ -132,6 +138,10 @@ impl QuadraticCost {
                 &mut d.lu[k * m..(k + 1) * m],
             );
         }
+    }
+
+    /// Writes only the constant Hessians `l_xx = 2Q`, `l_uu = 2R` and `l_ux = 0` into `d`.
+    pub fn stage_hessians(&self, d: &mut StageDerivatives) {
         fill_repeated(&mut d.lxx, &self.q);
         fill_repeated(&mut d.luu, &self.r);
         d.lux.fill(0.0);
@@ -167,38 +177,40 @@ impl StageDerivatives {
     }
 }
 
+// The weights are symmetric, so their column-major storage reads as row-major too.
+
 /// `(x - c)' W (x - c)`.
 fn quad(w: &DMatrix<f64>, x: &[f64], c: &[f64]) -> f64 {
     let n = x.len();
-    let mut total = 0.0;
-    for i in 0..n {
-        let di = x[i] - c[i];
-        for j in 0..n {
-            total += di * w[(i, j)] * (x[j] - c[j]);
-        }
-    }
-    total
+    let w = w.as_slice();
+    (0..n)
+        .map(|i| (x[i] - c[i]) * (0..n).map(|j| w[i * n + j] * (x[j] - c[j])).sum::<f64>())
+        .sum()
 }
 
 /// `out = 2 W (x - c)`.
 fn affine(w: &DMatrix<f64>, x: &[f64], c: &[f64], out: &mut [f64]) {
+    let n = x.len();
+    let w = w.as_slice();
     for (i, o) in out.iter_mut().enumerate() {
-        *o = 2.0 * (0..x.len()).map(|j| w[(i, j)] * (x[j] - c[j])).sum::<f64>();
+        *o = 2.0 * (0..n).map(|j| w[i * n + j] * (x[j] - c[j])).sum::<f64>();
     }
 }
 
-/// `(2 W (x - c), 2 W)`, the gradient and Hessian of `(x - c)' W (x - c)` (row-major).
+/// `(2 W (x - c), 2 W)`, the gradient and Hessian of `(x - c)' W (x - c)` for a symmetric `W`
+/// (row-major).
 pub(crate) fn value_derivatives(w: &DMatrix<f64>, x: &[f64], c: &[f64]) -> (Vec<f64>, Vec<f64>) {
     let mut vx = vec![0.0; x.len()];
     affine(w, x, c, &mut vx);
-    let vxx = (w * 2.0).transpose().as_slice().to_vec();
-    (vx, vxx)
+    (vx, w.as_slice().iter().map(|v| 2.0 * v).collect())
 }
 
-/// Writes `2 W` (row-major) into every block of `dst`.
+/// Writes `2 W` (row-major, `W` symmetric) into every block of `dst`.
 fn fill_repeated(dst: &mut [f64], w: &DMatrix<f64>) {
-    let block = (w * 2.0).transpose();
-    for chunk in dst.chunks_exact_mut(block.len()) {
-        chunk.copy_from_slice(block.as_slice());
+    let w = w.as_slice();
+    for chunk in dst.chunks_exact_mut(w.len()) {
+        for (d, v) in chunk.iter_mut().zip(w) {
+            *d = 2.0 * v;
+        }
     }
 }

@@ -2,6 +2,34 @@
 //! matrices of one iLQR step (where general BLAS-style routines cost more in dispatch than in
 //! arithmetic).
 
+/// A matrix dimension, known at compile time ([`Fixed`]) or only at run time ([`Dynamic`]).
+pub(crate) trait Dim: Copy {
+    /// The dimension.
+    fn get(self) -> usize;
+}
+
+/// A dimension fixed at compile time, so that loops over it unroll.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Fixed<const N: usize>;
+
+impl<const N: usize> Dim for Fixed<N> {
+    #[inline(always)]
+    fn get(self) -> usize {
+        N
+    }
+}
+
+/// A dimension known only at run time.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Dynamic(pub usize);
+
+impl Dim for Dynamic {
+    #[inline(always)]
+    fn get(self) -> usize {
+        self.0
+    }
+}
+
 /// `y += A x` with `A` `rows x cols`.
 #[inline(always)]
 pub(crate) fn gemv_acc(a: &[f64], rows: usize, cols: usize, x: &[f64], y: &mut [f64]) {

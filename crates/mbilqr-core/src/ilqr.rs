@@ -317,6 +317,8 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
         dynamics.rollout(x0, &us, &mut xs)?;
         ensure_finite("the initial rollout", &xs)?;
         let cost = problem.cost.total(&xs, &us)?;
+        let mut derivs = StageDerivatives::zeros(h, n, m);
+        problem.cost.stage_hessians(&mut derivs);
         Ok(Self {
             problem,
             dynamics,
@@ -330,7 +332,7 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
             history: vec![cost],
             a: vec![0.0; h * n * n],
             b: vec![0.0; h * n * m],
-            derivs: StageDerivatives::zeros(h, n, m),
+            derivs,
             pass: BackwardPass::new(n, m),
             gains: Gains::zeros(h, n, m),
             dx: vec![0.0; n],
@@ -381,7 +383,7 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
         ensure_finite("the linearization B", &self.b)?;
         self.problem
             .cost
-            .stage_derivatives(&self.xs, &self.us, &mut self.derivs);
+            .stage_gradients(&self.xs, &self.us, &mut self.derivs);
         Ok(())
     }
 

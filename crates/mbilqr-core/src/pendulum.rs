@@ -93,7 +93,7 @@ impl Pendulum {
     /// and `δ = dt θ̇'`, the new angle's features follow by rotation, without recovering θ:
     /// `sin θ' = sin θ cos δ + cos θ sin δ`, `cos θ' = cos θ cos δ - sin θ sin δ`.
     pub fn step(&self, x: &[f64], tau: f64, next: &mut [f64]) {
-        let r = x[0].hypot(x[1]);
+        let r = (x[0] * x[0] + x[1] * x[1]).sqrt();
         let (s, c) = (x[0] / r, x[1] / r);
         let thd = self.next_velocity(s, x[2], tau);
         let (sd, cd) = (self.dt * thd).sin_cos();
