@@ -279,7 +279,7 @@ class _Runner:
         self._executor = executor
         workers = getattr(executor, "_max_workers", None) or os.cpu_count() or 1
         self.capacity = batch if batch is not None else 2 * int(workers)
-        self.inflight: dict[Future[Attempt], int] = {}
+        self.inflight: dict[Future[Attempt], tuple[int, Executor]] = {}
         self.retries: dict[int, int] = {}
         self.failures: list[str] = []
 
@@ -287,28 +287,30 @@ class _Runner:
         """Queues attempt ``index``; a failure to submit counts as a failed attempt."""
         if self._executor is None:
             self._executor = _default_executor()
+        executor = self._executor
         try:
-            future = self._executor.submit(run_attempt, self._blob, self._seed, index)
+            future = executor.submit(run_attempt, self._blob, self._seed, index)
         except Exception as err:
-            self._failed(index, err)
+            self._failed(index, err, executor)
             return
-        self.inflight[future] = index
+        self.inflight[future] = (index, executor)
 
     def collect(self) -> list[Attempt]:
         """Waits for at least one attempt in flight to end; the attempts that succeeded."""
         finished, _ = wait(list(self.inflight), return_when=FIRST_COMPLETED)
         results: list[Attempt] = []
         for future in finished:
-            index = self.inflight.pop(future)
+            index, executor = self.inflight.pop(future)
             try:
                 results.append(future.result())
             except Exception as err:
-                self._failed(index, err)
+                self._failed(index, err, executor)
         return results
 
-    def _failed(self, index: int, err: BaseException) -> None:
-        """Logs the failure of attempt ``index`` and resubmits it, or raises BuildError once it
-        has failed more than MAX_RETRIES times."""
+    def _failed(self, index: int, err: BaseException, executor: Executor) -> None:
+        """Logs the failure of attempt ``index`` on ``executor`` and resubmits it, or raises
+        BuildError once it has failed more than MAX_RETRIES times. The default pool is replaced
+        when it broke (once: the other attempts lost with it find it replaced already)."""
         count = self.retries.get(index, 0) + 1
         self.retries[index] = count
         message = f"attempt {index}: {type(err).__name__}: {err}"
@@ -318,15 +320,15 @@ class _Runner:
             raise BuildError(
                 f"attempt {index} failed {count} times; the last failure: {err}"
             ) from err
-        if self._owned and isinstance(err, BrokenProcessPool):
+        if self._owned and isinstance(err, BrokenProcessPool) and executor is self._executor:
             self._restart_pool()
         self.submit(index)
 
     def _restart_pool(self) -> None:
-        """Replaces a broken default pool; the attempts that were in flight on it are
+        """Replaces the broken default pool; the attempts that were in flight on it are
         resubmitted by their own failures."""
-        if self._executor is not None:
-            self._executor.shutdown(wait=False, cancel_futures=True)
+        assert self._executor is not None
+        self._executor.shutdown(wait=False, cancel_futures=True)
         self._executor = _default_executor()
 
     def close(self) -> None:
