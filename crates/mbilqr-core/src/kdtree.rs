@@ -68,6 +68,7 @@ pub struct KdTree {
     points: Vec<f64>,
     index: Vec<u32>,
     position: Vec<u32>,
+    leaf_start: Vec<u32>,
 }
 
 /// A dimension known at compile time ([`Fixed`]) or only at run time ([`Dynamic`]), so that
@@ -289,6 +290,53 @@ impl<D: Dim, M: Mask, C: Collector> Search<'_, D, M, C> {
     }
 }
 
+/// The exact 1-NN search without a mask for a dimension `D` fixed at compile time: the hot
+/// path of the controllers. It visits the nodes in the order of [`Search`], with the same
+/// pruning, but knows each leaf's rows from [`KdTree::leaf_start`] and keeps the query and
+/// the box offsets in registers-sized arrays.
+struct Nearest<'a, const D: usize> {
+    tree: &'a KdTree,
+    query: [f64; D],
+    offsets: [f64; D],
+    best: Neighbor,
+}
+
+impl<const D: usize> Nearest<'_, D> {
+    /// Visits `node` whose box is at squared distance `rd`.
+    fn node(&mut self, node: usize, rd: f64) {
+        let internal = self.tree.split_val.len();
+        if node >= internal {
+            return self.leaf(node - internal);
+        }
+        let sd = self.tree.split_dim[node] as usize;
+        let diff = self.query[sd] - self.tree.split_val[node];
+        let near = 2 * node + 1 + usize::from(diff >= 0.0);
+        self.node(near, rd);
+        let old = self.offsets[sd];
+        let far_rd = rd - old * old + diff * diff;
+        if far_rd <= self.best.dist2 * PRUNE_SLACK {
+            self.offsets[sd] = diff;
+            self.node(4 * node + 3 - near, far_rd);
+            self.offsets[sd] = old;
+        }
+    }
+
+    /// Scans the rows of leaf `leaf`.
+    #[inline(always)]
+    fn leaf(&mut self, leaf: usize) {
+        let lo = self.tree.leaf_start[leaf] as usize;
+        let hi = self.tree.leaf_start[leaf + 1] as usize;
+        let rows = self.tree.points[lo * D..hi * D].chunks_exact(D);
+        for (p, &index) in rows.zip(&self.tree.index[lo..hi]) {
+            let dist2 = squared_distance(&self.query, p);
+            let found = Neighbor { index, dist2 };
+            if found.before(&self.best) {
+                self.best = found;
+            }
+        }
+    }
+}
+
 /// `Σ_j (a_j - b_j)²` in index order: the one distance formula of the tree and its tests.
 #[inline(always)]
 pub fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
@@ -354,7 +402,7 @@ impl KdTree {
         for (pos, &i) in index.iter().enumerate() {
             position[i as usize] = pos as u32;
         }
-        KdTree {
+        let mut tree = KdTree {
             dim,
             depth,
             scale,
@@ -363,7 +411,14 @@ impl KdTree {
             points,
             index,
             position,
-        }
+            leaf_start: vec![0; (1 << depth) + 1],
+        };
+        let mut starts = std::mem::take(&mut tree.leaf_start);
+        tree.for_each_leaf(0, 0, len, &mut |leaf, lo, hi| {
+            (starts[leaf], starts[leaf + 1]) = (lo as u32, hi as u32);
+        });
+        tree.leaf_start = starts;
+        tree
     }
 
     /// The dimension of the points.
@@ -389,7 +444,7 @@ impl KdTree {
     /// ([`Error::EmptyMemory`]).
     pub fn knn<'s>(&self, q: &[f64], k: usize, scratch: &'s mut Scratch) -> Result<&'s [Neighbor]> {
         self.check_query(q, k)?;
-        self.dispatch(q, k, &NoMask, scratch);
+        self.dispatch_unmasked(q, k, scratch);
         Ok(&scratch.found)
     }
 
@@ -450,7 +505,7 @@ impl KdTree {
             .par_chunks(self.dim)
             .zip(index.par_chunks_mut(k).zip(dist.par_chunks_mut(k)))
             .for_each_init(Scratch::default, |scratch, (q, (ix, dx))| {
-                self.dispatch(q, k, &NoMask, scratch);
+                self.dispatch_unmasked(q, k, scratch);
                 for ((i, d), nb) in ix.iter_mut().zip(dx.iter_mut()).zip(&scratch.found) {
                     (*i, *d) = (nb.index, nb.dist2.sqrt());
                 }
@@ -469,6 +524,43 @@ impl KdTree {
             return Err(Error::EmptyMemory);
         }
         Ok(())
+    }
+
+    /// Runs an unmasked search: [`Nearest`] for `k = 1` and dimensions 1 to 8, otherwise
+    /// [`KdTree::dispatch`].
+    fn dispatch_unmasked(&self, q: &[f64], k: usize, scratch: &mut Scratch) {
+        let best = match (k, self.dim) {
+            (1, 1) => self.nearest::<1>(q),
+            (1, 2) => self.nearest::<2>(q),
+            (1, 3) => self.nearest::<3>(q),
+            (1, 4) => self.nearest::<4>(q),
+            (1, 5) => self.nearest::<5>(q),
+            (1, 6) => self.nearest::<6>(q),
+            (1, 7) => self.nearest::<7>(q),
+            (1, 8) => self.nearest::<8>(q),
+            _ => return self.dispatch(q, k, &NoMask, scratch),
+        };
+        scratch.found.clear();
+        scratch.found.push(best);
+    }
+
+    /// The nearest point to `q` (`D` values, checked) by [`Nearest`]; the tree is not empty.
+    fn nearest<const D: usize>(&self, q: &[f64]) -> Neighbor {
+        let mut query: [f64; D] = q.try_into().expect("a checked query length");
+        if let Some(scale) = &self.scale {
+            scale_row(&mut query, scale);
+        }
+        let mut run = Nearest {
+            tree: self,
+            query,
+            offsets: [0.0; D],
+            best: Neighbor {
+                index: u32::MAX,
+                dist2: f64::INFINITY,
+            },
+        };
+        run.node(0, 0.0);
+        run.best
     }
 
     /// Runs the search with the distance loop unrolled for dimensions 1 to 8.
