@@ -12,6 +12,7 @@
 
 use nalgebra::{Complex, DMatrix};
 
+use crate::dense::{gemm, gemm_acc, gemm_tn_acc, lu_factor, lu_solve, transpose};
 use crate::error::{Error, Result, ensure_finite};
 
 /// The stabilizing DARE solution `P` and its gain `K = (R + B'PB)^-1 B'PA`.
@@ -105,7 +106,7 @@ pub fn solve_dare_with(
 const MAX_REFINEMENTS: usize = 3;
 
 /// Refine only while the relative residual exceeds this.
-const REFINE_BELOW: f64 = 1e-14;
+const REFINE_BELOW: f64 = 1e-12;
 
 /// One Newton (Hewer) step `P + X` for `F(P) = ric(P) - P`, where `X` solves the Stein
 /// equation `X - Acl' X Acl = F(P)` with `Acl = A - BK(P)`, by Smith's doubling
@@ -192,35 +193,90 @@ pub(crate) fn symmetric_psd(
     Ok(sym)
 }
 
-/// Runs the doubling iteration; `None` if it diverges or does not converge in time.
+/// Runs the doubling iteration on flat row-major buffers, allocated once; `None` if it
+/// diverges, meets a singular `W_j`, or does not converge in time.
 fn doubling(
     a: &DMatrix<f64>,
-    mut g: DMatrix<f64>,
-    mut h: DMatrix<f64>,
+    g: DMatrix<f64>,
+    h: DMatrix<f64>,
     options: &DareOptions,
 ) -> Option<(DMatrix<f64>, usize)> {
     let n = a.nrows();
-    let mut a = a.clone();
-    let blow_up = 1e14 * h.norm().max(1.0);
+    let nn = n * n;
+    // G and H are symmetric: their column-major storage is also row-major.
+    let (mut g, mut h) = (g.as_slice().to_vec(), h.as_slice().to_vec());
+    let mut a = a.transpose().as_slice().to_vec();
+    let mut buf = vec![0.0; 6 * nn];
+    let (w, rest) = buf.split_at_mut(nn);
+    let (at, rest) = rest.split_at_mut(nn);
+    let (x1, rest) = rest.split_at_mut(nn);
+    let (y, rest) = rest.split_at_mut(nn);
+    let (tmp, next) = rest.split_at_mut(nn);
+    let mut piv = vec![0; n];
+    let blow_up = 1e14 * frobenius(&h).max(1.0);
     for iter in 1..=options.max_iter {
-        let w = DMatrix::identity(n, n) + &g * &h;
-        let lu = w.lu();
-        let w_inv_a = lu.solve(&a)?;
-        let w_inv_g_at = lu.solve(&(&g * a.transpose()))?;
-        let h_next = &h + a.transpose() * &h * &w_inv_a;
-        g += &a * w_inv_g_at;
-        a = &a * w_inv_a;
-        let step = (&h_next - &h).norm();
-        h = (&h_next + h_next.transpose()) * 0.5;
-        g = (&g + g.transpose()) * 0.5;
-        if !h.iter().all(|v| v.is_finite()) || h.norm() > blow_up {
+        gemm(&g, n, n, &h, n, w);
+        (0..n).for_each(|i| w[i * n + i] += 1.0);
+        if !lu_factor(w, n, &mut piv) {
             return None;
         }
-        if step <= options.tol * h.norm().max(1.0) {
-            return Some((h, iter));
+        transpose(&a, n, at);
+        x1.copy_from_slice(&a);
+        lu_solve(w, n, &piv, x1, n);
+        gemm(&g, n, n, at, n, y);
+        lu_solve(w, n, &piv, y, n);
+        gemm(&h, n, n, x1, n, tmp);
+        next.copy_from_slice(&h);
+        gemm_tn_acc(&a, n, n, tmp, n, next);
+        gemm_acc(&a, n, n, y, n, &mut g);
+        gemm(&a, n, n, x1, n, tmp);
+        a.copy_from_slice(tmp);
+        let step = frobenius_diff(next, &h);
+        symmetrize_into(next, n, &mut h);
+        symmetrize_in_place(&mut g, n);
+        let size = frobenius(&h);
+        if !size.is_finite() || size > blow_up {
+            return None;
+        }
+        if step <= options.tol * size.max(1.0) {
+            return Some((DMatrix::from_row_slice(n, n, &h), iter));
         }
     }
     None
+}
+
+/// `||M||_F`.
+fn frobenius(m: &[f64]) -> f64 {
+    m.iter().map(|v| v * v).sum::<f64>().sqrt()
+}
+
+/// `||M - N||_F`.
+fn frobenius_diff(m: &[f64], other: &[f64]) -> f64 {
+    m.iter()
+        .zip(other)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// `out = (M + M') / 2`.
+fn symmetrize_into(m: &[f64], n: usize, out: &mut [f64]) {
+    for i in 0..n {
+        for j in 0..n {
+            out[i * n + j] = 0.5 * (m[i * n + j] + m[j * n + i]);
+        }
+    }
+}
+
+/// `M <- (M + M') / 2`.
+fn symmetrize_in_place(m: &mut [f64], n: usize) {
+    for i in 0..n {
+        for j in i + 1..n {
+            let s = 0.5 * (m[i * n + j] + m[j * n + i]);
+            m[i * n + j] = s;
+            m[j * n + i] = s;
+        }
+    }
 }
 
 /// `K = (R + B'PB)^-1 B'PA` by a Cholesky solve.

@@ -85,6 +85,78 @@ pub(crate) fn dot(x: &[f64], y: &[f64]) -> f64 {
     x.iter().zip(y).map(|(a, b)| a * b).sum()
 }
 
+/// `out = M'` for a square `n x n` matrix.
+pub(crate) fn transpose(m: &[f64], n: usize, out: &mut [f64]) {
+    for i in 0..n {
+        for j in 0..n {
+            out[j * n + i] = m[i * n + j];
+        }
+    }
+}
+
+/// LU factorisation with partial pivoting in place, `P M = L U` (unit lower `L` below the
+/// diagonal, `U` on and above it); step `i` swapped rows `i` and `piv[i]`. False if `M` is
+/// numerically singular.
+pub(crate) fn lu_factor(m: &mut [f64], n: usize, piv: &mut [usize]) -> bool {
+    let scale = m.iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
+    for col in 0..n {
+        let best = (col..n)
+            .max_by(|&x, &y| m[x * n + col].abs().total_cmp(&m[y * n + col].abs()))
+            .unwrap_or(col);
+        if !(m[best * n + col].abs() > f64::EPSILON * scale) {
+            return false;
+        }
+        piv[col] = best;
+        swap_rows(m, n, col, best);
+        let pivot = m[col * n + col];
+        for i in col + 1..n {
+            let factor = m[i * n + col] / pivot;
+            m[i * n + col] = factor;
+            for j in col + 1..n {
+                m[i * n + j] -= factor * m[col * n + j];
+            }
+        }
+    }
+    true
+}
+
+/// Swaps rows `i` and `j` of a row-major matrix with `cols` columns.
+fn swap_rows(m: &mut [f64], cols: usize, i: usize, j: usize) {
+    if i != j {
+        for c in 0..cols {
+            m.swap(i * cols + c, j * cols + c);
+        }
+    }
+}
+
+/// Solves `M X = B` in place for `B` (`n x cols`, row-major), with the factors of
+/// [`lu_factor`].
+pub(crate) fn lu_solve(lu: &[f64], n: usize, piv: &[usize], b: &mut [f64], cols: usize) {
+    for (i, &p) in piv.iter().enumerate() {
+        swap_rows(b, cols, i, p);
+    }
+    for i in 0..n {
+        for k in 0..i {
+            let l = lu[i * n + k];
+            for j in 0..cols {
+                b[i * cols + j] -= l * b[k * cols + j];
+            }
+        }
+    }
+    for i in (0..n).rev() {
+        for k in i + 1..n {
+            let u = lu[i * n + k];
+            for j in 0..cols {
+                b[i * cols + j] -= u * b[k * cols + j];
+            }
+        }
+        let d = lu[i * n + i];
+        for j in 0..cols {
+            b[i * cols + j] /= d;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -119,6 +191,19 @@ mod tests {
             gemv_t_acc(&rm(&a), r, k, &xr, &mut yt);
             let expected = a.transpose() * nalgebra::DVector::from_vec(xr);
             prop_assert!(yt.iter().zip(expected.iter()).all(|(p, q)| (p - q).abs() < 1e-12));
+        }
+
+        /// `lu_factor` + `lu_solve` solve `M X = B` like nalgebra's LU does.
+        #[test]
+        fn lu_solves_like_nalgebra(n in 1usize..7, cols in 1usize..4, seed in 0u64..1000) {
+            let f = |i: usize, j: usize, s: u64| ((i * 5 + j * 11) as f64 + s as f64 * 0.61).sin();
+            let m = DMatrix::from_fn(n, n, |i, j| f(i, j, seed) + if i == j { 2.0 } else { 0.0 });
+            let b = DMatrix::from_fn(n, cols, |i, j| f(i, j, seed + 7));
+            let expected = m.clone().lu().solve(&b).unwrap();
+            let (mut lu, mut x, mut piv) = (rm(&m), rm(&b), vec![0; n]);
+            prop_assert!(lu_factor(&mut lu, n, &mut piv));
+            lu_solve(&lu, n, &piv, &mut x, cols);
+            prop_assert!(x.iter().zip(rm(&expected)).all(|(p, q)| (p - q).abs() < 1e-10));
         }
     }
 }
