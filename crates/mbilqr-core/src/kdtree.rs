@@ -16,7 +16,8 @@
 //! holding at most [`LEAF_SIZE`] points. The scaled points are reordered so that each leaf is
 //! one contiguous run of rows, and the original index of each row is kept beside it. Node
 //! ranges are recomputed on the way down (`mid = lo + (hi - lo) / 2`), so an internal node
-//! stores only its split dimension and value.
+//! stores only its split dimension and value; the 1-NN hot path reads each leaf's first row
+//! from a table instead.
 //!
 //! **Single use.** [`UsedMask`] marks exemplars as spent; [`KdTree::knn_unused`] then finds
 //! the nearest *unused* points with the same exactness, skipping spent rows and whole spent
