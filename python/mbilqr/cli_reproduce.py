@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mbilqr
 from mbilqr import systems
@@ -12,7 +12,8 @@ from mbilqr.errors import InvalidArgumentError
 
 __all__ = ["add_evaluate", "add_reproduce"]
 
-Subparsers = argparse._SubParsersAction  # type: ignore[type-arg]
+if TYPE_CHECKING:
+    Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]
 
 
 def _reproduce(args: argparse.Namespace) -> int:

@@ -137,7 +137,8 @@ class _Stepper:
             state=self._state,
             sensordata=self._sensors,
         )
-        return self._state[:, 0].copy()
+        states: FloatArray = self._state[:, 0].copy()
+        return states
 
 
 def _features(system: System, physics: FloatArray) -> FloatArray:
@@ -192,7 +193,7 @@ def _progress(items: range, enabled: bool, desc: str) -> Any:
     """``items`` wrapped in a tqdm bar when enabled."""
     if not enabled:
         return items
-    from tqdm.auto import tqdm
+    from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
     return tqdm(items, desc=desc, leave=False)
 

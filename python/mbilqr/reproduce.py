@@ -194,7 +194,7 @@ def _executor(workers: int | None) -> Executor | None:
 
 def _default_builder() -> Builder:
     """``Memory.build``, the paper's builder."""
-    build: Builder = Memory.build  # type: ignore[attr-defined]
+    build: Builder = Memory.build
     return build
 
 
@@ -296,7 +296,7 @@ def _evaluate_all(
     system: System, memories: list[Memory], scale: Scale, progress: bool
 ) -> tuple[list[dict[str, Any]], float]:
     """Every row of the experiment and the evaluation wall time."""
-    from tqdm.auto import tqdm
+    from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
     t0 = time.perf_counter()
     total = len(memories) * len(scale.sizes) * len(VARIANTS)
