@@ -2,7 +2,8 @@
 //! matrices of one iLQR step (where general BLAS-style routines cost more in dispatch than in
 //! arithmetic).
 
-/// A matrix dimension, known at compile time ([`Fixed`]) or only at run time ([`Dynamic`]).
+/// A dimension known at compile time ([`Fixed`]) or only at run time ([`Dynamic`]), for the
+/// small kernels here and the k-d tree's distance loops, which then unroll.
 pub(crate) trait Dim: Copy {
     /// The dimension.
     fn get(self) -> usize;

@@ -25,6 +25,7 @@
 
 use rayon::prelude::*;
 
+use crate::dense::{Dim, Dynamic, Fixed};
 use crate::error::{Error, Result, ensure_finite};
 
 /// The most points in one leaf.
@@ -70,33 +71,6 @@ pub struct KdTree {
     index: Vec<u32>,
     position: Vec<u32>,
     leaf_start: Vec<u32>,
-}
-
-/// A dimension known at compile time ([`Fixed`]) or only at run time ([`Dynamic`]), so that
-/// the distance loop of common dimensions is fully unrolled.
-trait Dim: Copy {
-    /// The dimension.
-    fn get(self) -> usize;
-}
-
-#[derive(Clone, Copy)]
-struct Fixed<const D: usize>;
-
-impl<const D: usize> Dim for Fixed<D> {
-    #[inline(always)]
-    fn get(self) -> usize {
-        D
-    }
-}
-
-#[derive(Clone, Copy)]
-struct Dynamic(usize);
-
-impl Dim for Dynamic {
-    #[inline(always)]
-    fn get(self) -> usize {
-        self.0
-    }
 }
 
 /// Which rows a search may return.
