@@ -158,6 +158,28 @@ impl Controller {
     /// every exemplar spent in single-use mode ([`Error::EmptyMemory`]).
     pub fn control(&self, x: &[f64], u: &mut [f64], scratch: &mut Scratch) -> Result<()> {
         crate::error::ensure_len("u", u, self.memory.control_dim())?;
+        crate::error::ensure_len("query", x, self.memory.state_dim())?;
+        ensure_finite("query", x)?;
+        self.serve(x, u, scratch)
+    }
+
+    /// [`Controller::control`] for a checked `x` (`n` finite values) and `u` (`m`): the
+    /// default controller (`k = 1`, reusable exemplars, `n <= 8`) takes the neighbour
+    /// straight from the tree, every other one goes through [`Controller::serve_general`].
+    #[inline]
+    fn serve(&self, x: &[f64], u: &mut [f64], scratch: &mut Scratch) -> Result<()> {
+        if self.used.is_none() && self.options.k == 1 {
+            if let Some(nb) = self.memory.tree().nearest_checked(x) {
+                self.propose(x, nb.index as usize, 1.0, u, true);
+                self.clip(u);
+                return Ok(());
+            }
+        }
+        self.serve_general(x, u, scratch)
+    }
+
+    /// The k-NN (or single-use) path of [`Controller::serve`].
+    fn serve_general(&self, x: &[f64], u: &mut [f64], scratch: &mut Scratch) -> Result<()> {
         let tree = self.memory.tree();
         match &self.used {
             None => {
@@ -205,7 +227,7 @@ impl Controller {
             .try_for_each_init(Scratch::default, |scratch, (xc, uc)| {
                 xc.chunks_exact(n)
                     .zip(uc.chunks_exact_mut(m))
-                    .try_for_each(|(x, u)| self.control(x, u, scratch))
+                    .try_for_each(|(x, u)| self.serve(x, u, scratch))
             })
     }
 
@@ -253,7 +275,6 @@ impl Controller {
 
     /// `u = clip(Σ c_j y_j / Σ c_j)` over the neighbours `found` (non-empty).
     fn combine(&self, x: &[f64], found: &[Neighbor], u: &mut [f64]) {
-        let meta = self.memory.metadata();
         if let [only] = found {
             self.propose(x, only.index as usize, 1.0, u, true);
         } else {
@@ -272,6 +293,13 @@ impl Controller {
             }
             u.iter_mut().for_each(|v| *v /= total);
         }
+        self.clip(u);
+    }
+
+    /// `u <- min(max(u, lower), upper)`.
+    #[inline(always)]
+    fn clip(&self, u: &mut [f64]) {
+        let meta = self.memory.metadata();
         for ((v, lo), hi) in u.iter_mut().zip(&meta.lower).zip(&meta.upper) {
             *v = v.max(*lo).min(*hi);
         }

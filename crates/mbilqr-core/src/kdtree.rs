@@ -29,7 +29,7 @@ use crate::dense::{Dim, Dynamic, Fixed};
 use crate::error::{Error, Result, ensure_finite};
 
 /// The most points in one leaf.
-pub const LEAF_SIZE: usize = 8;
+pub const LEAF_SIZE: usize = 16;
 
 /// Relative slack on the pruning bound (see the module docs).
 const PRUNE_SLACK: f64 = 1.0 + 1e-12;
@@ -504,19 +504,30 @@ impl KdTree {
     /// Runs an unmasked search: [`Nearest`] for `k = 1` and dimensions 1 to 8, otherwise
     /// [`KdTree::dispatch`].
     fn dispatch_unmasked(&self, q: &[f64], k: usize, scratch: &mut Scratch) {
-        let best = match (k, self.dim) {
-            (1, 1) => self.nearest::<1>(q),
-            (1, 2) => self.nearest::<2>(q),
-            (1, 3) => self.nearest::<3>(q),
-            (1, 4) => self.nearest::<4>(q),
-            (1, 5) => self.nearest::<5>(q),
-            (1, 6) => self.nearest::<6>(q),
-            (1, 7) => self.nearest::<7>(q),
-            (1, 8) => self.nearest::<8>(q),
-            _ => return self.dispatch(q, k, &NoMask, scratch),
-        };
-        scratch.found.clear();
-        scratch.found.push(best);
+        match self.nearest_checked(q) {
+            Some(best) if k == 1 => {
+                scratch.found.clear();
+                scratch.found.push(best);
+            }
+            _ => self.dispatch(q, k, &NoMask, scratch),
+        }
+    }
+
+    /// The nearest point to a checked `q` (`dim` finite values, non-empty tree), as
+    /// [`KdTree::knn`] with `k = 1` returns it, for dimensions 1 to 8; `None` above.
+    #[inline]
+    pub(crate) fn nearest_checked(&self, q: &[f64]) -> Option<Neighbor> {
+        Some(match self.dim {
+            1 => self.nearest::<1>(q),
+            2 => self.nearest::<2>(q),
+            3 => self.nearest::<3>(q),
+            4 => self.nearest::<4>(q),
+            5 => self.nearest::<5>(q),
+            6 => self.nearest::<6>(q),
+            7 => self.nearest::<7>(q),
+            8 => self.nearest::<8>(q),
+            _ => return None,
+        })
     }
 
     /// The nearest point to `q` (`D` values, checked) by [`Nearest`]; the tree is not empty.
