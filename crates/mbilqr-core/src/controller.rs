@@ -168,12 +168,13 @@ impl Controller {
     /// straight from the tree, every other one goes through [`Controller::serve_general`].
     #[inline]
     fn serve(&self, x: &[f64], u: &mut [f64], scratch: &mut Scratch) -> Result<()> {
-        if self.used.is_none() && self.options.k == 1 {
-            if let Some(nb) = self.memory.tree().nearest_checked(x) {
-                self.propose(x, nb.index as usize, 1.0, u, true);
-                self.clip(u);
-                return Ok(());
-            }
+        if self.used.is_none()
+            && self.options.k == 1
+            && let Some(nb) = self.memory.tree().nearest_checked(x)
+        {
+            self.propose(x, nb.index as usize, 1.0, u, true);
+            self.clip(u);
+            return Ok(());
         }
         self.serve_general(x, u, scratch)
     }
