@@ -296,16 +296,26 @@ impl<const D: usize> Nearest<'_, D> {
         }
     }
 
-    /// Scans the rows of leaf `leaf`.
+    /// Scans the rows of leaf `leaf` in two passes: every `d²` and their minimum without a
+    /// branch per row, then (only when the minimum can enter) the rows at that minimum in
+    /// the order of [`Neighbor::before`].
     #[inline(always)]
     fn leaf(&mut self, leaf: usize) {
         let lo = self.tree.leaf_start[leaf] as usize;
         let hi = self.tree.leaf_start[leaf + 1] as usize;
         let rows = self.tree.points[lo * D..hi * D].chunks_exact(D);
-        for (p, &index) in rows.zip(&self.tree.index[lo..hi]) {
-            let dist2 = squared_distance(&self.query, p);
+        let mut dist2 = [0.0; LEAF_SIZE];
+        let mut min = f64::INFINITY;
+        for (d, p) in dist2.iter_mut().zip(rows) {
+            *d = squared_distance(&self.query, p);
+            min = if *d < min { *d } else { min };
+        }
+        if min > self.best.dist2 {
+            return;
+        }
+        for (&dist2, &index) in dist2.iter().zip(&self.tree.index[lo..hi]) {
             let found = Neighbor { index, dist2 };
-            if found.before(&self.best) {
+            if dist2 == min && found.before(&self.best) {
                 self.best = found;
             }
         }
