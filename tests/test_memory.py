@@ -274,6 +274,6 @@ def test_empty_memory_is_typed() -> None:
     single = mbilqr.Memory.from_arrays(np.zeros((1, 3)), np.zeros((1, 1)), np.zeros((1, 1, 3)))
     ctrl = single.controller("A", single_use=True)
     ctrl(np.zeros(3))
-    with pytest.raises(EmptyMemoryError):
-        ctrl(np.zeros(3))
+    ctrl(np.zeros(3))  # the spent memory starts a new pass instead of failing mid-run
+    np.testing.assert_array_equal(ctrl.used, [0])
     assert issubclass(EmptyMemoryError, MbilqrError)

@@ -14,7 +14,8 @@
 //!
 //! With `single_use`, the controller keeps the paper's remedy for switching ("each reference
 //! point is chosen only a single time during a single control run"): the neighbours are the
-//! `k` nearest *unused* exemplars, which are then marked used until [`Controller::reset`].
+//! `k` nearest *unused* exemplars, which are then marked used until [`Controller::reset`];
+//! once every exemplar is spent, the marks clear by themselves and a new pass begins.
 
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 
@@ -154,8 +155,7 @@ impl Controller {
 
     /// Writes the control for state `x` (`n`) into `u` (`m`).
     ///
-    /// Errors: a wrong length ([`Error::Shape`]), a non-finite state ([`Error::NonFinite`]),
-    /// every exemplar spent in single-use mode ([`Error::EmptyMemory`]).
+    /// Errors: a wrong length ([`Error::Shape`]) or a non-finite state ([`Error::NonFinite`]).
     pub fn control(&self, x: &[f64], u: &mut [f64], scratch: &mut Scratch) -> Result<()> {
         crate::error::ensure_len("u", u, self.memory.control_dim())?;
         crate::error::ensure_len("query", x, self.memory.state_dim())?;
@@ -189,10 +189,15 @@ impl Controller {
             }
             Some(mask) => {
                 let mut mask = lock(mask);
-                let found = tree.knn_unused(x, self.options.k, &mask, scratch)?;
-                if found.is_empty() {
-                    return Err(Error::EmptyMemory);
+                if tree
+                    .knn_unused(x, self.options.k, &mask, scratch)?
+                    .is_empty()
+                {
+                    // A run longer than the memory has spent every exemplar: a new pass over
+                    // the memory begins, rather than leaving the system without a control.
+                    mask.reset(tree);
                 }
+                let found = tree.knn_unused(x, self.options.k, &mask, scratch)?;
                 self.combine(x, found, u);
                 found.iter().for_each(|nb| mask.mark(tree, nb.index));
             }
@@ -410,10 +415,12 @@ mod tests {
         }
         assert_eq!(seen, vec![0.1, 0.2, 0.3]);
         assert_eq!(c.used(), vec![0, 1, 2]);
-        assert!(matches!(
-            c.control(&[0.0, 0.0], &mut u, &mut s),
-            Err(Error::EmptyMemory)
-        ));
+        c.control(&[0.0, 0.0], &mut u, &mut s).unwrap();
+        assert_eq!(
+            (u[0], c.used()),
+            (0.1, vec![0]),
+            "a spent memory starts a new pass"
+        );
         c.reset();
         c.control(&[3.0, 0.0], &mut u, &mut s).unwrap();
         assert_eq!(c.used(), vec![2]);
