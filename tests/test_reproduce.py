@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import mbilqr
-from mbilqr.reproduce import reproduce
+from mbilqr.reproduce import VARIANTS, reproduce
 
 FILES = ("results.json", "results.csv", "fig2_phase.png", "fig3_success.png", "report.md")
 
@@ -78,8 +78,8 @@ def test_csv_has_the_columns_and_rates(run: tuple[Path, dict[str, Any]]) -> None
         reader = csv.DictReader(f)
         assert reader.fieldnames == ["variant", "n_solutions", "seed", "success_rate", "held_rate"]
         rows = list(reader)
-    assert len(rows) == 3 * 2 * 2
-    assert {r["variant"] for r in rows} == {"A", "C-TD", "C-TI"}
+    assert len(rows) == len(VARIANTS) * 2 * 2
+    assert {r["variant"] for r in rows} == {"A", "C-TD", "C-TI", "C-TI-single-use"}
     assert {int(r["n_solutions"]) for r in rows} == {1, 2}
     for r in rows:
         assert 0.0 <= float(r["held_rate"]) <= float(r["success_rate"]) <= 1.0

@@ -17,7 +17,12 @@ from matplotlib.figure import Figure
 __all__ = ["fig2_phase", "fig3_success", "wrapped_angle"]
 
 FloatArray = npt.NDArray[np.float64]
-_COLORS = {"A": "tab:orange", "C-TD": "tab:blue", "C-TI": "tab:green"}
+_COLORS = {
+    "A": "tab:orange",
+    "C-TD": "tab:blue",
+    "C-TI": "tab:green",
+    "C-TI-single-use": "tab:purple",
+}
 
 
 def wrapped_angle(x: npt.ArrayLike) -> FloatArray:

@@ -31,7 +31,14 @@ from mbilqr.system import System
 
 __all__ = ["PAPER", "QUICK", "VARIANTS", "Scale", "reproduce"]
 
-VARIANTS = ("A", "C-TD", "C-TI")
+VARIANTS: dict[str, dict[str, Any]] = {
+    "A": {"variant": "A"},
+    "C-TD": {"variant": "C-TD"},
+    "C-TI": {"variant": "C-TI"},
+    # The paper's remedy for switching (section II-C): each exemplar serves once per run.
+    "C-TI-single-use": {"variant": "C-TI", "single_use": True},
+}
+"""The evaluated controllers: name -> ``Memory.controller`` arguments."""
 """The controllers compared in Fig. 3."""
 
 Builder = Callable[..., Memory]
@@ -106,9 +113,9 @@ def _evaluate_seed(
     rows = []
     for size in scale.sizes:
         sub = _prefix(memory, size)
-        for variant in VARIANTS:
+        for variant, options in VARIANTS.items():
             result = evaluate(
-                system, sub.controller(variant), n_tests=scale.tests, seed=1000 + seed
+                system, sub.controller(**options), n_tests=scale.tests, seed=1000 + seed
             )
             rows.append(
                 {

@@ -88,17 +88,29 @@ def _claim_ti(rows: Sequence[dict[str, Any]]) -> dict[str, str]:
     low = min(m for m, _ in upper.values())
     worst_std = max(s for _, s in upper.values())
     agrees = low >= 0.95 and worst_std <= 0.02
+    single = {n: v for n, v in stats(rows, "C-TI-single-use").items() if n in upper}
+    why = (
+        "the paper keeps every solution ending within eps = 0.2 of the goal, and some end up "
+        "to 0.2 away, propped by a small torque. Near the goal the nearest exemplar can be the "
+        "end of such a solution: its law u_i + K_i (x - x_i) uses the strong upright gain "
+        "around an off-goal x_i, which pushes the pendulum off the goal, and a run that "
+        "reached the goal falls or settles just outside eps. Which memories hold such "
+        "solutions depends on the seed, hence the variance."
+    )
+    if single:
+        low_single = min(m for m, _ in single.values())
+        std_single = max(s for _, s in single.values())
+        why += (
+            f" With the paper's remedy for switching, each exemplar used once per run "
+            f"(C-TI-single-use), the lowest mean from {min(single)} solutions up is "
+            f"{100 * low_single:.1f} % and the largest std {100 * std_single:.1f} points."
+        )
     return {
         "claim": "MBiLQR-C-TI has a very high success rate with almost no variance",
         "measured": f"{_ladder(by_size)}; from {min(upper)} solutions up: lowest mean "
         f"{100 * low:.1f} %, largest std {100 * worst_std:.1f} points",
         "verdict": "agrees" if agrees else "differs",
-        "why": ""
-        if agrees
-        else (
-            "fewer than 20 solutions (or too few tests) leave parts of the start region far "
-            "from every stored trajectory, where the nearest TI gain does not steer back."
-        ),
+        "why": "" if agrees else why,
     }
 
 
@@ -143,7 +155,7 @@ def claims(rows: Sequence[dict[str, Any]], timing: dict[str, Any]) -> list[dict[
 
 def _success_table(rows: Sequence[dict[str, Any]]) -> list[str]:
     """Markdown: success (held) mean +- std per variant and size."""
-    variants = ("A", "C-TD", "C-TI")
+    variants = list(dict.fromkeys(r["variant"] for r in rows))
     sizes = sorted({r["n_solutions"] for r in rows})
     lines = ["| solutions | " + " | ".join(variants) + " |", "|---" * (1 + len(variants)) + "|"]
     table = {v: (stats(rows, v), stats(rows, v, "held_rate")) for v in variants}
