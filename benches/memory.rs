@@ -4,6 +4,10 @@
 //! Data are trajectory-shaped (random smooth curves, like iLQR solutions: `S` solutions of
 //! `H` steps) unless named `uniform`; queries are exemplars perturbed by up to ±0.05, as a
 //! closed-loop state near the stored solutions would be. Everything is seeded.
+//!
+//! The group `knn_vs_kiddo` times the bare exact 1-NN query of our tree against the `kiddo`
+//! crate's `ImmutableKdTree` on the same points and queries (kiddo is a dev-dependency, used
+//! only here, as the peer the issue names).
 
 use std::hint::black_box;
 use std::sync::Arc;
@@ -141,6 +145,51 @@ fn batch(c: &mut Criterion) {
     group.finish();
 }
 
+/// The bare exact 1-NN query, ours against kiddo's `ImmutableKdTree`, d = 3.
+fn knn_vs_kiddo(c: &mut Criterion) {
+    use kiddo::{ImmutableKdTree, SquaredEuclidean};
+    let mut group = c.benchmark_group("knn_vs_kiddo_d3");
+    for (name, solutions) in [("N40k", 200), ("N1M", 5000)] {
+        let mem = memory(3, solutions, 200, false);
+        let points: Vec<[f64; 3]> = mem
+            .exemplars()
+            .states
+            .chunks_exact(3)
+            .map(|p| [p[0], p[1], p[2]])
+            .collect();
+        let peer: ImmutableKdTree<f64, 3> =
+            ImmutableKdTree::new_from_slice(&points).expect("kiddo tree");
+        let qs: Vec<[f64; 3]> = queries(&mem, 4096)
+            .chunks_exact(3)
+            .map(|q| [q[0], q[1], q[2]])
+            .collect();
+        let (mut scratch, mut at) = (Scratch::default(), 0);
+        group.bench_function(BenchmarkId::new("mbilqr", name), |b| {
+            b.iter(|| {
+                at = (at + 1) % 4096;
+                black_box(
+                    mem.tree()
+                        .knn(black_box(&qs[at]), 1, &mut scratch)
+                        .expect("query")[0]
+                        .index,
+                )
+            })
+        });
+        group.bench_function(BenchmarkId::new("kiddo", name), |b| {
+            b.iter(|| {
+                at = (at + 1) % 4096;
+                black_box(
+                    peer.query(black_box(&qs[at]))
+                        .nearest_one::<SquaredEuclidean<f64>>()
+                        .execute()
+                        .item,
+                )
+            })
+        });
+    }
+    group.finish();
+}
+
 /// `Memory::new` (validation and k-d tree) for 1,000,000 exemplars, d = 3.
 fn build(c: &mut Criterion) {
     let mut group = c.benchmark_group("build");
@@ -162,6 +211,6 @@ criterion_group! {
         .sample_size(30)
         .warm_up_time(Duration::from_millis(500))
         .measurement_time(Duration::from_secs(3));
-    targets = control_step, batch, build
+    targets = control_step, batch, knn_vs_kiddo, build
 }
 criterion_main!(benches);
