@@ -225,7 +225,6 @@ def main() -> None:
     parser.add_argument("--closed-loop", type=int, default=30, help="line-search problems")
     parser.add_argument("--share", type=int, default=300, help="problems for the success share")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--threads", type=int, default=1, help="System simulation threads")
     parser.add_argument(
         "--share-only",
         choices=sorted(systems.BUILTIN),
@@ -235,8 +234,7 @@ def main() -> None:
     if args.share_only:
         print_share(systems.BUILTIN[args.share_only](), args.share, args.seed)
         return
-    system = systems.pendulum(threads=args.threads)
-    print(f"System threads: {args.threads}")
+    system = systems.pendulum()
     print(
         f"mbilqr {mbilqr.__version__}, mujoco {mujoco.__version__}, numpy {np.__version__}, "
         f"Python {platform.python_version()}, {platform.processor() or platform.machine()}\n"

@@ -204,19 +204,6 @@ def test_pickle_round_trip(tmp_path: Path) -> None:
         np.testing.assert_array_equal(clone.rollout(x0, U), system.rollout(x0, U))
 
 
-def test_simulation_threads_do_not_change_results() -> None:
-    one, two = mbilqr.systems.pendulum(), mbilqr.systems.pendulum(threads=2)
-    rng = np.random.default_rng(8)
-    x0, U = one.sample_starts(1, rng)[0], one.random_controls(rng)
-    X = one.rollout(x0, U)
-    np.testing.assert_array_equal(two.rollout(x0, U), X)
-    for a, b in zip(one.linearize(X, U), two.linearize(X, U), strict=True):
-        np.testing.assert_array_equal(a, b)
-    assert pickle.loads(pickle.dumps(two)).__getstate__()["threads"] == 2
-    with pytest.raises(InvalidArgumentError):
-        mbilqr.systems.pendulum(threads=0)
-
-
 def test_timestep_override() -> None:
     assert cart_pole().timestep == 0.01
     system = cart_pole(timestep=0.02)

@@ -142,9 +142,6 @@ class System:
         iterations: the iLQR iteration cap.
         timestep: overrides the model's ``opt.timestep`` (s) when given.
         name: a label (the model's name by default).
-        threads: threads for the batched MuJoCo simulations of :meth:`rollout` and
-            :meth:`linearize` (results do not depend on it). 1, the default, simulates on the
-            calling thread, which suits builds that already run one solve per core.
 
     Attributes ``state_dim`` (n), ``control_dim`` (m), ``lower`` and ``upper`` (the actuators'
     ctrlrange, shape (m,)) are what ``mbilqr.ILQR`` reads. Instances pickle by their
@@ -167,10 +164,7 @@ class System:
         iterations: int = 100,
         timestep: float | None = None,
         name: str | None = None,
-        threads: int = 1,
     ) -> None:
-        if not (isinstance(threads, int) and threads >= 1):
-            raise InvalidArgumentError(f"threads must be an integer >= 1, got {threads!r}")
         self.model, source = _load_model(model)
         _check_model(self.model)
         if timestep is not None:
@@ -190,8 +184,8 @@ class System:
         self.upper: FloatArray = self.model.actuator_ctrlrange[:, 1].copy()
         self._set_task(goal, Q, R, Qf, horizon, eps, iterations)
         self._set_region(start_low, start_high)
-        self._datas = [mujoco.MjData(self.model) for _ in range(threads)]
-        self._roller = mj_rollout.Rollout(nthread=0 if threads == 1 else threads)
+        self._data = mujoco.MjData(self.model)
+        self._roller = mj_rollout.Rollout(nthread=0)
         self._model_lists: dict[int, list[mujoco.MjModel]] = {}
         self._last: tuple[FloatArray, FloatArray, FloatArray] = (
             np.empty(0),
@@ -212,7 +206,6 @@ class System:
             "iterations": self.iterations,
             "timestep": self.timestep,
             "name": self.name,
-            "threads": threads,
         }
 
     # -- construction ---------------------------------------------------------------------
@@ -456,7 +449,7 @@ class System:
         sensordata = np.empty((nbatch, nstep, self.model.nsensordata))
         self._roller.rollout(
             models,
-            self._datas,
+            [self._data],
             np.ascontiguousarray(state0),
             np.ascontiguousarray(controls),
             skip_checks=True,

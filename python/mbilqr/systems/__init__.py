@@ -18,7 +18,7 @@ ASSETS = Path(__file__).resolve().parent / "assets"
 """The folder of the built-in MJCF models."""
 
 
-def pendulum(*, threads: int = 1) -> System:
+def pendulum() -> System:
     """The torque-limited pendulum (TLP) of the paper, section IV-A and Table I.
 
     A point mass m = 0.15 kg on a rod L = 0.61 m, damping b = 0.05, torque |u| <= 0.4 N m,
@@ -28,8 +28,6 @@ def pendulum(*, threads: int = 1) -> System:
 
     The paper gives no timestep; it is 0.02 s here. At 0.01 s the 200 steps last 2 s, too short
     to pump the swing-up energy 2 m g L = 1.8 J at 0.4 N m, and no solution reaches the goal.
-
-    ``threads`` (here and for the other built-ins) is the ``System`` option of that name.
     """
     return System(
         ASSETS / "pendulum.xml",
@@ -45,11 +43,10 @@ def pendulum(*, threads: int = 1) -> System:
         start_high=[math.pi / 2, 3.0],
         timestep=0.02,
         name="pendulum",
-        threads=threads,
     )
 
 
-def cartpole(*, threads: int = 1) -> System:
+def cartpole() -> System:
     """Cart-pole swing-up: a 1 kg cart pushed with at most 10 N, a 0.1 kg point mass on a 1 m
     pole, qpos = 0 the pole hanging down at the origin.
 
@@ -72,11 +69,10 @@ def cartpole(*, threads: int = 1) -> System:
         start_high=[0.5, math.pi / 4, 1.0, 1.0],
         timestep=0.03,
         name="cartpole",
-        threads=threads,
     )
 
 
-def acrobot(*, threads: int = 1) -> System:
+def acrobot() -> System:
     """Acrobot swing-up: two 1 kg, 1 m links, only the elbow driven (at most 20 N m),
     qpos = 0 both links hanging down, the elbow angle relative to the upper link.
 
@@ -99,7 +95,6 @@ def acrobot(*, threads: int = 1) -> System:
         start_high=[math.pi / 4, math.pi / 4, 1.0, 1.0],
         timestep=0.02,
         name="acrobot",
-        threads=threads,
     )
 
 
