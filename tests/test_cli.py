@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import struct
 from pathlib import Path
 
 import pytest
@@ -42,15 +43,20 @@ def test_build_then_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert len(memory) == 200 and memory.meta["build"]["segments"][0][0] == 3
     assert not builder.journal_path(out).exists()
 
+    (version,) = struct.unpack("<I", out.read_bytes()[8:12])
     assert main(["info", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "pendulum" in text and "format version 1" in text and "200 from 1 solutions" in text
+    assert (
+        "pendulum" in text
+        and f"format version {version}" in text
+        and "200 from 1 solutions" in text
+    )
     assert "kept of" in text and "s per solve" in text
 
     assert main(["info", str(out), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     tried = memory.meta["build"]["tried"]
-    assert info["exemplars"] == 200 and info["solutions"] == 1 and info["format_version"] == 1
+    assert info["exemplars"] == 200 and info["solutions"] == 1 and info["format_version"] == version
     assert info["state_dim"] == 3 and info["control_dim"] == 1 and info["ti_gains"] is True
     assert info["build"]["kept"] == 1 and info["build"]["tried"] == tried
     assert info["build"]["share_kept"] == pytest.approx(1 / tried)

@@ -105,10 +105,30 @@ def test_time_independent_gains_end_at_the_goal_lqr_gain(solver: mbilqr.ILQR) ->
     assert sol.K_ti.shape == sol.K.shape == (200, 1, 3)
 
 
+def test_ti_feedforward_is_the_ti_backward_pass(solver: mbilqr.ILQR) -> None:
+    """k_ti and K_ti are one backward pass along the solution with V_H = P_G (the DARE at the
+    goal), recomputed here with the separately tested ``backward_pass``."""
+    rng = np.random.default_rng(5)
+    sol = solver.solve(features(0.4, 1.0), rng.uniform(-0.4, 0.4, (200, 1)), time_independent=True)
+    a, b = solver.dynamics.linearize(sol.X, sol.U)
+    p = solver.goal_riccati()
+    h = len(sol.U)
+    k, gains, _ = mbilqr.backward_pass(
+        a, b, 2 * (sol.X[:-1] - GOAL) @ Q, 2 * sol.U @ R, np.repeat(2 * Q[None], h, 0),
+        np.repeat(2 * R[None], h, 0), np.zeros((h, 1, 3)), 2 * p @ (sol.X[-1] - GOAL), 2 * p,
+        sol.U, solver.lower, solver.upper,
+    )  # fmt: skip
+    np.testing.assert_allclose(sol.k_ti, k, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(sol.K_ti, gains, rtol=1e-9, atol=1e-12)
+    assert np.all(np.abs(sol.U + sol.k_ti) <= 0.4 + 1e-12)
+    plain = solver.solve(features(0.4, 1.0), np.zeros((200, 1)))
+    assert plain.k_ti is None and plain.K_ti is None
+
+
 def test_solutions_and_pendulums_pickle(solver: mbilqr.ILQR) -> None:
     sol = solver.solve(features(0.1, 0.0), np.zeros((50, 1)), time_independent=True)
     back = pickle.loads(pickle.dumps(sol))
-    for name in ["X", "U", "K", "K_ti", "cost_history"]:
+    for name in ["X", "U", "K", "K_ti", "k_ti", "cost_history"]:
         np.testing.assert_array_equal(getattr(back, name), getattr(sol, name))
     assert (back.cost, back.iterations, back.converged) == (sol.cost, sol.iterations, sol.converged)
     p = pickle.loads(pickle.dumps(mbilqr.AnalyticPendulum(dt=0.03, damping=0.1)))

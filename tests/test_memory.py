@@ -37,6 +37,7 @@ def make_arrays(
         "controls": rng.normal(size=(count, m)),
         "gains": rng.normal(size=(count, m, n)),
         "ti_gains": rng.normal(size=(count, m, n)),
+        "ti_controls": rng.normal(size=(count, m)),
         "solution_ids": np.repeat(np.arange(n_sol), steps),
         "steps": np.tile(np.arange(steps), n_sol),
         "lower": np.full(m, -1.5),
@@ -67,7 +68,7 @@ def reference_control(
     idx, d2 = brute_knn(arrays, x, k)
     proposals = []
     for i in idx:
-        y = arrays["controls"][i].copy()
+        y = arrays["ti_controls" if variant == "C-TI-FF" else "controls"][i].copy()
         if variant != "A":
             gain = arrays["gains" if variant == "C-TD" else "ti_gains"][i]
             y = y + gain @ (x - arrays["states"][i])
@@ -92,7 +93,7 @@ def queries(seed: int, count: int, n: int = 3) -> FloatArray:
     return np.random.default_rng(seed).uniform(-2.2, 2.2, (count, n))
 
 
-@pytest.mark.parametrize("variant", ["A", "C-TD", "C-TI"])
+@pytest.mark.parametrize("variant", ["A", "C-TD", "C-TI", "C-TI-FF"])
 @pytest.mark.parametrize("k", [1, 3])
 def test_variants_match_numpy(
     memory: mbilqr.Memory, arrays: dict[str, Any], variant: str, k: int

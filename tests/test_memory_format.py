@@ -91,7 +91,8 @@ def test_foreign_and_newer_files(tmp_path: Path) -> None:
     with pytest.raises(CorruptFileError):
         mbilqr.Memory.load(foreign)
     newer = bytearray(small_memory().to_bytes())
-    newer[8:12] = struct.pack("<I", 2)
+    (current,) = struct.unpack("<I", newer[8:12])
+    newer[8:12] = struct.pack("<I", current + 1)
     with pytest.raises(UnsupportedVersionError):
         mbilqr.Memory.from_bytes(bytes(newer))
 

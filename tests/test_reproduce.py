@@ -40,6 +40,7 @@ def small_build(
         np.concatenate([s.U for s in solutions]),
         np.concatenate([s.K for s in solutions]),
         ti_gains=np.concatenate([s.K_ti for s in solutions]),
+        ti_controls=np.concatenate([s.U + s.k_ti for s in solutions]),
         solution_ids=np.repeat(np.arange(n_solutions), H),
         lower=system.lower,
         upper=system.upper,
@@ -79,7 +80,7 @@ def test_csv_has_the_columns_and_rates(run: tuple[Path, dict[str, Any]]) -> None
         assert reader.fieldnames == ["variant", "n_solutions", "seed", "success_rate", "held_rate"]
         rows = list(reader)
     assert len(rows) == len(VARIANTS) * 2 * 2
-    assert {r["variant"] for r in rows} == {"A", "C-TD", "C-TI", "C-TI-single-use"}
+    assert {r["variant"] for r in rows} == set(VARIANTS)
     assert {int(r["n_solutions"]) for r in rows} == {1, 2}
     for r in rows:
         assert 0.0 <= float(r["held_rate"]) <= float(r["success_rate"]) <= 1.0

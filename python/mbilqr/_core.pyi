@@ -104,6 +104,7 @@ class Solution:
         iterations: int,
         converged: bool,
         terminal_distance: float,
+        k_ti: ArrayLike | None = None,
     ) -> Solution: ...
     @property
     def X(self) -> FloatArray: ...
@@ -113,6 +114,8 @@ class Solution:
     def K(self) -> FloatArray: ...
     @property
     def K_ti(self) -> FloatArray | None: ...
+    @property
+    def k_ti(self) -> FloatArray | None: ...
     @property
     def cost(self) -> float: ...
     @property
@@ -193,6 +196,7 @@ class Memory:
         gains: ArrayLike,
         *,
         ti_gains: ArrayLike | None = None,
+        ti_controls: ArrayLike | None = None,
         solution_ids: ArrayLike | None = None,
         steps: ArrayLike | None = None,
         lower: ArrayLike | None = None,
@@ -249,6 +253,9 @@ class Memory:
     def ti_gains(self) -> FloatArray | None:
         """The TI gains, (N, m, n), read-only, or None."""
     @property
+    def ti_controls(self) -> FloatArray | None:
+        """The TI controls u_i + k^TI_i, (N, m), read-only, or None."""
+    @property
     def solution_ids(self) -> _UIntArray:
         """The solution id of each exemplar, (N,)."""
     @property
@@ -298,7 +305,7 @@ class Controller:
     def memory(self) -> Memory:
         """The memory."""
     @property
-    def variant(self) -> Literal["A", "C-TD", "C-TI"]:
+    def variant(self) -> Literal["A", "C-TD", "C-TI", "C-TI-FF"]:
         """The variant."""
     @property
     def k(self) -> int:

@@ -86,12 +86,13 @@ _FAILURES_LOGGED = 20
 
 class Trajectory(NamedTuple):
     """A kept solution's exemplar arrays: ``X[:H]`` (H, n), ``U`` (H, m), ``K`` and ``K_ti``
-    (H, m, n)."""
+    (H, m, n), and ``U + k_ti`` (H, m), the TI pass's nominal controls."""
 
     states: FloatArray
     controls: FloatArray
     gains: FloatArray
     ti_gains: FloatArray
+    ti_controls: FloatArray
 
 
 @dataclass(frozen=True)
@@ -140,6 +141,11 @@ class Attempt:
         """Parses :meth:`to_bytes` (never unpickles)."""
         with np.load(io.BytesIO(data), allow_pickle=False) as archive:
             scalars = json.loads(archive["scalars"].tobytes())
+            if "states" in archive and "ti_controls" not in archive:
+                raise BuildMismatchError(
+                    "the journal was written by an older mbilqr (no TI controls); delete the "
+                    ".partial file to rebuild"
+                )
             trajectory = (
                 Trajectory(*(archive[name] for name in Trajectory._fields))
                 if "states" in archive
@@ -210,8 +216,10 @@ def run_attempt(system: System | bytes, seed: int, index: int) -> Attempt:
     seconds = time.perf_counter() - began
     kept = bool(sol.terminal_distance <= model.eps) and sol.K_ti is not None
     trajectory = None
-    if kept and sol.K_ti is not None:
-        trajectory = Trajectory(sol.X[:-1].copy(), sol.U.copy(), sol.K.copy(), sol.K_ti.copy())
+    if kept and sol.K_ti is not None and sol.k_ti is not None:
+        trajectory = Trajectory(
+            sol.X[:-1].copy(), sol.U.copy(), sol.K.copy(), sol.K_ti.copy(), sol.U + sol.k_ti
+        )
     return Attempt(
         index,
         x0,
@@ -596,14 +604,23 @@ def _memory(
         "controls": [t.controls for t in trajectories],
         "gains": [t.gains for t in trajectories],
         "ti_gains": [t.ti_gains for t in trajectories],
+        "ti_controls": [t.ti_controls for t in trajectories],
         "solution_ids": [np.full(horizon, first_id + j) for j in range(len(trajectories))],
         "steps": [np.arange(horizon) for _ in trajectories],
     }
     if base is not None:
+        if base.ti_controls is None:
+            raise BuildMismatchError("the memory predates TI controls; build it anew to extend it")
         for name, part in parts.items():
             part.insert(0, np.asarray(getattr(base, name)))
     n, m = system.state_dim, system.control_dim
-    empty = {"states": (0, n), "controls": (0, m), "gains": (0, m, n), "ti_gains": (0, m, n)}
+    empty = {
+        "states": (0, n),
+        "controls": (0, m),
+        "gains": (0, m, n),
+        "ti_gains": (0, m, n),
+        "ti_controls": (0, m),
+    }
     arrays = {
         name: np.concatenate(part) if part else np.empty(empty.get(name, (0,)))
         for name, part in parts.items()
@@ -613,6 +630,7 @@ def _memory(
         arrays["controls"],
         arrays["gains"],
         ti_gains=arrays["ti_gains"],
+        ti_controls=arrays["ti_controls"],
         solution_ids=arrays["solution_ids"].astype(np.uint32),
         steps=arrays["steps"].astype(np.uint32),
         lower=system.lower,
@@ -634,6 +652,7 @@ def strip_runtime(memory: _M) -> _M:
         memory.controls,
         memory.gains,
         ti_gains=memory.ti_gains,
+        ti_controls=memory.ti_controls,
         solution_ids=memory.solution_ids,
         steps=memory.steps,
         lower=memory.lower,
@@ -744,6 +763,10 @@ def _finished(
         raise BuildMismatchError(
             f"{path} already holds a memory from a different build (another system, seed, "
             f"or number of solutions); remove it or choose another path"
+        )
+    if memory.ti_controls is None:
+        raise BuildMismatchError(
+            f"{path} was built by an older mbilqr, without TI controls; remove it to rebuild"
         )
     return memory
 

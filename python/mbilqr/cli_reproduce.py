@@ -93,7 +93,7 @@ def add_evaluate(sub: Subparsers) -> None:
     """Register ``mbilqr evaluate``."""
     p = sub.add_parser("evaluate", help="closed-loop success of a memory's controller")
     p.add_argument("memory", help="a memory file (.mbq)")
-    p.add_argument("--variant", default="C-TI", choices=["A", "C-TD", "C-TI"])
+    p.add_argument("--variant", default="C-TI", choices=["A", "C-TD", "C-TI", "C-TI-FF"])
     p.add_argument("-k", type=int, default=1, help="neighbours (default 1)")
     p.add_argument("--single-use", action="store_true", help="each exemplar once per run")
     p.add_argument("--tests", type=int, default=1000, help="test runs (default 1000)")

@@ -48,6 +48,7 @@ class Memory:
         gains: ArrayLike,
         *,
         ti_gains: ArrayLike | None = None,
+        ti_controls: ArrayLike | None = None,
         solution_ids: ArrayLike | None = None,
         steps: ArrayLike | None = None,
         lower: ArrayLike | None = None,
@@ -58,7 +59,8 @@ class Memory:
     ) -> _M:
         """Builds a memory from states (N, n), controls (N, m), TD gains (N, m, n).
 
-        ``ti_gains`` (N, m, n) serve the C-TI variant; ``solution_ids`` (default 0) and
+        ``ti_gains`` (N, m, n) serve the C-TI variant, and with ``ti_controls`` (N, m), the TI
+        backward pass's ``u_i + k^TI_i``, the C-TI-FF variant; ``solution_ids`` (default 0) and
         ``steps`` (default 0..N-1) are integers in [0, 2^32); ``lower``/``upper`` (m) bound the
         controls (default unbounded); ``weights`` (n, >= 0, default ones) weight the metric;
         ``meta`` is a JSON-serializable dict (system name, dt, costs, ...). Raises
@@ -70,6 +72,7 @@ class Memory:
             controls,
             gains,
             ti_gains=ti_gains,
+            ti_controls=ti_controls,
             solution_ids=solution_ids,
             steps=steps,
             lower=lower,
@@ -180,8 +183,9 @@ class Memory:
     ) -> Controller:
         """A controller ``ctrl(x) -> u``; see :class:`mbilqr._core.Controller`.
 
-        ``variant`` is ``"A"`` (u = u_i), ``"C-TD"`` (u = u_i + K_i (x - x_i)) or ``"C-TI"``
-        (the TI gains); ``k`` neighbours are averaged with ``kernel="mean"`` or
+        ``variant`` is ``"A"`` (u = u_i), ``"C-TD"`` (u = u_i + K_i (x - x_i)), ``"C-TI"``
+        (the TI gains) or ``"C-TI-FF"`` (u = u_i + k^TI_i + K^TI_i (x - x_i), the TI pass's
+        whole law, not in the paper); ``k`` neighbours are averaged with ``kernel="mean"`` or
         ``"gaussian"`` (weights exp(-(d_j^2 - d_1^2) / (2 bandwidth^2))); the result is clipped
         to the bounds. ``single_use`` serves each exemplar once per run, until ``reset()``.
         """
@@ -234,6 +238,11 @@ class Memory:
     def ti_gains(self) -> NDArray[np.float64] | None:
         """The time-independent gains, (N, m, n), a read-only view, or None."""
         return self._core.ti_gains
+
+    @property
+    def ti_controls(self) -> NDArray[np.float64] | None:
+        """The TI pass's nominal controls ``u_i + k^TI_i``, (N, m), a read-only view, or None."""
+        return self._core.ti_controls
 
     @property
     def solution_ids(self) -> NDArray[np.uint32]:

@@ -22,6 +22,7 @@ _COLORS = {
     "C-TD": "tab:blue",
     "C-TI": "tab:green",
     "C-TI-single-use": "tab:purple",
+    "C-TI-FF": "tab:red",
 }
 
 

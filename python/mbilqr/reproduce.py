@@ -37,6 +37,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "C-TI": {"variant": "C-TI"},
     # The paper's remedy for switching (section II-C): each exemplar serves once per run.
     "C-TI-single-use": {"variant": "C-TI", "single_use": True},
+    # Not in the paper: the TI backward pass's whole law, with its feed-forward.
+    "C-TI-FF": {"variant": "C-TI-FF"},
 }
 """The evaluated controllers: name -> ``Memory.controller`` arguments."""
 """The controllers compared in Fig. 3."""

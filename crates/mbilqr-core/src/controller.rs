@@ -34,18 +34,22 @@ pub enum Variant {
     CTd,
     /// `y_j = u_j + K^TI_j (x - x_j)`.
     CTi,
+    /// `y_j = u_j + k^TI_j + K^TI_j (x - x_j)`: the TI backward pass's whole affine law, with
+    /// its feed-forward (not in the paper; see docs/reproduction.md).
+    CTiFf,
 }
 
 impl Variant {
-    /// Parses the paper's names `"A"`, `"C-TD"`, `"C-TI"` ([`Error::InvalidArgument`]
-    /// otherwise).
+    /// Parses the paper's names `"A"`, `"C-TD"`, `"C-TI"`, and `"C-TI-FF"`
+    /// ([`Error::InvalidArgument`] otherwise).
     pub fn parse(name: &str) -> Result<Self> {
         match name {
             "A" => Ok(Variant::A),
             "C-TD" => Ok(Variant::CTd),
             "C-TI" => Ok(Variant::CTi),
+            "C-TI-FF" => Ok(Variant::CTiFf),
             _ => Err(Error::InvalidArgument(format!(
-                "unknown variant {name:?} (expected \"A\", \"C-TD\" or \"C-TI\")"
+                "unknown variant {name:?} (expected \"A\", \"C-TD\", \"C-TI\" or \"C-TI-FF\")"
             ))),
         }
     }
@@ -56,6 +60,7 @@ impl Variant {
             Variant::A => "A",
             Variant::CTd => "C-TD",
             Variant::CTi => "C-TI",
+            Variant::CTiFf => "C-TI-FF",
         }
     }
 }
@@ -131,6 +136,11 @@ impl Controller {
         if options.variant == Variant::CTi && memory.exemplars().ti_gains.is_none() {
             return Err(Error::InvalidArgument(
                 "variant C-TI needs a memory with time-independent gains".into(),
+            ));
+        }
+        if options.variant == Variant::CTiFf && memory.exemplars().ti_controls.is_none() {
+            return Err(Error::InvalidArgument(
+                "variant C-TI-FF needs a memory with TI controls (u_i + k^TI_i)".into(),
             ));
         }
         let used = options
@@ -316,12 +326,16 @@ impl Controller {
     fn propose(&self, x: &[f64], i: usize, c: f64, u: &mut [f64], overwrite: bool) {
         let data = self.memory.exemplars();
         let (n, m) = (data.state_dim, data.control_dim);
-        let ui = &data.controls[i * m..i * m + m];
-        let gains = match self.options.variant {
-            Variant::A => None,
-            Variant::CTd => Some(&data.gains),
-            Variant::CTi => data.ti_gains.as_ref(),
+        let (controls, gains) = match self.options.variant {
+            Variant::A => (&data.controls, None),
+            Variant::CTd => (&data.controls, Some(&data.gains)),
+            Variant::CTi => (&data.controls, data.ti_gains.as_ref()),
+            Variant::CTiFf => (
+                data.ti_controls.as_ref().unwrap_or(&data.controls),
+                data.ti_gains.as_ref(),
+            ),
         };
+        let ui = &controls[i * m..i * m + m];
         let xi = &data.states[i * n..i * n + n];
         for (r, v) in u.iter_mut().enumerate() {
             let mut y = ui[r];
@@ -358,6 +372,7 @@ mod tests {
             controls: vec![0.1, 0.2, 0.3],
             gains: vec![1.0, 0.0, 2.0, 0.0, 3.0, 0.0],
             ti_gains: Some(vec![-1.0, 1.0, -2.0, 1.0, -3.0, 1.0]),
+            ti_controls: Some(vec![0.15, 0.25, 0.35]),
             solution_ids: vec![0, 0, 1],
             steps: vec![0, 1, 0],
         };
@@ -388,6 +403,11 @@ mod tests {
         assert_eq!(run(a, &[0.9, 0.1]), 0.2);
         assert!((run(td, &[0.9, 0.1]) - (0.2 + 2.0 * -0.1)).abs() < 1e-15);
         assert!((run(o, &[0.95, 0.05]) - (0.2 + -2.0 * -0.05 + 0.05)).abs() < 1e-14);
+        let ff = ControllerOptions {
+            variant: Variant::CTiFf,
+            ..o
+        };
+        assert!((run(ff, &[0.95, 0.05]) - (0.25 + -2.0 * -0.05 + 0.05)).abs() < 1e-14);
         assert_eq!(run(td, &[1.5, 0.0]), 0.4, "clipped to the upper bound");
         let mean = ControllerOptions { k: 2, ..a };
         assert!((run(mean, &[0.4, 0.0]) - 0.15).abs() < 1e-15);

@@ -1,18 +1,18 @@
-//! The memory file format, version 1, and atomic saving.
+//! The memory file format, version 2, and atomic saving.
 //!
 //! All numbers are little-endian. With `N` exemplars, `n` states and `m` controls:
 //!
 //! | offset | size | field |
 //! |---|---|---|
 //! | 0 | 8 | magic `\x89MBILQR\n` |
-//! | 8 | 4 | format version (`u32`, = 1) |
-//! | 12 | 4 | flags (`u32`): bit 0 TI gains present, bit 1 goal present; other bits 0 |
+//! | 8 | 4 | format version (`u32`, = 2; version 1 files, which never set bit 2, still read) |
+//! | 12 | 4 | flags (`u32`): bit 0 TI gains present, bit 1 goal present, bit 2 TI controls present; other bits 0 |
 //! | 16 | 8 | `n` (`u64`) |
 //! | 24 | 8 | `m` (`u64`) |
 //! | 32 | 8 | `N` (`u64`) |
 //! | 40 | 8 | `J`, the length of the metadata JSON (`u64`) |
 //! | 48 | | states `N n`, controls `N m`, gains `N m n` (`f64`) |
-//! | | | TI gains `N m n` (`f64`, if flagged) |
+//! | | | TI gains `N m n` (`f64`, if flagged), TI controls `N m` (`f64`, if flagged) |
 //! | | | solution ids `N`, steps `N` (`u32`) |
 //! | | | lower `m`, upper `m`, weights `n` (`f64`), goal `n` (`f64`, if flagged) |
 //! | | `J` | metadata: a UTF-8 JSON object |
@@ -38,18 +38,20 @@ use crate::memory::{Exemplars, Memory, Metadata};
 /// The first eight bytes of a memory file.
 pub const MAGIC: [u8; 8] = *b"\x89MBILQR\n";
 /// The format version written, and the newest one read.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 /// The size of the fixed header.
 const HEADER: usize = 48;
 const FLAG_TI: u32 = 1;
 const FLAG_GOAL: u32 = 2;
+const FLAG_TI_CONTROLS: u32 = 4;
 
 /// Serializes `memory` in the format of the module docs.
 pub fn to_bytes(memory: &Memory) -> Vec<u8> {
     let (d, meta) = (memory.exemplars(), memory.metadata());
     let json = Value::Object(meta.extra.clone()).to_string().into_bytes();
-    let flags =
-        u32::from(d.ti_gains.is_some()) * FLAG_TI + u32::from(meta.goal.is_some()) * FLAG_GOAL;
+    let flags = u32::from(d.ti_gains.is_some()) * FLAG_TI
+        + u32::from(meta.goal.is_some()) * FLAG_GOAL
+        + u32::from(d.ti_controls.is_some()) * FLAG_TI_CONTROLS;
     let mut out =
         Vec::with_capacity(HEADER + 8 * (d.states.len() + d.gains.len() * 2) + json.len());
     out.extend_from_slice(&MAGIC);
@@ -63,6 +65,7 @@ pub fn to_bytes(memory: &Memory) -> Vec<u8> {
         Some(&d.controls),
         Some(&d.gains),
         d.ti_gains.as_ref(),
+        d.ti_controls.as_ref(),
     ];
     f64s.into_iter()
         .flatten()
@@ -111,7 +114,12 @@ pub fn from_bytes(bytes: &[u8]) -> Result<Memory> {
         });
     }
     let flags = r.u32();
-    if flags & !(FLAG_TI | FLAG_GOAL) != 0 {
+    let known = if version == 1 {
+        FLAG_TI | FLAG_GOAL
+    } else {
+        FLAG_TI | FLAG_GOAL | FLAG_TI_CONTROLS
+    };
+    if flags & !known != 0 {
         return Err(corrupt(format!("unknown flags {flags:#x}")));
     }
     let [n, m, len, json] = [r.u64(), r.u64(), r.u64(), r.u64()];
@@ -121,6 +129,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<Memory> {
         len,
         json,
         ti: flags & FLAG_TI != 0,
+        ti_controls: flags & FLAG_TI_CONTROLS != 0,
         goal: flags & FLAG_GOAL != 0,
     };
     let expected = shape
@@ -223,6 +232,7 @@ struct Shape {
     len: u64,
     json: u64,
     ti: bool,
+    ti_controls: bool,
     goal: bool,
 }
 
@@ -236,6 +246,11 @@ impl Shape {
             len.checked_mul(m)?,
             gain,
             if self.ti { gain } else { 0 },
+            if self.ti_controls {
+                len.checked_mul(m)?
+            } else {
+                0
+            },
             m.checked_mul(2)?,
             n,
             if self.goal { n } else { 0 },
@@ -252,6 +267,7 @@ impl Shape {
         let controls = r.f64s(len * m);
         let gains = r.f64s(len * m * n);
         let ti_gains = self.ti.then(|| r.f64s(len * m * n));
+        let ti_controls = self.ti_controls.then(|| r.f64s(len * m));
         let solution_ids = r.u32s(len);
         let steps = r.u32s(len);
         let (lower, upper, weights) = (r.f64s(m), r.f64s(m), r.f64s(n));
@@ -268,6 +284,7 @@ impl Shape {
             controls,
             gains,
             ti_gains,
+            ti_controls,
             solution_ids,
             steps,
         };
@@ -328,6 +345,7 @@ mod tests {
             controls: vec![0.5, -0.5],
             gains: vec![1.0, 2.0, 3.0, 4.0],
             ti_gains: Some(vec![5.0, 6.0, 7.0, 8.0]),
+            ti_controls: Some(vec![0.25, -0.25]),
             solution_ids: vec![7, 8],
             steps: vec![0, 1],
         };
@@ -367,10 +385,33 @@ mod tests {
         let mut bytes = to_bytes(&memory());
         bytes[32..40].copy_from_slice(&u64::MAX.to_le_bytes());
         assert!(matches!(from_bytes(&bytes), Err(Error::Corrupt(_))));
-        bytes[8..12].copy_from_slice(&2u32.to_le_bytes());
+        bytes[8..12].copy_from_slice(&(VERSION + 1).to_le_bytes());
         assert!(matches!(
             from_bytes(&bytes),
-            Err(Error::UnsupportedVersion { found: 2, .. })
+            Err(Error::UnsupportedVersion { found, .. }) if found == VERSION + 1
+        ));
+    }
+
+    /// Rewrites the version field of a serialized memory and fixes its CRC.
+    fn with_version(mut bytes: Vec<u8>, version: u32) -> Vec<u8> {
+        bytes[8..12].copy_from_slice(&version.to_le_bytes());
+        let body = bytes.len() - 4;
+        let crc = crc32fast::hash(&bytes[..body]);
+        bytes[body..].copy_from_slice(&crc.to_le_bytes());
+        bytes
+    }
+
+    #[test]
+    fn version_1_files_still_read_but_cannot_hold_ti_controls() {
+        let mut data = memory().exemplars().clone();
+        data.ti_controls = None;
+        let old = Memory::new(data, memory().metadata().clone()).unwrap();
+        let back = from_bytes(&with_version(to_bytes(&old), 1)).unwrap();
+        assert_eq!(to_bytes(&back), to_bytes(&old));
+        let v1_with_controls = with_version(to_bytes(&memory()), 1);
+        assert!(matches!(
+            from_bytes(&v1_with_controls),
+            Err(Error::Corrupt(_))
         ));
     }
 

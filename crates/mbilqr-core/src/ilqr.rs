@@ -87,6 +87,10 @@ pub struct Solution {
     pub gains: Vec<f64>,
     /// Time-independent gains (terminal value `V_H = P_G`), H x m x n, when requested.
     pub ti_gains: Option<Vec<f64>>,
+    /// The feed-forward `k_k` of that same pass (H x m): zero for the original terminal cost at
+    /// convergence, but not for `V_H = P_G` when `x_H` ends off the goal. The TI pass's own
+    /// affine law is `u = u_k + k_k + K_k^TI (x - x_k)`.
+    pub ti_feedforward: Option<Vec<f64>>,
     /// The final cost J.
     pub cost: f64,
     /// The cost after each accepted step, starting with the initial cost (never increasing).
@@ -194,12 +198,14 @@ impl Ilqr {
                 Step::Stalled => break,
             }
         }
-        let gains = run.final_gains(None)?;
-        let ti_gains = if time_independent {
+        run.linearize()?;
+        let gains = run.final_pass(None)?.gains;
+        let (ti_gains, ti_feedforward) = if time_independent {
             let p_goal = self.goal_riccati(run.dynamics)?;
-            Some(run.final_gains(Some(&p_goal))?)
+            let ti = run.final_pass(Some(&p_goal))?;
+            (Some(ti.gains), Some(ti.kff))
         } else {
-            None
+            (None, None)
         };
         let terminal_distance = distance(&run.xs[run.h * n..], self.cost.goal());
         debug_assert_eq!(run.us.len(), run.h * m);
@@ -213,6 +219,7 @@ impl Ilqr {
             us: run.us,
             gains,
             ti_gains,
+            ti_feedforward,
             iterations,
             converged,
         })
@@ -481,9 +488,9 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
         Ok(true)
     }
 
-    /// One more backward pass at the final trajectory; returns its gains.
-    fn final_gains(&mut self, p_terminal: Option<&DMatrix<f64>>) -> Result<Vec<f64>> {
-        self.linearize()?;
+    /// One more backward pass at the final (already linearized) trajectory, unregularized
+    /// where possible; returns its feed-forward and gains.
+    fn final_pass(&mut self, p_terminal: Option<&DMatrix<f64>>) -> Result<Gains> {
         self.gains.kff.fill(0.0);
         self.mu = 0.0;
         self.dmu = 1.0;
@@ -492,7 +499,7 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
                 "Q_uu stays indefinite at the final trajectory even with mu = mu_max".into(),
             ));
         }
-        Ok(self.gains.gains.clone())
+        Ok(self.gains.clone())
     }
 
     /// `δ ← max(f, δf)`, `μ ← max(μ_min, μδ)`; false once `μ > μ_max`.

@@ -29,6 +29,9 @@ pub struct Exemplars {
     pub gains: Vec<f64>,
     /// `K^TI_i`, `N x m x n`, if known.
     pub ti_gains: Option<Vec<f64>>,
+    /// `u_i + k^TI_i`, `N x m`, if known (only with `ti_gains`): the nominal control of the TI
+    /// backward pass's own law `u = u_i + k^TI_i + K^TI_i (x - x_i)`, used by `C-TI-FF`.
+    pub ti_controls: Option<Vec<f64>>,
     /// The id of the solution each exemplar came from (`N`).
     pub solution_ids: Vec<u32>,
     /// The time index of each exemplar within its solution (`N`).
@@ -66,6 +69,13 @@ impl Exemplars {
         if let Some(ti) = &self.ti_gains {
             ensure_len("ti_gains", ti, len * m * n)?;
             ensure_finite("ti_gains", ti)?;
+        }
+        if let Some(tc) = &self.ti_controls {
+            if self.ti_gains.is_none() {
+                return Err(Error::InvalidArgument("ti_controls need ti_gains".into()));
+            }
+            ensure_len("ti_controls", tc, len * m)?;
+            ensure_finite("ti_controls", tc)?;
         }
         for (what, v) in [("solution_ids", &self.solution_ids), ("steps", &self.steps)] {
             if v.len() != len {
@@ -213,6 +223,12 @@ impl Memory {
                     .flat_map(|p| p.data.ti_gains.iter().flatten().copied())
                     .collect()
             }),
+            ti_controls: first.data.ti_controls.is_some().then(|| {
+                parts
+                    .iter()
+                    .flat_map(|p| p.data.ti_controls.iter().flatten().copied())
+                    .collect()
+            }),
             solution_ids: cat_u32(|d| &d.solution_ids),
             steps: cat_u32(|d| &d.steps),
         };
@@ -243,6 +259,7 @@ impl Memory {
             controls: rows(&self.data.controls, m),
             gains: rows(&self.data.gains, m * n),
             ti_gains: self.data.ti_gains.as_deref().map(|t| rows(t, m * n)),
+            ti_controls: self.data.ti_controls.as_deref().map(|t| rows(t, m)),
             solution_ids: indices.iter().map(|&i| self.data.solution_ids[i]).collect(),
             steps: indices.iter().map(|&i| self.data.steps[i]).collect(),
         };
@@ -307,9 +324,11 @@ fn check_compatible(first: &Memory, p: &Memory, with_ti: bool) -> Result<()> {
             "memories with different bounds, weights or goal cannot be concatenated".into(),
         ));
     }
-    if p.data.ti_gains.is_some() != with_ti {
+    if p.data.ti_gains.is_some() != with_ti
+        || p.data.ti_controls.is_some() != first.data.ti_controls.is_some()
+    {
         return Err(Error::InvalidArgument(
-            "either every memory or none must hold time-independent gains".into(),
+            "either every memory or none must hold time-independent gains (and TI controls)".into(),
         ));
     }
     Ok(())
@@ -327,6 +346,7 @@ mod tests {
             controls: vec![0.5, -0.5],
             gains: vec![1.0, 2.0, 3.0, 4.0],
             ti_gains: None,
+            ti_controls: None,
             solution_ids: vec![ids; 2],
             steps: vec![0, 1],
         };

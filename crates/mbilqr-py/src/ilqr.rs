@@ -546,6 +546,9 @@ pub(crate) struct PySolution {
     k: Py<PyArrayDyn<f64>>,
     #[pyo3(get, name = "K_ti")]
     k_ti: Option<Py<PyArrayDyn<f64>>>,
+    /// The feed-forward (H, m) of the TI backward pass, or None.
+    #[pyo3(get, name = "k_ti")]
+    kff_ti: Option<Py<PyArrayDyn<f64>>>,
     /// The final cost J.
     #[pyo3(get)]
     cost: f64,
@@ -570,11 +573,16 @@ impl PySolution {
             Some(g) => Some(to_numpy(py, g, &[h, m, n])?.unbind()),
             None => None,
         };
+        let kff_ti = match s.ti_feedforward {
+            Some(k) => Some(to_numpy(py, k, &[h, m])?.unbind()),
+            None => None,
+        };
         Ok(Self {
             x: to_numpy(py, s.xs, &[h + 1, n])?.unbind(),
             u: to_numpy(py, s.us, &[h, m])?.unbind(),
             k: to_numpy(py, s.gains, &[h, m, n])?.unbind(),
             k_ti,
+            kff_ti,
             cost: s.cost,
             cost_history: s.cost_history,
             iterations: s.iterations,
@@ -587,7 +595,7 @@ impl PySolution {
 #[pymethods]
 impl PySolution {
     #[new]
-    #[pyo3(signature = (X, U, K, K_ti, cost, cost_history, iterations, converged, terminal_distance))]
+    #[pyo3(signature = (X, U, K, K_ti, cost, cost_history, iterations, converged, terminal_distance, k_ti = None))]
     #[allow(non_snake_case, clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -600,6 +608,7 @@ impl PySolution {
         iterations: usize,
         converged: bool,
         terminal_distance: f64,
+        k_ti: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let u = read(U, "U", &[None, None])?;
         let (h, m) = (u.shape[0], u.shape[1]);
@@ -613,15 +622,22 @@ impl PySolution {
             )?
             .unbind())
         };
-        let k_ti = match K_ti {
+        let gains_ti = match K_ti {
             Some(obj) if !obj.is_none() => Some(gains(obj, "K_ti")?),
+            _ => None,
+        };
+        let kff_ti = match k_ti {
+            Some(obj) if !obj.is_none() => {
+                Some(to_numpy(py, read(obj, "k_ti", &[Some(h), Some(m)])?.data, &[h, m])?.unbind())
+            }
             _ => None,
         };
         Ok(Self {
             x: to_numpy(py, x.data, &[h + 1, n])?.unbind(),
             u: to_numpy(py, u.data, &[h, m])?.unbind(),
             k: gains(K, "K")?,
-            k_ti,
+            k_ti: gains_ti,
+            kff_ti,
             cost,
             cost_history,
             iterations,
@@ -651,6 +667,7 @@ impl PySolution {
             s.iterations,
             s.converged,
             s.terminal_distance,
+            s.kff_ti.as_ref().map(|k| k.clone_ref(py)),
         )
             .into_pyobject(py)?;
         Ok((slf.get_type().into_any(), args))

@@ -126,10 +126,10 @@ pub(crate) struct PyMemory {
 #[pymethods]
 impl PyMemory {
     /// Builds a memory from states (N, n), controls (N, m), TD gains (N, m, n) and optional
-    /// TI gains (N, m, n), provenance (N ints each), bounds (m), weights (n), goal (n) and a
+    /// TI gains (N, m, n) and TI controls u_i + k^TI_i (N, m), provenance (N ints each), bounds (m), weights (n), goal (n) and a
     /// metadata JSON object (text).
     #[staticmethod]
-    #[pyo3(signature = (states, controls, gains, *, ti_gains = None, solution_ids = None, steps = None, lower = None, upper = None, weights = None, goal = None, meta = None))]
+    #[pyo3(signature = (states, controls, gains, *, ti_gains = None, ti_controls = None, solution_ids = None, steps = None, lower = None, upper = None, weights = None, goal = None, meta = None))]
     #[allow(clippy::too_many_arguments)]
     fn from_arrays(
         py: Python<'_>,
@@ -137,6 +137,7 @@ impl PyMemory {
         controls: &Bound<'_, PyAny>,
         gains: &Bound<'_, PyAny>,
         ti_gains: Option<&Bound<'_, PyAny>>,
+        ti_controls: Option<&Bound<'_, PyAny>>,
         solution_ids: Option<&Bound<'_, PyAny>>,
         steps: Option<&Bound<'_, PyAny>>,
         lower: Option<&Bound<'_, PyAny>>,
@@ -154,6 +155,10 @@ impl PyMemory {
             Some(t) => Some(read(t, "ti_gains", &k_shape)?.data),
             None => None,
         };
+        let ti_controls = match ti_controls.filter(|t| !t.is_none()) {
+            Some(t) => Some(read(t, "ti_controls", &[Some(len), Some(m)])?.data),
+            None => None,
+        };
         let data = Exemplars {
             state_dim: n,
             control_dim: m,
@@ -161,6 +166,7 @@ impl PyMemory {
             controls: u.data,
             gains: read(gains, "gains", &k_shape)?.data,
             ti_gains,
+            ti_controls,
             solution_ids: read_u32s(solution_ids, "solution_ids", len, |_| 0)?,
             steps: read_u32s(steps, "steps", len, |i| i as u32)?,
         };
@@ -329,6 +335,18 @@ impl PyMemory {
             .transpose()
     }
 
+    /// The TI controls u_i + k^TI_i, (N, m), read-only, or None.
+    #[getter]
+    fn ti_controls<'py>(slf: &Bound<'py, Self>) -> PyResult<Option<Bound<'py, PyArray<f64, Ix2>>>> {
+        let m = &slf.get().inner;
+        let shape = Ix2(m.len(), m.control_dim());
+        m.exemplars()
+            .ti_controls
+            .as_ref()
+            .map(|t| view(slf, t, shape))
+            .transpose()
+    }
+
     /// The solution id of each exemplar, (N,) uint32, read-only.
     #[getter]
     fn solution_ids<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyArray<u32, Ix1>>> {
@@ -400,8 +418,8 @@ impl PyMemory {
     }
 }
 
-/// A memory-based controller x -> u: variant "A" (u_i), "C-TD" (u_i + K_i (x - x_i)) or
-/// "C-TI" (TI gains), averaged over the k nearest exemplars ("mean", or "gaussian" with
+/// A memory-based controller x -> u: variant "A" (u_i), "C-TD" (u_i + K_i (x - x_i)),
+/// "C-TI" (TI gains) or "C-TI-FF" (u_i + k^TI_i + K^TI_i (x - x_i)), averaged over the k nearest exemplars ("mean", or "gaussian" with
 /// weights exp(-(d_j² - d_1²) / 2h²)), clipped to the bounds; with single_use, each
 /// exemplar serves once until reset().
 #[pyclass(name = "Controller", module = "mbilqr._core", frozen)]
@@ -505,7 +523,7 @@ impl PyController {
         }
     }
 
-    /// "A", "C-TD" or "C-TI".
+    /// "A", "C-TD", "C-TI" or "C-TI-FF".
     #[getter]
     fn variant(&self) -> &'static str {
         self.inner.options().variant.name()
