@@ -88,7 +88,6 @@ def _claim_ti(rows: Sequence[dict[str, Any]]) -> dict[str, str]:
     low = min(m for m, _ in upper.values())
     worst_std = max(s for _, s in upper.values())
     agrees = low >= 0.95 and worst_std <= 0.02
-    single = {n: v for n, v in stats(rows, "C-TI-single-use").items() if n in upper}
     why = (
         "the paper keeps every solution ending within eps = 0.2 of the goal, and some end up "
         "to 0.2 away, propped by a small torque. Near the goal the nearest exemplar can be the "
@@ -97,14 +96,19 @@ def _claim_ti(rows: Sequence[dict[str, Any]]) -> dict[str, str]:
         "reached the goal falls or settles just outside eps. Which memories hold such "
         "solutions depends on the seed, hence the variance."
     )
-    if single:
-        low_single = min(m for m, _ in single.values())
-        std_single = max(s for _, s in single.values())
-        why += (
-            f" With the paper's remedy for switching, each exemplar used once per run "
-            f"(C-TI-single-use), the lowest mean from {min(single)} solutions up is "
-            f"{100 * low_single:.1f} % and the largest std {100 * std_single:.1f} points."
-        )
+    remedies = [
+        ("the paper's remedy for switching, each exemplar used once per run (C-TI-single-use)",
+         "C-TI-single-use"),
+        ("the TI pass's feed-forward kept (C-TI-FF, not in the paper)", "C-TI-FF"),
+    ]  # fmt: skip
+    for label, variant in remedies:
+        found = {n: v for n, v in stats(rows, variant).items() if n in upper}
+        if found:
+            why += (
+                f" With {label}, the lowest mean from {min(found)} solutions up is "
+                f"{100 * min(m for m, _ in found.values()):.1f} % and the largest std "
+                f"{100 * max(s for _, s in found.values()):.1f} points."
+            )
     return {
         "claim": "MBiLQR-C-TI has a very high success rate with almost no variance",
         "measured": f"{_ladder(by_size)}; from {min(upper)} solutions up: lowest mean "
