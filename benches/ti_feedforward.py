@@ -49,18 +49,7 @@ def with_ti_feedforward(system: mbilqr.System, memory: mbilqr.Memory) -> mbilqr.
         )
         np.testing.assert_allclose(K, memory.ti_gains[idx], atol=1e-6)
         controls[idx] = U + k
-    return mbilqr.Memory.from_arrays(
-        memory.states,
-        controls,
-        memory.gains,
-        ti_gains=memory.ti_gains,
-        solution_ids=memory.solution_ids,
-        steps=memory.steps,
-        lower=memory.lower,
-        upper=memory.upper,
-        weights=memory.weights,
-        goal=memory.goal,
-    )
+    return memory.replace(controls=controls)
 
 
 def main() -> None:

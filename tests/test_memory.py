@@ -265,6 +265,16 @@ def test_bad_input_is_typed(memory: mbilqr.Memory, arrays: dict[str, Any]) -> No
         no_ti.controller("C-TI")
 
 
+def test_replace_changes_only_what_it_names(memory: mbilqr.Memory) -> None:
+    other = memory.replace(meta={"system": "other"}, controls=memory.controls * 2)
+    assert other.meta == {"system": "other"} and memory.meta["system"] == "test"
+    np.testing.assert_array_equal(other.controls, memory.controls * 2)
+    for name in ["states", "gains", "ti_gains", "ti_controls", "solution_ids", "steps", "weights"]:
+        np.testing.assert_array_equal(getattr(other, name), getattr(memory, name))
+    with pytest.raises(InvalidArgumentError):
+        memory.replace(colour="red")
+
+
 def test_empty_memory_is_typed() -> None:
     empty = mbilqr.Memory.from_arrays(np.zeros((0, 3)), np.zeros((0, 1)), np.zeros((0, 1, 3)))
     assert len(empty) == 0

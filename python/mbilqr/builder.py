@@ -647,20 +647,7 @@ def strip_runtime(memory: _M) -> _M:
     seed, for comparing them (``strip_runtime(a).to_bytes() == strip_runtime(b).to_bytes()``)."""
     meta = memory.meta
     meta.get("build", {}).pop("runtime", None)
-    return type(memory).from_arrays(
-        memory.states,
-        memory.controls,
-        memory.gains,
-        ti_gains=memory.ti_gains,
-        ti_controls=memory.ti_controls,
-        solution_ids=memory.solution_ids,
-        steps=memory.steps,
-        lower=memory.lower,
-        upper=memory.upper,
-        weights=memory.weights,
-        goal=memory.goal,
-        meta=meta,
-    )
+    return memory.replace(meta=meta)
 
 
 # -- the build loop -------------------------------------------------------------------------

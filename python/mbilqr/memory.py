@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from mbilqr import _core
 from mbilqr._core import Controller
+from mbilqr.errors import InvalidArgumentError
 
 if TYPE_CHECKING:
     from mbilqr.system import System
@@ -163,6 +164,29 @@ class Memory:
     def select(self: _M, indices: ArrayLike) -> _M:
         """The memory of exemplars ``indices`` in that order (for pruning)."""
         return type(self)(self._core.select(indices))
+
+    def replace(self: _M, **changes: Any) -> _M:
+        """A new memory with the :meth:`from_arrays` arguments in ``changes`` replaced and
+        every other array and the metadata as stored (e.g. ``memory.replace(meta=...)``)."""
+        fields: dict[str, Any] = {
+            "states": self.states,
+            "controls": self.controls,
+            "gains": self.gains,
+            "ti_gains": self.ti_gains,
+            "ti_controls": self.ti_controls,
+            "solution_ids": self.solution_ids,
+            "steps": self.steps,
+            "lower": self.lower,
+            "upper": self.upper,
+            "weights": self.weights,
+            "goal": self.goal,
+            "meta": self.meta,
+        }
+        unknown = set(changes) - set(fields)
+        if unknown:
+            raise InvalidArgumentError(f"replace() got unknown fields {sorted(unknown)}")
+        fields.update(changes)
+        return type(self).from_arrays(**fields)
 
     def save(self, path: str | os.PathLike[str], overwrite: bool = False) -> None:
         """Writes the file atomically; ``MemoryFileExistsError`` unless ``overwrite``."""
