@@ -8,6 +8,8 @@ import pytest
 import mbilqr
 from mbilqr.evaluate import evaluate, measure_latency
 
+from .conftest import solved_memory
+
 
 class Zero:
     """A controller that never pushes; counts its batch calls."""
@@ -48,23 +50,7 @@ def system() -> mbilqr.System:
 @pytest.fixture(scope="module")
 def memory(system: mbilqr.System) -> mbilqr.Memory:
     """A memory of the first two successful iLQR solutions from seed 0."""
-    rng = np.random.default_rng(0)
-    solutions: list[mbilqr.Solution] = []
-    while len(solutions) < 2:
-        sol = system.solve(system.sample_starts(1, rng)[0], seed=rng)
-        if sol.terminal_distance <= system.eps:
-            solutions.append(sol)
-    H = system.horizon
-    return mbilqr.Memory.from_arrays(
-        np.concatenate([s.X[:H] for s in solutions]),
-        np.concatenate([s.U for s in solutions]),
-        np.concatenate([s.K for s in solutions]),
-        ti_gains=np.concatenate([s.K_ti for s in solutions]),
-        solution_ids=np.repeat(np.arange(len(solutions)), H),
-        lower=system.lower,
-        upper=system.upper,
-        goal=system.goal,
-    )
+    return solved_memory(system, 2, seed=0)
 
 
 def test_zero_controller_at_rest_never_succeeds(system: mbilqr.System) -> None:

@@ -9,11 +9,12 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib.image
-import numpy as np
 import pytest
 
 import mbilqr
 from mbilqr.reproduce import VARIANTS, reproduce
+
+from .conftest import solved_memory
 
 FILES = ("results.json", "results.csv", "fig2_phase.png", "fig3_success.png", "report.md")
 
@@ -28,25 +29,7 @@ def small_build(
     path: Path | None,
 ) -> mbilqr.Memory:
     """The first ``n_solutions`` successful iLQR solutions from ``seed``, in one process."""
-    rng = np.random.default_rng(seed)
-    solutions: list[mbilqr.Solution] = []
-    while len(solutions) < n_solutions:
-        sol = system.solve(system.sample_starts(1, rng)[0], seed=rng)
-        if sol.terminal_distance <= system.eps:
-            solutions.append(sol)
-    H = system.horizon
-    return mbilqr.Memory.from_arrays(
-        np.concatenate([s.X[:H] for s in solutions]),
-        np.concatenate([s.U for s in solutions]),
-        np.concatenate([s.K for s in solutions]),
-        ti_gains=np.concatenate([s.K_ti for s in solutions]),
-        ti_controls=np.concatenate([s.U + s.k_ti for s in solutions]),
-        solution_ids=np.repeat(np.arange(n_solutions), H),
-        lower=system.lower,
-        upper=system.upper,
-        goal=system.goal,
-        meta={"system": system.name},
-    )
+    return solved_memory(system, n_solutions, seed)
 
 
 @pytest.fixture(scope="module")
