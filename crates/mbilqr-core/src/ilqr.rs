@@ -522,23 +522,23 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
 }
 
 /// Controls of the update law along the linearized model: `δx_0 = 0`,
-/// `u_k = policy(k, x̄_k + δx_k)`, `δx_{k+1} = A_k δx_k + B_k (u_k - ū_k)`.
+/// `u_k = policy(k, x̄_k + δx_k)`, `δx_{k+1} = A_k δx_k + B_k (u_k - ū_k)`. `next` holds
+/// `x̄_k + δx_k` until it is overwritten by `δx_{k+1}`.
 fn linear_model_controls(
     policy: &AffinePolicy<'_>,
     a: &[f64],
     b: &[f64],
     dx: &mut [f64],
-    dx_next: &mut [f64],
+    next: &mut [f64],
     us: &mut [f64],
 ) {
     let (n, m) = (dx.len(), policy.lower.len());
     dx.fill(0.0);
-    let mut x = vec![0.0; n];
     for k in 0..policy.horizon() {
         for i in 0..n {
-            x[i] = policy.xs[k * n + i] + dx[i];
+            next[i] = policy.xs[k * n + i] + dx[i];
         }
-        policy.control(k, &x, &mut us[k * m..(k + 1) * m]);
+        policy.control(k, next, &mut us[k * m..(k + 1) * m]);
         let (ak, bk) = (
             &a[k * n * n..(k + 1) * n * n],
             &b[k * n * m..(k + 1) * n * m],
@@ -548,9 +548,9 @@ fn linear_model_controls(
             let bu: f64 = (0..m)
                 .map(|j| bk[i * m + j] * (us[k * m + j] - policy.us[k * m + j]))
                 .sum();
-            dx_next[i] = ax + bu;
+            next[i] = ax + bu;
         }
-        dx.copy_from_slice(dx_next);
+        dx.copy_from_slice(next);
     }
 }
 
