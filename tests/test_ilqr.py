@@ -100,27 +100,46 @@ def test_time_independent_gains_end_at_the_goal_lqr_gain(solver: mbilqr.ILQR) ->
     np.testing.assert_allclose(solver.goal_riccati(), p, rtol=1e-8, atol=1e-8)
     a_h, b_h = solver.dynamics.linearize(sol.X[-2:], sol.U[-1:])
     k_last = -np.linalg.solve(2 * R + b_h[0].T @ (2 * p) @ b_h[0], b_h[0].T @ (2 * p) @ a_h[0])
-    if abs(sol.U[-1, 0]) < 0.4:
-        np.testing.assert_allclose(sol.K_ti[-1], k_last, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(sol.K_ti[-1], k_last, rtol=1e-8, atol=1e-10)
     assert sol.K_ti.shape == sol.K.shape == (200, 1, 3)
 
 
-def test_ti_feedforward_is_the_ti_backward_pass(solver: mbilqr.ILQR) -> None:
-    """k_ti and K_ti are one backward pass along the solution with V_H = P_G (the DARE at the
-    goal), recomputed here with the separately tested ``backward_pass``."""
+def test_ti_law_is_the_unclamped_minimizer_of_the_ti_pass(solver: mbilqr.ILQR) -> None:
+    """k_ti = -Q_uu^-1 Q_u and K_ti = -Q_uu^-1 Q_ux of the backward pass with V_H = P_G (the DARE
+    at the goal), recomputed here in NumPy. The value recursion takes the box-QP law, which is
+    checked step by step against the separately tested ``backward_pass``: clip(U + k_ti) is its
+    step, and its gain equals K_ti where the control is free and is zero where it is clamped."""
     rng = np.random.default_rng(5)
     sol = solver.solve(features(0.4, 1.0), rng.uniform(-0.4, 0.4, (200, 1)), time_independent=True)
     a, b = solver.dynamics.linearize(sol.X, sol.U)
     p = solver.goal_riccati()
     h = len(sol.U)
-    k, gains, _ = mbilqr.backward_pass(
+    k_box, gains_box, _ = mbilqr.backward_pass(
         a, b, 2 * (sol.X[:-1] - GOAL) @ Q, 2 * sol.U @ R, np.repeat(2 * Q[None], h, 0),
         np.repeat(2 * R[None], h, 0), np.zeros((h, 1, 3)), 2 * p @ (sol.X[-1] - GOAL), 2 * p,
         sol.U, solver.lower, solver.upper,
     )  # fmt: skip
-    np.testing.assert_allclose(sol.k_ti, k, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(sol.K_ti, gains, rtol=1e-9, atol=1e-12)
-    assert np.all(np.abs(sol.U + sol.k_ti) <= 0.4 + 1e-12)
+    vx, vxx = 2 * p @ (sol.X[-1] - GOAL), 2 * p
+    clamped = 0
+    for t in reversed(range(h)):
+        qx = 2 * Q @ (sol.X[t] - GOAL) + a[t].T @ vx
+        qu = 2 * R @ sol.U[t] + b[t].T @ vx
+        qxx = 2 * Q + a[t].T @ vxx @ a[t]
+        quu = 2 * R + b[t].T @ vxx @ b[t]
+        qux = b[t].T @ vxx @ a[t]
+        k_free, gain_free = -np.linalg.solve(quu, qu), -np.linalg.solve(quu, qux)
+        np.testing.assert_allclose(sol.k_ti[t], k_free, rtol=1e-7, atol=1e-9)
+        np.testing.assert_allclose(sol.K_ti[t], gain_free, rtol=1e-7, atol=1e-9)
+        step = np.clip(sol.U[t] + k_free, -0.4, 0.4) - sol.U[t]
+        free = bool(np.all(np.abs(sol.U[t] + k_free) < 0.4))
+        gain = gain_free if free else np.zeros_like(gain_free)
+        clamped += not free
+        np.testing.assert_allclose(k_box[t], step, rtol=1e-7, atol=1e-9)
+        np.testing.assert_allclose(gains_box[t], gain, rtol=1e-7, atol=1e-9)
+        vx = qx + gain.T @ quu @ step + gain.T @ qu + qux.T @ step
+        vxx = qxx + gain.T @ quu @ gain + gain.T @ qux + qux.T @ gain
+        vxx = 0.5 * (vxx + vxx.T)
+    assert 0 < clamped < h, "the solution must have saturated steps for the test to bite"
     plain = solver.solve(features(0.4, 1.0), np.zeros((200, 1)))
     assert plain.k_ti is None and plain.K_ti is None
 

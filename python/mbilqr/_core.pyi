@@ -91,7 +91,11 @@ class AnalyticPendulum:
 
 @final
 class Solution:
-    """An iLQR solution: X (H+1, n), U (H, m), K (H, m, n), K_ti (H, m, n) or None."""
+    """An iLQR solution: X (H+1, n), U (H, m), K (H, m, n), K_ti (H, m, n) or None.
+
+    K is the final backward pass's box-QP gain (rows of clamped controls zero). K_ti and k_ti
+    (H, m) are the unclamped law ``-(Q_uu)^-1 [Q_ux, Q_u]`` of one more pass with V_H = P_G.
+    """
 
     def __new__(
         cls,

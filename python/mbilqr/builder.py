@@ -86,7 +86,7 @@ _FAILURES_LOGGED = 20
 
 class Trajectory(NamedTuple):
     """A kept solution's exemplar arrays: ``X[:H]`` (H, n), ``U`` (H, m), ``K`` and ``K_ti``
-    (H, m, n), and ``U + k_ti`` (H, m), the TI pass's nominal controls."""
+    (H, m, n), and ``U + k_ti`` (H, m), the TI pass's (unclamped) nominal controls."""
 
     states: FloatArray
     controls: FloatArray
@@ -452,10 +452,17 @@ class _Journal:
 
 # -- settings and the build log -------------------------------------------------------------
 
+TI_LAW = "unclamped"
+"""How the stored TI gains and controls are formed: the unclamped minimizer of each step's model
+in the pass with ``V_H = P_G`` (``Solution.K_ti``, ``U + Solution.k_ti``). It is part of the build
+settings, so solutions stored with the box-QP's zeroed gain rows (earlier builds) never mix with
+these in one memory, journal or cache."""
+
 
 def system_settings(system: System) -> dict[str, Any]:
     """What a build depends on, as JSON values: the system's name, a SHA-256 of its MJCF, its
-    features, control count, dt, H, iteration cap, eps, goal, Q, R, Qf, bounds and start box.
+    features, control count, dt, H, iteration cap, eps, goal, Q, R, Qf, bounds, start box and
+    :data:`TI_LAW`.
 
     A journal, a finished memory at ``path`` or a memory being extended must match these.
     """
@@ -478,6 +485,7 @@ def system_settings(system: System) -> dict[str, Any]:
         "upper": system.upper.tolist(),
         "start_low": system.start_low.tolist(),
         "start_high": system.start_high.tolist(),
+        "ti_law": TI_LAW,
     }
 
 

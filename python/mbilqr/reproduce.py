@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from mbilqr import systems
+from mbilqr.builder import system_settings
 from mbilqr.evaluate import evaluate
 from mbilqr.memory import Memory
 from mbilqr.reproduce_report import claims, write_report
@@ -40,8 +41,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # Not in the paper: the TI backward pass's whole law, with its feed-forward.
     "C-TI-FF": {"variant": "C-TI-FF"},
 }
-"""The evaluated controllers: name -> ``Memory.controller`` arguments."""
-"""The controllers compared in Fig. 3."""
+"""The evaluated controllers (and those compared in Fig. 3): name -> ``Memory.controller``
+arguments."""
 
 Builder = Callable[..., Memory]
 """``build(system, n_solutions, *, seed, executor, progress, path) -> Memory``."""
@@ -70,12 +71,9 @@ QUICK = Scale(seeds=2, sizes=(1, 2, 5, 10, 20), tests=200, timing_solves=10)
 
 
 def _settings_key(system: System, seed: int, n_solutions: int) -> str:
-    """A file name that changes whenever anything that shapes the memory does."""
-    args = system.__getstate__()
-    text = json.dumps(
-        {k: np.asarray(v).tolist() if k != "model" else str(v) for k, v in args.items()},
-        sort_keys=True,
-    )
+    """A file name that changes whenever anything that shapes the memory does (the build
+    settings, :func:`mbilqr.builder.system_settings`)."""
+    text = json.dumps(system_settings(system), sort_keys=True)
     digest = hashlib.sha256(text.encode()).hexdigest()[:10]
     return f"{system.name}-{digest}-seed{seed}-n{n_solutions}.mbq"
 

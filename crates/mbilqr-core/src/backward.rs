@@ -13,8 +13,13 @@
 //! ```
 //!
 //! (Tassa, Mansard & Todorov 2014, with the regularization on `Q_uu`.)
+//!
+//! [`BackwardPass::run_with_unclamped`] also returns each step's unconstrained minimizer
+//! `k̃ = -(Q_uu + μI)^-1 Q_u`, `K̃ = -(Q_uu + μI)^-1 Q_ux`, for laws used away from the
+//! nominal (the memory's C-TI): `clip(ū + k̃ + K̃ δx)` minimizes the step's model over the
+//! box exactly when m = 1, where the clamped-row gains answer no deviation at all.
 
-use crate::boxqp::{BoxQp, BoxQpOptions};
+use crate::boxqp::{BoxQp, BoxQpOptions, chol_solve, cholesky_in_place};
 use crate::cost::StageDerivatives;
 use crate::dense::{Dim, Dynamic, Fixed, dot, gemm, gemm_acc, gemm_tn_acc, gemv_acc, gemv_t_acc};
 use crate::error::{Error, Result, ensure_len};
@@ -64,6 +69,7 @@ pub struct BackwardPass {
     du_lower: Vec<f64>,
     du_upper: Vec<f64>,
     rhs: Vec<f64>,
+    chol: Vec<f64>,
 }
 
 /// The per-trajectory inputs of a backward pass (flat, row-major, H steps).
@@ -109,6 +115,7 @@ impl BackwardPass {
             du_lower: vec![0.0; m],
             du_upper: vec![0.0; m],
             rhs: vec![0.0; m],
+            chol: vec![0.0; m * m],
         }
     }
 
@@ -118,24 +125,52 @@ impl BackwardPass {
     /// [`Error::NotPositiveDefinite`] when some `Q_uu + μI` has a non-positive-definite free
     /// block, which tells the caller to raise `mu`.
     pub fn run(&mut self, p: &PassInputs<'_>, mu: f64, out: &mut Gains) -> Result<()> {
+        self.run_opt(p, mu, out, None)
+    }
+
+    /// [`BackwardPass::run`], and also each step's unconstrained minimizer of
+    /// `1/2 δu'(Q_uu + μI)δu + δu'(Q_u + Q_ux δx)` into `unclamped`: `k̃ = -(Q_uu + μI)^-1 Q_u`,
+    /// `K̃ = -(Q_uu + μI)^-1 Q_ux` (its `dv` is left zero). The value recursion still uses the
+    /// box-QP's `k` and `K`. Needs the whole `Q_uu + μI` positive definite.
+    pub fn run_with_unclamped(
+        &mut self,
+        p: &PassInputs<'_>,
+        mu: f64,
+        out: &mut Gains,
+        unclamped: &mut Gains,
+    ) -> Result<()> {
+        self.check(p, unclamped)?;
+        unclamped.dv = [0.0; 2];
+        self.run_opt(p, mu, out, Some(unclamped))
+    }
+
+    /// [`BackwardPass::run`] with an optional unclamped output.
+    fn run_opt(
+        &mut self,
+        p: &PassInputs<'_>,
+        mu: f64,
+        out: &mut Gains,
+        unclamped: Option<&mut Gains>,
+    ) -> Result<()> {
         let h = self.check(p, out)?;
         // Monomorphized for single-control systems with up to 8 states, so that the small
         // kernels unroll; any other size takes the same code with run-time dimensions.
         match (self.n, self.m) {
-            (1, 1) => self.run_dims(Fixed::<1>, Fixed::<1>, h, p, mu, out),
-            (2, 1) => self.run_dims(Fixed::<2>, Fixed::<1>, h, p, mu, out),
-            (3, 1) => self.run_dims(Fixed::<3>, Fixed::<1>, h, p, mu, out),
-            (4, 1) => self.run_dims(Fixed::<4>, Fixed::<1>, h, p, mu, out),
-            (5, 1) => self.run_dims(Fixed::<5>, Fixed::<1>, h, p, mu, out),
-            (6, 1) => self.run_dims(Fixed::<6>, Fixed::<1>, h, p, mu, out),
-            (7, 1) => self.run_dims(Fixed::<7>, Fixed::<1>, h, p, mu, out),
-            (8, 1) => self.run_dims(Fixed::<8>, Fixed::<1>, h, p, mu, out),
-            (n, m) => self.run_dims(Dynamic(n), Dynamic(m), h, p, mu, out),
+            (1, 1) => self.run_dims(Fixed::<1>, Fixed::<1>, h, p, mu, out, unclamped),
+            (2, 1) => self.run_dims(Fixed::<2>, Fixed::<1>, h, p, mu, out, unclamped),
+            (3, 1) => self.run_dims(Fixed::<3>, Fixed::<1>, h, p, mu, out, unclamped),
+            (4, 1) => self.run_dims(Fixed::<4>, Fixed::<1>, h, p, mu, out, unclamped),
+            (5, 1) => self.run_dims(Fixed::<5>, Fixed::<1>, h, p, mu, out, unclamped),
+            (6, 1) => self.run_dims(Fixed::<6>, Fixed::<1>, h, p, mu, out, unclamped),
+            (7, 1) => self.run_dims(Fixed::<7>, Fixed::<1>, h, p, mu, out, unclamped),
+            (8, 1) => self.run_dims(Fixed::<8>, Fixed::<1>, h, p, mu, out, unclamped),
+            (n, m) => self.run_dims(Dynamic(n), Dynamic(m), h, p, mu, out, unclamped),
         }
     }
 
     /// The recursion of [`BackwardPass::run`] with the dimensions as `Dim`s.
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     fn run_dims(
         &mut self,
         nd: impl Dim,
@@ -144,6 +179,7 @@ impl BackwardPass {
         p: &PassInputs<'_>,
         mu: f64,
         out: &mut Gains,
+        mut unclamped: Option<&mut Gains>,
     ) -> Result<()> {
         let (n, m) = (nd.get(), md.get());
         self.vx.copy_from_slice(p.vx_final);
@@ -159,6 +195,13 @@ impl BackwardPass {
                 .map_err(|_| {
                     Error::NotPositiveDefinite(format!("Q_uu + mu I at step {k} (mu = {mu:e})"))
                 })?;
+            if let Some(free) = unclamped.as_deref_mut() {
+                self.unclamped_law(n, m, k, free).map_err(|_| {
+                    Error::NotPositiveDefinite(format!(
+                        "the whole Q_uu + mu I at step {k} (mu = {mu:e})"
+                    ))
+                })?;
+            }
             self.work_m.fill(0.0);
             gemv_acc(&self.quu, m, m, kff, &mut self.work_m);
             out.dv[0] += dot(kff, &self.qu);
@@ -251,6 +294,32 @@ impl BackwardPass {
         Ok(())
     }
 
+    /// `k̃ = -(Q_uu + μI)^-1 Q_u` and `K̃ = -(Q_uu + μI)^-1 Q_ux` at step k into `free` (after
+    /// [`BackwardPass::solve_controls`], which forms `Q_uu + μI`).
+    #[inline(always)]
+    fn unclamped_law(&mut self, n: usize, m: usize, k: usize, free: &mut Gains) -> Result<()> {
+        self.chol.copy_from_slice(&self.quu_reg);
+        if !cholesky_in_place(&mut self.chol, m) {
+            return Err(Error::NotPositiveDefinite("Q_uu + mu I".into()));
+        }
+        let kff = &mut free.kff[k * m..(k + 1) * m];
+        for (r, q) in kff.iter_mut().zip(&self.qu) {
+            *r = -q;
+        }
+        chol_solve(&self.chol, m, kff);
+        let gain = &mut free.gains[k * m * n..(k + 1) * m * n];
+        for j in 0..n {
+            for i in 0..m {
+                self.rhs[i] = -self.qux[i * n + j];
+            }
+            chol_solve(&self.chol, m, &mut self.rhs);
+            for i in 0..m {
+                gain[i * n + j] = self.rhs[i];
+            }
+        }
+        Ok(())
+    }
+
     /// `V_x = Q_x + K'(Q_uu k + Q_u) + Q_ux'k`, `V_xx = Q_xx + K'(Q_uu K + Q_ux) + Q_ux'K`,
     /// symmetrized.
     #[inline(always)]
@@ -273,5 +342,128 @@ impl BackwardPass {
                 self.vxx[j * n + i] = s;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// A random H-step problem: `A`, `B`, the derivatives (SPD `l_uu`, `l_xx`), `V_x`, `V_xx`
+    /// and the nominal controls, with bounds tight enough that some controls saturate.
+    struct Problem {
+        a: Vec<f64>,
+        b: Vec<f64>,
+        d: StageDerivatives,
+        vx: Vec<f64>,
+        vxx: Vec<f64>,
+        us: Vec<f64>,
+    }
+
+    fn problem(n: usize, m: usize, h: usize, v: &[f64]) -> Problem {
+        let mut it = v.iter().copied().cycle();
+        let mut next = |s: f64| s * it.next().unwrap();
+        let eye = |i: usize| f64::from(u8::from((i % (n * n)).is_multiple_of(n + 1)));
+        let a = (0..h * n * n).map(|i| next(0.4) + eye(i)).collect();
+        let b = (0..h * n * m).map(|_| next(1.0)).collect();
+        let mut d = StageDerivatives::zeros(h, n, m);
+        d.lx.iter_mut().for_each(|x| *x = next(3.0));
+        d.lu.iter_mut().for_each(|x| *x = next(3.0));
+        for k in 0..h {
+            for i in 0..n {
+                d.lxx[k * n * n + i * n + i] = 1.0;
+            }
+            for i in 0..m {
+                d.luu[k * m * m + i * m + i] = 0.5;
+            }
+        }
+        let vx = (0..n).map(|_| next(2.0)).collect();
+        let vxx = (0..n * n).map(|i| 2.0 * eye(i)).collect();
+        let us = (0..h * m).map(|_| next(0.3)).collect();
+        Problem {
+            a,
+            b,
+            d,
+            vx,
+            vxx,
+            us,
+        }
+    }
+
+    proptest! {
+        /// The unclamped law leaves the box-QP pass unchanged; where the box-QP keeps every
+        /// control free it is that pass's law; and for m = 1 its clipped minimizer is the
+        /// box-QP step (the 1-D box minimizer of a convex quadratic is the clipped unconstrained
+        /// one), whatever the clamping.
+        #[test]
+        fn unclamped_law_agrees_with_the_box_qp(
+            n in 1usize..5, m in 1usize..3, v in proptest::collection::vec(-1.0f64..1.0, 37)
+        ) {
+            let h = 6;
+            let Problem { a, b, d, vx, vxx, us } = problem(n, m, h, &v);
+            let (lower, upper) = (vec![-0.5; m], vec![0.5; m]);
+            let p = PassInputs {
+                a: &a, b: &b, derivs: &d, vx_final: &vx, vxx_final: &vxx, us: &us,
+                lower: &lower, upper: &upper,
+            };
+            let mut pass = BackwardPass::new(n, m);
+            let mut plain = Gains::zeros(h, n, m);
+            pass.run(&p, 0.0, &mut plain).unwrap();
+            let mut out = Gains::zeros(h, n, m);
+            let mut free = Gains::zeros(h, n, m);
+            pass.run_with_unclamped(&p, 0.0, &mut out, &mut free).unwrap();
+            prop_assert_eq!(&out.kff, &plain.kff);
+            prop_assert_eq!(&out.gains, &plain.gains);
+            for k in 0..h {
+                let ks = k * m..(k + 1) * m;
+                let inside = ks.clone().all(|i| {
+                    let u = us[i] + free.kff[i];
+                    u > lower[i % m] && u < upper[i % m]
+                });
+                if inside {
+                    for i in ks.clone() {
+                        prop_assert!((free.kff[i] - out.kff[i]).abs() < 1e-9);
+                    }
+                    for i in k * m * n..(k + 1) * m * n {
+                        prop_assert!((free.gains[i] - out.gains[i]).abs() < 1e-9);
+                    }
+                }
+                if m == 1 {
+                    let clipped = (us[k] + free.kff[k]).clamp(lower[0], upper[0]);
+                    prop_assert!((clipped - (us[k] + out.kff[k])).abs() < 1e-9);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn unclamped_law_answers_deviations_where_the_box_qp_gain_is_zero() {
+        let (n, m, h) = (2, 1, 1);
+        let (a, b) = (vec![1.0, 0.1, 0.0, 1.0], vec![0.0, 0.1]);
+        let mut d = StageDerivatives::zeros(h, n, m);
+        d.luu[0] = 0.02;
+        d.lu[0] = -1.0; // the model wants u far above the bound
+        let (vx, vxx) = (vec![0.0; n], vec![10.0, 0.0, 0.0, 10.0]);
+        let (us, lower, upper) = (vec![0.4], vec![-0.4], vec![0.4]);
+        let p = PassInputs {
+            a: &a,
+            b: &b,
+            derivs: &d,
+            vx_final: &vx,
+            vxx_final: &vxx,
+            us: &us,
+            lower: &lower,
+            upper: &upper,
+        };
+        let mut pass = BackwardPass::new(n, m);
+        let (mut out, mut free) = (Gains::zeros(h, n, m), Gains::zeros(h, n, m));
+        pass.run_with_unclamped(&p, 0.0, &mut out, &mut free)
+            .unwrap();
+        assert_eq!(out.gains, vec![0.0, 0.0], "clamped: the box-QP row is zero");
+        // Q_uu = 0.02 + 0.1 = 0.12, Q_u = -1, Q_ux = B'V_xx A = [0, 1].
+        assert!((free.kff[0] - 1.0 / 0.12).abs() < 1e-12);
+        assert!((free.gains[0] - 0.0).abs() < 1e-12);
+        assert!((free.gains[1] + 1.0 / 0.12).abs() < 1e-12);
     }
 }

@@ -85,11 +85,16 @@ pub struct Solution {
     pub us: Vec<f64>,
     /// Time-dependent gains K_k of the final trajectory, H x m x n.
     pub gains: Vec<f64>,
-    /// Time-independent gains (terminal value `V_H = P_G`), H x m x n, when requested.
+    /// Time-independent gains `K̃^TI_k = -(Q_uu + μI)^-1 Q_ux` of one more backward pass with
+    /// terminal value `V_H = P_G`, H x m x n, when requested. They are the unclamped gains of
+    /// that pass (see [`crate::backward`]): a control saturated on the nominal still answers
+    /// deviations, where the box-QP gain row is zero.
     pub ti_gains: Option<Vec<f64>>,
-    /// The feed-forward `k_k` of that same pass (H x m): zero for the original terminal cost at
-    /// convergence, but not for `V_H = P_G` when `x_H` ends off the goal. The TI pass's own
-    /// affine law is `u = u_k + k_k + K_k^TI (x - x_k)`.
+    /// The unclamped feed-forward `k̃_k = -(Q_uu + μI)^-1 Q_u` of that same pass (H x m): zero
+    /// for unsaturated steps of a converged solution ending at the goal, but not when `x_H`
+    /// ends off the goal or `u_k` is saturated (then `u_k + k̃_k` lies beyond the bound). The
+    /// pass's own law is `u = clip(u_k + k̃_k + K̃^TI_k (x - x_k))`, its model's box minimizer
+    /// when m = 1.
     pub ti_feedforward: Option<Vec<f64>>,
     /// The final cost J.
     pub cost: f64,
@@ -199,10 +204,11 @@ impl Ilqr {
             }
         }
         run.linearize()?;
-        let gains = run.final_pass(None)?.gains;
+        let gains = run.final_pass(None, None)?.gains;
         let (ti_gains, ti_feedforward) = if time_independent {
             let p_goal = self.goal_riccati(run.dynamics)?;
-            let ti = run.final_pass(Some(&p_goal))?;
+            let mut ti = Gains::zeros(run.h, n, m);
+            run.final_pass(Some(&p_goal), Some(&mut ti))?;
             (Some(ti.gains), Some(ti.kff))
         } else {
             (None, None)
@@ -352,7 +358,7 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
     /// One iLQR iteration: linearize, backward pass (raising `μ` until it succeeds), line search.
     fn iterate(&mut self) -> Result<Step> {
         self.linearize()?;
-        if !self.backward(None)? {
+        if !self.backward(None, None)? {
             return Ok(Step::Stalled);
         }
         let opts = &self.problem.options;
@@ -395,8 +401,13 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
     }
 
     /// Runs the backward pass with terminal value `2 Qf (x_H - x_G)` (or `2 P (x_H - x_G)`
-    /// when `p_terminal` is given), raising `μ` on failure. False once `μ > μ_max`.
-    fn backward(&mut self, p_terminal: Option<&DMatrix<f64>>) -> Result<bool> {
+    /// when `p_terminal` is given), raising `μ` on failure, also writing the unclamped law
+    /// into `unclamped` when given. False once `μ > μ_max`.
+    fn backward(
+        &mut self,
+        p_terminal: Option<&DMatrix<f64>>,
+        mut unclamped: Option<&mut Gains>,
+    ) -> Result<bool> {
         let n = self.problem.cost.state_dim();
         let weight = p_terminal.unwrap_or(self.problem.cost.qf());
         let (vx, vxx) = value_derivatives(weight, &self.xs[self.h * n..], self.problem.cost.goal());
@@ -411,7 +422,13 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
                 lower: &self.problem.lower,
                 upper: &self.problem.upper,
             };
-            match self.pass.run(&inputs, self.mu, &mut self.gains) {
+            let result = match unclamped.as_deref_mut() {
+                Some(free) => self
+                    .pass
+                    .run_with_unclamped(&inputs, self.mu, &mut self.gains, free),
+                None => self.pass.run(&inputs, self.mu, &mut self.gains),
+            };
+            match result {
                 Ok(()) => return Ok(true),
                 Err(Error::NotPositiveDefinite(_)) => {
                     if !self.increase_mu() {
@@ -489,12 +506,16 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
     }
 
     /// One more backward pass at the final (already linearized) trajectory, unregularized
-    /// where possible; returns its feed-forward and gains.
-    fn final_pass(&mut self, p_terminal: Option<&DMatrix<f64>>) -> Result<Gains> {
+    /// where possible; returns its feed-forward and gains (with `unclamped`, also that law).
+    fn final_pass(
+        &mut self,
+        p_terminal: Option<&DMatrix<f64>>,
+        unclamped: Option<&mut Gains>,
+    ) -> Result<Gains> {
         self.gains.kff.fill(0.0);
         self.mu = 0.0;
         self.dmu = 1.0;
-        if !self.backward(p_terminal)? {
+        if !self.backward(p_terminal, unclamped)? {
             return Err(Error::NotPositiveDefinite(
                 "Q_uu stays indefinite at the final trajectory even with mu = mu_max".into(),
             ));

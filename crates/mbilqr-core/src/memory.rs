@@ -30,7 +30,8 @@ pub struct Exemplars {
     /// `K^TI_i`, `N x m x n`, if known.
     pub ti_gains: Option<Vec<f64>>,
     /// `u_i + k^TI_i`, `N x m`, if known (only with `ti_gains`): the nominal control of the TI
-    /// backward pass's own law `u = u_i + k^TI_i + K^TI_i (x - x_i)`, used by `C-TI-FF`.
+    /// backward pass's own law `u = clip(u_i + k^TI_i + K^TI_i (x - x_i))`, used by `C-TI-FF`;
+    /// it may lie beyond the bounds (the feed-forward is unclamped, see [`crate::ilqr::Solution`]).
     pub ti_controls: Option<Vec<f64>>,
     /// The id of the solution each exemplar came from (`N`).
     pub solution_ids: Vec<u32>,

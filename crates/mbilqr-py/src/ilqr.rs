@@ -536,6 +536,9 @@ impl PyIlqr {
 
 /// An iLQR solution: X (H+1, n), U (H, m), K (H, m, n), K_ti (H, m, n) or None, and its
 /// statistics. Picklable.
+///
+/// K is the final backward pass's box-QP gain (rows of clamped controls zero). K_ti and k_ti
+/// (H, m) are the unclamped law `-(Q_uu)^-1 [Q_ux, Q_u]` of one more pass with V_H = P_G.
 #[pyclass(name = "Solution", module = "mbilqr._core", frozen)]
 pub(crate) struct PySolution {
     #[pyo3(get, name = "X")]
@@ -546,7 +549,7 @@ pub(crate) struct PySolution {
     k: Py<PyArrayDyn<f64>>,
     #[pyo3(get, name = "K_ti")]
     k_ti: Option<Py<PyArrayDyn<f64>>>,
-    /// The feed-forward (H, m) of the TI backward pass, or None.
+    /// The unclamped feed-forward (H, m) of the TI backward pass, or None.
     #[pyo3(get, name = "k_ti")]
     kff_ti: Option<Py<PyArrayDyn<f64>>>,
     /// The final cost J.
