@@ -6,6 +6,8 @@
 //! - **A** (MBiLQR-A): `y_j = u_j`;
 //! - **C-TD** (MBiLQR-C): `y_j = u_j + K_j (x - x_j)` with the time-dependent gain;
 //! - **C-TI**: `y_j = u_j + K^TI_j (x - x_j)` with the time-independent gain;
+//! - **C-TI-FF** (not in the paper): `y_j = u_j + k^TI_j + K^TI_j (x - x_j)`, the TI pass's
+//!   whole law (stored as the TI control `u_j + k^TI_j`);
 //!
 //! and the control is `u = clip(Σ_j c_j y_j / Σ_j c_j, lower, upper)` with
 //! [`Averaging::Mean`] `c_j = 1` (the paper's k-NN average) or [`Averaging::Gaussian`]
@@ -35,7 +37,8 @@ pub enum Variant {
     /// `y_j = u_j + K^TI_j (x - x_j)`.
     CTi,
     /// `y_j = u_j + k^TI_j + K^TI_j (x - x_j)`: the TI backward pass's whole affine law, with
-    /// its feed-forward (not in the paper; see docs/reproduction.md).
+    /// its unclamped feed-forward; clipped, it is that pass's box-QP minimizer at `x` when
+    /// m = 1 (not in the paper; see docs/reproduction.md).
     CTiFf,
 }
 
