@@ -96,7 +96,11 @@ def test_report_names_each_claim(run: tuple[Path, dict[str, Any]]) -> None:
     assert "fig3_success.png" in report
 
 
-def test_cached_memories_are_reused(run: tuple[Path, dict[str, Any]]) -> None:
+def test_cached_memories_are_reused_and_parallel_evaluation_agrees(
+    run: tuple[Path, dict[str, Any]],
+) -> None:
+    """The second run loads the cached memories and evaluates them on two processes; its rows
+    equal the serial first run's."""
     out, first = run
 
     def no_build(*args: Any, **kwargs: Any) -> mbilqr.Memory:
@@ -108,12 +112,17 @@ def test_cached_memories_are_reused(run: tuple[Path, dict[str, Any]]) -> None:
         seeds=2,
         sizes=[1, 2],
         tests=20,
-        workers=1,
+        workers=2,
         progress=False,
         build=no_build,
     )
     assert again["timing"]["build_wall_s"] == 0.0
-    assert [r["success_rate"] for r in again["rows"]] == [r["success_rate"] for r in first["rows"]]
+
+    def outcome(summary: dict[str, Any]) -> list[tuple[Any, ...]]:
+        keys = ("variant", "n_solutions", "seed", "success_rate", "held_rate")
+        return [tuple(r[k] for k in keys) for r in summary["rows"]]
+
+    assert outcome(again) == outcome(first)
 
 
 def test_cli_evaluate_prints_json(run: tuple[Path, dict[str, Any]], capsys: Any) -> None:

@@ -61,10 +61,10 @@ class Memory:
         """Builds a memory from states (N, n), controls (N, m), TD gains (N, m, n).
 
         ``ti_gains`` (N, m, n) serve the C-TI variant, and with ``ti_controls`` (N, m), the TI
-        backward pass's ``u_i + k^TI_i`` (unclamped), the C-TI-FF variant; ``solution_ids`` (default 0) and
-        ``steps`` (default 0..N-1) are integers in [0, 2^32); ``lower``/``upper`` (m) bound the
-        controls (default unbounded); ``weights`` (n, >= 0, default ones) weight the metric;
-        ``meta`` is a JSON-serializable dict (system name, dt, costs, ...). Raises
+        backward pass's unclamped ``u_i + k^TI_i``, the C-TI-FF variant; ``solution_ids``
+        (default 0) and ``steps`` (default 0..N-1) are integers in [0, 2^32); ``lower``/``upper``
+        (m) bound the controls (default unbounded); ``weights`` (n, >= 0, default ones) weight
+        the metric; ``meta`` is a JSON-serializable dict (system name, dt, costs, ...). Raises
         ``ShapeError``, ``NonFiniteError`` or ``InvalidArgumentError`` on bad input.
         """
         meta_json = None if meta is None else json.dumps(dict(meta), allow_nan=False)

@@ -13,10 +13,11 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
+import multiprocessing
 import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -106,30 +107,26 @@ def _prefix(memory: Memory, n_solutions: int) -> Memory:
     return memory.select(np.flatnonzero(memory.solution_ids < n_solutions))
 
 
-def _evaluate_seed(
-    system: System, memory: Memory, seed: int, scale: Scale, bar: Any
+def _evaluate_cell(
+    system: System, memory: Memory, seed: int, size: int, tests: int
 ) -> list[dict[str, Any]]:
-    """One row per (variant, size) for the memory of ``seed``; tests drawn with 1000 + seed."""
+    """One row per variant for ``memory``, the first ``size`` solutions of the memory of
+    ``seed``; the tests are drawn with 1000 + seed."""
     rows = []
-    for size in scale.sizes:
-        sub = _prefix(memory, size)
-        for variant, options in VARIANTS.items():
-            result = evaluate(
-                system, sub.controller(**options), n_tests=scale.tests, seed=1000 + seed
-            )
-            rows.append(
-                {
-                    "variant": variant,
-                    "n_solutions": size,
-                    "seed": seed,
-                    "success_rate": result.success_rate,
-                    "held_rate": result.held_rate,
-                    "latency_median_us": result.latency.median_us,
-                    "latency_p99_us": result.latency.p99_us,
-                    "eval_wall_s": result.wall_s,
-                }
-            )
-            bar.update(1)
+    for variant, options in VARIANTS.items():
+        result = evaluate(system, memory.controller(**options), n_tests=tests, seed=1000 + seed)
+        rows.append(
+            {
+                "variant": variant,
+                "n_solutions": size,
+                "seed": seed,
+                "success_rate": result.success_rate,
+                "held_rate": result.held_rate,
+                "latency_median_us": result.latency.median_us,
+                "latency_p99_us": result.latency.p99_us,
+                "eval_wall_s": result.wall_s,
+            }
+        )
     return rows
 
 
@@ -194,9 +191,12 @@ def _draw_figures(folder: Path, system: System, memory: Memory, rows: list[dict[
 
 
 def _executor(workers: int | None) -> Executor | None:
-    """A process pool of ``workers`` (all cores when None), or None for one process."""
+    """A spawn-started process pool of ``workers`` (all cores when None), or None for one
+    process."""
     count = (os.cpu_count() or 1) if workers is None else workers
-    return ProcessPoolExecutor(count) if count > 1 else None
+    if count <= 1:
+        return None
+    return ProcessPoolExecutor(count, mp_context=multiprocessing.get_context("spawn"))
 
 
 def _default_builder() -> Builder:
@@ -226,7 +226,8 @@ def reproduce(
         seeds, sizes, tests: override the scale's number of seeds, ladder of memory sizes and
             tests per (seed, size, variant).
         fresh: rebuild the memories even when cached ones match.
-        workers: processes for building (all cores by default; 1 builds in this process).
+        workers: processes for building and evaluating (all cores by default; 1 runs
+            everything in this process). The results do not depend on it.
         progress: show progress bars.
         system: the system, :func:`mbilqr.systems.pendulum` by default.
         build: the memory builder, ``Memory.build`` by default.
@@ -245,8 +246,13 @@ def reproduce(
     system = systems.pendulum() if system is None else system
     folder = Path(out)
     (folder / "cache").mkdir(parents=True, exist_ok=True)
-    memories, build_s = _build_all(system, scale, folder, fresh, build, workers, progress)
-    rows, eval_s = _evaluate_all(system, memories, scale, progress)
+    executor = _executor(workers)
+    try:
+        memories, build_s = _build_all(system, scale, folder, fresh, build, executor, progress)
+        rows, eval_s = _evaluate_all(system, memories, scale, executor, progress)
+    finally:
+        if executor is not None:
+            executor.shutdown()
     timing = _ilqr_timing(system, scale.timing_solves, seed=10_000)
     timing.update(_latency_summary(rows), build_wall_s=build_s, eval_wall_s=eval_s)
     summary = {
@@ -272,46 +278,51 @@ def _build_all(
     folder: Path,
     fresh: bool,
     build: Builder | None,
-    workers: int | None,
+    executor: Executor | None,
     progress: bool,
 ) -> tuple[list[Memory], float]:
     """One memory per seed (built or loaded) and the total build wall time."""
     builder = _default_builder() if build is None else build
-    executor = _executor(workers)
     memories, total = [], 0.0
-    try:
-        for seed in range(scale.seeds):
-            memory, seconds = _memory(
-                system,
-                seed,
-                scale.n_solutions,
-                folder / "cache",
-                fresh,
-                builder,
-                executor,
-                progress,
-            )
-            memories.append(memory)
-            total += seconds
-    finally:
-        if executor is not None:
-            executor.shutdown()
+    for seed in range(scale.seeds):
+        memory, seconds = _memory(
+            system, seed, scale.n_solutions, folder / "cache", fresh, builder, executor, progress
+        )
+        memories.append(memory)
+        total += seconds
     return memories, total
 
 
 def _evaluate_all(
-    system: System, memories: list[Memory], scale: Scale, progress: bool
+    system: System,
+    memories: list[Memory],
+    scale: Scale,
+    executor: Executor | None,
+    progress: bool,
 ) -> tuple[list[dict[str, Any]], float]:
-    """Every row of the experiment and the evaluation wall time."""
+    """Every row of the experiment (ordered by seed, size, variant) and the evaluation wall
+    time; the (seed, size) cells run on ``executor`` when given."""
     from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
     t0 = time.perf_counter()
-    total = len(memories) * len(scale.sizes) * len(VARIANTS)
-    rows: list[dict[str, Any]] = []
-    with tqdm(total=total, desc="evaluating", disable=not progress) as bar:
-        for seed, memory in enumerate(memories):
-            rows += _evaluate_seed(system, memory, seed, scale, bar)
-    return rows, time.perf_counter() - t0
+    cells = [
+        (system, _prefix(memory, size), seed, size, scale.tests)
+        for seed, memory in enumerate(memories)
+        for size in scale.sizes
+    ]
+    results: list[list[dict[str, Any]]] = []
+    with tqdm(total=len(cells) * len(VARIANTS), desc="evaluating", disable=not progress) as bar:
+        if executor is None:
+            for cell in cells:
+                results.append(_evaluate_cell(*cell))
+                bar.update(len(VARIANTS))
+        else:
+            futures = [executor.submit(_evaluate_cell, *cell) for cell in cells]
+            for future in as_completed(futures):
+                future.result()
+                bar.update(len(VARIANTS))
+            results = [future.result() for future in futures]
+    return [row for cell in results for row in cell], time.perf_counter() - t0
 
 
 def _latency_summary(rows: list[dict[str, Any]]) -> dict[str, float]:

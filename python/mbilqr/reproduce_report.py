@@ -89,17 +89,15 @@ def _claim_ti(rows: Sequence[dict[str, Any]]) -> dict[str, str]:
     worst_std = max(s for _, s in upper.values())
     agrees = low >= 0.95 and worst_std <= 0.02
     why = (
-        "the paper keeps every solution ending within eps = 0.2 of the goal, and some end up "
-        "to 0.2 away, propped by a small torque. Near the goal the nearest exemplar can be the "
-        "end of such a solution: its law u_i + K_i (x - x_i) uses the strong upright gain "
-        "around an off-goal x_i, which pushes the pendulum off the goal, and a run that "
-        "reached the goal falls or settles just outside eps. Which memories hold such "
-        "solutions depends on the seed, hence the variance."
+        "which states a memory covers depends on the seed: a run that leaves the stored "
+        "trajectories (for instance one falling back from a stall short of the upright) finds "
+        "only exemplars whose laws do not recover it, and it spins or falls."
     )
     remedies = [
         ("the paper's remedy for switching, each exemplar used once per run (C-TI-single-use)",
          "C-TI-single-use"),
-        ("the TI pass's feed-forward kept (C-TI-FF, not in the paper)", "C-TI-FF"),
+        ("the TI pass's whole law, feed-forward included (C-TI-FF, not in the paper)",
+         "C-TI-FF"),
     ]  # fmt: skip
     for label, variant in remedies:
         found = {n: v for n, v in stats(rows, variant).items() if n in upper}
@@ -200,6 +198,14 @@ def write_report(path: str | os.PathLike[str], summary: dict[str, Any]) -> None:
         "per test (2H: the paper scores ||x_T - x_G|| <= eps without giving T, and many "
         "swing-ups take nearly all of H). Success is the paper's criterion at the last step; "
         '"held" (in parentheses) also asks for the whole last second inside eps.',
+        "",
+        "The TI gains K^TI_i are the unclamped gains -Q_uu^-1 Q_ux of the extra backward pass "
+        "with V_H = P_G. The paper does not say what the gain of a control saturated on the "
+        "nominal is; the box-QP of Tassa et al. (2014) zeroes it, which leaves C-TI blind to "
+        "deviations along the bang-bang stretches of a swing-up. "
+        "`benches/ti_gains.py` measures C-TI with those zeroed gains on the same memories. "
+        "C-TI-FF (not in the paper) adds the pass's unclamped feed-forward k^TI_i; clipped, "
+        "u_i + k^TI_i + K^TI_i (x - x_i) is that pass's box-QP minimizer at x (for one control).",
         "",
         "## The paper's claims",
         "",

@@ -1,0 +1,100 @@
+"""How much of MBiLQR-C-TI's success comes from the TI pass's unclamped law?
+
+The time-independent gains come from one more backward pass with the terminal value
+``V_H = P_G`` (the DARE at the goal). Its box-QP zeroes the gain rows of controls clamped on the
+nominal (Tassa et al. 2014), so along the bang-bang stretches of a torque-limited swing-up that
+gain ignores every deviation. mbilqr stores the pass's unclamped law instead,
+``K~ = -Q_uu^-1 Q_ux`` and ``k~ = -Q_uu^-1 Q_u`` (``Solution.K_ti``, ``Solution.k_ti``).
+
+This script recomputes the box-QP (zeroed-row) law of every kept solution of cached
+reproduction memories with the separately tested ``mbilqr.backward_pass`` (checking that
+``clip(u_i + k~_i)`` is its step, an identity for m = 1), and evaluates four controllers on the
+same test starts: C-TI and C-TI-FF with the stored unclamped law, and both with the box-QP law.
+
+    .venv/bin/mbilqr reproduce -o /tmp/paper --workers 2      # builds the cached memories
+    .venv/bin/python benches/ti_gains.py /tmp/paper/cache --sizes 20 50 100 200
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+import mbilqr
+from mbilqr import systems
+
+
+def with_box_qp_law(system: mbilqr.System, memory: mbilqr.Memory) -> mbilqr.Memory:
+    """The memory with the TI pass's box-QP law: zeroed gain rows for clamped controls, and
+    TI controls ``u_i + k_i`` inside the bounds."""
+    h, p = system.horizon, system.ilqr().goal_riccati()
+    ti_gains, ti_controls = memory.ti_gains.copy(), memory.ti_controls.copy()
+    for sid in np.unique(memory.solution_ids):
+        idx = np.flatnonzero(memory.solution_ids == sid)
+        idx = idx[np.argsort(memory.steps[idx])]
+        U = memory.controls[idx]
+        X = system.rollout(memory.states[idx[0]], U)
+        A, B = system.linearize(X, U)
+        k, K, _ = mbilqr.backward_pass(
+            A,
+            B,
+            2 * (X[:-1] - system.goal) @ system.Q.T,
+            2 * U @ system.R.T,
+            np.repeat(2 * system.Q[None], h, 0),
+            np.repeat(2 * system.R[None], h, 0),
+            np.zeros((h, system.control_dim, system.state_dim)),
+            2 * p @ (X[-1] - system.goal),
+            2 * p,
+            U,
+            system.lower,
+            system.upper,
+        )
+        clipped = np.clip(memory.ti_controls[idx], system.lower, system.upper)
+        np.testing.assert_allclose(clipped, U + k, atol=1e-6)
+        ti_gains[idx], ti_controls[idx] = K, U + k
+    return memory.replace(ti_gains=ti_gains, ti_controls=ti_controls)
+
+
+def main() -> None:
+    """Prints success (held) per controller, mean +- std over the seeds, per size."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("cache", type=Path, help="a reproduction's cache folder")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[20, 50, 100, 200])
+    parser.add_argument("--tests", type=int, default=1000)
+    args = parser.parse_args()
+    system = systems.pendulum()
+    memories = []
+    for seed in args.seeds:
+        (path,) = args.cache.glob(f"pendulum-*-seed{seed}-n*.mbq")
+        memories.append(mbilqr.Memory.load(path))
+    columns = ["C-TI", "C-TI, box-QP law", "C-TI-FF", "C-TI-FF, box-QP law"]
+    print("| solutions | " + " | ".join(columns) + " |\n" + "|---" * (len(columns) + 1) + "|")
+    for size in args.sizes:
+        cells: dict[str, list[tuple[float, float]]] = {c: [] for c in columns}
+        for seed, memory in zip(args.seeds, memories, strict=True):
+            sub = memory.select(np.flatnonzero(memory.solution_ids < size))
+            box = with_box_qp_law(system, sub)
+            for column, mem, variant in [
+                (columns[0], sub, "C-TI"),
+                (columns[1], box, "C-TI"),
+                (columns[2], sub, "C-TI-FF"),
+                (columns[3], box, "C-TI-FF"),
+            ]:
+                r = mbilqr.evaluate(
+                    system, mem.controller(variant), n_tests=args.tests, seed=1000 + seed
+                )
+                cells[column].append((r.success_rate, r.held_rate))
+        text = []
+        for column in columns:
+            success, held = np.array(cells[column]).T
+            text.append(
+                f"{100 * success.mean():.1f} ± {100 * success.std():.1f} ({100 * held.mean():.1f})"
+            )
+        print(f"| {size} | " + " | ".join(text) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
