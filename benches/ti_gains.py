@@ -7,9 +7,10 @@ gain ignores every deviation. mbilqr stores the pass's unclamped law instead,
 ``K~ = -Q_uu^-1 Q_ux`` and ``k~ = -Q_uu^-1 Q_u`` (``Solution.K_ti``, ``Solution.k_ti``).
 
 This script recomputes the box-QP (zeroed-row) law of every kept solution of cached
-reproduction memories with the separately tested ``mbilqr.backward_pass`` (checking that
-``clip(u_i + k~_i)`` is its step, an identity for m = 1), and evaluates four controllers on the
-same test starts: C-TI and C-TI-FF with the stored unclamped law, and both with the box-QP law.
+reproduction memories with the separately tested ``mbilqr.backward_pass`` (checking the stored
+arrays, and that ``clip(u_i + k~_i)`` is the box-QP step, an identity for m = 1), and evaluates on
+the same test starts C-TI and C-TI-FF with the stored unclamped law and with the box-QP law, and
+C-TD with the iLQR's own (box-QP) gains and with the unclamped gains of that same final pass.
 
     .venv/bin/mbilqr reproduce -o /tmp/paper --workers 2      # builds the cached memories
     .venv/bin/python benches/ti_gains.py /tmp/paper/cache --sizes 20 50 100 200
@@ -26,35 +27,56 @@ import mbilqr
 from mbilqr import systems
 
 
-def with_box_qp_law(system: mbilqr.System, memory: mbilqr.Memory) -> mbilqr.Memory:
-    """The memory with the TI pass's box-QP law: zeroed gain rows for clamped controls, and
-    TI controls ``u_i + k_i`` inside the bounds."""
-    h, p = system.horizon, system.ilqr().goal_riccati()
+def _pass(
+    system: mbilqr.System, X: np.ndarray, U: np.ndarray, terminal: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """``backward_pass(..., unclamped=True)`` along (X, U) with ``V_H = (x - x_G)' P (x - x_G)``
+    for ``P = terminal``: (k, K, dV, k~, K~)."""
+    h = system.horizon
+    A, B = system.linearize(X, U)
+    return mbilqr.backward_pass(
+        A,
+        B,
+        2 * (X[:-1] - system.goal) @ system.Q.T,
+        2 * U @ system.R.T,
+        np.repeat(2 * system.Q[None], h, 0),
+        np.repeat(2 * system.R[None], h, 0),
+        np.zeros((h, system.control_dim, system.state_dim)),
+        2 * terminal @ (X[-1] - system.goal),
+        2 * terminal,
+        U,
+        system.lower,
+        system.upper,
+        unclamped=True,
+    )
+
+
+def recomputed_laws(
+    system: mbilqr.System, memory: mbilqr.Memory
+) -> tuple[mbilqr.Memory, mbilqr.Memory]:
+    """The memory with the TI pass's box-QP law (zeroed gain rows for clamped controls, TI
+    controls ``u_i + k_i`` inside the bounds), and the memory with the unclamped gains of the
+    iLQR's own final pass (``V_H`` from Qf) as its TD gains. Checks the stored arrays on the way:
+    the TD gains are that pass's box-QP gains, the TI arrays its unclamped law with ``V_H = P_G``,
+    and ``clip(u_i + k~_i)`` is the box-QP step."""
+    p_goal = system.ilqr().goal_riccati()
     ti_gains, ti_controls = memory.ti_gains.copy(), memory.ti_controls.copy()
+    td_free = memory.gains.copy()
     for sid in np.unique(memory.solution_ids):
         idx = np.flatnonzero(memory.solution_ids == sid)
         idx = idx[np.argsort(memory.steps[idx])]
         U = memory.controls[idx]
         X = system.rollout(memory.states[idx[0]], U)
-        A, B = system.linearize(X, U)
-        k, K, _ = mbilqr.backward_pass(
-            A,
-            B,
-            2 * (X[:-1] - system.goal) @ system.Q.T,
-            2 * U @ system.R.T,
-            np.repeat(2 * system.Q[None], h, 0),
-            np.repeat(2 * system.R[None], h, 0),
-            np.zeros((h, system.control_dim, system.state_dim)),
-            2 * p @ (X[-1] - system.goal),
-            2 * p,
-            U,
-            system.lower,
-            system.upper,
-        )
-        clipped = np.clip(memory.ti_controls[idx], system.lower, system.upper)
-        np.testing.assert_allclose(clipped, U + k, atol=1e-6)
+        k, K, _, k_free, K_free = _pass(system, X, U, p_goal)
+        np.testing.assert_allclose(U + k_free, memory.ti_controls[idx], atol=1e-6)
+        np.testing.assert_allclose(K_free, memory.ti_gains[idx], atol=1e-6)
+        clipped = np.clip(U + k_free, system.lower, system.upper)
+        np.testing.assert_allclose(clipped, U + k, atol=1e-9)
         ti_gains[idx], ti_controls[idx] = K, U + k
-    return memory.replace(ti_gains=ti_gains, ti_controls=ti_controls)
+        _, K_td, _, _, K_td_free = _pass(system, X, U, system.Qf)
+        np.testing.assert_allclose(K_td, memory.gains[idx], atol=1e-6)
+        td_free[idx] = K_td_free
+    return memory.replace(ti_gains=ti_gains, ti_controls=ti_controls), memory.replace(gains=td_free)
 
 
 def main() -> None:
@@ -70,18 +92,27 @@ def main() -> None:
     for seed in args.seeds:
         (path,) = args.cache.glob(f"pendulum-*-seed{seed}-n*.mbq")
         memories.append(mbilqr.Memory.load(path))
-    columns = ["C-TI", "C-TI, box-QP law", "C-TI-FF", "C-TI-FF, box-QP law"]
+    columns = [
+        "C-TI",
+        "C-TI, box-QP law",
+        "C-TI-FF",
+        "C-TI-FF, box-QP law",
+        "C-TD",
+        "C-TD, unclamped gains",
+    ]
     print("| solutions | " + " | ".join(columns) + " |\n" + "|---" * (len(columns) + 1) + "|")
     for size in args.sizes:
         cells: dict[str, list[tuple[float, float]]] = {c: [] for c in columns}
         for seed, memory in zip(args.seeds, memories, strict=True):
             sub = memory.select(np.flatnonzero(memory.solution_ids < size))
-            box = with_box_qp_law(system, sub)
+            box, td_free = recomputed_laws(system, sub)
             for column, mem, variant in [
                 (columns[0], sub, "C-TI"),
                 (columns[1], box, "C-TI"),
                 (columns[2], sub, "C-TI-FF"),
                 (columns[3], box, "C-TI-FF"),
+                (columns[4], sub, "C-TD"),
+                (columns[5], td_free, "C-TD"),
             ]:
                 r = mbilqr.evaluate(
                     system, mem.controller(variant), n_tests=args.tests, seed=1000 + seed

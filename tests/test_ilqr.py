@@ -108,17 +108,19 @@ def test_ti_law_is_the_unclamped_minimizer_of_the_ti_pass(solver: mbilqr.ILQR) -
     """k_ti = -Q_uu^-1 Q_u and K_ti = -Q_uu^-1 Q_ux of the backward pass with V_H = P_G (the DARE
     at the goal), recomputed here in NumPy. The value recursion takes the box-QP law, which is
     checked step by step against the separately tested ``backward_pass``: clip(U + k_ti) is its
-    step, and its gain equals K_ti where the control is free and is zero where it is clamped."""
+    step, and its gain equals K_ti where the control is free and is zero where it is clamped.
+    ``backward_pass(..., unclamped=True)`` returns the same pass and the same unclamped law."""
     rng = np.random.default_rng(5)
     sol = solver.solve(features(0.4, 1.0), rng.uniform(-0.4, 0.4, (200, 1)), time_independent=True)
     a, b = solver.dynamics.linearize(sol.X, sol.U)
     p = solver.goal_riccati()
     h = len(sol.U)
-    k_box, gains_box, _ = mbilqr.backward_pass(
+    args = (
         a, b, 2 * (sol.X[:-1] - GOAL) @ Q, 2 * sol.U @ R, np.repeat(2 * Q[None], h, 0),
         np.repeat(2 * R[None], h, 0), np.zeros((h, 1, 3)), 2 * p @ (sol.X[-1] - GOAL), 2 * p,
         sol.U, solver.lower, solver.upper,
     )  # fmt: skip
+    k_box, gains_box, dv_box = mbilqr.backward_pass(*args)
     vx, vxx = 2 * p @ (sol.X[-1] - GOAL), 2 * p
     clamped = 0
     for t in reversed(range(h)):
@@ -140,6 +142,11 @@ def test_ti_law_is_the_unclamped_minimizer_of_the_ti_pass(solver: mbilqr.ILQR) -
         vxx = qxx + gain.T @ quu @ gain + gain.T @ qux + qux.T @ gain
         vxx = 0.5 * (vxx + vxx.T)
     assert 0 < clamped < h, "the solution must have saturated steps for the test to bite"
+    *box, k_free, gains_free = mbilqr.backward_pass(*args, unclamped=True)
+    for got, want in zip(box, (k_box, gains_box, dv_box), strict=True):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(k_free, sol.k_ti)
+    np.testing.assert_array_equal(gains_free, sol.K_ti)
     plain = solver.solve(features(0.4, 1.0), np.zeros((200, 1)))
     assert plain.k_ti is None and plain.K_ti is None
 

@@ -1,7 +1,7 @@
 """Type stubs of the compiled extension ``mbilqr._core`` (checked with mypy.stubtest)."""
 
 from collections.abc import Sequence
-from typing import Any, Literal, Protocol, final
+from typing import Any, Literal, Protocol, final, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -25,6 +25,7 @@ def solve_dare(
 ) -> tuple[FloatArray, FloatArray]:
     """Stabilizing P of P = Q + A'PA - A'PB (R + B'PB)^-1 B'PA and K = (R + B'PB)^-1 B'PA."""
 
+@overload
 def backward_pass(
     A: ArrayLike,
     B: ArrayLike,
@@ -40,8 +41,29 @@ def backward_pass(
     upper: ArrayLike,
     *,
     mu: float = 0.0,
+    unclamped: Literal[False] = False,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """One control-limited backward pass; returns (k (H, m), K (H, m, n), dV (2,))."""
+
+@overload
+def backward_pass(
+    A: ArrayLike,
+    B: ArrayLike,
+    lx: ArrayLike,
+    lu: ArrayLike,
+    lxx: ArrayLike,
+    luu: ArrayLike,
+    lux: ArrayLike,
+    Vx: ArrayLike,
+    Vxx: ArrayLike,
+    U: ArrayLike,
+    lower: ArrayLike,
+    upper: ArrayLike,
+    *,
+    mu: float = 0.0,
+    unclamped: Literal[True],
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Also each step's unconstrained minimizer k~ (H, m), K~ (H, m, n)."""
 
 def box_qp(
     H: ArrayLike,

@@ -692,10 +692,11 @@ impl PySolution {
 ///
 /// Shapes: A (H, n, n), B (H, n, m), lx (H, n), lu (H, m), lxx (H, n, n), luu (H, m, m),
 /// lux (H, m, n), Vx (n,), Vxx (n, n), U (H, m), lower/upper (m,). Returns (k (H, m),
-/// K (H, m, n), dV (2,)); raises NotPositiveDefiniteError when Q_uu + mu I is not positive
-/// definite.
+/// K (H, m, n), dV (2,)), and with `unclamped=True` also each step's unconstrained minimizer
+/// (k~ = -(Q_uu + mu I)^-1 Q_u (H, m), K~ = -(Q_uu + mu I)^-1 Q_ux (H, m, n)); raises
+/// NotPositiveDefiniteError when Q_uu + mu I is not positive definite.
 #[pyfunction]
-#[pyo3(signature = (A, B, lx, lu, lxx, luu, lux, Vx, Vxx, U, lower, upper, *, mu = 0.0))]
+#[pyo3(signature = (A, B, lx, lu, lxx, luu, lux, Vx, Vxx, U, lower, upper, *, mu = 0.0, unclamped = false))]
 #[allow(non_snake_case, clippy::too_many_arguments)]
 fn backward_pass<'py>(
     py: Python<'py>,
@@ -712,7 +713,8 @@ fn backward_pass<'py>(
     lower: &Bound<'py, PyAny>,
     upper: &Bound<'py, PyAny>,
     mu: f64,
-) -> PyResult<(NdArray<'py>, NdArray<'py>, NdArray<'py>)> {
+    unclamped: bool,
+) -> PyResult<Bound<'py, PyTuple>> {
     let b = read(B, "B", &[None, None, None])?;
     let (h, n, m) = (b.shape[0], b.shape[1], b.shape[2]);
     let (sh, sn, sm) = (Some(h), Some(n), Some(m));
@@ -760,12 +762,24 @@ fn backward_pass<'py>(
         lower: &lower,
         upper: &upper,
     };
-    BackwardPass::new(n, m).run(&inputs, mu, &mut gains).py()?;
-    Ok((
+    let mut pass = BackwardPass::new(n, m);
+    let mut out = vec![];
+    if unclamped {
+        let mut free = Gains::zeros(h, n, m);
+        pass.run_with_unclamped(&inputs, mu, &mut gains, &mut free)
+            .py()?;
+        out.push(to_numpy(py, free.kff, &[h, m])?);
+        out.push(to_numpy(py, free.gains, &[h, m, n])?);
+    } else {
+        pass.run(&inputs, mu, &mut gains).py()?;
+    }
+    let mut all = vec![
         to_numpy(py, gains.kff, &[h, m])?,
         to_numpy(py, gains.gains, &[h, m, n])?,
         to_numpy(py, gains.dv.to_vec(), &[2])?,
-    ))
+    ];
+    all.append(&mut out);
+    PyTuple::new(py, all)
 }
 
 /// Solves min 1/2 x'Hx + g'x subject to lower <= x <= upper by projected Newton; returns
