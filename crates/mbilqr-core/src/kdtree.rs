@@ -14,10 +14,13 @@
 //! **Layout.** A balanced tree of median splits on the widest dimension, stored implicitly
 //! (node `i` has children `2i + 1`, `2i + 2`, every leaf at the same depth), with all leaves
 //! holding at most [`LEAF_SIZE`] points. The scaled points are reordered so that each leaf is
-//! one contiguous run of rows, and the original index of each row is kept beside it. Node
-//! ranges are recomputed on the way down (`mid = lo + (hi - lo) / 2`), so an internal node
-//! stores only its split dimension and value; the 1-NN hot path reads each leaf's first row
-//! from a table instead.
+//! one contiguous run of rows, and the original index of each row is kept beside it. Leaf `j`
+//! of the `2^depth` leaves holds the rows `floor(j N / 2^depth)..floor((j + 1) N / 2^depth)`
+//! (see [`boundary`]), so the 1-NN hot path computes a leaf's rows without a table. Internal
+//! nodes (split value, split dimension and the first row of the right child) are stored four
+//! to a cache line in the implicit order shifted by one, so that the four grandchildren of a
+//! node share one line; the 1-NN search prefetches that line, and at the last internal level
+//! the rows of both leaves, while it works on the node.
 //!
 //! **Single use.** [`UsedMask`] marks exemplars as spent; [`KdTree::knn_unused`] then finds
 //! the nearest *unused* points with the same exactness, skipping spent rows and whole spent
@@ -65,13 +68,28 @@ pub struct KdTree {
     dim: usize,
     depth: u32,
     scale: Option<Vec<f64>>,
-    split_dim: Vec<u32>,
-    split_val: Vec<f64>,
+    internal: usize,
+    nodes: Vec<Line>,
     points: Vec<f64>,
     index: Vec<u32>,
     position: Vec<u32>,
-    leaf_start: Vec<u32>,
 }
+
+/// One internal node: the split value and dimension, and `mid`, the first row of its right
+/// child (the [`boundary`] between its children).
+#[derive(Debug, Clone, Copy, Default)]
+struct Node {
+    val: f64,
+    dim: u32,
+    mid: u32,
+}
+
+/// Four nodes on one 64-byte cache line. Node `i` sits at slot `i + 1` of the lines (slot
+/// 0 is unused), so the four grandchildren `4i + 3 ..= 4i + 6` of node `i` share line
+/// `i + 1`, which the 1-NN search prefetches while it works on node `i`.
+#[derive(Debug, Clone, Copy, Default)]
+#[repr(C, align(64))]
+struct Line([Node; 4]);
 
 /// Which rows a search may return.
 trait Mask {
@@ -223,12 +241,12 @@ impl<D: Dim, M: Mask, C: Collector> Search<'_, D, M, C> {
     /// Visits `node` (covering tree rows `lo..hi`) whose box is at squared distance `rd`.
     fn node(&mut self, node: usize, lo: usize, hi: usize, rd: f64) {
         let tree = self.tree;
-        if node >= tree.split_val.len() {
-            return self.leaf(node - tree.split_val.len(), lo, hi);
+        if node >= tree.internal {
+            return self.leaf(node - tree.internal, lo, hi);
         }
-        let mid = lo + (hi - lo) / 2;
-        let sd = tree.split_dim[node] as usize;
-        let diff = self.query[sd] - tree.split_val[node];
+        let split = tree.split(node);
+        let (sd, mid) = (split.dim as usize, split.mid as usize);
+        let diff = self.query[sd] - split.val;
         let (left, right) = (2 * node + 1, 2 * node + 2);
         let (near, far) = if diff < 0.0 {
             ((left, lo, mid), (right, mid, hi))
@@ -267,8 +285,9 @@ impl<D: Dim, M: Mask, C: Collector> Search<'_, D, M, C> {
 
 /// The exact 1-NN search without a mask for a dimension `D` fixed at compile time: the hot
 /// path of the controllers. It visits the nodes in the order of [`Search`], with the same
-/// pruning, but knows each leaf's rows from [`KdTree::leaf_start`] and keeps the query and
-/// the box offsets in registers-sized arrays.
+/// pruning, but computes each leaf's rows by [`boundary`], prefetches the grandchildren of
+/// every node it visits (and the rows of the two leaves below a node of the last internal
+/// level) and keeps the query and the box offsets in registers-sized arrays.
 struct Nearest<'a, const D: usize> {
     tree: &'a KdTree,
     query: [f64; D],
@@ -279,12 +298,24 @@ struct Nearest<'a, const D: usize> {
 impl<const D: usize> Nearest<'_, D> {
     /// Visits `node` whose box is at squared distance `rd`.
     fn node(&mut self, node: usize, rd: f64) {
-        let internal = self.tree.split_val.len();
-        if node >= internal {
-            return self.leaf(node - internal);
+        let tree = self.tree;
+        if node >= tree.internal {
+            return self.leaf(node - tree.internal);
         }
-        let sd = self.tree.split_dim[node] as usize;
-        let diff = self.query[sd] - self.tree.split_val[node];
+        prefetch(&tree.nodes, node + 1);
+        if 2 * node + 1 >= tree.internal {
+            // The children are leaves: start loading the rows of both.
+            let (len, leaf) = (tree.len(), 2 * node + 1 - tree.internal);
+            let lo = boundary(len, leaf, tree.depth) * D;
+            let hi = boundary(len, leaf + 2, tree.depth) * D;
+            (lo..hi)
+                .step_by(8)
+                .for_each(|at| prefetch(&tree.points, at));
+            prefetch(&tree.points, hi - 1);
+        }
+        let split = tree.split(node);
+        let sd = split.dim as usize;
+        let diff = self.query[sd] - split.val;
         let near = 2 * node + 1 + usize::from(diff >= 0.0);
         self.node(near, rd);
         let old = self.offsets[sd];
@@ -301,8 +332,8 @@ impl<const D: usize> Nearest<'_, D> {
     /// the order of [`Neighbor::before`].
     #[inline(always)]
     fn leaf(&mut self, leaf: usize) {
-        let lo = self.tree.leaf_start[leaf] as usize;
-        let hi = self.tree.leaf_start[leaf + 1] as usize;
+        let (len, depth) = (self.tree.len(), self.tree.depth);
+        let (lo, hi) = (boundary(len, leaf, depth), boundary(len, leaf + 1, depth));
         let rows = self.tree.points[lo * D..hi * D].chunks_exact(D);
         let mut dist2 = [0.0; LEAF_SIZE];
         let mut min = f64::INFINITY;
@@ -320,6 +351,22 @@ impl<const D: usize> Nearest<'_, D> {
             }
         }
     }
+}
+
+/// Asks the CPU to start loading the cache line of `data[i]` (a hint: no effect on the
+/// result, and nothing at all off x86-64 or when `i` is out of range).
+#[inline(always)]
+pub(crate) fn prefetch<T>(data: &[T], i: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(v) = data.get(i) {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        // SAFETY: `_mm_prefetch` needs SSE, which every x86-64 CPU has (it is in the
+        // target's baseline features); a prefetch is only a hint, it reads nothing into the
+        // program and cannot fault, and the address is that of a live element anyway.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(std::ptr::from_ref(v).cast::<i8>()) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (data, i);
 }
 
 /// `Σ_j (a_j - b_j)²` in index order: the one distance formula of the tree and its tests.
@@ -370,14 +417,12 @@ impl KdTree {
         let depth = tree_depth(len);
         let internal = (1usize << depth) - 1;
         let mut index: Vec<u32> = (0..len as u32).collect();
-        let mut split_dim = vec![0u32; internal];
-        let mut split_val = vec![0.0; internal];
+        let mut flat = vec![Node::default(); internal];
         let mut builder = Builder {
             dim,
             points: &mut points,
             index: &mut index,
-            split_dim: &mut split_dim,
-            split_val: &mut split_val,
+            nodes: &mut flat,
             keys: Vec::new(),
             rows: Vec::new(),
             ids: Vec::new(),
@@ -387,23 +432,26 @@ impl KdTree {
         for (pos, &i) in index.iter().enumerate() {
             position[i as usize] = pos as u32;
         }
-        let mut tree = KdTree {
+        let mut nodes = vec![Line::default(); (internal + 1).div_ceil(4)];
+        for (i, node) in flat.into_iter().enumerate() {
+            nodes[(i + 1) / 4].0[(i + 1) % 4] = node;
+        }
+        KdTree {
             dim,
             depth,
             scale,
-            split_dim,
-            split_val,
+            internal,
+            nodes,
             points,
             index,
             position,
-            leaf_start: vec![0; (1 << depth) + 1],
-        };
-        let mut starts = std::mem::take(&mut tree.leaf_start);
-        tree.for_each_leaf(0, 0, len, &mut |leaf, lo, hi| {
-            (starts[leaf], starts[leaf + 1]) = (lo as u32, hi as u32);
-        });
-        tree.leaf_start = starts;
-        tree
+        }
+    }
+
+    /// Internal node `node` (`< internal`).
+    #[inline(always)]
+    fn split(&self, node: usize) -> Node {
+        self.nodes[(node + 1) / 4].0[(node + 1) % 4]
     }
 
     /// The dimension of the points.
@@ -631,27 +679,22 @@ impl KdTree {
         hi: usize,
         f: &mut impl FnMut(usize, usize, usize),
     ) {
-        let internal = self.split_val.len();
+        let internal = self.internal;
         if node >= internal {
             return f(node - internal, lo, hi);
         }
-        let mid = lo + (hi - lo) / 2;
+        let mid = self.split(node).mid as usize;
         self.for_each_leaf(2 * node + 1, lo, mid, f);
         self.for_each_leaf(2 * node + 2, mid, hi, f);
     }
 
     /// The leaf holding tree row `pos`.
     fn leaf_of(&self, pos: usize) -> usize {
-        let (mut node, mut lo, mut hi) = (0, 0, self.len());
-        while node < self.split_val.len() {
-            let mid = lo + (hi - lo) / 2;
-            if pos < mid {
-                (node, hi) = (2 * node + 1, mid);
-            } else {
-                (node, lo) = (2 * node + 2, mid);
-            }
+        let mut node = 0;
+        while node < self.internal {
+            node = 2 * node + 1 + usize::from(pos >= self.split(node).mid as usize);
         }
-        node - self.split_val.len()
+        node - self.internal
     }
 }
 
@@ -671,6 +714,14 @@ fn scale_row(row: &mut [f64], s: &[f64]) {
     row.iter_mut().zip(s).for_each(|(x, s)| *x *= s);
 }
 
+/// `floor(k len / 2^shift)`: the first row of the `k`-th of the `2^shift` nodes at depth
+/// `shift`, so that leaf `j` holds the rows `boundary(len, j, depth)..boundary(len, j + 1,
+/// depth)` and a node's children split its rows at the boundary between them.
+#[inline(always)]
+fn boundary(len: usize, k: usize, shift: u32) -> usize {
+    ((k as u64 * len as u64) >> shift) as usize
+}
+
 /// The smallest depth whose leaves hold at most [`LEAF_SIZE`] of `len` points.
 fn tree_depth(len: usize) -> u32 {
     let mut depth = 0;
@@ -685,8 +736,7 @@ struct Builder<'a> {
     dim: usize,
     points: &'a mut [f64],
     index: &'a mut [u32],
-    split_dim: &'a mut [u32],
-    split_val: &'a mut [f64],
+    nodes: &'a mut [Node],
     keys: Vec<(f64, u32)>,
     rows: Vec<f64>,
     ids: Vec<u32>,
@@ -695,14 +745,22 @@ struct Builder<'a> {
 impl Builder<'_> {
     /// Splits rows `lo..hi` at their median on the widest dimension, then recurses.
     fn build(&mut self, node: usize, lo: usize, hi: usize) {
-        if node >= self.split_val.len() {
+        if node >= self.nodes.len() {
             return;
         }
-        let mid = lo + (hi - lo) / 2;
+        let level = (node + 1).ilog2();
+        let mid = boundary(
+            self.index.len(),
+            2 * (node + 1 - (1 << level)) + 1,
+            level + 1,
+        );
         let sd = self.widest(lo, hi);
         self.partition(lo, hi, mid, sd);
-        self.split_dim[node] = sd as u32;
-        self.split_val[node] = self.points[mid * self.dim + sd];
+        self.nodes[node] = Node {
+            val: self.points[mid * self.dim + sd],
+            dim: sd as u32,
+            mid: mid as u32,
+        };
         self.build(2 * node + 1, lo, mid);
         self.build(2 * node + 2, mid, hi);
     }
@@ -934,6 +992,23 @@ mod tests {
             tree.knn_batch(&qs, 201, &mut [], &mut []),
             Err(Error::InvalidArgument(_))
         ));
+    }
+
+    #[test]
+    fn leaf_rows_follow_the_boundary_formula() {
+        for len in [17, 100, 1000, 4097, 65_537, 200_003] {
+            let pts: Vec<f64> = (0..len).map(|i| ((i * 7919) % 1009) as f64).collect();
+            let tree = KdTree::new(&pts, 1, None).unwrap();
+            let mut next = 0;
+            tree.for_each_leaf(0, 0, len, &mut |leaf, lo, hi| {
+                assert_eq!((leaf, lo), (next, boundary(len, leaf, tree.depth)));
+                assert_eq!(hi, boundary(len, leaf + 1, tree.depth));
+                assert!(hi > lo && hi - lo <= LEAF_SIZE);
+                (lo..hi).for_each(|pos| assert_eq!(tree.leaf_of(pos), leaf));
+                next += 1;
+            });
+            assert_eq!(next, 1 << tree.depth);
+        }
     }
 
     #[test]
