@@ -14,6 +14,8 @@ C-TD with the iLQR's own (box-QP) gains and with the unclamped gains of that sam
 
     .venv/bin/mbilqr reproduce -o /tmp/paper --workers 2      # builds the cached memories
     .venv/bin/python benches/ti_gains.py /tmp/paper/cache --sizes 20 50 100 200
+    .venv/bin/mbilqr build --system cartpole --solutions 50 --seed 0 -o /tmp/cp0.mbq
+    .venv/bin/python benches/ti_gains.py /tmp/cp0.mbq --system cartpole --sizes 20 50
 """
 
 from __future__ import annotations
@@ -82,16 +84,18 @@ def recomputed_laws(
 def main() -> None:
     """Prints success (held) per controller, mean +- std over the seeds, per size."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("cache", type=Path, help="a reproduction's cache folder")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument(
+        "memories", type=Path, nargs="+", help="memory files, or folders of them (a cache)"
+    )
+    parser.add_argument("--system", default="pendulum", help="the built-in system they are for")
     parser.add_argument("--sizes", type=int, nargs="+", default=[20, 50, 100, 200])
     parser.add_argument("--tests", type=int, default=1000)
     args = parser.parse_args()
-    system = systems.pendulum()
-    memories = []
-    for seed in args.seeds:
-        (path,) = args.cache.glob(f"pendulum-*-seed{seed}-n*.mbq")
-        memories.append(mbilqr.Memory.load(path))
+    system = getattr(systems, args.system)()
+    paths = [q for p in args.memories for q in (sorted(p.glob("*.mbq")) if p.is_dir() else [p])]
+    memories = [mbilqr.Memory.load(path) for path in paths]
+    # Test starts drawn with 1000 + the build seed, as mbilqr reproduce does.
+    seeds = [int(m.meta["build"]["segments"][0][0]) for m in memories]
     columns = [
         "C-TI",
         "C-TI, box-QP law",
@@ -103,7 +107,7 @@ def main() -> None:
     print("| solutions | " + " | ".join(columns) + " |\n" + "|---" * (len(columns) + 1) + "|")
     for size in args.sizes:
         cells: dict[str, list[tuple[float, float]]] = {c: [] for c in columns}
-        for seed, memory in zip(args.seeds, memories, strict=True):
+        for seed, memory in zip(seeds, memories, strict=True):
             sub = memory.select(np.flatnonzero(memory.solution_ids < size))
             box, td_free = recomputed_laws(system, sub)
             for column, mem, variant in [
