@@ -13,10 +13,14 @@
 //!
 //! **Layout.** A balanced tree of median splits on the widest dimension, stored implicitly
 //! (node `i` has children `2i + 1`, `2i + 2`, every leaf at the same depth), with all leaves
-//! holding at most [`LEAF_SIZE`] points. The scaled points are reordered so that each leaf is
-//! one contiguous run of rows, and the original index of each row is kept beside it. Leaf `j`
-//! of the `2^depth` leaves holds the rows `floor(j N / 2^depth)..floor((j + 1) N / 2^depth)`
-//! (see [`boundary`]), so the 1-NN hot path computes a leaf's rows without a table. Internal
+//! holding at most [`LEAF_SIZE`] points. The scaled points are reordered by leaf, and the
+//! original index of each tree row is kept beside it. Leaf `j` of the `2^depth` leaves holds
+//! the tree rows `floor(j N / 2^depth)..floor((j + 1) N / 2^depth)` (see [`boundary`]), so the
+//! 1-NN hot path computes a leaf's rows without a table. Each leaf's points are one block of
+//! `LEAF_SIZE x dim` values stored by coordinate (the `LEAF_SIZE` values of coordinate 0, then
+//! those of coordinate 1, ...; unused slots hold `+inf`), so that the 1-NN distance pass
+//! computes the `d²` of all rows of a leaf with SIMD, each still summed over `j` in index
+//! order, bit for bit the formula above. Internal
 //! nodes (split value, split dimension and the first row of the right child) are stored four
 //! to a cache line in the implicit order shifted by one, so that the four grandchildren of a
 //! node share one line; the 1-NN search prefetches that line, and at the last internal level
@@ -270,11 +274,17 @@ impl<D: Dim, M: Mask, C: Collector> Search<'_, D, M, C> {
         }
         let d = self.dim.get();
         let q = &self.query[..d];
+        let block = self.tree.block(leaf);
         for pos in lo..hi {
             if self.mask.spent(pos) {
                 continue;
             }
-            let dist2 = squared_distance(q, &self.tree.points[pos * d..pos * d + d]);
+            let r = pos - lo;
+            let mut dist2 = 0.0;
+            for (j, x) in q.iter().enumerate() {
+                let t = x - block[j * LEAF_SIZE + r];
+                dist2 += t * t;
+            }
             if dist2 <= self.best.worst() {
                 let index = self.tree.index[pos];
                 self.best.offer(Neighbor { index, dist2 });
@@ -305,13 +315,8 @@ impl<const D: usize> Nearest<'_, D> {
         prefetch(&tree.nodes, node + 1);
         if 2 * node + 1 >= tree.internal {
             // The children are leaves: start loading the rows of both.
-            let (len, leaf) = (tree.len(), 2 * node + 1 - tree.internal);
-            let lo = boundary(len, leaf, tree.depth) * D;
-            let hi = boundary(len, leaf + 2, tree.depth) * D;
-            (lo..hi)
-                .step_by(8)
-                .for_each(|at| prefetch(&tree.points, at));
-            prefetch(&tree.points, hi - 1);
+            let leaf = 2 * node + 1 - tree.internal;
+            prefetch_lines(&tree.points[leaf * LEAF_SIZE * D..(leaf + 2) * LEAF_SIZE * D]);
         }
         let split = tree.split(node);
         let sd = split.dim as usize;
@@ -334,13 +339,15 @@ impl<const D: usize> Nearest<'_, D> {
     fn leaf(&mut self, leaf: usize) {
         let (len, depth) = (self.tree.len(), self.tree.depth);
         let (lo, hi) = (boundary(len, leaf, depth), boundary(len, leaf + 1, depth));
-        let rows = self.tree.points[lo * D..hi * D].chunks_exact(D);
+        let block = &self.tree.points[leaf * LEAF_SIZE * D..(leaf + 1) * LEAF_SIZE * D];
         let mut dist2 = [0.0; LEAF_SIZE];
-        let mut min = f64::INFINITY;
-        for (d, p) in dist2.iter_mut().zip(rows) {
-            *d = squared_distance(&self.query, p);
-            min = if *d < min { *d } else { min };
+        for (x, column) in self.query.iter().zip(block.chunks_exact(LEAF_SIZE)) {
+            for (d, p) in dist2.iter_mut().zip(column) {
+                let t = x - p;
+                *d += t * t;
+            }
         }
+        let min = lane_min(dist2);
         if min > self.best.dist2 {
             return;
         }
@@ -356,20 +363,56 @@ impl<const D: usize> Nearest<'_, D> {
 /// Asks the CPU to start loading the cache line of `data[i]` (a hint: no effect on the
 /// result, and nothing at all off x86-64 or when `i` is out of range).
 #[inline(always)]
-pub(crate) fn prefetch<T>(data: &[T], i: usize) {
-    #[cfg(target_arch = "x86_64")]
+fn prefetch<T>(data: &[T], i: usize) {
     if let Some(v) = data.get(i) {
+        prefetch_at(v);
+    }
+}
+
+/// Asks the CPU to start loading every cache line of `data` (a hint, as [`prefetch`]).
+#[inline(always)]
+fn prefetch_lines(data: &[f64]) {
+    data.chunks(8).for_each(|line| prefetch_at(&line[0]));
+    if let Some(last) = data.last() {
+        prefetch_at(last);
+    }
+}
+
+/// The prefetch hint for the cache line of `v`.
+#[inline(always)]
+fn prefetch_at<T>(v: &T) {
+    #[cfg(target_arch = "x86_64")]
+    {
         use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
         // SAFETY: `_mm_prefetch` needs SSE, which every x86-64 CPU has (it is in the
         // target's baseline features); a prefetch is only a hint, it reads nothing into the
-        // program and cannot fault, and the address is that of a live element anyway.
+        // program and cannot fault, and the address is that of a live value anyway.
         unsafe { _mm_prefetch::<_MM_HINT_T0>(std::ptr::from_ref(v).cast::<i8>()) };
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = (data, i);
+    let _ = v;
 }
 
-/// `Σ_j (a_j - b_j)²` in index order: the one distance formula of the tree and its tests.
+/// The smallest of 16 values (none NaN), by a tree of pairwise minima that vectorizes.
+#[inline(always)]
+fn lane_min(v: [f64; LEAF_SIZE]) -> f64 {
+    let mut half = LEAF_SIZE / 2;
+    let mut v = v;
+    while half > 0 {
+        for i in 0..half {
+            v[i] = if v[i + half] < v[i] {
+                v[i + half]
+            } else {
+                v[i]
+            };
+        }
+        half /= 2;
+    }
+    v[0]
+}
+
+/// `Σ_j (a_j - b_j)²` in index order: the distance formula of the tree (which evaluates it
+/// over a leaf's coordinate columns, in the same order) and of its tests.
 #[inline(always)]
 pub fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
     let mut s = 0.0;
@@ -432,6 +475,16 @@ impl KdTree {
         for (pos, &i) in index.iter().enumerate() {
             position[i as usize] = pos as u32;
         }
+        let mut blocks = vec![f64::INFINITY; (internal + 1) * LEAF_SIZE * dim];
+        for (leaf, block) in blocks.chunks_exact_mut(LEAF_SIZE * dim).enumerate() {
+            let lo = boundary(len, leaf, depth);
+            for (r, pos) in (lo..boundary(len, leaf + 1, depth)).enumerate() {
+                for (j, &v) in points[pos * dim..pos * dim + dim].iter().enumerate() {
+                    block[j * LEAF_SIZE + r] = v;
+                }
+            }
+        }
+        let points = blocks;
         let mut nodes = vec![Line::default(); (internal + 1).div_ceil(4)];
         for (i, node) in flat.into_iter().enumerate() {
             nodes[(i + 1) / 4].0[(i + 1) % 4] = node;
@@ -446,6 +499,13 @@ impl KdTree {
             index,
             position,
         }
+    }
+
+    /// The points of leaf `leaf`: coordinate `j` of its row `r` (tree row `lo + r`) is
+    /// `block[j * LEAF_SIZE + r]`; unused slots hold `+inf`.
+    #[inline(always)]
+    fn block(&self, leaf: usize) -> &[f64] {
+        &self.points[leaf * LEAF_SIZE * self.dim..(leaf + 1) * LEAF_SIZE * self.dim]
     }
 
     /// Internal node `node` (`< internal`).
