@@ -9,6 +9,7 @@ python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e ".[test]"
 
-cargo test --workspace --release --locked
+# The property tests draw the same cases on every run unless PROPTEST_RNG_SEED is set.
+PROPTEST_RNG_SEED="${PROPTEST_RNG_SEED:-20261212}" cargo test --workspace --release --locked
 .venv/bin/python -m pytest -q
 .venv/bin/python -m mypy.stubtest mbilqr._core --allowlist .ci/stubtest-allowlist.txt

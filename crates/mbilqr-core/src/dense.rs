@@ -194,7 +194,9 @@ mod tests {
             prop_assert!(yt.iter().zip(expected.iter()).all(|(p, q)| (p - q).abs() < 1e-12));
         }
 
-        /// `lu_factor` + `lu_solve` solve `M X = B` like nalgebra's LU does.
+        /// `lu_factor` + `lu_solve` solve `M X = B` as nalgebra's LU does, to a tolerance scaled
+        /// by the condition number of `M` (some of these matrices are nearly singular), and
+        /// with a backward error `||M X - B|| <= 1e-12 ||M|| ||X||` (a backward-stable solve).
         #[test]
         fn lu_solves_like_nalgebra(n in 1usize..7, cols in 1usize..4, seed in 0u64..1000) {
             let f = |i: usize, j: usize, s: u64| ((i * 5 + j * 11) as f64 + s as f64 * 0.61).sin();
@@ -204,7 +206,11 @@ mod tests {
             let (mut lu, mut x, mut piv) = (rm(&m), rm(&b), vec![0; n]);
             prop_assert!(lu_factor(&mut lu, n, &mut piv));
             lu_solve(&lu, n, &piv, &mut x, cols);
-            prop_assert!(x.iter().zip(rm(&expected)).all(|(p, q)| (p - q).abs() < 1e-10));
+            let got = DMatrix::from_row_slice(n, cols, &x);
+            let sv = m.singular_values();
+            let cond = sv.max() / sv.min();
+            prop_assert!((&got - &expected).norm() <= 1e-13 * cond * expected.norm().max(1.0));
+            prop_assert!((&m * &got - &b).norm() <= 1e-12 * m.norm() * got.norm().max(1.0));
         }
     }
 }
