@@ -388,6 +388,11 @@ def test_extend_needs_a_built_memory_of_the_same_system() -> None:
     state["eps"] = 0.3
     with pytest.raises(BuildMismatchError, match="eps"):
         reference(2).extend(mbilqr.System(**state), 1)
+    old = reference(2)
+    meta = old.meta
+    del meta["build"]["settings"]["ti_law"]
+    with pytest.raises(BuildMismatchError, match="older mbilqr"):
+        old.replace(meta=meta).extend(system(), 1)
     with pytest.raises(InvalidArgumentError, match="n_more"):
         reference(2).extend(system(), 0)
     with pytest.raises(InvalidArgumentError, match=r"mbilqr\.System"):

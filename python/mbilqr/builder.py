@@ -915,6 +915,11 @@ def extend(
     settings = json.loads(json.dumps(system_settings(system)))
     if settings != build_log["settings"]:
         changed = sorted(k for k in settings if settings[k] != build_log["settings"].get(k))
+        if changed == ["ti_law"]:
+            raise BuildMismatchError(
+                "the memory was built by an older mbilqr, whose TI gains are the box-QP's "
+                f"(not {TI_LAW!r}); rebuild it to extend it"
+            )
         raise BuildMismatchError(f"the system differs from the memory's build in {changed}")
     return _build_from(
         type(memory),
