@@ -34,6 +34,7 @@ use rayon::prelude::*;
 
 use crate::dense::{Dim, Dynamic, Fixed};
 use crate::error::{Error, Result, ensure_finite};
+use crate::pages;
 
 /// The most points in one leaf.
 pub const LEAF_SIZE: usize = 16;
@@ -475,7 +476,7 @@ impl KdTree {
         for (pos, &i) in index.iter().enumerate() {
             position[i as usize] = pos as u32;
         }
-        let mut blocks = vec![f64::INFINITY; (internal + 1) * LEAF_SIZE * dim];
+        let mut blocks = pages::huge_vec((internal + 1) * LEAF_SIZE * dim, f64::INFINITY);
         for (leaf, block) in blocks.chunks_exact_mut(LEAF_SIZE * dim).enumerate() {
             let lo = boundary(len, leaf, depth);
             for (r, pos) in (lo..boundary(len, leaf + 1, depth)).enumerate() {

@@ -37,6 +37,7 @@ pub mod format;
 pub mod ilqr;
 pub mod kdtree;
 pub mod memory;
+mod pages;
 pub mod pendulum;
 
 pub use error::{Error, Result};

@@ -13,6 +13,7 @@ use serde_json::{Map, Value};
 
 use crate::error::{Error, Result, ensure_finite, ensure_len};
 use crate::kdtree::KdTree;
+use crate::pages;
 
 /// The per-exemplar arrays of a memory (row-major, `N` rows each).
 #[derive(Debug, Clone, PartialEq)]
@@ -181,6 +182,15 @@ impl Memory {
     pub fn new(data: Exemplars, meta: Metadata) -> Result<Self> {
         data.validate()?;
         meta.validate(data.state_dim, data.control_dim)?;
+        // The controllers read these at random: keep large ones on huge pages.
+        let data = Exemplars {
+            states: pages::huge_copy(data.states),
+            controls: pages::huge_copy(data.controls),
+            gains: pages::huge_copy(data.gains),
+            ti_gains: data.ti_gains.map(pages::huge_copy),
+            ti_controls: data.ti_controls.map(pages::huge_copy),
+            ..data
+        };
         let weights = (!meta.weights.iter().all(|&w| w == 1.0)).then_some(&meta.weights[..]);
         let tree = KdTree::new(&data.states, data.state_dim, weights)?;
         Ok(Memory { data, meta, tree })
