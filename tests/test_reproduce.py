@@ -36,17 +36,21 @@ def small_build(
 def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
     """A reproduction with 2 seeds, memories of 1 and 2 solutions, 20 tests."""
     out = tmp_path_factory.mktemp("repro")
-    summary = reproduce(
+    return out, small_reproduce(out, workers=1, build=small_build)
+
+
+def small_reproduce(out: Path, *, workers: int, build: Any) -> dict[str, Any]:
+    """``reproduce`` with 2 seeds, memories of 1 and 2 solutions and 20 tests, into ``out``."""
+    return reproduce(
         out,
         quick=True,
         seeds=2,
         sizes=[1, 2],
         tests=20,
-        workers=1,
+        workers=workers,
         progress=False,
-        build=small_build,
+        build=build,
     )
-    return out, summary
 
 
 def test_every_file_is_written(run: tuple[Path, dict[str, Any]]) -> None:
@@ -106,16 +110,7 @@ def test_cached_memories_are_reused_and_parallel_evaluation_agrees(
     def no_build(*args: Any, **kwargs: Any) -> mbilqr.Memory:
         raise AssertionError("the cached memory should have been loaded")
 
-    again = reproduce(
-        out,
-        quick=True,
-        seeds=2,
-        sizes=[1, 2],
-        tests=20,
-        workers=2,
-        progress=False,
-        build=no_build,
-    )
+    again = small_reproduce(out, workers=2, build=no_build)
     assert again["timing"]["build_wall_s"] == 0.0
 
     def outcome(summary: dict[str, Any]) -> list[tuple[Any, ...]]:

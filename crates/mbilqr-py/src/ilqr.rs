@@ -763,22 +763,24 @@ fn backward_pass<'py>(
         upper: &upper,
     };
     let mut pass = BackwardPass::new(n, m);
-    let mut out = vec![];
-    if unclamped {
+    let free = if unclamped {
         let mut free = Gains::zeros(h, n, m);
         pass.run_with_unclamped(&inputs, mu, &mut gains, &mut free)
             .py()?;
-        out.push(to_numpy(py, free.kff, &[h, m])?);
-        out.push(to_numpy(py, free.gains, &[h, m, n])?);
+        Some(free)
     } else {
         pass.run(&inputs, mu, &mut gains).py()?;
-    }
+        None
+    };
     let mut all = vec![
         to_numpy(py, gains.kff, &[h, m])?,
         to_numpy(py, gains.gains, &[h, m, n])?,
         to_numpy(py, gains.dv.to_vec(), &[2])?,
     ];
-    all.append(&mut out);
+    if let Some(free) = free {
+        all.push(to_numpy(py, free.kff, &[h, m])?);
+        all.push(to_numpy(py, free.gains, &[h, m, n])?);
+    }
     PyTuple::new(py, all)
 }
 
