@@ -333,13 +333,12 @@ impl<const D: usize> Nearest<'_, D> {
         }
     }
 
-    /// Scans the rows of leaf `leaf` in two passes: every `d²` and their minimum without a
-    /// branch per row, then (only when the minimum can enter) the rows at that minimum in
-    /// the order of [`Neighbor::before`].
+    /// Scans the rows of leaf `leaf` without a branch per row: every `d²`, their minimum and
+    /// (only when it can enter) the first row at that minimum, which has the lowest index of
+    /// them because a leaf's rows are ordered by index.
     #[inline(always)]
     fn leaf(&mut self, leaf: usize) {
-        let (len, depth) = (self.tree.len(), self.tree.depth);
-        let (lo, hi) = (boundary(len, leaf, depth), boundary(len, leaf + 1, depth));
+        let lo = boundary(self.tree.len(), leaf, self.tree.depth);
         let block = &self.tree.points[leaf * LEAF_SIZE * D..(leaf + 1) * LEAF_SIZE * D];
         let mut dist2 = [0.0; LEAF_SIZE];
         for (x, column) in self.query.iter().zip(block.chunks_exact(LEAF_SIZE)) {
@@ -352,11 +351,13 @@ impl<const D: usize> Nearest<'_, D> {
         if min > self.best.dist2 {
             return;
         }
-        for (&dist2, &index) in dist2.iter().zip(&self.tree.index[lo..hi]) {
-            let found = Neighbor { index, dist2 };
-            if dist2 == min && found.before(&self.best) {
-                self.best = found;
-            }
+        let at = lane_mask(&dist2, min).trailing_zeros() as usize;
+        let found = Neighbor {
+            index: self.tree.index[lo + at],
+            dist2: min,
+        };
+        if found.before(&self.best) {
+            self.best = found;
         }
     }
 }
@@ -410,6 +411,14 @@ fn lane_min(v: [f64; LEAF_SIZE]) -> f64 {
         half /= 2;
     }
     v[0]
+}
+
+/// The lanes `i` with `v_i == x`, as bits `1 << i`.
+#[inline(always)]
+fn lane_mask(v: &[f64; LEAF_SIZE], x: f64) -> u32 {
+    v.iter()
+        .enumerate()
+        .fold(0, |mask, (i, &v)| mask | (u32::from(v == x) << i))
 }
 
 /// `Σ_j (a_j - b_j)²` in index order: the distance formula of the tree (which evaluates it
@@ -472,6 +481,7 @@ impl KdTree {
             ids: Vec::new(),
         };
         builder.build(0, 0, len);
+        sort_leaves(&mut points, &mut index, dim, depth);
         let mut position = vec![0u32; len];
         for (pos, &i) in index.iter().enumerate() {
             position[i as usize] = pos as u32;
@@ -781,6 +791,28 @@ fn scale_row(row: &mut [f64], s: &[f64]) {
 #[inline(always)]
 fn boundary(len: usize, k: usize, shift: u32) -> usize {
     ((k as u64 * len as u64) >> shift) as usize
+}
+
+/// Orders the rows of every leaf by original index, so that the first of a leaf's rows at
+/// a distance is also the one of lowest index.
+fn sort_leaves(points: &mut [f64], index: &mut [u32], dim: usize, depth: u32) {
+    let len = index.len();
+    let mut rows: Vec<(u32, usize)> = Vec::with_capacity(LEAF_SIZE);
+    let mut copy: Vec<f64> = Vec::with_capacity(LEAF_SIZE * dim);
+    for leaf in 0..1usize << depth {
+        let (lo, hi) = (boundary(len, leaf, depth), boundary(len, leaf + 1, depth));
+        rows.clear();
+        rows.extend((lo..hi).map(|pos| (index[pos], pos)));
+        rows.sort_unstable();
+        copy.clear();
+        for &(_, pos) in &rows {
+            copy.extend_from_slice(&points[pos * dim..pos * dim + dim]);
+        }
+        points[lo * dim..hi * dim].copy_from_slice(&copy);
+        for (pos, &(i, _)) in (lo..hi).zip(&rows) {
+            index[pos] = i;
+        }
+    }
 }
 
 /// The smallest depth whose leaves hold at most [`LEAF_SIZE`] of `len` points.
