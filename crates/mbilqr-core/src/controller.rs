@@ -183,7 +183,7 @@ impl Controller {
     fn serve(&self, x: &[f64], u: &mut [f64], scratch: &mut Scratch) -> Result<()> {
         if self.used.is_none()
             && self.options.k == 1
-            && let Some(nb) = self.memory.tree().nearest_checked(x)
+            && let Some(nb) = self.memory.tree().nearest_checked(x, None)
         {
             self.propose(x, nb.index as usize, 1.0, u, true);
             self.clip(u);
@@ -240,6 +240,14 @@ impl Controller {
                 .chunks_exact(n)
                 .zip(us.chunks_exact_mut(m))
                 .try_for_each(|(x, u)| self.control(x, u, &mut scratch));
+        }
+        if self.options.k == 1
+            && self.memory.tree().nearest_each(xs, m, us, |x, nb, u| {
+                self.propose(x, nb.index as usize, 1.0, u, true);
+                self.clip(u);
+            })
+        {
+            return Ok(());
         }
         xs.par_chunks(BATCH_CHUNK * n)
             .zip(us.par_chunks_mut(BATCH_CHUNK * m))

@@ -39,6 +39,19 @@ use crate::pages;
 /// The most points in one leaf.
 pub const LEAF_SIZE: usize = 16;
 
+/// The fewest rows for which a batch is searched in leaf order (see the module docs), and
+/// the rows of one of its parallel tasks.
+const BATCH_MIN: usize = 512;
+
+/// The rows of a batch that descend the tree in lockstep ([`KdTree::descend_rows`]).
+const DESCENT_LANES: usize = 8;
+
+/// The depth of the subtrees by which a batch is ordered (at most `2^12` of them).
+const ORDER_DEPTH: u32 = 12;
+
+/// The largest dimension with a search compiled for it ([`KdTree::nearest_checked`]).
+const MAX_FIXED_DIM: usize = 8;
+
 /// Relative slack on the pruning bound (see the module docs).
 const PRUNE_SLACK: f64 = 1.0 + 1e-12;
 
@@ -333,6 +346,28 @@ impl<const D: usize> Nearest<'_, D> {
         }
     }
 
+    /// The search from leaf `leaf`, the one the query descends to: scans it, then visits the
+    /// far child of each of its ancestors from the deepest up, with the pruning of
+    /// [`Nearest::node`]. Along the descent every box offset is zero, so the far child of an
+    /// ancestor split at `diff` is at `diff²`: the same visits in the same order as
+    /// `node(0, 0.0)`, without the descent.
+    fn upward(&mut self, leaf: usize) {
+        self.leaf(leaf);
+        let mut node = leaf + self.tree.internal;
+        while node > 0 {
+            let parent = (node - 1) / 2;
+            let split = self.tree.split(parent);
+            let sd = split.dim as usize;
+            let diff = self.query[sd] - split.val;
+            if diff * diff <= self.best.dist2 * PRUNE_SLACK {
+                self.offsets[sd] = diff;
+                self.node(4 * parent + 3 - node, diff * diff);
+                self.offsets[sd] = 0.0;
+            }
+            node = parent;
+        }
+    }
+
     /// Scans the rows of leaf `leaf` without a branch per row: every `d²`, their minimum and
     /// (only when it can enter) the first row at that minimum, which has the lowest index of
     /// them because a leaf's rows are ordered by index.
@@ -605,6 +640,19 @@ impl KdTree {
             )));
         }
         ensure_finite("queries", queries)?;
+        if k == 1 {
+            let mut found = vec![(0, 0.0); rows];
+            if self.nearest_each(queries, 1, &mut found, |_, nb, out| {
+                out[0] = (nb.index, nb.dist2.sqrt());
+            }) {
+                index
+                    .par_iter_mut()
+                    .zip(dist.par_iter_mut())
+                    .zip(&found)
+                    .for_each(|((i, d), f)| (*i, *d) = *f);
+                return Ok(());
+            }
+        }
         queries
             .par_chunks(self.dim)
             .zip(index.par_chunks_mut(k).zip(dist.par_chunks_mut(k)))
@@ -615,6 +663,52 @@ impl KdTree {
                 }
             });
         Ok(())
+    }
+
+    /// Calls `f(q, nearest, out_row)` for every row `q` (row `b`) of the checked `queries`
+    /// (`B x dim`, finite), where `out_row` is row `b` of `out` (`B x width`), in parallel on
+    /// the current rayon pool, by the batch search of the module docs. False, with nothing
+    /// done, where it does not apply (`dim > 8`, or fewer than [`BATCH_MIN`] rows).
+    pub(crate) fn nearest_each<T, F>(
+        &self,
+        queries: &[f64],
+        width: usize,
+        out: &mut [T],
+        f: F,
+    ) -> bool
+    where
+        T: Copy + Default + Send + Sync,
+        F: Fn(&[f64], Neighbor, &mut [T]) + Sync,
+    {
+        let d = self.dim;
+        let rows = queries.len() / d;
+        if rows < BATCH_MIN || d > MAX_FIXED_DIM {
+            return false;
+        }
+        let mut leaves = vec![0u32; rows];
+        leaves
+            .par_chunks_mut(BATCH_MIN)
+            .zip(queries.par_chunks(BATCH_MIN * d))
+            .for_each(|(l, q)| self.leaves_checked(q, l));
+        let (order, position) = leaf_order(&leaves, self.depth);
+        let mut sorted = vec![T::default(); rows * width];
+        order
+            .par_chunks(BATCH_MIN)
+            .zip(sorted.par_chunks_mut(BATCH_MIN * width))
+            .for_each(|(rows, chunk)| {
+                for (&r, o) in rows.iter().zip(chunk.chunks_exact_mut(width)) {
+                    let (r, q) = (r as usize, &queries[r as usize * d..(r as usize + 1) * d]);
+                    let nb = self.nearest_checked(q, Some(leaves[r])).expect("dim <= 8");
+                    f(q, nb, o);
+                }
+            });
+        out.par_chunks_mut(width)
+            .zip(&position)
+            .for_each(|(o, &at)| {
+                let at = at as usize * width;
+                o.copy_from_slice(&sorted[at..at + width]);
+            });
+        true
     }
 
     /// The checks shared by the queries.
@@ -633,7 +727,7 @@ impl KdTree {
     /// Runs an unmasked search: [`Nearest`] for `k = 1` and dimensions 1 to 8, otherwise
     /// [`KdTree::dispatch`].
     fn dispatch_unmasked(&self, q: &[f64], k: usize, scratch: &mut Scratch) {
-        match self.nearest_checked(q) {
+        match self.nearest_checked(q, None) {
             Some(best) if k == 1 => {
                 scratch.found.clear();
                 scratch.found.push(best);
@@ -643,28 +737,78 @@ impl KdTree {
     }
 
     /// The nearest point to a checked `q` (`dim` finite values, non-empty tree), as
-    /// [`KdTree::knn`] with `k = 1` returns it, for dimensions 1 to 8; `None` above.
+    /// [`KdTree::knn`] with `k = 1` returns it, for dimensions 1 to 8; `None` above. With
+    /// `leaf`, the leaf `q` descends to, the search starts there ([`Nearest::upward`]).
     #[inline]
-    pub(crate) fn nearest_checked(&self, q: &[f64]) -> Option<Neighbor> {
+    pub(crate) fn nearest_checked(&self, q: &[f64], leaf: Option<u32>) -> Option<Neighbor> {
         Some(match self.dim {
-            1 => self.nearest::<1>(q),
-            2 => self.nearest::<2>(q),
-            3 => self.nearest::<3>(q),
-            4 => self.nearest::<4>(q),
-            5 => self.nearest::<5>(q),
-            6 => self.nearest::<6>(q),
-            7 => self.nearest::<7>(q),
-            8 => self.nearest::<8>(q),
+            1 => self.nearest::<1>(q, leaf),
+            2 => self.nearest::<2>(q, leaf),
+            3 => self.nearest::<3>(q, leaf),
+            4 => self.nearest::<4>(q, leaf),
+            5 => self.nearest::<5>(q, leaf),
+            6 => self.nearest::<6>(q, leaf),
+            7 => self.nearest::<7>(q, leaf),
+            8 => self.nearest::<8>(q, leaf),
             _ => return None,
         })
     }
 
-    /// The nearest point to `q` (`D` values, checked) by [`Nearest`]; the tree is not empty.
-    fn nearest<const D: usize>(&self, q: &[f64]) -> Neighbor {
+    /// Writes to `leaves[b]` the leaf that row `b` of the checked `queries` descends to, for
+    /// dimensions 1 to 8 (no-op above).
+    fn leaves_checked(&self, queries: &[f64], leaves: &mut [u32]) {
+        match self.dim {
+            1 => self.descend_rows::<1>(queries, leaves),
+            2 => self.descend_rows::<2>(queries, leaves),
+            3 => self.descend_rows::<3>(queries, leaves),
+            4 => self.descend_rows::<4>(queries, leaves),
+            5 => self.descend_rows::<5>(queries, leaves),
+            6 => self.descend_rows::<6>(queries, leaves),
+            7 => self.descend_rows::<7>(queries, leaves),
+            8 => self.descend_rows::<8>(queries, leaves),
+            _ => {}
+        }
+    }
+
+    /// The leaf each row descends to, taking the near child (`q_j >= split`: the right one)
+    /// at every split as [`Nearest::node`] does, for [`DESCENT_LANES`] rows at a time in
+    /// lockstep (every leaf is at the same depth) so that their chains of dependent loads
+    /// overlap; a last short group repeats its final row in the unused lanes.
+    fn descend_rows<const D: usize>(&self, queries: &[f64], leaves: &mut [u32]) {
+        for (qs, out) in queries
+            .chunks(D * DESCENT_LANES)
+            .zip(leaves.chunks_mut(DESCENT_LANES))
+        {
+            let last = out.len() - 1;
+            let lanes: [[f64; D]; DESCENT_LANES] =
+                std::array::from_fn(|k| self.scaled(&qs[D * k.min(last)..D * k.min(last) + D]));
+            let mut node = [0usize; DESCENT_LANES];
+            for _ in 0..self.depth {
+                for (node, q) in node.iter_mut().zip(&lanes) {
+                    let split = self.split(*node);
+                    *node = 2 * *node + 1 + usize::from(q[split.dim as usize] >= split.val);
+                }
+            }
+            for (o, node) in out.iter_mut().zip(node) {
+                *o = (node - self.internal) as u32;
+            }
+        }
+    }
+
+    /// `q` (`D` values, checked) scaled by the metric's `s_j`.
+    #[inline(always)]
+    fn scaled<const D: usize>(&self, q: &[f64]) -> [f64; D] {
         let mut query: [f64; D] = q.try_into().expect("a checked query length");
         if let Some(scale) = &self.scale {
             scale_row(&mut query, scale);
         }
+        query
+    }
+
+    /// The nearest point to `q` (`D` values, checked) by [`Nearest`], from the root or from
+    /// `leaf`, the leaf `q` descends to; the tree is not empty.
+    fn nearest<const D: usize>(&self, q: &[f64], leaf: Option<u32>) -> Neighbor {
+        let query = self.scaled::<D>(q);
         let mut run = Nearest {
             tree: self,
             query,
@@ -674,7 +818,10 @@ impl KdTree {
                 dist2: f64::INFINITY,
             },
         };
-        run.node(0, 0.0);
+        match leaf {
+            Some(leaf) => run.upward(leaf as usize),
+            None => run.node(0, 0.0),
+        }
         run.best
     }
 
@@ -767,6 +914,28 @@ impl KdTree {
         }
         node - self.internal
     }
+}
+
+/// The rows `0..leaves.len()` ordered by the subtree of their leaf (of the `2^depth`) at
+/// depth `min(depth, ORDER_DEPTH)`, stably (a counting sort), and the inverse: row `r` is at
+/// `position[r]` of `order`.
+fn leaf_order(leaves: &[u32], depth: u32) -> (Vec<u32>, Vec<u32>) {
+    let shift = depth.saturating_sub(ORDER_DEPTH);
+    let mut start = vec![0u32; (1 << (depth - shift)) + 1];
+    leaves
+        .iter()
+        .for_each(|&l| start[(l >> shift) as usize + 1] += 1);
+    for i in 1..start.len() {
+        start[i] += start[i - 1];
+    }
+    let mut order = vec![0u32; leaves.len()];
+    let mut position = vec![0u32; leaves.len()];
+    for (r, &l) in leaves.iter().enumerate() {
+        let at = &mut start[(l >> shift) as usize];
+        (order[*at as usize], position[r]) = (r as u32, *at);
+        *at += 1;
+    }
+    (order, position)
 }
 
 /// `s_j = sqrt(w_j)`, after checking the weights.
@@ -1033,6 +1202,34 @@ mod tests {
             }
             mask.reset(&tree);
             prop_assert_eq!(mask.n_used(), 0);
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+
+        /// Batches large enough for the leaf-ordered search (and, at `dim = 9`, the fallback),
+        /// over trees up to depth 9, against brute force row by row.
+        #[test]
+        fn batch_in_leaf_order_matches_brute_force(
+            dim in 1usize..10,
+            curves in 1usize..40,
+            seed in prop::collection::vec(-1.0f64..1.0, 64),
+            queries in grid_values(600 * 9),
+            weighted in prop::bool::ANY,
+        ) {
+            let queries = &queries[..600 * dim];
+            let pts = trajectories(dim, curves, 200, &seed);
+            let w: Vec<f64> = (0..dim).map(|j| 0.5 + j as f64).collect();
+            let w = weighted.then_some(&w[..]);
+            let tree = KdTree::new(&pts, dim, w).unwrap();
+            let (mut ix, mut dx) = (vec![0; 600], vec![0.0; 600]);
+            tree.knn_batch(queries, 1, &mut ix, &mut dx).unwrap();
+            let none = vec![false; tree.len()];
+            for (b, q) in queries.chunks_exact(dim).enumerate() {
+                let want = brute(&pts, dim, w, q, 1, &none)[0];
+                prop_assert_eq!((ix[b], dx[b]), (want.index, want.dist2.sqrt()));
+            }
         }
     }
 
