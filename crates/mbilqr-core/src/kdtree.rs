@@ -691,14 +691,29 @@ impl KdTree {
             .zip(queries.par_chunks(BATCH_MIN * d))
             .for_each(|(l, q)| self.leaves_checked(q, l));
         let (order, position) = leaf_order(&leaves, self.depth);
+        // The rows and their leaves in that order, so that the searches read them in sequence.
+        let (mut sorted_q, mut sorted_leaf) = (vec![0.0; rows * d], vec![0u32; rows]);
+        sorted_q
+            .par_chunks_mut(d)
+            .zip(sorted_leaf.par_iter_mut())
+            .zip(&order)
+            .for_each(|((q, l), &r)| {
+                let r = r as usize;
+                q.copy_from_slice(&queries[r * d..r * d + d]);
+                *l = leaves[r];
+            });
         let mut sorted = vec![T::default(); rows * width];
-        order
-            .par_chunks(BATCH_MIN)
+        sorted_q
+            .par_chunks(BATCH_MIN * d)
+            .zip(sorted_leaf.par_chunks(BATCH_MIN))
             .zip(sorted.par_chunks_mut(BATCH_MIN * width))
-            .for_each(|(rows, chunk)| {
-                for (&r, o) in rows.iter().zip(chunk.chunks_exact_mut(width)) {
-                    let (r, q) = (r as usize, &queries[r as usize * d..(r as usize + 1) * d]);
-                    let nb = self.nearest_checked(q, Some(leaves[r])).expect("dim <= 8");
+            .for_each(|((qs, ls), chunk)| {
+                for ((q, &leaf), o) in qs
+                    .chunks_exact(d)
+                    .zip(ls)
+                    .zip(chunk.chunks_exact_mut(width))
+                {
+                    let nb = self.nearest_checked(q, Some(leaf)).expect("dim <= 8");
                     f(q, nb, o);
                 }
             });
