@@ -691,29 +691,24 @@ impl KdTree {
             .zip(queries.par_chunks(BATCH_MIN * d))
             .for_each(|(l, q)| self.leaves_checked(q, l));
         let (order, position) = leaf_order(&leaves, self.depth);
-        // The rows and their leaves in that order, so that the searches read them in sequence.
-        let (mut sorted_q, mut sorted_leaf) = (vec![0.0; rows * d], vec![0u32; rows]);
-        sorted_q
-            .par_chunks_mut(d)
-            .zip(sorted_leaf.par_iter_mut())
-            .zip(&order)
-            .for_each(|((q, l), &r)| {
-                let r = r as usize;
-                q.copy_from_slice(&queries[r * d..r * d + d]);
-                *l = leaves[r];
-            });
         let mut sorted = vec![T::default(); rows * width];
-        sorted_q
-            .par_chunks(BATCH_MIN * d)
-            .zip(sorted_leaf.par_chunks(BATCH_MIN))
+        order
+            .par_chunks(BATCH_MIN)
             .zip(sorted.par_chunks_mut(BATCH_MIN * width))
-            .for_each(|((qs, ls), chunk)| {
-                for ((q, &leaf), o) in qs
+            .for_each_init(Vec::new, |task, (rows, chunk)| {
+                // The task's rows first, so that the searches read them in sequence.
+                task.clear();
+                for &r in rows {
+                    task.extend_from_slice(&queries[r as usize * d..(r as usize + 1) * d]);
+                }
+                for ((q, &r), o) in task
                     .chunks_exact(d)
-                    .zip(ls)
+                    .zip(rows)
                     .zip(chunk.chunks_exact_mut(width))
                 {
-                    let nb = self.nearest_checked(q, Some(leaf)).expect("dim <= 8");
+                    let nb = self
+                        .nearest_checked(q, Some(leaves[r as usize]))
+                        .expect("dim <= 8");
                     f(q, nb, o);
                 }
             });
