@@ -3,7 +3,8 @@
 The peers only answer the 1-NN query; mbilqr does the whole C-TI step (query, gain apply, clip)
 and still has to be faster. Data are trajectory-shaped, as in benches/memory.rs: S solutions of
 H steps on random smooth curves, d = 3; queries are exemplars moved by up to +-0.05. Every figure
-is the median of several rounds; the ratios compare figures taken in the same run.
+is the median of several rounds, in each of which mbilqr and the peers take turns; a ratio is the
+median over rounds of the peer's time over mbilqr's in the same round.
 
     .venv/bin/python benches/knn_peers.py [--rounds 7] [--calls 20000]
 """
@@ -37,25 +38,31 @@ def trajectories(solutions: int, steps: int, n: int, seed: int) -> FloatArray:
     return states
 
 
-def per_call(fn: Callable[[FloatArray], object], xs: list[FloatArray], rounds: int) -> float:
-    """The median over rounds of the mean seconds per call of fn over xs."""
-    times = []
+def interleaved(fns: dict[str, Callable[[], object]], rounds: int) -> dict[str, list[float]]:
+    """The seconds of each fn() in every round; within a round the fns take turns, so that a
+    change in the machine's load hits them alike."""
+    times: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(rounds):
-        start = time.perf_counter()
+        for name, fn in fns.items():
+            start = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - start)
+    return times
+
+
+def ratio(times: dict[str, list[float]], peer: str, ours: str) -> float:
+    """The median over rounds of peer's time over ours in the same round."""
+    return statistics.median(p / o for p, o in zip(times[peer], times[ours], strict=True))
+
+
+def each(fn: Callable[[FloatArray], object], xs: list[FloatArray]) -> Callable[[], None]:
+    """fn called on every element of xs, in one call."""
+
+    def run() -> None:
         for x in xs:
             fn(x)
-        times.append((time.perf_counter() - start) / len(xs))
-    return statistics.median(times)
 
-
-def once(fn: Callable[[], object], rounds: int) -> float:
-    """The median seconds of fn() over rounds."""
-    times = []
-    for _ in range(rounds):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    return run
 
 
 def run(solutions: int, steps: int, rounds: int, calls: int) -> None:
@@ -77,21 +84,34 @@ def run(solutions: int, steps: int, rounds: int, calls: int) -> None:
     xs = list(Q[:calls])
     rows = [x[None, :] for x in xs]
 
-    ours = per_call(ctrl, xs, rounds)
-    ck = per_call(ckd.query, xs, rounds)
-    pk = per_call(lambda r: pyk.query(r, k=1), rows, rounds)
+    single = interleaved(
+        {
+            "ours": each(ctrl, xs),
+            "ck": each(ckd.query, xs),
+            "pk": each(lambda r: pyk.query(r, k=1), rows),
+        },
+        rounds,
+    )
+    us = {name: statistics.median(t) / len(xs) * 1e6 for name, t in single.items()}
     print(f"N = {count:,} (d = 3, {solutions} x {steps} trajectory-shaped), single calls:")
-    print(f"  mbilqr ctrl(x) (C-TI step)   {ours * 1e6:7.3f} us")
-    print(f"  pykdtree query (1-NN)        {pk * 1e6:7.3f} us   ratio {pk / ours:5.2f}x")
-    print(f"  cKDTree.query (1-NN)         {ck * 1e6:7.3f} us   ratio {ck / ours:5.2f}x")
+    print(f"  mbilqr ctrl(x) (C-TI step)   {us['ours']:7.3f} us")
+    pk, ck = ratio(single, "pk", "ours"), ratio(single, "ck", "ours")
+    print(f"  pykdtree query (1-NN)        {us['pk']:7.3f} us   ratio {pk:5.2f}x")
+    print(f"  cKDTree.query (1-NN)         {us['ck']:7.3f} us   ratio {ck:5.2f}x")
 
-    t_ours = once(lambda: ctrl.batch(Q), rounds)
-    t_ck = once(lambda: ckd.query(Q, workers=-1), rounds)
-    t_pk = once(lambda: pyk.query(Q, k=1), rounds)
-    rate = len(Q) / t_ours / 1e6
-    print(f"  batch of {len(Q):,}: mbilqr ctrl.batch {rate:6.2f} M steps/s")
-    print(f"    cKDTree(workers=-1) {len(Q) / t_ck / 1e6:6.2f} M/s   ratio {t_ck / t_ours:5.2f}x")
-    print(f"    pykdtree            {len(Q) / t_pk / 1e6:6.2f} M/s   ratio {t_pk / t_ours:5.2f}x")
+    batch = interleaved(
+        {
+            "ours": lambda: ctrl.batch(Q),
+            "ck": lambda: ckd.query(Q, workers=-1),
+            "pk": lambda: pyk.query(Q, k=1),
+        },
+        rounds,
+    )
+    rate = {name: len(Q) / statistics.median(t) / 1e6 for name, t in batch.items()}
+    print(f"  batch of {len(Q):,}: mbilqr ctrl.batch {rate['ours']:6.2f} M steps/s")
+    pk, ck = ratio(batch, "pk", "ours"), ratio(batch, "ck", "ours")
+    print(f"    cKDTree(workers=-1) {rate['ck']:6.2f} M/s   ratio {ck:5.2f}x")
+    print(f"    pykdtree            {rate['pk']:6.2f} M/s   ratio {pk:5.2f}x")
 
 
 def main() -> None:
