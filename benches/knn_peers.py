@@ -40,10 +40,12 @@ def trajectories(solutions: int, steps: int, n: int, seed: int) -> FloatArray:
 
 def interleaved(fns: dict[str, Callable[[], object]], rounds: int) -> dict[str, list[float]]:
     """The seconds of each fn() in every round; within a round the fns take turns, so that a
-    change in the machine's load hits them alike."""
+    change in the machine's load hits them alike. Each timed call follows an untimed one, which
+    warms the caches that the other fns used and outlasts their worker threads' spinning."""
     times: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(rounds):
         for name, fn in fns.items():
+            fn()
             start = time.perf_counter()
             fn()
             times[name].append(time.perf_counter() - start)
