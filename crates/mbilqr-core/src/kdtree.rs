@@ -698,17 +698,15 @@ impl KdTree {
             .for_each_init(Vec::new, |task, (rows, chunk)| {
                 // The task's rows first, so that the searches read them in sequence.
                 task.clear();
-                for &r in rows {
+                for &(r, _) in rows {
                     task.extend_from_slice(&queries[r as usize * d..(r as usize + 1) * d]);
                 }
-                for ((q, &r), o) in task
+                for ((q, &(_, leaf)), o) in task
                     .chunks_exact(d)
                     .zip(rows)
                     .zip(chunk.chunks_exact_mut(width))
                 {
-                    let nb = self
-                        .nearest_checked(q, Some(leaves[r as usize]))
-                        .expect("dim <= 8");
+                    let nb = self.nearest_checked(q, Some(leaf)).expect("dim <= 8");
                     f(q, nb, o);
                 }
             });
@@ -926,10 +924,10 @@ impl KdTree {
     }
 }
 
-/// The rows `0..leaves.len()` ordered by the subtree of their leaf (of the `2^depth`) at
-/// depth `min(depth, ORDER_DEPTH)`, stably (a counting sort), and the inverse: row `r` is at
-/// `position[r]` of `order`.
-fn leaf_order(leaves: &[u32], depth: u32) -> (Vec<u32>, Vec<u32>) {
+/// The rows `0..leaves.len()`, each with its leaf (of the `2^depth`), ordered by the subtree
+/// of that leaf at depth `min(depth, ORDER_DEPTH)`, stably (a counting sort), and the
+/// inverse: row `r` is at `position[r]` of `order`.
+fn leaf_order(leaves: &[u32], depth: u32) -> (Vec<(u32, u32)>, Vec<u32>) {
     let shift = depth.saturating_sub(ORDER_DEPTH);
     let mut start = vec![0u32; (1 << (depth - shift)) + 1];
     leaves
@@ -938,11 +936,11 @@ fn leaf_order(leaves: &[u32], depth: u32) -> (Vec<u32>, Vec<u32>) {
     for i in 1..start.len() {
         start[i] += start[i - 1];
     }
-    let mut order = vec![0u32; leaves.len()];
+    let mut order = vec![(0u32, 0u32); leaves.len()];
     let mut position = vec![0u32; leaves.len()];
     for (r, &l) in leaves.iter().enumerate() {
         let at = &mut start[(l >> shift) as usize];
-        (order[*at as usize], position[r]) = (r as u32, *at);
+        (order[*at as usize], position[r]) = ((r as u32, l), *at);
         *at += 1;
     }
     (order, position)
