@@ -219,8 +219,10 @@ impl Controller {
     }
 
     /// Writes the controls for the states `xs` (`B x n`) into `us` (`B x m`), in parallel
-    /// on the current rayon pool; in single-use mode the rows are served in order, as `B`
-    /// consecutive calls of [`Controller::control`].
+    /// on the current rayon pool, row `b` exactly as [`Controller::control`] serves it (with
+    /// `k = 1` the rows are searched in the tree's leaf order, see [`crate::kdtree`]); in
+    /// single-use mode the rows are served in order, as `B` consecutive calls of
+    /// [`Controller::control`].
     ///
     /// Every row is checked before any is served, so an error leaves `us` unspecified and
     /// the single-use marks untouched.

@@ -1,7 +1,7 @@
 //! Control-limited iLQR (Li & Todorov 2004; box-QP backward pass of Tassa et al. 2014).
 //!
 //! Each iteration linearizes the dynamics along the nominal trajectory, runs the
-//! [`BackwardPass`](crate::backward::BackwardPass) with Levenberg-Marquardt regularization `μ`
+//! [`BackwardPass`] with Levenberg-Marquardt regularization `μ`
 //! on `Q_uu`, and line-searches the update law
 //! `u_k = clip(ū_k + α k_k + K_k (x_k - x̄_k))` over `α ∈ {1, ..., 10^-3}`. A step is accepted
 //! only if it lowers the true cost, so the cost never increases. `μ` follows Tassa's schedule:

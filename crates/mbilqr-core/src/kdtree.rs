@@ -15,7 +15,7 @@
 //! (node `i` has children `2i + 1`, `2i + 2`, every leaf at the same depth), with all leaves
 //! holding at most [`LEAF_SIZE`] points. The scaled points are reordered by leaf, and the
 //! original index of each tree row is kept beside it. Leaf `j` of the `2^depth` leaves holds
-//! the tree rows `floor(j N / 2^depth)..floor((j + 1) N / 2^depth)` (see [`boundary`]), so the
+//! the tree rows `floor(j N / 2^depth)..floor((j + 1) N / 2^depth)` (see `boundary`), so the
 //! 1-NN hot path computes a leaf's rows without a table. Each leaf's points are one block of
 //! `LEAF_SIZE x dim` values stored by coordinate (the `LEAF_SIZE` values of coordinate 0, then
 //! those of coordinate 1, ...; unused slots hold `+inf`), so that the 1-NN distance pass

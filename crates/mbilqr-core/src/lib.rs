@@ -7,7 +7,7 @@
 //!   algorithm, with input checks and a verified stabilizing solution;
 //! - [`boxqp`]: the projected-Newton box-constrained QP of Tassa, Mansard & Todorov (2014);
 //! - [`backward`]: the control-limited backward pass over a whole trajectory;
-//! - [`ilqr`]: control-limited iLQR (Li & Todorov 2004) over a batched [`ilqr::Dynamics`]
+//! - [`ilqr`]: control-limited iLQR (Li & Todorov 2004) over a batched [`dynamics::Dynamics`]
 //!   trait, with the time-independent gains of the paper's section II-D;
 //! - [`pendulum`]: the paper's torque-limited pendulum as analytic dynamics;
 //! - [`kdtree`]: an exact static k-d tree (weighted Euclidean k-NN, ties to the lower index,
@@ -16,7 +16,7 @@
 //!   its metadata, of the paper's section II-C;
 //! - [`controller`]: the A / C-TD / C-TI memory-based controllers, k-NN or kernel (LWL)
 //!   averaging, clipping and the single-use remedy;
-//! - [`format`]: the versioned, checksummed memory file format and atomic saving.
+//! - [`format`](mod@format): the versioned, checksummed memory file format and atomic saving.
 //!
 //! All matrices that cross the public API as slices are dense and **row-major**, the layout of
 //! a C-contiguous NumPy array: a trajectory of `H` matrices of shape `r x c` is one slice of
