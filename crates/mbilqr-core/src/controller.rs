@@ -459,6 +459,49 @@ mod tests {
         assert_eq!(c.used(), vec![2]);
     }
 
+    /// Every variant's batch over a deep tree (n = 3, m = 2, 6,000 exemplars on smooth curves,
+    /// weighted metric) equals one `control` call per row, bit for bit.
+    #[test]
+    fn deep_batches_equal_single_calls() {
+        let (n, m, len) = (3, 2, 6000);
+        let wave = |i: usize, k: usize| ((i * 7 + k * 13) as f64 * 0.011).sin() * 2.0;
+        let data = Exemplars {
+            state_dim: n,
+            control_dim: m,
+            states: (0..len * n)
+                .map(|i| wave(i / n, i % n) + (i / n / 200) as f64 * 0.1)
+                .collect(),
+            controls: (0..len * m).map(|i| wave(i, 5) * 0.3).collect(),
+            gains: (0..len * m * n).map(|i| wave(i, 3)).collect(),
+            ti_gains: Some((0..len * m * n).map(|i| wave(i, 4)).collect()),
+            ti_controls: Some((0..len * m).map(|i| wave(i, 6) * 0.3).collect()),
+            solution_ids: (0..len as u32).map(|i| i / 200).collect(),
+            steps: (0..len as u32).map(|i| i % 200).collect(),
+        };
+        let mut meta = Metadata::unbounded(n, m);
+        (meta.lower, meta.upper) = (vec![-0.4, -1.0], vec![0.4, 1.0]);
+        meta.weights = vec![1.0, 4.0, 0.25];
+        let memory = Arc::new(Memory::new(data, meta).unwrap());
+        let xs: Vec<f64> = (0..1500 * n)
+            .map(|i| ((i * 31) as f64 * 0.37).sin() * 2.5)
+            .collect();
+        for variant in [Variant::A, Variant::CTd, Variant::CTi, Variant::CTiFf] {
+            let opts = ControllerOptions {
+                variant,
+                ..Default::default()
+            };
+            let c = Controller::new(memory.clone(), opts).unwrap();
+            let mut us = vec![0.0; 1500 * m];
+            c.batch(&xs, &mut us).unwrap();
+            let mut s = Scratch::default();
+            for (x, u) in xs.chunks(n).zip(us.chunks(m)) {
+                let mut one = [0.0; 2];
+                c.control(x, &mut one, &mut s).unwrap();
+                assert_eq!(one, u, "{variant:?} at {x:?}");
+            }
+        }
+    }
+
     #[test]
     fn batch_equals_single_calls() {
         let c = Controller::new(memory(), ControllerOptions::default()).unwrap();
