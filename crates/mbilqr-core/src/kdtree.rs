@@ -16,7 +16,9 @@
 //! holding at most [`LEAF_SIZE`] points. The scaled points are reordered by leaf, and the
 //! original index of each tree row is kept beside it. Leaf `j` of the `2^depth` leaves holds
 //! the tree rows `floor(j N / 2^depth)..floor((j + 1) N / 2^depth)` (see `boundary`), so the
-//! 1-NN hot path computes a leaf's rows without a table. Each leaf's points are one block of
+//! 1-NN hot path computes a leaf's rows without a table. Within a leaf the rows are ordered by
+//! original index, so that the first row of a leaf at a given `d²` is also the one of lowest
+//! index. Each leaf's points are one block of
 //! `LEAF_SIZE x dim` values stored by coordinate (the `LEAF_SIZE` values of coordinate 0, then
 //! those of coordinate 1, ...; unused slots hold `+inf`), so that the 1-NN distance pass
 //! computes the `d²` of all rows of a leaf with SIMD, each still summed over `j` in index
@@ -25,6 +27,15 @@
 //! to a cache line in the implicit order shifted by one, so that the four grandchildren of a
 //! node share one line; the 1-NN search prefetches that line, and at the last internal level
 //! the rows of both leaves, while it works on the node.
+//!
+//! **Batches.** [`KdTree::knn_batch`] with `k = 1`, and the controllers' batches, take the
+//! leaf-ordered path for at least 512 rows and `dim <= 8`. First every row's leaf is found,
+//! eight rows descending in lockstep. Then the rows are ordered by the subtree of that leaf (a
+//! counting sort over at most `2^12` subtrees) and searched in that order, so that consecutive
+//! rows read the same leaves and nodes. Each search starts at its known leaf and visits the
+//! far children of the leaf's ancestors from the deepest up. That is exactly the order and the
+//! pruning of the search from the root, because along the descent every box offset is zero.
+//! The results go back to their rows, so a batch returns exactly what one query per row does.
 //!
 //! **Single use.** [`UsedMask`] marks exemplars as spent; [`KdTree::knn_unused`] then finds
 //! the nearest *unused* points with the same exactness, skipping spent rows and whole spent
