@@ -60,9 +60,6 @@ const DESCENT_LANES: usize = 8;
 /// The depth of the subtrees by which a batch is ordered (at most `2^12` of them).
 const ORDER_DEPTH: u32 = 12;
 
-/// The largest dimension with a search compiled for it ([`KdTree::nearest_checked`]).
-const MAX_FIXED_DIM: usize = 8;
-
 /// Relative slack on the pruning bound (see the module docs).
 const PRUNE_SLACK: f64 = 1.0 + 1e-12;
 
@@ -691,43 +688,67 @@ impl KdTree {
         T: Copy + Default + Send + Sync,
         F: Fn(&[f64], Neighbor, &mut [T]) + Sync,
     {
-        let d = self.dim;
-        let rows = queries.len() / d;
-        if rows < BATCH_MIN || d > MAX_FIXED_DIM {
+        if queries.len() < BATCH_MIN * self.dim {
             return false;
         }
+        match self.dim {
+            1 => self.nearest_each_in::<1, T, F>(queries, width, out, f),
+            2 => self.nearest_each_in::<2, T, F>(queries, width, out, f),
+            3 => self.nearest_each_in::<3, T, F>(queries, width, out, f),
+            4 => self.nearest_each_in::<4, T, F>(queries, width, out, f),
+            5 => self.nearest_each_in::<5, T, F>(queries, width, out, f),
+            6 => self.nearest_each_in::<6, T, F>(queries, width, out, f),
+            7 => self.nearest_each_in::<7, T, F>(queries, width, out, f),
+            8 => self.nearest_each_in::<8, T, F>(queries, width, out, f),
+            _ => return false,
+        }
+        true
+    }
+
+    /// [`KdTree::nearest_each`] for a dimension `D` fixed at compile time, so that the
+    /// gathers, the copies back and the searches of a row are inline code.
+    fn nearest_each_in<const D: usize, T, F>(
+        &self,
+        queries: &[f64],
+        width: usize,
+        out: &mut [T],
+        f: F,
+    ) where
+        T: Copy + Default + Send + Sync,
+        F: Fn(&[f64], Neighbor, &mut [T]) + Sync,
+    {
+        let rows = queries.len() / D;
         let mut leaves = vec![0u32; rows];
         leaves
             .par_chunks_mut(BATCH_MIN)
-            .zip(queries.par_chunks(BATCH_MIN * d))
-            .for_each(|(l, q)| self.leaves_checked(q, l));
+            .zip(queries.par_chunks(BATCH_MIN * D))
+            .for_each(|(l, q)| self.descend_rows::<D>(q, l));
         let (order, position) = leaf_order(&leaves, self.depth);
         let mut sorted = vec![T::default(); rows * width];
         order
             .par_chunks(BATCH_MIN)
             .zip(sorted.par_chunks_mut(BATCH_MIN * width))
-            .for_each_init(Vec::new, |task, (rows, chunk)| {
+            .for_each_init(Vec::new, |task: &mut Vec<[f64; D]>, (rows, chunk)| {
                 // The task's rows first, so that the searches read them in sequence.
                 task.clear();
-                for &(r, _) in rows {
-                    task.extend_from_slice(&queries[r as usize * d..(r as usize + 1) * d]);
-                }
-                for ((q, &(_, leaf)), o) in task
-                    .chunks_exact(d)
-                    .zip(rows)
-                    .zip(chunk.chunks_exact_mut(width))
+                task.extend(rows.iter().map(|&(r, _)| {
+                    let r = r as usize * D;
+                    <[f64; D]>::try_from(&queries[r..r + D]).expect("D values")
+                }));
+                for ((q, &(_, leaf)), o) in task.iter().zip(rows).zip(chunk.chunks_exact_mut(width))
                 {
-                    let nb = self.nearest_checked(q, Some(leaf)).expect("dim <= 8");
-                    f(q, nb, o);
+                    f(q, self.nearest::<D>(q, Some(leaf)), o);
                 }
             });
         out.par_chunks_mut(width)
             .zip(&position)
             .for_each(|(o, &at)| {
                 let at = at as usize * width;
-                o.copy_from_slice(&sorted[at..at + width]);
+                match o {
+                    [one] => *one = sorted[at],
+                    _ => o.copy_from_slice(&sorted[at..at + width]),
+                }
             });
-        true
     }
 
     /// The checks shared by the queries.
@@ -771,22 +792,6 @@ impl KdTree {
             8 => self.nearest::<8>(q, leaf),
             _ => return None,
         })
-    }
-
-    /// Writes to `leaves[b]` the leaf that row `b` of the checked `queries` descends to, for
-    /// dimensions 1 to 8 (no-op above).
-    fn leaves_checked(&self, queries: &[f64], leaves: &mut [u32]) {
-        match self.dim {
-            1 => self.descend_rows::<1>(queries, leaves),
-            2 => self.descend_rows::<2>(queries, leaves),
-            3 => self.descend_rows::<3>(queries, leaves),
-            4 => self.descend_rows::<4>(queries, leaves),
-            5 => self.descend_rows::<5>(queries, leaves),
-            6 => self.descend_rows::<6>(queries, leaves),
-            7 => self.descend_rows::<7>(queries, leaves),
-            8 => self.descend_rows::<8>(queries, leaves),
-            _ => {}
-        }
     }
 
     /// The leaf each row descends to, taking the near child (`q_j >= split`: the right one)
