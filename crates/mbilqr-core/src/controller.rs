@@ -482,7 +482,9 @@ mod tests {
         (meta.lower, meta.upper) = (vec![-0.4, -1.0], vec![0.4, 1.0]);
         meta.weights = vec![1.0, 4.0, 0.25];
         let memory = Arc::new(Memory::new(data, meta).unwrap());
-        let xs: Vec<f64> = (0..1500 * n)
+        // More rows than two blocks of the batch search (65,536 rows each).
+        let rows = 140_000;
+        let xs: Vec<f64> = (0..rows * n)
             .map(|i| ((i * 31) as f64 * 0.37).sin() * 2.5)
             .collect();
         for variant in [Variant::A, Variant::CTd, Variant::CTi, Variant::CTiFf] {
@@ -491,7 +493,7 @@ mod tests {
                 ..Default::default()
             };
             let c = Controller::new(memory.clone(), opts).unwrap();
-            let mut us = vec![0.0; 1500 * m];
+            let mut us = vec![0.0; rows * m];
             c.batch(&xs, &mut us).unwrap();
             let mut s = Scratch::default();
             for (x, u) in xs.chunks(n).zip(us.chunks(m)) {

@@ -29,7 +29,9 @@
 //! the rows of both leaves, while it works on the node.
 //!
 //! **Batches.** [`KdTree::knn_batch`] with `k = 1`, and the controllers' batches, take the
-//! leaf-ordered path for at least 512 rows and `dim <= 8`. First every row's leaf is found,
+//! leaf-ordered path for at least 512 rows and `dim <= 8`. A batch of more than 65,536 rows
+//! is cut into near-equal blocks of at most that many, taken in turn, so that the buffers of
+//! a block stay in the caches. In each block, first every row's leaf is found,
 //! eight rows descending in lockstep. Then the rows are ordered by the subtree of that leaf (a
 //! counting sort over at most `2^12` subtrees) and searched in that order, so that consecutive
 //! rows read the same leaves and nodes. Each search starts at its known leaf and visits the
@@ -53,6 +55,9 @@ pub const LEAF_SIZE: usize = 16;
 /// The fewest rows for which a batch is searched in leaf order (see the module docs), and
 /// the rows of one of its parallel tasks.
 const BATCH_MIN: usize = 512;
+
+/// The most rows of a batch that are ordered and searched together.
+const BATCH_BLOCK: usize = 65_536;
 
 /// The rows of a batch that descend the tree in lockstep ([`KdTree::descend_rows`]).
 const DESCENT_LANES: usize = 8;
@@ -692,17 +697,38 @@ impl KdTree {
             return false;
         }
         match self.dim {
-            1 => self.nearest_each_in::<1, T, F>(queries, width, out, f),
-            2 => self.nearest_each_in::<2, T, F>(queries, width, out, f),
-            3 => self.nearest_each_in::<3, T, F>(queries, width, out, f),
-            4 => self.nearest_each_in::<4, T, F>(queries, width, out, f),
-            5 => self.nearest_each_in::<5, T, F>(queries, width, out, f),
-            6 => self.nearest_each_in::<6, T, F>(queries, width, out, f),
-            7 => self.nearest_each_in::<7, T, F>(queries, width, out, f),
-            8 => self.nearest_each_in::<8, T, F>(queries, width, out, f),
+            1 => self.nearest_blocks::<1, T, F>(queries, width, out, f),
+            2 => self.nearest_blocks::<2, T, F>(queries, width, out, f),
+            3 => self.nearest_blocks::<3, T, F>(queries, width, out, f),
+            4 => self.nearest_blocks::<4, T, F>(queries, width, out, f),
+            5 => self.nearest_blocks::<5, T, F>(queries, width, out, f),
+            6 => self.nearest_blocks::<6, T, F>(queries, width, out, f),
+            7 => self.nearest_blocks::<7, T, F>(queries, width, out, f),
+            8 => self.nearest_blocks::<8, T, F>(queries, width, out, f),
             _ => return false,
         }
         true
+    }
+
+    /// [`KdTree::nearest_each_in`] over `ceil(B / BATCH_BLOCK)` blocks of near-equal size
+    /// (at most [`BATCH_BLOCK`] rows) in turn, so that the buffers of a block stay in the
+    /// caches.
+    fn nearest_blocks<const D: usize, T, F>(
+        &self,
+        queries: &[f64],
+        width: usize,
+        out: &mut [T],
+        f: F,
+    ) where
+        T: Copy + Default + Send + Sync,
+        F: Fn(&[f64], Neighbor, &mut [T]) + Sync,
+    {
+        let rows = queries.len() / D;
+        let blocks = rows.div_ceil(BATCH_BLOCK);
+        let block = rows.div_ceil(blocks);
+        for (q, o) in queries.chunks(block * D).zip(out.chunks_mut(block * width)) {
+            self.nearest_each_in::<D, T, F>(q, width, o, &f);
+        }
     }
 
     /// [`KdTree::nearest_each`] for a dimension `D` fixed at compile time, so that the
@@ -712,7 +738,7 @@ impl KdTree {
         queries: &[f64],
         width: usize,
         out: &mut [T],
-        f: F,
+        f: &F,
     ) where
         T: Copy + Default + Send + Sync,
         F: Fn(&[f64], Neighbor, &mut [T]) + Sync,
@@ -1306,6 +1332,27 @@ mod tests {
             tree.knn_batch(&qs, 201, &mut [], &mut []),
             Err(Error::InvalidArgument(_))
         ));
+    }
+
+    #[test]
+    fn batches_of_several_blocks_match_brute_force() {
+        // 2 BATCH_BLOCK + 1 rows: three blocks of unequal start, each ordered on its own.
+        let pts: Vec<f64> = (0..3000).map(|i| ((i * 37) % 1009) as f64 * 0.01).collect();
+        let tree = KdTree::new(&pts, 2, None).unwrap();
+        let rows = 2 * BATCH_BLOCK + 1;
+        let qs: Vec<f64> = (0..2 * rows)
+            .map(|i| ((i * 7919) % 10_007) as f64 * 0.001)
+            .collect();
+        let (mut ix, mut dx) = (vec![0; rows], vec![0.0; rows]);
+        tree.knn_batch(&qs, 1, &mut ix, &mut dx).unwrap();
+        let mut s = Scratch::default();
+        for (b, q) in qs.chunks(2).enumerate() {
+            let want = match b % 97 {
+                0 => brute(&pts, 2, None, q, 1, &[false; 1500])[0],
+                _ => tree.knn(q, 1, &mut s).unwrap()[0],
+            };
+            assert_eq!((ix[b], dx[b]), (want.index, want.dist2.sqrt()), "row {b}");
+        }
     }
 
     #[test]
