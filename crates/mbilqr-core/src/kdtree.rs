@@ -29,9 +29,10 @@
 //! the rows of both leaves, while it works on the node.
 //!
 //! **Batches.** [`KdTree::knn_batch`] with `k = 1`, and the controllers' batches, take the
-//! leaf-ordered path for at least 512 rows and `dim <= 8`. A batch of more than 65,536 rows
-//! is cut into near-equal blocks of at most that many, taken in turn, so that the buffers of
-//! a block stay in the caches. In each block, first every row's leaf is found,
+//! leaf-ordered path for at least 512 rows and `dim <= 8`. A batch of more than
+//! `max(65,536, 16 · 2^depth)` rows is cut into near-equal blocks of at most that many, taken
+//! in turn, so that the buffers of a block stay in the caches while each leaf still gets
+//! rows enough to share. In each block, first every row's leaf is found,
 //! eight rows descending in lockstep. Then the rows are ordered by the subtree of that leaf (a
 //! counting sort over at most `2^12` subtrees) and searched in that order, so that consecutive
 //! rows read the same leaves and nodes. Each search starts at its known leaf and visits the
@@ -56,8 +57,12 @@ pub const LEAF_SIZE: usize = 16;
 /// the rows of one of its parallel tasks.
 const BATCH_MIN: usize = 512;
 
-/// The most rows of a batch that are ordered and searched together.
+/// The most rows of a batch that are ordered and searched together, unless the tree has
+/// more than `BATCH_BLOCK / BLOCK_ROWS_PER_LEAF` leaves.
 const BATCH_BLOCK: usize = 65_536;
+
+/// The rows per leaf that a block may hold at least (see [`KdTree::block_rows`]).
+const BLOCK_ROWS_PER_LEAF: usize = 16;
 
 /// The rows of a batch that descend the tree in lockstep ([`KdTree::descend_rows`]).
 const DESCENT_LANES: usize = 8;
@@ -710,9 +715,8 @@ impl KdTree {
         true
     }
 
-    /// [`KdTree::nearest_each_in`] over `ceil(B / BATCH_BLOCK)` blocks of near-equal size
-    /// (at most [`BATCH_BLOCK`] rows) in turn, so that the buffers of a block stay in the
-    /// caches.
+    /// [`KdTree::nearest_each_in`] over `ceil(B / block_rows)` blocks of near-equal size in
+    /// turn (see [`KdTree::block_rows`]).
     fn nearest_blocks<const D: usize, T, F>(
         &self,
         queries: &[f64],
@@ -724,11 +728,19 @@ impl KdTree {
         F: Fn(&[f64], Neighbor, &mut [T]) + Sync,
     {
         let rows = queries.len() / D;
-        let blocks = rows.div_ceil(BATCH_BLOCK);
+        let blocks = rows.div_ceil(self.block_rows());
         let block = rows.div_ceil(blocks);
         for (q, o) in queries.chunks(block * D).zip(out.chunks_mut(block * width)) {
             self.nearest_each_in::<D, T, F>(q, width, o, &f);
         }
+    }
+
+    /// The most rows of a batch searched as one block: `max(BATCH_BLOCK, 16 · 2^depth)`. A
+    /// smaller block keeps its buffers and gathered rows in the caches, which pays on a small
+    /// tree; a larger one gives each leaf more consecutive rows, which pays on a large tree
+    /// (docs/benchmarks.md has the figures).
+    fn block_rows(&self) -> usize {
+        BATCH_BLOCK.max(BLOCK_ROWS_PER_LEAF << self.depth)
     }
 
     /// [`KdTree::nearest_each`] for a dimension `D` fixed at compile time, so that the
@@ -1336,9 +1348,10 @@ mod tests {
 
     #[test]
     fn batches_of_several_blocks_match_brute_force() {
-        // 2 BATCH_BLOCK + 1 rows: three blocks of unequal start, each ordered on its own.
+        // 2 BATCH_BLOCK + 1 rows: three blocks, each ordered on its own.
         let pts: Vec<f64> = (0..3000).map(|i| ((i * 37) % 1009) as f64 * 0.01).collect();
         let tree = KdTree::new(&pts, 2, None).unwrap();
+        assert_eq!(tree.block_rows(), BATCH_BLOCK);
         let rows = 2 * BATCH_BLOCK + 1;
         let qs: Vec<f64> = (0..2 * rows)
             .map(|i| ((i * 7919) % 10_007) as f64 * 0.001)
