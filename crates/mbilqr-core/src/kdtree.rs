@@ -61,7 +61,7 @@ const BATCH_MIN: usize = 512;
 /// more than `BATCH_BLOCK / BLOCK_ROWS_PER_LEAF` leaves.
 const BATCH_BLOCK: usize = 65_536;
 
-/// The rows per leaf that a block may hold at least (see [`KdTree::block_rows`]).
+/// The rows per leaf that a block may always hold ([`KdTree::block_rows`]).
 const BLOCK_ROWS_PER_LEAF: usize = 16;
 
 /// The rows of a batch that descend the tree in lockstep ([`KdTree::descend_rows`]).
