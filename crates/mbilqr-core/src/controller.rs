@@ -183,7 +183,7 @@ impl Controller {
     fn serve(&self, x: &[f64], u: &mut [f64], scratch: &mut Scratch) -> Result<()> {
         if self.used.is_none()
             && self.options.k == 1
-            && let Some(nb) = self.memory.tree().nearest_checked(x, None)
+            && let Some(nb) = self.memory.tree().nearest_checked(x)
         {
             self.propose(x, nb.index as usize, 1.0, u, true);
             self.clip(u);

@@ -805,7 +805,7 @@ impl KdTree {
     /// Runs an unmasked search: [`Nearest`] for `k = 1` and dimensions 1 to 8, otherwise
     /// [`KdTree::dispatch`].
     fn dispatch_unmasked(&self, q: &[f64], k: usize, scratch: &mut Scratch) {
-        match self.nearest_checked(q, None) {
+        match self.nearest_checked(q) {
             Some(best) if k == 1 => {
                 scratch.found.clear();
                 scratch.found.push(best);
@@ -815,19 +815,18 @@ impl KdTree {
     }
 
     /// The nearest point to a checked `q` (`dim` finite values, non-empty tree), as
-    /// [`KdTree::knn`] with `k = 1` returns it, for dimensions 1 to 8; `None` above. With
-    /// `leaf`, the leaf `q` descends to, the search starts there ([`Nearest::upward`]).
+    /// [`KdTree::knn`] with `k = 1` returns it, for dimensions 1 to 8; `None` above.
     #[inline]
-    pub(crate) fn nearest_checked(&self, q: &[f64], leaf: Option<u32>) -> Option<Neighbor> {
+    pub(crate) fn nearest_checked(&self, q: &[f64]) -> Option<Neighbor> {
         Some(match self.dim {
-            1 => self.nearest::<1>(q, leaf),
-            2 => self.nearest::<2>(q, leaf),
-            3 => self.nearest::<3>(q, leaf),
-            4 => self.nearest::<4>(q, leaf),
-            5 => self.nearest::<5>(q, leaf),
-            6 => self.nearest::<6>(q, leaf),
-            7 => self.nearest::<7>(q, leaf),
-            8 => self.nearest::<8>(q, leaf),
+            1 => self.nearest::<1>(q, None),
+            2 => self.nearest::<2>(q, None),
+            3 => self.nearest::<3>(q, None),
+            4 => self.nearest::<4>(q, None),
+            5 => self.nearest::<5>(q, None),
+            6 => self.nearest::<6>(q, None),
+            7 => self.nearest::<7>(q, None),
+            8 => self.nearest::<8>(q, None),
             _ => return None,
         })
     }
