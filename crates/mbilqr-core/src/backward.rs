@@ -19,9 +19,12 @@
 //! nominal (the memory's C-TI): `clip(ū + k̃ + K̃ δx)` minimizes the step's model over the
 //! box exactly when m = 1, where the clamped-row gains answer no deviation at all.
 
-use crate::boxqp::{BoxQp, BoxQpOptions, chol_solve, cholesky_in_place};
+use crate::boxqp::{BoxQp, BoxQpOptions};
 use crate::cost::StageDerivatives;
-use crate::dense::{Dim, Dynamic, Fixed, dot, gemm, gemm_acc, gemm_tn_acc, gemv_acc, gemv_t_acc};
+use crate::dense::{
+    Dim, Dynamic, Fixed, chol_solve, cholesky_in_place, dot, gemm, gemm_acc, gemm_tn_acc, gemv_acc,
+    gemv_t_acc,
+};
 use crate::error::{Error, Result, ensure_len};
 
 /// The output of a backward pass: feed-forward `k` (H x m), gains `K` (H x m x n), and the

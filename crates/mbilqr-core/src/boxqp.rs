@@ -13,6 +13,7 @@
 //!
 //! Matrices are flat, row-major `m x m` slices.
 
+use crate::dense::{chol_solve, cholesky_in_place};
 use crate::error::{Error, Result};
 
 /// Tolerances of [`BoxQp::solve`].
@@ -288,42 +289,6 @@ fn gradient(h: &[f64], g: &[f64], x: &[f64], grad: &mut [f64]) {
     let m = x.len();
     for i in 0..m {
         grad[i] = g[i] + (0..m).map(|j| h[i * m + j] * x[j]).sum::<f64>();
-    }
-}
-
-/// Overwrites the lower triangle of the row-major `n x n` matrix `a` with its Cholesky factor
-/// `L` (`a = L L'`); false if `a` is not numerically positive definite.
-pub(crate) fn cholesky_in_place(a: &mut [f64], n: usize) -> bool {
-    for j in 0..n {
-        let mut d = a[j * n + j];
-        for k in 0..j {
-            d -= a[j * n + k] * a[j * n + k];
-        }
-        if !(d > 0.0) {
-            return false;
-        }
-        let d = d.sqrt();
-        a[j * n + j] = d;
-        for i in j + 1..n {
-            let mut s = a[i * n + j];
-            for k in 0..j {
-                s -= a[i * n + k] * a[j * n + k];
-            }
-            a[i * n + j] = s / d;
-        }
-    }
-    true
-}
-
-/// Solves `L L' y = b` in place, with `L` the factor written by [`cholesky_in_place`].
-pub(crate) fn chol_solve(l: &[f64], n: usize, b: &mut [f64]) {
-    for i in 0..n {
-        let s: f64 = (0..i).map(|k| l[i * n + k] * b[k]).sum();
-        b[i] = (b[i] - s) / l[i * n + i];
-    }
-    for i in (0..n).rev() {
-        let s: f64 = (i + 1..n).map(|k| l[k * n + i] * b[k]).sum();
-        b[i] = (b[i] - s) / l[i * n + i];
     }
 }
 

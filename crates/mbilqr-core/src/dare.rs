@@ -12,7 +12,10 @@
 
 use nalgebra::{Complex, DMatrix};
 
-use crate::dense::{gemm, gemm_acc, gemm_tn_acc, lu_factor, lu_solve, transpose};
+use crate::dense::{
+    frobenius, frobenius_diff, gemm, gemm_acc, gemm_tn_acc, lu_factor, lu_solve,
+    symmetrize_in_place, symmetrize_into, transpose,
+};
 use crate::error::{Error, Result, ensure_finite};
 
 /// The stabilizing DARE solution `P` and its gain `K = (R + B'PB)^-1 B'PA`.
@@ -243,40 +246,6 @@ fn doubling(
         }
     }
     None
-}
-
-/// `||M||_F`.
-fn frobenius(m: &[f64]) -> f64 {
-    m.iter().map(|v| v * v).sum::<f64>().sqrt()
-}
-
-/// `||M - N||_F`.
-fn frobenius_diff(m: &[f64], other: &[f64]) -> f64 {
-    m.iter()
-        .zip(other)
-        .map(|(x, y)| (x - y) * (x - y))
-        .sum::<f64>()
-        .sqrt()
-}
-
-/// `out = (M + M') / 2`.
-fn symmetrize_into(m: &[f64], n: usize, out: &mut [f64]) {
-    for i in 0..n {
-        for j in 0..n {
-            out[i * n + j] = 0.5 * (m[i * n + j] + m[j * n + i]);
-        }
-    }
-}
-
-/// `M <- (M + M') / 2`.
-fn symmetrize_in_place(m: &mut [f64], n: usize) {
-    for i in 0..n {
-        for j in i + 1..n {
-            let s = 0.5 * (m[i * n + j] + m[j * n + i]);
-            m[i * n + j] = s;
-            m[j * n + i] = s;
-        }
-    }
 }
 
 /// `K = (R + B'PB)^-1 B'PA` by a Cholesky solve.

@@ -1,6 +1,6 @@
-//! Small dense kernels on flat, row-major `f64` slices, sized for the few-state, few-control
-//! matrices of one iLQR step (where general BLAS-style routines cost more in dispatch than in
-//! arithmetic).
+//! The small dense kernels on flat, row-major `f64` slices (products, LU, Cholesky, norms,
+//! symmetrization), sized for the few-state, few-control matrices of one iLQR step (where
+//! general BLAS-style routines cost more in dispatch than in arithmetic).
 
 /// A dimension known at compile time ([`Fixed`]) or only at run time ([`Dynamic`]), for the
 /// small kernels here and the k-d tree's distance loops, which then unroll.
@@ -154,6 +154,76 @@ pub(crate) fn lu_solve(lu: &[f64], n: usize, piv: &[usize], b: &mut [f64], cols:
         let d = lu[i * n + i];
         for j in 0..cols {
             b[i * cols + j] /= d;
+        }
+    }
+}
+
+/// Overwrites the lower triangle of the row-major `n x n` matrix `a` with its Cholesky factor
+/// `L` (`a = L L'`); false if `a` is not numerically positive definite.
+pub(crate) fn cholesky_in_place(a: &mut [f64], n: usize) -> bool {
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for k in 0..j {
+            d -= a[j * n + k] * a[j * n + k];
+        }
+        if !(d > 0.0) {
+            return false;
+        }
+        let d = d.sqrt();
+        a[j * n + j] = d;
+        for i in j + 1..n {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= a[i * n + k] * a[j * n + k];
+            }
+            a[i * n + j] = s / d;
+        }
+    }
+    true
+}
+
+/// Solves `L L' y = b` in place, with `L` the factor written by [`cholesky_in_place`].
+pub(crate) fn chol_solve(l: &[f64], n: usize, b: &mut [f64]) {
+    for i in 0..n {
+        let s: f64 = (0..i).map(|k| l[i * n + k] * b[k]).sum();
+        b[i] = (b[i] - s) / l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let s: f64 = (i + 1..n).map(|k| l[k * n + i] * b[k]).sum();
+        b[i] = (b[i] - s) / l[i * n + i];
+    }
+}
+
+/// `||M||_F`.
+pub(crate) fn frobenius(m: &[f64]) -> f64 {
+    m.iter().map(|v| v * v).sum::<f64>().sqrt()
+}
+
+/// `||M - N||_F`.
+pub(crate) fn frobenius_diff(m: &[f64], other: &[f64]) -> f64 {
+    m.iter()
+        .zip(other)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// `out = (M + M') / 2`.
+pub(crate) fn symmetrize_into(m: &[f64], n: usize, out: &mut [f64]) {
+    for i in 0..n {
+        for j in 0..n {
+            out[i * n + j] = 0.5 * (m[i * n + j] + m[j * n + i]);
+        }
+    }
+}
+
+/// `M <- (M + M') / 2`.
+pub(crate) fn symmetrize_in_place(m: &mut [f64], n: usize) {
+    for i in 0..n {
+        for j in i + 1..n {
+            let s = 0.5 * (m[i * n + j] + m[j * n + i]);
+            m[i * n + j] = s;
+            m[j * n + i] = s;
         }
     }
 }

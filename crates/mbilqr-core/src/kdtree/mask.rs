@@ -1,0 +1,88 @@
+//! Which rows a search may return: every row ([`NoMask`]) or the unspent ones ([`UsedMask`]).
+
+use super::KdTree;
+
+/// Which rows a search may return.
+pub(super) trait Mask {
+    /// True when every row of leaf `leaf` is excluded.
+    fn leaf_spent(&self, leaf: usize) -> bool;
+    /// True when the row at tree position `pos` is excluded.
+    fn spent(&self, pos: usize) -> bool;
+}
+
+/// Every row may be returned.
+pub(super) struct NoMask;
+
+impl Mask for NoMask {
+    #[inline(always)]
+    fn leaf_spent(&self, _leaf: usize) -> bool {
+        false
+    }
+    #[inline(always)]
+    fn spent(&self, _pos: usize) -> bool {
+        false
+    }
+}
+
+/// Exemplars spent by a single-use control run (the paper's "each reference point is chosen
+/// only a single time during a single control run"), with a count of unspent rows per leaf.
+#[derive(Debug, Clone)]
+pub struct UsedMask {
+    used: Vec<bool>,
+    leaf_left: Vec<u32>,
+    n_used: usize,
+}
+
+impl Mask for UsedMask {
+    #[inline(always)]
+    fn leaf_spent(&self, leaf: usize) -> bool {
+        self.leaf_left[leaf] == 0
+    }
+    #[inline(always)]
+    fn spent(&self, pos: usize) -> bool {
+        self.used[pos]
+    }
+}
+
+impl UsedMask {
+    /// An empty mask (nothing spent) for `tree`.
+    pub fn new(tree: &KdTree) -> Self {
+        let mut mask = UsedMask {
+            used: vec![false; tree.len()],
+            leaf_left: Vec::new(),
+            n_used: 0,
+        };
+        mask.reset(tree);
+        mask
+    }
+
+    /// Clears every mark: `used_i = false` for all `i`.
+    pub fn reset(&mut self, tree: &KdTree) {
+        self.used.fill(false);
+        self.n_used = 0;
+        self.leaf_left = vec![0; 1 << tree.depth];
+        tree.for_each_leaf(0, 0, tree.len(), &mut |leaf, lo, hi| {
+            self.leaf_left[leaf] = (hi - lo) as u32;
+        });
+    }
+
+    /// Marks the exemplar with original index `index` as spent (a no-op if it already is).
+    pub fn mark(&mut self, tree: &KdTree, index: u32) {
+        let pos = tree.position[index as usize] as usize;
+        if !self.used[pos] {
+            self.used[pos] = true;
+            self.n_used += 1;
+            self.leaf_left[tree.leaf_of(pos)] -= 1;
+        }
+    }
+
+    /// Whether the exemplar with original index `index` is spent.
+    pub fn is_used(&self, tree: &KdTree, index: u32) -> bool {
+        self.used[tree.position[index as usize] as usize]
+    }
+
+    /// The number of spent exemplars.
+    pub fn n_used(&self) -> usize {
+        self.n_used
+    }
+}

@@ -1,0 +1,271 @@
+//! An exact, static k-d tree over the exemplar states.
+//!
+//! **Metric.** With per-dimension weights `w_j >= 0` and scales `s_j = sqrt(w_j)`, the squared
+//! distance between a query `q` and a point `p` is
+//! `d²(q, p) = Σ_j (s_j q_j - s_j p_j)²`, summed in index order `j = 0, 1, ...` in `f64`
+//! (points are scaled once at build time, queries once per query). Without weights, `s_j = 1`.
+//!
+//! **Exactness.** [`KdTree::knn`] returns the `k` points that come first in the order
+//! "smaller `d²` first, then smaller index", exactly as a brute-force scan that computes `d²` by
+//! the formula above: pruning keeps a relative slack of `1e-12` over the rounding error of the
+//! incremental box bound, and a subtree whose bound equals the current worst is still searched,
+//! so that a tie with a lower index is never lost.
+//!
+//! **Layout.** A balanced tree of median splits on the widest dimension, stored implicitly
+//! (node `i` has children `2i + 1`, `2i + 2`, every leaf at the same depth), with all leaves
+//! holding at most [`LEAF_SIZE`] points. The scaled points are reordered by leaf, and the
+//! original index of each tree row is kept beside it. Leaf `j` of the `2^depth` leaves holds
+//! the tree rows `floor(j N / 2^depth)..floor((j + 1) N / 2^depth)` (see `boundary`), so the
+//! 1-NN hot path computes a leaf's rows without a table. Within a leaf the rows are ordered by
+//! original index, so that the first row of a leaf at a given `d²` is also the one of lowest
+//! index. Each leaf's points are one block of
+//! `LEAF_SIZE x dim` values stored by coordinate (the `LEAF_SIZE` values of coordinate 0, then
+//! those of coordinate 1, ...; unused slots hold `+inf`), so that the 1-NN distance pass
+//! computes the `d²` of all rows of a leaf with SIMD, each still summed over `j` in index
+//! order, bit for bit the formula above. Internal
+//! nodes (split value, split dimension and the first row of the right child) are stored four
+//! to a cache line in the implicit order shifted by one, so that the four grandchildren of a
+//! node share one line; the 1-NN search prefetches that line, and at the last internal level
+//! the rows of both leaves, while it works on the node.
+//!
+//! **Batches.** [`KdTree::knn_batch`] with `k = 1`, and the controllers' batches, take the
+//! leaf-ordered path for at least 512 rows and `dim <= 8`. A batch of more than
+//! `max(65,536, 16 · 2^depth)` rows is cut into near-equal blocks of at most that many, taken
+//! in turn, so that the buffers of a block stay in the caches while each leaf still gets
+//! rows enough to share. In each block, first every row's leaf is found,
+//! eight rows descending in lockstep. Then the rows are ordered by the subtree of that leaf (a
+//! counting sort over at most `2^12` subtrees) and searched in that order, so that consecutive
+//! rows read the same leaves and nodes. Each search starts at its known leaf and visits the
+//! far children of the leaf's ancestors from the deepest up. That is exactly the order and the
+//! pruning of the search from the root, because along the descent every box offset is zero.
+//! The results go back to their rows, so a batch returns exactly what one query per row does.
+//!
+//! **Single use.** [`UsedMask`] marks exemplars as spent; [`KdTree::knn_unused`] then finds
+//! the nearest *unused* points with the same exactness, skipping spent rows and whole spent
+//! leaves.
+
+use crate::error::{Error, Result, ensure_finite};
+
+pub use mask::UsedMask;
+
+/// Runs `$body` with the constant `$d` set to the run-time dimension `$dim` when it is 1 to 8,
+/// so that the loops over a point's coordinates unroll; any other dimension runs `$other`.
+/// The tree's one dimension dispatch.
+macro_rules! by_dim {
+    ($dim:expr, const $d:ident => $body:expr, _ => $other:expr $(,)?) => {
+        match $dim {
+            1 => {
+                const $d: usize = 1;
+                $body
+            }
+            2 => {
+                const $d: usize = 2;
+                $body
+            }
+            3 => {
+                const $d: usize = 3;
+                $body
+            }
+            4 => {
+                const $d: usize = 4;
+                $body
+            }
+            5 => {
+                const $d: usize = 5;
+                $body
+            }
+            6 => {
+                const $d: usize = 6;
+                $body
+            }
+            7 => {
+                const $d: usize = 7;
+                $body
+            }
+            8 => {
+                const $d: usize = 8;
+                $body
+            }
+            _ => $other,
+        }
+    };
+}
+
+mod batch;
+mod build;
+mod mask;
+mod search;
+#[cfg(test)]
+mod tests;
+
+/// The most points in one leaf.
+pub const LEAF_SIZE: usize = 16;
+
+/// The fewest rows for which a batch is searched in leaf order (see the module docs), and
+/// the rows of one of its parallel tasks.
+const BATCH_MIN: usize = 512;
+
+/// The most rows of a batch that are ordered and searched together, unless the tree has
+/// more than `BATCH_BLOCK / BLOCK_ROWS_PER_LEAF` leaves.
+const BATCH_BLOCK: usize = 65_536;
+
+/// The rows per leaf that a block may always hold ([`KdTree::block_rows`]).
+const BLOCK_ROWS_PER_LEAF: usize = 16;
+
+/// The rows of a batch that descend the tree in lockstep ([`KdTree::descend_rows`]).
+const DESCENT_LANES: usize = 8;
+
+/// The depth of the subtrees by which a batch is ordered (at most `2^12` of them).
+const ORDER_DEPTH: u32 = 12;
+
+/// Relative slack on the pruning bound (see the module docs).
+const PRUNE_SLACK: f64 = 1.0 + 1e-12;
+
+/// One neighbour: its original index and its squared (weighted) distance `d²`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Neighbor {
+    /// The row of the point in the data the tree was built from.
+    pub index: u32,
+    /// `d²(q, p)` as defined in the module docs.
+    pub dist2: f64,
+}
+
+impl Neighbor {
+    /// The order of the result: smaller `dist2` first, ties by smaller `index`.
+    #[inline(always)]
+    fn before(&self, other: &Neighbor) -> bool {
+        self.dist2 < other.dist2 || (self.dist2 == other.dist2 && self.index < other.index)
+    }
+}
+
+/// Reusable per-thread buffers of a query (the scaled query, the box offsets, the results).
+#[derive(Debug, Default, Clone)]
+pub struct Scratch {
+    query: Vec<f64>,
+    offsets: Vec<f64>,
+    found: Vec<Neighbor>,
+}
+
+/// The static k-d tree (see the module docs for the metric, the exactness and the layout).
+#[derive(Debug, Clone)]
+pub struct KdTree {
+    dim: usize,
+    depth: u32,
+    scale: Option<Vec<f64>>,
+    internal: usize,
+    nodes: Vec<Line>,
+    points: Vec<f64>,
+    index: Vec<u32>,
+    position: Vec<u32>,
+}
+
+/// One internal node: the split value and dimension, and `mid`, the first row of its right
+/// child (the [`boundary`] between its children).
+#[derive(Debug, Clone, Copy, Default)]
+struct Node {
+    val: f64,
+    dim: u32,
+    mid: u32,
+}
+
+/// Four nodes on one 64-byte cache line. Node `i` sits at slot `i + 1` of the lines (slot
+/// 0 is unused), so the four grandchildren `4i + 3 ..= 4i + 6` of node `i` share line
+/// `i + 1`, which the 1-NN search prefetches while it works on node `i`.
+#[derive(Debug, Clone, Copy, Default)]
+#[repr(C, align(64))]
+struct Line([Node; 4]);
+
+/// `Σ_j (a_j - b_j)²` in index order: the distance formula of the tree (which evaluates it
+/// over a leaf's coordinate columns, in the same order) and of its tests.
+#[inline(always)]
+pub fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for (x, y) in a.iter().zip(b) {
+        let t = x - y;
+        s += t * t;
+    }
+    s
+}
+
+impl KdTree {
+    /// The points of leaf `leaf`: coordinate `j` of its row `r` (tree row `lo + r`) is
+    /// `block[j * LEAF_SIZE + r]`; unused slots hold `+inf`.
+    #[inline(always)]
+    fn block(&self, leaf: usize) -> &[f64] {
+        &self.points[leaf * LEAF_SIZE * self.dim..(leaf + 1) * LEAF_SIZE * self.dim]
+    }
+
+    /// Internal node `node` (`< internal`).
+    #[inline(always)]
+    fn split(&self, node: usize) -> Node {
+        self.nodes[(node + 1) / 4].0[(node + 1) % 4]
+    }
+
+    /// The dimension of the points.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// The number of points.
+    pub fn len(&self) -> usize {
+        self.index.len()
+    }
+
+    /// True when the tree holds no points.
+    pub fn is_empty(&self) -> bool {
+        self.index.is_empty()
+    }
+
+    /// The checks shared by the queries.
+    fn check_query(&self, q: &[f64], k: usize) -> Result<()> {
+        crate::error::ensure_len("query", q, self.dim)?;
+        ensure_finite("query", q)?;
+        if k == 0 {
+            return Err(Error::InvalidArgument("k must be at least 1".into()));
+        }
+        if self.is_empty() {
+            return Err(Error::EmptyMemory);
+        }
+        Ok(())
+    }
+
+    /// Calls `f(leaf, lo, hi)` for every leaf below `node` (covering rows `lo..hi`).
+    fn for_each_leaf(
+        &self,
+        node: usize,
+        lo: usize,
+        hi: usize,
+        f: &mut impl FnMut(usize, usize, usize),
+    ) {
+        let internal = self.internal;
+        if node >= internal {
+            return f(node - internal, lo, hi);
+        }
+        let mid = self.split(node).mid as usize;
+        self.for_each_leaf(2 * node + 1, lo, mid, f);
+        self.for_each_leaf(2 * node + 2, mid, hi, f);
+    }
+
+    /// The leaf holding tree row `pos`.
+    fn leaf_of(&self, pos: usize) -> usize {
+        let mut node = 0;
+        while node < self.internal {
+            node = 2 * node + 1 + usize::from(pos >= self.split(node).mid as usize);
+        }
+        node - self.internal
+    }
+}
+
+/// `row_j <- s_j row_j`.
+#[inline(always)]
+fn scale_row(row: &mut [f64], s: &[f64]) {
+    row.iter_mut().zip(s).for_each(|(x, s)| *x *= s);
+}
+
+/// `floor(k len / 2^shift)`: the first row of the `k`-th of the `2^shift` nodes at depth
+/// `shift`, so that leaf `j` holds the rows `boundary(len, j, depth)..boundary(len, j + 1,
+/// depth)` and a node's children split its rows at the boundary between them.
+#[inline(always)]
+fn boundary(len: usize, k: usize, shift: u32) -> usize {
+    ((k as u64 * len as u64) >> shift) as usize
+}

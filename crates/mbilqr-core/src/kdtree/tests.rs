@@ -1,0 +1,270 @@
+//! The tree against brute force, and its typed errors.
+
+use super::*;
+use proptest::prelude::*;
+
+/// The brute-force reference: every point, `d²` by [`squared_distance`] on scaled rows,
+/// sorted by `(d², index)`.
+fn brute(
+    points: &[f64],
+    dim: usize,
+    w: Option<&[f64]>,
+    q: &[f64],
+    k: usize,
+    skip: &[bool],
+) -> Vec<Neighbor> {
+    let s: Vec<f64> = w.map_or(vec![1.0; dim], |w| w.iter().map(|v| v.sqrt()).collect());
+    let sq: Vec<f64> = q.iter().zip(&s).map(|(a, b)| a * b).collect();
+    let mut all: Vec<Neighbor> = points
+        .chunks_exact(dim)
+        .enumerate()
+        .filter(|(i, _)| !skip[*i])
+        .map(|(i, p)| {
+            let sp: Vec<f64> = p.iter().zip(&s).map(|(a, b)| a * b).collect();
+            Neighbor {
+                index: i as u32,
+                dist2: squared_distance(&sq, &sp),
+            }
+        })
+        .collect();
+    all.sort_by(|a, b| a.dist2.total_cmp(&b.dist2).then(a.index.cmp(&b.index)));
+    all.truncate(k);
+    all
+}
+
+/// Points on a few random smooth curves, like the states of iLQR solutions; values are
+/// rounded to a grid of 1/8 so that duplicates and distance ties occur often.
+fn trajectories(dim: usize, curves: usize, steps: usize, seed: &[f64]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(dim * curves * steps);
+    for c in 0..curves {
+        for t in 0..steps {
+            for j in 0..dim {
+                let a = seed[(c * dim + j) % seed.len()];
+                let v = (a * 3.0 + (t as f64) * 0.05 * (1.0 + a)).sin() * 4.0;
+                out.push((v * 8.0).round() / 8.0);
+            }
+        }
+    }
+    out
+}
+
+fn check(points: &[f64], dim: usize, w: Option<&[f64]>, queries: &[f64], k: usize) {
+    let tree = KdTree::new(points, dim, w).unwrap();
+    let mut scratch = Scratch::default();
+    let none = vec![false; tree.len()];
+    for q in queries.chunks_exact(dim) {
+        let got = tree.knn(q, k, &mut scratch).unwrap().to_vec();
+        assert_eq!(got, brute(points, dim, w, q, k, &none));
+    }
+}
+
+fn grid_values(len: usize) -> impl Strategy<Value = Vec<f64>> {
+    prop::collection::vec((-16i32..16).prop_map(|v| f64::from(v) / 4.0), len)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn knn_matches_brute_force_random(
+        dim in 1usize..11,
+        n in 0usize..300,
+        k in 1usize..12,
+        seed in prop::collection::vec(-3.0f64..3.0, 3000),
+        grid in prop::bool::ANY,
+        weighted in prop::bool::ANY,
+        w in prop::collection::vec(0.0f64..5.0, 10),
+    ) {
+        let n = n.max(1);
+        let mut pts: Vec<f64> = seed.iter().cycle().take(n * dim).copied().collect();
+        if grid {
+            pts.iter_mut().for_each(|v| *v = (*v * 2.0).round() / 2.0);
+        }
+        let queries: Vec<f64> = seed.iter().rev().take(20 * dim).map(|v| (v * 2.0).round() / 2.0).collect();
+        let w = weighted.then(|| w[..dim].to_vec());
+        check(&pts, dim, w.as_deref(), &queries, k);
+    }
+
+    #[test]
+    fn knn_matches_brute_force_trajectories(
+        dim in 2usize..7,
+        curves in 1usize..12,
+        steps in 1usize..80,
+        k in 1usize..6,
+        seed in prop::collection::vec(-1.0f64..1.0, 64),
+        queries in grid_values(60),
+        weighted in prop::bool::ANY,
+    ) {
+        let pts = trajectories(dim, curves, steps, &seed);
+        let q: Vec<f64> = queries.iter().take(10 * dim).copied().collect();
+        let w: Vec<f64> = (0..dim).map(|j| 1.0 + j as f64).collect();
+        check(&pts, dim, weighted.then_some(&w[..]), &q, k);
+    }
+
+    #[test]
+    fn duplicates_tie_to_lowest_index(dim in 1usize..5, copies in 1usize..40, k in 1usize..50) {
+        let mut pts = vec![0.5; dim * copies];
+        pts.extend(vec![1.5; dim * copies]);
+        check(&pts, dim, None, &vec![1.0; dim], k);
+        check(&pts, dim, None, &vec![0.5; dim], k);
+    }
+
+    #[test]
+    fn single_use_matches_brute_force(
+        dim in 1usize..6,
+        curves in 1usize..6,
+        steps in 1usize..60,
+        k in 1usize..4,
+        seed in prop::collection::vec(-1.0f64..1.0, 32),
+        queries in grid_values(400),
+    ) {
+        let pts = trajectories(dim, curves, steps, &seed);
+        let tree = KdTree::new(&pts, dim, None).unwrap();
+        let mut mask = UsedMask::new(&tree);
+        let mut spent = vec![false; tree.len()];
+        let mut scratch = Scratch::default();
+        for q in queries.chunks_exact(dim) {
+            let got = tree.knn_unused(q, k, &mask, &mut scratch).unwrap().to_vec();
+            prop_assert_eq!(&got, &brute(&pts, dim, None, q, k, &spent));
+            for n in got {
+                mask.mark(&tree, n.index);
+                spent[n.index as usize] = true;
+            }
+            prop_assert_eq!(mask.n_used(), spent.iter().filter(|s| **s).count());
+        }
+        mask.reset(&tree);
+        prop_assert_eq!(mask.n_used(), 0);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// Batches large enough for the leaf-ordered search (and, at `dim = 9`, the fallback),
+    /// over trees up to depth 9, against brute force row by row.
+    #[test]
+    fn batch_in_leaf_order_matches_brute_force(
+        dim in 1usize..10,
+        curves in 1usize..40,
+        seed in prop::collection::vec(-1.0f64..1.0, 64),
+        queries in grid_values(600 * 9),
+        weighted in prop::bool::ANY,
+    ) {
+        let queries = &queries[..600 * dim];
+        let pts = trajectories(dim, curves, 200, &seed);
+        let w: Vec<f64> = (0..dim).map(|j| 0.5 + j as f64).collect();
+        let w = weighted.then_some(&w[..]);
+        let tree = KdTree::new(&pts, dim, w).unwrap();
+        let (mut ix, mut dx) = (vec![0; 600], vec![0.0; 600]);
+        tree.knn_batch(queries, 1, &mut ix, &mut dx).unwrap();
+        let none = vec![false; tree.len()];
+        for (b, q) in queries.chunks_exact(dim).enumerate() {
+            let want = brute(&pts, dim, w, q, 1, &none)[0];
+            prop_assert_eq!((ix[b], dx[b]), (want.index, want.dist2.sqrt()));
+        }
+    }
+}
+
+#[test]
+fn bad_input_is_typed() {
+    assert!(matches!(
+        KdTree::new(&[1.0, 2.0, 3.0], 2, None),
+        Err(Error::Shape(_))
+    ));
+    assert!(matches!(
+        KdTree::new(&[1.0, f64::NAN], 2, None),
+        Err(Error::NonFinite(_))
+    ));
+    assert!(matches!(
+        KdTree::new(&[1.0, 2.0], 2, Some(&[1.0, -1.0])),
+        Err(Error::InvalidArgument(_))
+    ));
+    let empty = KdTree::new(&[], 2, None).unwrap();
+    let mut s = Scratch::default();
+    assert!(matches!(
+        empty.knn(&[0.0, 0.0], 1, &mut s),
+        Err(Error::EmptyMemory)
+    ));
+    let tree = KdTree::new(&[1.0, 2.0], 2, None).unwrap();
+    assert!(matches!(tree.knn(&[0.0], 1, &mut s), Err(Error::Shape(_))));
+    assert!(matches!(
+        tree.knn(&[0.0, f64::INFINITY], 1, &mut s),
+        Err(Error::NonFinite(_))
+    ));
+    assert!(matches!(
+        tree.knn(&[0.0, 0.0], 0, &mut s),
+        Err(Error::InvalidArgument(_))
+    ));
+}
+
+#[test]
+fn batch_matches_single_queries() {
+    let pts: Vec<f64> = (0..600).map(|i| ((i * 37) % 101) as f64 * 0.1).collect();
+    let tree = KdTree::new(&pts, 3, Some(&[1.0, 2.0, 0.5])).unwrap();
+    let qs: Vec<f64> = (0..90).map(|i| ((i * 13) % 29) as f64 * 0.3).collect();
+    let (mut ix, mut dx) = (vec![0; 60], vec![0.0; 60]);
+    tree.knn_batch(&qs, 2, &mut ix, &mut dx).unwrap();
+    let mut s = Scratch::default();
+    for (b, q) in qs.chunks(3).enumerate() {
+        let one = tree.knn(q, 2, &mut s).unwrap();
+        assert_eq!(ix[2 * b..2 * b + 2], [one[0].index, one[1].index]);
+        assert_eq!(dx[2 * b], one[0].dist2.sqrt());
+    }
+    assert!(matches!(
+        tree.knn_batch(&qs, 201, &mut [], &mut []),
+        Err(Error::InvalidArgument(_))
+    ));
+}
+
+#[test]
+fn batches_of_several_blocks_match_brute_force() {
+    // 2 BATCH_BLOCK + 1 rows: three blocks, each ordered on its own.
+    let pts: Vec<f64> = (0..3000).map(|i| ((i * 37) % 1009) as f64 * 0.01).collect();
+    let tree = KdTree::new(&pts, 2, None).unwrap();
+    assert_eq!(tree.block_rows(), BATCH_BLOCK);
+    let rows = 2 * BATCH_BLOCK + 1;
+    let qs: Vec<f64> = (0..2 * rows)
+        .map(|i| ((i * 7919) % 10_007) as f64 * 0.001)
+        .collect();
+    let (mut ix, mut dx) = (vec![0; rows], vec![0.0; rows]);
+    tree.knn_batch(&qs, 1, &mut ix, &mut dx).unwrap();
+    let mut s = Scratch::default();
+    for (b, q) in qs.chunks(2).enumerate() {
+        let want = match b % 97 {
+            0 => brute(&pts, 2, None, q, 1, &[false; 1500])[0],
+            _ => tree.knn(q, 1, &mut s).unwrap()[0],
+        };
+        assert_eq!((ix[b], dx[b]), (want.index, want.dist2.sqrt()), "row {b}");
+    }
+}
+
+#[test]
+fn leaf_rows_follow_the_boundary_formula() {
+    for len in [17, 100, 1000, 4097, 65_537, 200_003] {
+        let pts: Vec<f64> = (0..len).map(|i| ((i * 7919) % 1009) as f64).collect();
+        let tree = KdTree::new(&pts, 1, None).unwrap();
+        let mut next = 0;
+        tree.for_each_leaf(0, 0, len, &mut |leaf, lo, hi| {
+            assert_eq!((leaf, lo), (next, boundary(len, leaf, tree.depth)));
+            assert_eq!(hi, boundary(len, leaf + 1, tree.depth));
+            assert!(hi > lo && hi - lo <= LEAF_SIZE);
+            (lo..hi).for_each(|pos| assert_eq!(tree.leaf_of(pos), leaf));
+            next += 1;
+        });
+        assert_eq!(next, 1 << tree.depth);
+    }
+}
+
+#[test]
+fn all_spent_returns_nothing() {
+    let tree = KdTree::new(&[0.0, 1.0, 2.0], 1, None).unwrap();
+    let mut mask = UsedMask::new(&tree);
+    (0..3).for_each(|i| mask.mark(&tree, i));
+    let mut s = Scratch::default();
+    assert!(
+        tree.knn_unused(&[0.0], 1, &mask, &mut s)
+            .unwrap()
+            .is_empty()
+    );
+    assert!(mask.is_used(&tree, 1));
+}
