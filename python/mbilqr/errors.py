@@ -25,6 +25,7 @@ __all__ = [
     "RiccatiError",
     "ShapeError",
     "SpecError",
+    "SystemMismatchError",
     "UnstabilizableError",
     "UnsupportedVersionError",
 ]
@@ -92,6 +93,10 @@ class ModelError(MbilqrError, ValueError):
 
 class SpecError(MbilqrError, ValueError):
     """A system spec file is malformed: a missing or unknown key, a wrong type or size."""
+
+
+class SystemMismatchError(MbilqrError, ValueError):
+    """A memory is used with a system it was not built on (another model, task or settings)."""
 
 
 class BuildError(MbilqrError, RuntimeError):

@@ -1,12 +1,15 @@
-"""The exemplar memory of memory-based global iLQR (paper section II-C).
+"""The storage of an exemplar memory (paper section II-C): arrays, files and queries.
 
-:class:`Memory` stores exemplars ``(x_i, u_i, K_i, K^TI_i)`` with their provenance (solution id,
-time index) and metadata (control bounds, state weights, goal, free-form JSON), with an exact
-k-d tree over the states under the weighted metric ``d^2 = sum_j w_j (x_j - y_j)^2``.
-:meth:`Memory.controller` returns the run-time controller, a :class:`mbilqr._core.Controller`
-called directly (``ctrl(x)``, ``ctrl.batch(X)``) so that a control step costs no Python code.
+:class:`MemoryStore` stores exemplars ``(x_i, u_i, K_i, K^TI_i)`` with their provenance
+(solution id, time index) and metadata (control bounds, state weights, goal, free-form JSON),
+with an exact k-d tree over the states under the weighted metric ``d^2 = sum_j w_j (x_j - y_j)^2``.
+:meth:`MemoryStore.controller` returns the run-time controller, a
+:class:`mbilqr._core.Controller` called directly (``ctrl(x)``, ``ctrl.batch(X)``) so that a
+control step costs no Python code.
 
-The class is a thin wrapper around :class:`mbilqr._core.Memory`; subclass it to add builders.
+The class is a thin wrapper around :class:`mbilqr._core.Memory`. It knows nothing of systems or
+builds: :class:`mbilqr.memory.Memory` adds building and growth on top of it, and the builder
+works on any subclass.
 """
 
 from __future__ import annotations
@@ -14,8 +17,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Iterable, Mapping
-from concurrent.futures import Executor
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -24,15 +26,12 @@ from mbilqr import _core
 from mbilqr._core import Controller
 from mbilqr.errors import InvalidArgumentError
 
-if TYPE_CHECKING:
-    from mbilqr.system import System
+__all__ = ["MemoryStore"]
 
-__all__ = ["Controller", "Memory"]
-
-_M = TypeVar("_M", bound="Memory")
+_M = TypeVar("_M", bound="MemoryStore")
 
 
-class Memory:
+class MemoryStore:
     """An immutable memory of exemplars; see the module docs."""
 
     __slots__ = ("_core",)
@@ -95,71 +94,12 @@ class Memory:
         return cls(_core.Memory.from_bytes(data))
 
     @classmethod
-    def concat(cls: type[_M], memories: Iterable[Memory]) -> _M:
+    def concat(cls: type[_M], memories: Iterable[MemoryStore]) -> _M:
         """The exemplars of ``memories`` in order, with the metadata of the first.
 
         All must share dimensions, bounds, weights and goal, and all or none hold TI gains.
         """
         return cls(_core.Memory.concat([m._core for m in memories]))
-
-    @classmethod
-    def build(
-        cls: type[_M],
-        system: System,
-        n_solutions: int,
-        *,
-        seed: int = 0,
-        executor: Executor | None = None,
-        progress: bool = True,
-        max_attempts: int | None = None,
-        path: str | os.PathLike[str] | None = None,
-        batch: int | None = None,
-    ) -> _M:
-        """The memory of the first ``n_solutions`` iLQR solutions of ``system`` that reach the
-        goal within eps, from seeded random starts, on any executor; resumable with ``path``.
-        See :func:`mbilqr.builder.build`."""
-        from mbilqr.builder import build
-
-        return build(
-            system,
-            n_solutions,
-            seed=seed,
-            executor=executor,
-            progress=progress,
-            max_attempts=max_attempts,
-            path=path,
-            batch=batch,
-            memory_class=cls,
-        )
-
-    def extend(
-        self: _M,
-        system: System,
-        n_more: int,
-        *,
-        seed: int | None = None,
-        executor: Executor | None = None,
-        progress: bool = True,
-        max_attempts: int | None = None,
-        path: str | os.PathLike[str] | None = None,
-        batch: int | None = None,
-    ) -> _M:
-        """This built memory grown by ``n_more`` kept solutions, the attempts continuing after
-        the last one tried (so build(n) then extend(m) equals build(n + m)).
-        See :func:`mbilqr.builder.extend`."""
-        from mbilqr.builder import extend
-
-        return extend(
-            self,
-            system,
-            n_more,
-            seed=seed,
-            executor=executor,
-            progress=progress,
-            max_attempts=max_attempts,
-            path=path,
-            batch=batch,
-        )
 
     def select(self: _M, indices: ArrayLike) -> _M:
         """The memory of exemplars ``indices`` in that order (for pruning)."""

@@ -36,20 +36,20 @@ from mbilqr.errors import (
     ShapeError,
     SpecError,
 )
-from mbilqr.system import System, _joint_name, _load_model
+from mbilqr.systems.model import joint_name, load_model
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:
     import tomli as tomllib  # type: ignore[import-not-found, unused-ignore]
 
-__all__ = ["load_spec"]
+__all__ = ["TASK_ERRORS", "read_spec"]
 
 _TOP_REQUIRED = {"model": str, "horizon": int, "eps": float, "cost": dict, "start": dict}
 _TOP_OPTIONAL = {"name": str, "angle_joints": list, "iterations": int, "timestep": float}
 _COST_KEYS = ("goal", "Q", "R", "Qf")
 _START_KEYS = ("position", "velocity")
-_TASK_ERRORS = (InvalidArgumentError, ShapeError, NonFiniteError, NotPositiveDefiniteError)
+TASK_ERRORS = (InvalidArgumentError, ShapeError, NonFiniteError, NotPositiveDefiniteError)
 _TYPE_NAMES = {
     str: "a string",
     int: "an integer",
@@ -59,8 +59,10 @@ _TYPE_NAMES = {
 }
 
 
-def load_spec(path: str | os.PathLike[str]) -> System:
-    """The :class:`mbilqr.System` described by the TOML spec file at ``path``.
+def read_spec(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The :class:`mbilqr.System` arguments of the TOML spec file at ``path``, with the model
+    compiled once (for the start region) and ``origin = "spec:<absolute path>"``. The task is
+    checked by the System; :data:`TASK_ERRORS` of its constructor are the spec's errors.
 
     Raises SpecError for a malformed spec (TOML syntax, a missing or unknown key, a wrong type,
     an unknown joint, a goal or weight of the wrong size), ModelError for an MJCF model that
@@ -74,27 +76,26 @@ def load_spec(path: str | os.PathLike[str]) -> System:
         raise SpecError(f"{spec_path}: not valid TOML: {e}") from e
     _check_table(spec_path, "", spec, _TOP_REQUIRED, _TOP_OPTIONAL)
     model_path = (spec_path.parent / spec["model"]).resolve()
-    model, _ = _load_model(model_path)
+    model, _ = load_model(model_path)
     cost = _cost(spec_path, spec["cost"])
     low, high = _start_region(spec_path, model, spec["start"])
     angle_joints = spec.get("angle_joints", [])
     if not all(isinstance(j, str) for j in angle_joints):
         raise SpecError(f"{spec_path}: angle_joints must be a list of joint names")
-    try:
-        return System(
-            model_path,
-            angle_joints=angle_joints,
-            horizon=spec["horizon"],
-            eps=float(spec["eps"]),
-            iterations=spec.get("iterations", 100),
-            timestep=None if "timestep" not in spec else float(spec["timestep"]),
-            start_low=low,
-            start_high=high,
-            name=spec.get("name", spec_path.stem),
-            **cost,
-        )
-    except _TASK_ERRORS as e:
-        raise SpecError(f"{spec_path}: {e}") from e
+    arguments: dict[str, Any] = {
+        "model": model_path,
+        "angle_joints": angle_joints,
+        "horizon": spec["horizon"],
+        "eps": float(spec["eps"]),
+        "iterations": spec.get("iterations", 100),
+        "timestep": None if "timestep" not in spec else float(spec["timestep"]),
+        "start_low": low,
+        "start_high": high,
+        "name": spec.get("name", spec_path.stem),
+        "origin": f"spec:{spec_path.resolve()}",
+        **cost,
+    }
+    return arguments
 
 
 def _check_table(
@@ -151,7 +152,7 @@ def _start_region(path: Path, model: Any, table: Mapping[str, Any]) -> tuple[Any
     """The start box (qpos then qvel) of the [start] table: ``joint = [low, high]`` entries
     under ``position`` and ``velocity``; a joint not listed starts at its qpos0, at rest."""
     _check_table(path, "start.", table, {}, dict.fromkeys(_START_KEYS, dict))
-    names = {_joint_name(model, j): j for j in range(model.njnt)}
+    names = {joint_name(model, j): j for j in range(model.njnt)}
     low = np.concatenate([model.qpos0, np.zeros(model.nv)])
     high = low.copy()
     for part, offsets, base in (

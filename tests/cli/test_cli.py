@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 import mbilqr
-from mbilqr import builder
+from mbilqr import memory
 from mbilqr.cli import build_parser, main
 
 SUBCOMMANDS = ["build", "info"]
@@ -41,7 +41,7 @@ def test_build_then_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert "1 pendulum solutions kept" in captured.out and captured.err == ""
     memory = mbilqr.Memory.load(out)
     assert len(memory) == 200 and memory.meta["build"]["segments"][0][0] == 3
-    assert not builder.journal_path(out).exists()
+    assert not memory.journal_path(out).exists()
 
     (version,) = struct.unpack("<I", out.read_bytes()[8:12])
     assert main(["info", str(out)]) == 0
@@ -73,8 +73,8 @@ def test_build_on_dask(tmp_path: Path) -> None:
         argv = ["build", "--system", "pendulum", "--solutions", "1", "-o", str(out)]
         assert main([*argv, "--dask", cluster.scheduler_address, "--no-progress"]) == 0
     local = mbilqr.Memory.build(mbilqr.systems.pendulum(), 1, progress=False)
-    assert builder.strip_runtime(mbilqr.Memory.load(out)).to_bytes() == (
-        builder.strip_runtime(local).to_bytes()
+    assert memory.strip_runtime(mbilqr.Memory.load(out)).to_bytes() == (
+        memory.strip_runtime(local).to_bytes()
     )
 
 
@@ -103,9 +103,7 @@ def test_build_errors(
 
 
 def test_build_from_a_spec_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    spec = next(Path(__file__).resolve().parent.parent.glob("examples/*.toml"), None)
-    if spec is None:
-        pytest.skip("no example spec in this checkout")
+    spec = Path(__file__).resolve().parents[2] / "examples" / "pendulum_spec.toml"
     out = tmp_path / "spec.mbq"
     argv = ["build", "--system", str(spec), "--solutions", "1", "-o", str(out)]
     assert main([*argv, "--workers", "1", "--no-progress"]) == 0

@@ -12,8 +12,7 @@ from scipy.linalg import solve_discrete_are
 
 import mbilqr
 from mbilqr import errors
-
-from .conftest import GOAL, QF, Q, R, features
+from tests.pendulum import GOAL, QF, Q, R, features
 
 
 class Wrapped:

@@ -9,12 +9,13 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib.image
+import numpy as np
 import pytest
 
 import mbilqr
-from mbilqr.reproduce import VARIANTS, reproduce
-
-from .conftest import solved_memory
+from mbilqr.experiments import CONTROLLERS, reproduce
+from mbilqr.experiments.report import claims
+from tests.pendulum import solved_memory
 
 FILES = ("results.json", "results.csv", "fig2_phase.png", "fig3_success.png", "report.md")
 
@@ -66,8 +67,8 @@ def test_csv_has_the_columns_and_rates(run: tuple[Path, dict[str, Any]]) -> None
         reader = csv.DictReader(f)
         assert reader.fieldnames == ["variant", "n_solutions", "seed", "success_rate", "held_rate"]
         rows = list(reader)
-    assert len(rows) == len(VARIANTS) * 2 * 2
-    assert {r["variant"] for r in rows} == set(VARIANTS)
+    assert len(rows) == len(CONTROLLERS) * 2 * 2
+    assert {r["variant"] for r in rows} == set(CONTROLLERS)
     assert {int(r["n_solutions"]) for r in rows} == {1, 2}
     for r in rows:
         assert 0.0 <= float(r["held_rate"]) <= float(r["success_rate"]) <= 1.0
@@ -82,7 +83,21 @@ def test_json_matches_the_summary(run: tuple[Path, dict[str, Any]]) -> None:
     assert timing["s_per_solve"] > 0 and 0 <= timing["kept_share"] <= 1
     assert 0 < timing["latency_median_us"] <= timing["latency_p99_us"]
     assert len(data["claims"]) == 5
-    assert all(c["verdict"] for c in data["claims"])
+    # The verdicts follow from the rows and timings alone, recomputed here.
+    assert data["claims"] == claims(data["rows"], timing)
+    allowed = {"agrees", "differs", "partly agrees", "differs (faster)", "differs (slower)"}
+    assert {c["verdict"] for c in data["claims"]} <= allowed
+    a_means = [
+        np.mean(
+            [
+                r["success_rate"]
+                for r in data["rows"]
+                if (r["variant"], r["n_solutions"]) == ("A", n)
+            ]
+        )
+        for n in data["settings"]["sizes"]
+    ]
+    assert data["claims"][0]["verdict"] == ("agrees" if max(a_means) <= 0.10 else "differs")
 
 
 def test_pngs_decode(run: tuple[Path, dict[str, Any]]) -> None:

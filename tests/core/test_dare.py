@@ -8,8 +8,7 @@ from scipy.linalg import solve_discrete_are
 
 import mbilqr
 from mbilqr import errors
-
-from .conftest import GOAL, Q, R
+from tests.pendulum import GOAL, Q, R
 
 
 def random_system(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, ...]:

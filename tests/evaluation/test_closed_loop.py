@@ -1,4 +1,4 @@
-"""Tests of mbilqr.evaluate: trivial controllers, lockstep equals one at a time, latency."""
+"""Tests of mbilqr.evaluation: trivial controllers, lockstep equals one at a time, latency."""
 
 from __future__ import annotations
 
@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 import mbilqr
-from mbilqr.evaluate import evaluate, measure_latency
+from mbilqr.controllers import BaseController
+from mbilqr.evaluation import evaluate, measure_latency
+from tests.pendulum import solved_memory
 
-from .conftest import solved_memory
 
-
-class Zero:
+class Zero(BaseController):
     """A controller that never pushes; counts its batch calls."""
 
     def __init__(self) -> None:
@@ -25,7 +25,7 @@ class Zero:
         return np.zeros((len(X), 1))
 
 
-class Lqr:
+class Lqr(BaseController):
     """u = clip(-K (x - x_G)), the DARE gain at the pendulum's upright goal."""
 
     def __init__(self, system: mbilqr.System) -> None:
@@ -102,6 +102,19 @@ def test_lockstep_equals_one_at_a_time(
         assert alone.time_to_goal[0] == together.time_to_goal[i] or (
             np.isnan(alone.time_to_goal[0]) and np.isnan(together.time_to_goal[i])
         )
+
+
+def test_lockstep_over_the_leaf_ordered_batch_equals_one_at_a_time(
+    system: mbilqr.System, memory: mbilqr.Memory
+) -> None:
+    # 600 runs: each step's batch is over 512 rows, so the core searches them in leaf order.
+    ctrl = memory.controller("C-TI")
+    together = evaluate(system, ctrl, n_tests=600, seed=6, steps=40, keep_trajectories=True)
+    assert together.trajectories is not None
+    for i, start in enumerate(together.starts):
+        alone = evaluate(system, ctrl, starts=start[None], steps=40, keep_trajectories=True)
+        assert alone.trajectories is not None
+        assert np.array_equal(alone.trajectories[0], together.trajectories[i])
 
 
 def test_deterministic_given_the_seed(system: mbilqr.System, memory: mbilqr.Memory) -> None:

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import mbilqr
-from mbilqr import builder
+from mbilqr import memory as memory_family
 from mbilqr.errors import (
     AttemptsExhaustedError,
     BuildError,
@@ -50,7 +50,7 @@ def reference(n: int) -> mbilqr.Memory:
 
 def same(a: mbilqr.Memory, b: mbilqr.Memory) -> bool:
     """Bit-for-bit equal up to the wall-clock runtime log."""
-    return builder.strip_runtime(a).to_bytes() == builder.strip_runtime(b).to_bytes()
+    return memory_family.strip_runtime(a).to_bytes() == memory_family.strip_runtime(b).to_bytes()
 
 
 class FailFirst(Executor):
@@ -105,7 +105,7 @@ def test_contents_follow_the_kept_attempts() -> None:
     np.testing.assert_array_equal(memory.solution_ids, np.repeat([0, 1], H))
     np.testing.assert_array_equal(memory.steps, np.tile(np.arange(H), 2))
     for sid, index in enumerate(kept):
-        attempt = builder.run_attempt(sys_, SEED, index)
+        attempt = memory_family.run_attempt(sys_, SEED, index)
         assert attempt.kept and attempt.terminal_distance <= sys_.eps
         assert attempt.trajectory is not None
         rows = slice(sid * H, (sid + 1) * H)
@@ -131,7 +131,7 @@ def test_metadata_describes_the_system() -> None:
     np.testing.assert_array_equal(memory.upper, sys_.upper)
     np.testing.assert_array_equal(memory.goal, sys_.goal)
     np.testing.assert_array_equal(memory.weights, np.ones(3))
-    assert meta["build"]["settings"] == builder.system_settings(sys_)
+    assert meta["build"]["settings"] == sys_.settings()
     runtime = meta["build"]["runtime"]
     assert runtime["seconds"] > 0 and len(runtime["attempt_seconds"]) == meta["build"]["tried"]
     assert runtime["worker_failures"] == 0
@@ -169,7 +169,7 @@ def test_ray_adapter_matches_the_local_build() -> None:
     ray.init(num_cpus=2, include_dashboard=False)
     try:
         memory = mbilqr.Memory.build(
-            system(), 2, seed=SEED, executor=builder.RayExecutor(), progress=False
+            system(), 2, seed=SEED, executor=memory_family.RayExecutor(), progress=False
         )
     finally:
         ray.shutdown()
@@ -198,7 +198,7 @@ def test_a_failing_worker_is_reported_and_retried(caplog: pytest.LogCaptureFixtu
 
 
 def test_an_attempt_failing_every_time_stops_the_build() -> None:
-    failures = builder.MAX_RETRIES + 1
+    failures = memory_family.MAX_RETRIES + 1
     with serial() as pool, pytest.raises(BuildError, match="failed 4 times"):
         mbilqr.Memory.build(
             system(), 2, executor=FailFirst(pool, failures), progress=False, batch=1
@@ -232,12 +232,12 @@ with ThreadPoolExecutor(1) as pool:
 
 def records(journal: Path) -> int:
     """The number of intact attempts in a journal (0 while it does not exist)."""
-    return len(builder.read_journal(journal)[1]) if journal.exists() else 0
+    return len(memory_family.read_journal(journal)[1]) if journal.exists() else 0
 
 
 def test_resume_after_a_killed_build(tmp_path: Path) -> None:
     path = tmp_path / "pendulum.mbq"
-    journal = builder.journal_path(path)
+    journal = memory_family.journal_path(path)
     proc = subprocess.Popen([sys.executable, "-c", RESUMABLE.format(seed=SEED), str(path)])
     try:
         deadline = time.monotonic() + 60
@@ -260,10 +260,10 @@ def test_resume_after_a_killed_build(tmp_path: Path) -> None:
 
 def test_a_torn_journal_tail_is_dropped(tmp_path: Path) -> None:
     path = tmp_path / "m.mbq"
-    journal = builder.journal_path(path)
+    journal = memory_family.journal_path(path)
     with serial() as pool, pytest.raises(AttemptsExhaustedError):
         mbilqr.Memory.build(system(), 3, executor=pool, progress=False, path=path, max_attempts=4)
-    header, attempts = builder.read_journal(journal)
+    header, attempts = memory_family.read_journal(journal)
     assert header is not None and header["seed"] == SEED and len(attempts) >= 4
     whole = journal.read_bytes()
     journal.write_bytes(whole[: len(whole) - 10])
@@ -291,7 +291,7 @@ def test_unrelated_files_are_never_overwritten(tmp_path: Path) -> None:
         mbilqr.Memory.build(system(), 1, executor=NoSubmit(), progress=False, path=path)
     assert path.read_text() == "my notes"
     other = tmp_path / "other.mbq"
-    builder.journal_path(other).write_text("something else")
+    memory_family.journal_path(other).write_text("something else")
     with pytest.raises(BuildMismatchError, match="not an mbilqr build journal"):
         mbilqr.Memory.build(system(), 1, executor=NoSubmit(), progress=False, path=other)
 
@@ -400,10 +400,10 @@ def test_extend_needs_a_built_memory_of_the_same_system() -> None:
 
 
 def test_attempts_round_trip_through_bytes() -> None:
-    kept = builder.run_attempt(system(), SEED, reference(1).meta["build"]["tried"] - 1)
-    rejected = builder.run_attempt(system(), SEED, 0 if not kept.index == 0 else 1)
+    kept = memory_family.run_attempt(system(), SEED, reference(1).meta["build"]["tried"] - 1)
+    rejected = memory_family.run_attempt(system(), SEED, 0 if not kept.index == 0 else 1)
     for attempt in (kept, rejected):
-        back = builder.Attempt.from_bytes(attempt.to_bytes())
+        back = memory_family.Attempt.from_bytes(attempt.to_bytes())
         assert back.index == attempt.index and back.kept == attempt.kept
         np.testing.assert_array_equal(back.start, attempt.start)
         assert (back.trajectory is None) == (attempt.trajectory is None)

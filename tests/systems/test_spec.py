@@ -11,7 +11,7 @@ import mbilqr
 from mbilqr import systems
 from mbilqr.errors import MbilqrError, ModelError, SpecError
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "pendulum_spec.toml"
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "pendulum_spec.toml"
 
 CART_POLE = """
 <mujoco model="cart-pole">
@@ -61,8 +61,12 @@ def write_spec(tmp_path: Path, text: str = SPEC, model: str = CART_POLE) -> Path
 
 def test_example_spec_is_the_builtin_pendulum() -> None:
     spec, builtin = mbilqr.System.from_spec(EXAMPLE), systems.pendulum()
+    # The same compiled model wherever each file lies (an installed package, a checkout).
+    assert spec.settings() == builtin.settings()
+    assert (spec.origin, builtin.origin) == (f"spec:{EXAMPLE}", "builtin:pendulum")
     ours, theirs = spec.__getstate__(), builtin.__getstate__()
-    assert Path(ours.pop("model")) == Path(theirs.pop("model"))
+    for key in ("model", "origin"):
+        ours.pop(key), theirs.pop(key)
     for key, value in theirs.items():
         np.testing.assert_array_equal(ours[key], value, err_msg=key)
     x0, U = builtin.sample_starts(1, 0)[0], builtin.random_controls(0)

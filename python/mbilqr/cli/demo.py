@@ -1,28 +1,22 @@
-"""The ``mbilqr`` command line.
-
-Each subcommand is a function ``add_<name>(subparsers)`` that registers its parser and sets
-``func`` to the handler; ``main`` dispatches to it.
-"""
+"""``mbilqr demo``: iLQR swing-ups of the paper's pendulum, with their cost and time."""
 
 from __future__ import annotations
 
 import argparse
 import time
-from collections.abc import Callable, Sequence
 
 import numpy as np
 
-import mbilqr
-from mbilqr.cli_build import add_build, add_info
-from mbilqr.cli_reproduce import add_evaluate, add_reproduce
+from mbilqr._core import ILQR, AnalyticPendulum
+from mbilqr.cli.types import Subparsers
 
-Handler = Callable[[argparse.Namespace], int]
+__all__ = ["add_demo"]
 
 
 def _demo(args: argparse.Namespace) -> int:
     """Swing up the paper's pendulum with iLQR from random starts; print cost and time."""
-    pendulum = mbilqr.AnalyticPendulum(dt=args.dt)
-    solver = mbilqr.ILQR(
+    pendulum = AnalyticPendulum(dt=args.dt)
+    solver = ILQR(
         pendulum,
         np.diag([10.0, 100.0, 1.0]),
         [[0.01]],
@@ -55,7 +49,7 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+def add_demo(sub: Subparsers) -> None:
     """Register ``mbilqr demo``."""
     p = sub.add_parser("demo", help="iLQR swing-up of the paper's pendulum (cost and time)")
     p.add_argument("--trials", type=int, default=10, help="random starts (default 10)")
@@ -64,37 +58,3 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--iterations", type=int, default=100, help="iteration cap (default 100)")
     p.add_argument("--dt", type=float, default=0.02, help="time step in s (default 0.02)")
     p.set_defaults(func=_demo)
-
-
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]], None]] = [
-    add_demo,
-    add_reproduce,
-    add_evaluate,
-    add_build,
-    add_info,
-]
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The parser with every registered subcommand."""
-    parser = argparse.ArgumentParser(prog="mbilqr", description=mbilqr.__doc__)
-    parser.add_argument("--version", action="version", version=mbilqr.__version__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    for add in SUBCOMMANDS:
-        add(sub)
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``mbilqr`` script."""
-    args = build_parser().parse_args(argv)
-    handler: Handler = args.func
-    try:
-        return handler(args)
-    except mbilqr.MbilqrError as err:
-        print(f"mbilqr: error: {err}")
-        return 2
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

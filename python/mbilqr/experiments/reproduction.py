@@ -13,11 +13,10 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
-import multiprocessing
 import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -25,15 +24,14 @@ from typing import Any
 import numpy as np
 
 from mbilqr import systems
-from mbilqr.builder import system_settings
-from mbilqr.evaluate import evaluate
-from mbilqr.memory import Memory
-from mbilqr.reproduce_report import claims, write_report
-from mbilqr.system import System
+from mbilqr.evaluation import evaluate
+from mbilqr.experiments.report import claims, write_report
+from mbilqr.memory import Memory, local_pool
+from mbilqr.systems import System
 
-__all__ = ["PAPER", "QUICK", "VARIANTS", "Scale", "reproduce"]
+__all__ = ["CONTROLLERS", "PAPER", "QUICK", "Scale", "reproduce"]
 
-VARIANTS: dict[str, dict[str, Any]] = {
+CONTROLLERS: dict[str, dict[str, Any]] = {
     "A": {"variant": "A"},
     "C-TD": {"variant": "C-TD"},
     "C-TI": {"variant": "C-TI"},
@@ -43,7 +41,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "C-TI-FF": {"variant": "C-TI-FF"},
 }
 """The evaluated controllers (and those compared in Fig. 3): name -> ``Memory.controller``
-arguments."""
+arguments (the variants are those of :data:`mbilqr.controllers.VARIANTS`)."""
 
 Builder = Callable[..., Memory]
 """``build(system, n_solutions, *, seed, executor, progress, path) -> Memory``."""
@@ -73,8 +71,8 @@ QUICK = Scale(seeds=2, sizes=(1, 2, 5, 10, 20), tests=200, timing_solves=10)
 
 def _settings_key(system: System, seed: int, n_solutions: int) -> str:
     """A file name that changes whenever anything that shapes the memory does (the build
-    settings, :func:`mbilqr.builder.system_settings`)."""
-    text = json.dumps(system_settings(system), sort_keys=True)
+    settings, :meth:`mbilqr.System.settings`)."""
+    text = json.dumps(system.settings(), sort_keys=True)
     digest = hashlib.sha256(text.encode()).hexdigest()[:10]
     return f"{system.name}-{digest}-seed{seed}-n{n_solutions}.mbq"
 
@@ -113,7 +111,7 @@ def _evaluate_cell(
     """One row per variant for ``memory``, the first ``size`` solutions of the memory of
     ``seed``; the tests are drawn with 1000 + seed."""
     rows = []
-    for variant, options in VARIANTS.items():
+    for variant, options in CONTROLLERS.items():
         result = evaluate(system, memory.controller(**options), n_tests=tests, seed=1000 + seed)
         rows.append(
             {
@@ -173,7 +171,7 @@ def _write_tables(out: Path, rows: list[dict[str, Any]], summary: dict[str, Any]
 
 def _success_by_size(rows: list[dict[str, Any]]) -> dict[str, dict[int, list[float]]]:
     """``rates[variant][n_solutions]`` = the seeds' success rates."""
-    rates: dict[str, dict[int, list[float]]] = {v: {} for v in VARIANTS}
+    rates: dict[str, dict[int, list[float]]] = {v: {} for v in CONTROLLERS}
     for row in rows:
         rates[row["variant"]].setdefault(row["n_solutions"], []).append(row["success_rate"])
     return rates
@@ -184,19 +182,18 @@ def _draw_figures(folder: Path, system: System, memory: Memory, rows: list[dict[
 
     matplotlib is imported here, not with the package, to keep ``import mbilqr`` light.
     """
-    from mbilqr import plots
+    from mbilqr.experiments import plots
 
     plots.fig2_phase(*_phase_run(system, memory, seed=2000), folder / "fig2_phase.png")
     plots.fig3_success(_success_by_size(rows), folder / "fig3_success.png")
 
 
 def _executor(workers: int | None) -> Executor | None:
-    """A spawn-started process pool of ``workers`` (all cores when None), or None for one
-    process."""
+    """mbilqr's local pool of ``workers`` (all cores when None), or None for one process."""
     count = (os.cpu_count() or 1) if workers is None else workers
     if count <= 1:
         return None
-    return ProcessPoolExecutor(count, mp_context=multiprocessing.get_context("spawn"))
+    return local_pool(count)
 
 
 def _default_builder() -> Builder:
@@ -311,16 +308,16 @@ def _evaluate_all(
         for size in scale.sizes
     ]
     results: list[list[dict[str, Any]]] = []
-    with tqdm(total=len(cells) * len(VARIANTS), desc="evaluating", disable=not progress) as bar:
+    with tqdm(total=len(cells) * len(CONTROLLERS), desc="evaluating", disable=not progress) as bar:
         if executor is None:
             for cell in cells:
                 results.append(_evaluate_cell(*cell))
-                bar.update(len(VARIANTS))
+                bar.update(len(CONTROLLERS))
         else:
             futures = [executor.submit(_evaluate_cell, *cell) for cell in cells]
             for future in as_completed(futures):
                 future.result()
-                bar.update(len(VARIANTS))
+                bar.update(len(CONTROLLERS))
             results = [future.result() for future in futures]
     return [row for cell in results for row in cell], time.perf_counter() - t0
 

@@ -1,0 +1,174 @@
+"""One attempt of a build: an iLQR solve from a seeded random start, and its record.
+
+Attempt ``i`` of a build with seed ``s`` draws its start state and its random initial controls
+from its own generator ``numpy.random.default_rng([s, i])`` and runs ``system.solve`` from them;
+it is *kept* when ``||x_H - x_G||_2 <= system.eps``. A kept solution ``(X, U, K, K^TI)`` gives the
+exemplars ``(x_k, u_k, K_k, K^TI_k)`` for ``k = 0..H-1``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import pickle
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from mbilqr.errors import BuildMismatchError, MbilqrError
+from mbilqr.systems import System
+
+__all__ = ["Attempt", "Trajectory", "json_float", "run_attempt"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class Trajectory(NamedTuple):
+    """A kept solution's exemplar arrays: ``X[:H]`` (H, n), ``U`` (H, m), ``K`` and ``K_ti``
+    (H, m, n), and ``U + k_ti`` (H, m), the TI pass's (unclamped) nominal controls."""
+
+    states: FloatArray
+    controls: FloatArray
+    gains: FloatArray
+    ti_gains: FloatArray
+    ti_controls: FloatArray
+
+
+@dataclass(frozen=True)
+class Attempt:
+    """One iLQR solve of a build: attempt ``index`` from ``start`` (features).
+
+    ``error`` names an mbilqr error raised by the solve itself (the attempt is then rejected);
+    ``trajectory`` is set exactly when ``kept``. ``seconds`` is the solve's wall time.
+    """
+
+    index: int
+    start: FloatArray
+    kept: bool
+    terminal_distance: float
+    cost: float
+    iterations: int
+    converged: bool
+    seconds: float
+    error: str | None = None
+    trajectory: Trajectory | None = None
+
+    def to_bytes(self) -> bytes:
+        """The attempt as an ``.npz`` archive (JSON scalars plus float64 arrays)."""
+        scalars = {
+            "index": self.index,
+            "kept": self.kept,
+            "terminal_distance": json_float(self.terminal_distance),
+            "cost": json_float(self.cost),
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "seconds": self.seconds,
+            "error": self.error,
+        }
+        arrays: dict[str, npt.NDArray[Any]] = {
+            "scalars": np.frombuffer(json.dumps(scalars).encode(), dtype=np.uint8),
+            "start": self.start,
+        }
+        if self.trajectory is not None:
+            arrays.update(self.trajectory._asdict())
+        buffer = io.BytesIO()
+        np.savez(buffer, allow_pickle=False, **arrays)
+        return buffer.getvalue()
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> Attempt:
+        """Parses :meth:`to_bytes` (never unpickles)."""
+        with np.load(io.BytesIO(data), allow_pickle=False) as archive:
+            scalars = json.loads(archive["scalars"].tobytes())
+            if "states" in archive and "ti_controls" not in archive:
+                raise BuildMismatchError(
+                    "the journal was written by an older mbilqr (no TI controls); delete the "
+                    ".partial file to rebuild"
+                )
+            trajectory = (
+                Trajectory(*(archive[name] for name in Trajectory._fields))
+                if "states" in archive
+                else None
+            )
+            start = archive["start"]
+        return cls(
+            index=int(scalars["index"]),
+            start=start,
+            kept=bool(scalars["kept"]),
+            terminal_distance=_float(scalars["terminal_distance"]),
+            cost=_float(scalars["cost"]),
+            iterations=int(scalars["iterations"]),
+            converged=bool(scalars["converged"]),
+            seconds=float(scalars["seconds"]),
+            error=scalars["error"],
+            trajectory=trajectory,
+        )
+
+
+def json_float(value: float) -> float | None:
+    """``value``, or None where it is NaN or infinite (JSON has neither)."""
+    return float(value) if math.isfinite(value) else None
+
+
+def _float(value: float | None) -> float:
+    """The inverse of :func:`json_float` (None becomes NaN)."""
+    return math.nan if value is None else float(value)
+
+
+_WORKER = threading.local()
+
+
+def _worker_system(blob: bytes) -> System:
+    """The system pickled as ``blob``, unpickled once per worker thread (a System caches its
+    last trajectory, so threads must not share one)."""
+    cached: tuple[bytes, System] | None = getattr(_WORKER, "system", None)
+    if cached is None or cached[0] != blob:
+        cached = (blob, pickle.loads(blob))
+        _WORKER.system = cached
+    return cached[1]
+
+
+def run_attempt(system: System | bytes, seed: int, index: int) -> Attempt:
+    """Attempt ``index``: start ``x0`` and initial controls ``U0`` from
+    ``default_rng([seed, index])`` (``x0`` first), then ``system.solve(x0, U0,
+    time_independent=True)``. ``system`` may be given pickled (as the executors receive it).
+
+    An :class:`~mbilqr.errors.MbilqrError` of the solve rejects the attempt (it is a property of
+    the start, the same on every run); any other exception propagates to the builder, which
+    retries the attempt.
+    """
+    model = _worker_system(system) if isinstance(system, bytes) else system
+    rng = np.random.default_rng([seed, index])
+    x0 = model.sample_starts(1, rng)[0]
+    U0 = model.random_controls(rng)
+    began = time.perf_counter()
+    try:
+        sol = model.solve(x0, U0, time_independent=True)
+    except MbilqrError as err:
+        seconds = time.perf_counter() - began
+        message = f"{type(err).__name__}: {err}"
+        return Attempt(index, x0, False, math.nan, math.nan, 0, False, seconds, message)
+    seconds = time.perf_counter() - began
+    kept = bool(sol.terminal_distance <= model.eps) and sol.K_ti is not None
+    trajectory = None
+    if kept and sol.K_ti is not None and sol.k_ti is not None:
+        trajectory = Trajectory(
+            sol.X[:-1].copy(), sol.U.copy(), sol.K.copy(), sol.K_ti.copy(), sol.U + sol.k_ti
+        )
+    return Attempt(
+        index,
+        x0,
+        kept,
+        float(sol.terminal_distance),
+        float(sol.cost),
+        int(sol.iterations),
+        bool(sol.converged),
+        seconds,
+        None,
+        trajectory,
+    )
