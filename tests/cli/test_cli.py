@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 import mbilqr
-from mbilqr import memory
+from mbilqr import memory as memory_family
 from mbilqr.cli import build_parser, main
 
 SUBCOMMANDS = ["build", "info"]
@@ -41,7 +41,7 @@ def test_build_then_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert "1 pendulum solutions kept" in captured.out and captured.err == ""
     memory = mbilqr.Memory.load(out)
     assert len(memory) == 200 and memory.meta["build"]["segments"][0][0] == 3
-    assert not memory.journal_path(out).exists()
+    assert not memory_family.journal_path(out).exists()
 
     (version,) = struct.unpack("<I", out.read_bytes()[8:12])
     assert main(["info", str(out)]) == 0
@@ -73,8 +73,8 @@ def test_build_on_dask(tmp_path: Path) -> None:
         argv = ["build", "--system", "pendulum", "--solutions", "1", "-o", str(out)]
         assert main([*argv, "--dask", cluster.scheduler_address, "--no-progress"]) == 0
     local = mbilqr.Memory.build(mbilqr.systems.pendulum(), 1, progress=False)
-    assert memory.strip_runtime(mbilqr.Memory.load(out)).to_bytes() == (
-        memory.strip_runtime(local).to_bytes()
+    assert memory_family.strip_runtime(mbilqr.Memory.load(out)).to_bytes() == (
+        memory_family.strip_runtime(local).to_bytes()
     )
 
 
@@ -88,7 +88,7 @@ def test_info_of_a_plain_memory(tmp_path: Path, capsys: pytest.CaptureFixture[st
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["--system", "nonesuch"], "--system must be one of"),
+        (["--system", "nonesuch"], "the system must be one of"),
         (["--system", "pendulum", "--workers", "0"], "--workers must be >= 1"),
         (["--system", "pendulum", "--workers", "1", "--dask", "x:1"], "not both"),
         (["--system", "pendulum", "--solutions", "0"], "n_solutions"),
@@ -99,7 +99,8 @@ def test_build_errors(
 ) -> None:
     argv = ["build", "--solutions", "1", "-o", str(tmp_path / "x.mbq"), *extra]
     assert main(argv) == 2
-    assert message in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert message in captured.err and captured.out == ""
 
 
 def test_build_from_a_spec_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -108,3 +109,44 @@ def test_build_from_a_spec_file(tmp_path: Path, capsys: pytest.CaptureFixture[st
     argv = ["build", "--system", str(spec), "--solutions", "1", "-o", str(out)]
     assert main([*argv, "--workers", "1", "--no-progress"]) == 0
     assert mbilqr.Memory.load(out).meta["build"]["kept"] == 1
+
+
+def spec_named_pendulum(folder: Path, r: float) -> Path:
+    """The example spec, copied to ``folder`` (its model path made absolute) with R = ``r``:
+    a spec-built system that happens to be named like the built-in pendulum."""
+    example = Path(__file__).resolve().parents[2] / "examples" / "pendulum_spec.toml"
+    text = example.read_text().replace(
+        'model = "../python/mbilqr/systems/assets/pendulum.xml"',
+        f"model = {str(mbilqr.systems.ASSETS / 'pendulum.xml')!r}",
+    )
+    path = folder / f"pendulum-r{r}.toml"
+    path.write_text(text.replace("R = [0.01]", f"R = [{r}]"))
+    return path
+
+
+def test_evaluate_a_spec_built_memory_on_its_spec(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    spec = spec_named_pendulum(tmp_path, r=0.02)
+    out = tmp_path / "spec.mbq"
+    build = ["build", "--system", str(spec), "--solutions", "1", "-o", str(out), "--workers", "1"]
+    assert main([*build, "--no-progress"]) == 0
+    capsys.readouterr()
+    evaluate = ["evaluate", str(out), "--tests", "4", "--steps", "20", "--json"]
+    assert main(evaluate) == 0  # no --system: the memory names its spec
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["n_tests"] == 4 and summary["steps"] == 20
+    # The built-in pendulum has the same name but another R: refused, not scored.
+    assert main([*evaluate, "--system", "pendulum"]) == 2
+    captured = capsys.readouterr()
+    assert "not built on the system 'pendulum'" in captured.err and "R" in captured.err
+    assert main([*evaluate, "--system", str(spec)]) == 0
+
+
+def test_errors_go_to_stderr(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["info", str(tmp_path / "missing.mbq")]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and "mbilqr: error:" in captured.err
+    (tmp_path / "junk.mbq").write_bytes(b"not a memory")
+    assert main(["evaluate", str(tmp_path / "junk.mbq")]) == 2
+    assert "mbilqr: error:" in capsys.readouterr().err

@@ -49,7 +49,7 @@ def test_pendulum_jacobians_match_finite_differences(pendulum: mbilqr.AnalyticPe
 
 def test_swing_up_share_and_monotone_cost(solver: mbilqr.ILQR) -> None:
     """The paper's costs, dt = 0.02, H = 200, random initial controls: about a quarter to a
-    third of random starts reach the goal within 0.2 (FACTS.md: 28-37 %)."""
+    third of random starts reach the goal within 0.2 (a NumPy reference: 28-37 %)."""
     rng = np.random.default_rng(11)
     kept = 0
     trials = 80

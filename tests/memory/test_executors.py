@@ -1,0 +1,107 @@
+"""The default worker pool: tasks, errors, a dead worker, shutdown, and builds from scripts that
+have no ``__main__`` guard (a file, stdin, ``python -c``)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from concurrent.futures import CancelledError, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+
+import pytest
+
+import mbilqr
+from mbilqr.memory import WorkerPool, local_pool, strip_runtime
+
+SCRIPT = """\
+import mbilqr
+memory = mbilqr.Memory.build(mbilqr.systems.pendulum(), 2, seed=4, progress=False, path={path!r})
+print(len(memory))
+"""
+
+
+def square(x: int) -> int:
+    """x squared, in a worker."""
+    return x * x
+
+
+def pid() -> int:
+    """The worker's process id."""
+    return os.getpid()
+
+
+def die() -> None:
+    """Ends the worker process at once, as a crash would."""
+    os._exit(3)
+
+
+def test_tasks_return_their_results_in_other_processes() -> None:
+    with WorkerPool(2) as pool:
+        futures = [pool.submit(square, i) for i in range(20)]
+        assert [f.result() for f in futures] == [i * i for i in range(20)]
+        pids = {pool.submit(pid).result() for _ in range(4)}
+    assert os.getpid() not in pids
+
+
+def test_an_exception_reaches_the_caller_with_its_type() -> None:
+    with WorkerPool(1) as pool:
+        with pytest.raises(ValueError, match="invalid literal"):
+            pool.submit(int, "not a number").result()
+        assert pool.submit(square, 3).result() == 9  # the worker survives it
+
+
+def test_a_dead_worker_fails_its_task_only_and_is_replaced() -> None:
+    with WorkerPool(1) as pool:
+        first = pool.submit(pid).result()
+        with pytest.raises(BrokenProcessPool, match="died"):
+            pool.submit(die).result()
+        assert pool.submit(square, 5).result() == 25
+        assert pool.submit(pid).result() != first
+
+
+def test_shutdown_cancels_what_is_queued() -> None:
+    pool = WorkerPool(1)
+    futures = [pool.submit(square, i) for i in range(50)]
+    pool.shutdown(wait=True, cancel_futures=True)
+    cancelled = [f for f in futures if f.cancelled()]
+    assert cancelled, "every task ran before the shutdown"
+    with pytest.raises(CancelledError):
+        cancelled[-1].result()
+    with pytest.raises(RuntimeError, match="after shutdown"):
+        pool.submit(square, 1)
+
+
+def test_local_pool_falls_back_on_threads_without_an_executable(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(sys, "executable", "")
+    with pytest.warns(RuntimeWarning, match="threads"), local_pool(1) as pool:
+        assert isinstance(pool, ThreadPoolExecutor)
+        assert pool.submit(square, 4).result() == 16
+
+
+@pytest.mark.parametrize("how", ["file", "stdin", "-c"])
+def test_a_script_without_a_main_guard_builds(how: str, tmp_path: Path) -> None:
+    out = tmp_path / "memory.mbq"
+    script = SCRIPT.format(path=str(out))
+    (tmp_path / "build.py").write_text(script)
+    argv = {"file": [str(tmp_path / "build.py")], "stdin": ["-"], "-c": ["-c", script]}[how]
+    done = subprocess.run(
+        [sys.executable, *argv],
+        input=script if how == "stdin" else None,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "400"
+    with ThreadPoolExecutor(1) as serial:
+        reference = mbilqr.Memory.build(
+            mbilqr.systems.pendulum(), 2, seed=4, executor=serial, progress=False
+        )
+    built = mbilqr.Memory.load(out)
+    assert strip_runtime(built).to_bytes() == strip_runtime(reference).to_bytes()
