@@ -17,6 +17,8 @@ from mbilqr.experiments import CONTROLLERS, reproduce
 from mbilqr.experiments.report import claims
 from tests.pendulum import solved_memory
 
+pytestmark = pytest.mark.slow  # every test shares one small reproduction
+
 FILES = ("results.json", "results.csv", "fig2_phase.png", "fig3_success.png", "report.md")
 
 

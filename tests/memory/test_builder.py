@@ -140,6 +140,7 @@ def test_metadata_describes_the_system() -> None:
 # -- determinism across executors -----------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_one_and_two_workers_give_the_same_memory() -> None:
     spawn = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(1, mp_context=spawn) as one:
@@ -151,6 +152,7 @@ def test_one_and_two_workers_give_the_same_memory() -> None:
     assert same(a, b) and same(a, c) and same(a, reference(2))
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_matches_the_local_build() -> None:
     distributed = pytest.importorskip("distributed")
     with (
@@ -205,7 +207,7 @@ def test_an_attempt_failing_every_time_stops_the_build() -> None:
         )
 
 
-def test_a_crashed_default_pool_is_replaced(
+def test_a_crashed_default_worker_is_replaced(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
 ) -> None:
     monkeypatch.setenv(CRASH_MARKER, str(tmp_path / "crashed"))
@@ -235,6 +237,7 @@ def records(journal: Path) -> int:
     return len(memory_family.read_journal(journal)[1]) if journal.exists() else 0
 
 
+@pytest.mark.slow
 def test_resume_after_a_killed_build(tmp_path: Path) -> None:
     path = tmp_path / "pendulum.mbq"
     journal = memory_family.journal_path(path)
@@ -258,6 +261,7 @@ def test_resume_after_a_killed_build(tmp_path: Path) -> None:
     assert same(mbilqr.Memory.load(path), memory) and not journal.exists()
 
 
+@pytest.mark.slow
 def test_a_torn_journal_tail_is_dropped(tmp_path: Path) -> None:
     path = tmp_path / "m.mbq"
     journal = memory_family.journal_path(path)
@@ -309,6 +313,7 @@ def test_a_journal_of_another_build_is_refused(tmp_path: Path) -> None:
 # -- growth and limits ----------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_extend_equals_a_bigger_build(tmp_path: Path) -> None:
     with serial() as pool:
         grown = reference(2).extend(system(), 1, executor=pool, progress=False)
@@ -334,6 +339,7 @@ def test_extend_with_another_seed_starts_a_segment() -> None:
     np.testing.assert_array_equal(grown.states[: 2 * 200], reference(2).states)
 
 
+@pytest.mark.slow
 def test_max_attempts_raises_with_the_partial_memory() -> None:
     tried3 = reference(3).meta["build"]["tried"]
     cap = tried3 - 1

@@ -82,6 +82,7 @@ def test_local_pool_falls_back_on_threads_without_an_executable(
         assert pool.submit(square, 4).result() == 16
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["file", "stdin", "-c"])
 def test_a_script_without_a_main_guard_builds(how: str, tmp_path: Path) -> None:
     out = tmp_path / "memory.mbq"
