@@ -12,10 +12,10 @@ arrays, and that ``clip(u_i + k~_i)`` is the box-QP step, an identity for m = 1)
 the same test starts C-TI and C-TI-FF with the stored unclamped law and with the box-QP law, and
 C-TD with the iLQR's own (box-QP) gains and with the unclamped gains of that same final pass.
 
-    .venv/bin/mbilqr reproduce -o /tmp/paper --workers 2      # builds the cached memories
-    .venv/bin/python benches/ti_gains.py /tmp/paper/cache --sizes 20 50 100 200
-    .venv/bin/mbilqr build --system cartpole --solutions 50 --seed 0 -o /tmp/cp0.mbq
-    .venv/bin/python benches/ti_gains.py /tmp/cp0.mbq --system cartpole --sizes 20 50
+    .venv/bin/mbilqr reproduce -o runs/paper --workers 2      # builds the cached memories
+    .venv/bin/python benches/ti_gains.py runs/paper/cache --sizes 20 50 100 200
+    .venv/bin/mbilqr build --system cartpole --solutions 50 --seed 0 -o runs/cp0.mbq
+    .venv/bin/python benches/ti_gains.py runs/cp0.mbq --system cartpole --sizes 20 50
 """
 
 from __future__ import annotations
