@@ -2,7 +2,7 @@
 //! and a random system with n = 12, m = 4.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use mbilqr_core::dare::solve_dare;
+use mbilqr_core::dare::{Dare, DareOptions, solve_dare_matrices};
 use mbilqr_core::dynamics::Dynamics;
 use mbilqr_core::pendulum::Pendulum;
 use nalgebra::{DMatrix, DVector};
@@ -35,6 +35,16 @@ fn random_system(n: usize, m: usize) -> [DMatrix<f64>; 4] {
     let q = &lq * lq.transpose() + DMatrix::identity(n, n) * 0.1;
     let r = &lr * lr.transpose() + DMatrix::identity(m, m) * 0.1;
     [a, b, q, r]
+}
+
+/// The DARE of nalgebra matrices with the default options.
+fn solve_dare(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> mbilqr_core::Result<Dare> {
+    solve_dare_matrices(a, b, q, r, &DareOptions::default())
 }
 
 fn bench_dare(c: &mut Criterion) {

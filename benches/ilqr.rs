@@ -7,7 +7,6 @@ use mbilqr_core::cost::{QuadraticCost, StageDerivatives};
 use mbilqr_core::dynamics::Dynamics;
 use mbilqr_core::ilqr::{Ilqr, IlqrOptions};
 use mbilqr_core::pendulum::Pendulum;
-use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng, rngs::StdRng};
 use std::hint::black_box;
 
@@ -15,9 +14,9 @@ const H: usize = 200;
 
 fn paper_cost() -> QuadraticCost {
     QuadraticCost::new(
-        DMatrix::from_diagonal(&DVector::from_vec(vec![10.0, 100.0, 1.0])),
-        DMatrix::from_element(1, 1, 0.01),
-        DMatrix::from_diagonal(&DVector::from_vec(vec![10.0, 1000.0, 1000.0])),
+        &[10.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 1.0],
+        &[0.01],
+        &[10.0, 0.0, 0.0, 0.0, 1000.0, 0.0, 0.0, 0.0, 1000.0],
         vec![0.0, -1.0, 0.0],
         vec![0.0],
     )
@@ -40,9 +39,9 @@ fn bench_backward(c: &mut Criterion) {
     let (mut a, mut b) = (vec![0.0; 9 * H], vec![0.0; 3 * H]);
     pendulum.linearize(&xs, &us, &mut a, &mut b).unwrap();
     let cost = paper_cost();
-    let mut derivs = StageDerivatives::zeros(H, 3, 1);
-    cost.stage_derivatives(&xs, &us, &mut derivs);
-    let (vx, vxx) = cost.terminal(&xs[3 * H..]);
+    let mut derivs = StageDerivatives::zeros(H, 3, 1).unwrap();
+    cost.stage_derivatives(&xs, &us, &mut derivs).unwrap();
+    let (vx, vxx) = cost.terminal(&xs[3 * H..]).unwrap();
     let inputs = PassInputs {
         a: &a,
         b: &b,
@@ -53,8 +52,8 @@ fn bench_backward(c: &mut Criterion) {
         lower: &[-0.4],
         upper: &[0.4],
     };
-    let mut pass = BackwardPass::new(3, 1);
-    let mut gains = Gains::zeros(H, 3, 1);
+    let mut pass = BackwardPass::new(3, 1).unwrap();
+    let mut gains = Gains::zeros(H, 3, 1).unwrap();
     c.bench_function("backward_pass/H200_n3_m1", |bench| {
         bench.iter(|| {
             gains.kff.fill(0.0);

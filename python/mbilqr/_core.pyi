@@ -8,6 +8,15 @@ import numpy.typing as npt
 
 __version__: str
 
+VARIANTS: tuple[str, ...]
+"""The controller variants' names, ``("A", "C-TD", "C-TI", "C-TI-FF")`` (the one registry)."""
+
+KERNELS: tuple[str, ...]
+"""The averaging kernels' names, ``("mean", "gaussian")``."""
+
+FORWARD_PASSES: tuple[str, ...]
+"""The iLQR forward-pass modes' names, ``("auto", "linear")``."""
+
 FloatArray = npt.NDArray[np.float64]
 ArrayLike = npt.ArrayLike
 
@@ -80,13 +89,15 @@ class AnalyticPendulum:
 
     def __new__(
         cls,
-        dt: float = 0.02,
-        mass: float = 0.15,
-        length: float = 0.61,
-        damping: float = 0.05,
-        gravity: float = 9.81,
-        torque_limit: float = 0.4,
-    ) -> AnalyticPendulum: ...
+        dt: float | None = None,
+        mass: float | None = None,
+        length: float | None = None,
+        damping: float | None = None,
+        gravity: float | None = None,
+        torque_limit: float | None = None,
+    ) -> AnalyticPendulum:
+        """Table I of the paper by default: dt 0.02, mass 0.15, length 0.61, damping 0.05,
+        gravity 9.81, torque_limit 0.4."""
     @property
     def dt(self) -> float: ...
     @property
@@ -171,16 +182,19 @@ class ILQR:
         lower: ArrayLike | None = None,
         upper: ArrayLike | None = None,
         u_goal: ArrayLike | None = None,
-        max_iter: int = 100,
-        tol: float = 1e-9,
-        grad_tol: float = 1e-6,
-        mu_init: float = 1.0,
-        mu_min: float = 1e-6,
-        mu_max: float = 1e10,
-        mu_factor: float = 1.6,
+        max_iter: int | None = None,
+        tol: float | None = None,
+        grad_tol: float | None = None,
+        mu_init: float | None = None,
+        mu_min: float | None = None,
+        mu_max: float | None = None,
+        mu_factor: float | None = None,
         alphas: Sequence[float] | None = None,
-        forward: Literal["auto", "linear"] = "auto",
-    ) -> ILQR: ...
+        forward: Literal["auto", "linear"] | None = None,
+    ) -> ILQR:
+        """Omitted options take the core's defaults (max_iter 100, tol 1e-9, grad_tol 1e-6,
+        mu_init 1, mu_min 1e-6, mu_max 1e10, mu_factor 1.6, alphas 10^(-0.3 i) for i < 11,
+        forward "auto")."""
     def solve(
         self, x0: ArrayLike, U0: ArrayLike, *, time_independent: bool = False
     ) -> Solution: ...
@@ -251,14 +265,14 @@ class Memory:
         """Indices and weighted distances of the k nearest exemplars."""
     def controller(
         self,
-        variant: str = "C-TI",
-        k: int = 1,
+        variant: str | None = None,
+        k: int | None = None,
         *,
-        kernel: str = "mean",
+        kernel: str | None = None,
         bandwidth: float | None = None,
-        single_use: bool = False,
+        single_use: bool | None = None,
     ) -> Controller:
-        """A controller over this memory."""
+        """A controller over this memory (defaults: "C-TI", k 1, "mean", reusable)."""
     def __len__(self) -> int: ...
     @property
     def dim(self) -> int:
@@ -311,19 +325,25 @@ class Controller:
     def __new__(
         cls,
         memory: Memory,
-        variant: str = "C-TI",
-        k: int = 1,
-        kernel: str = "mean",
+        variant: str | None = None,
+        k: int | None = None,
+        kernel: str | None = None,
         bandwidth: float | None = None,
-        single_use: bool = False,
+        single_use: bool | None = None,
         used: Sequence[int] | None = None,
-    ) -> Controller: ...
+    ) -> Controller:
+        """Defaults: variant "C-TI", k 1, kernel "mean" (no bandwidth), reusable exemplars."""
     def __call__(self, x: ArrayLike) -> FloatArray:
         """The control u (m,) for one state x (n,)."""
     def batch(self, X: ArrayLike) -> FloatArray:
         """The controls U (B, m) for the states X (B, n), without the GIL, on threads."""
     def reset(self) -> None:
-        """Forgets the single-use marks."""
+        """Forgets the single-use marks (a no-op for a controller without state)."""
+    def fresh(self) -> Controller:
+        """A new controller over the same memory with the same settings and no spent exemplars."""
+    @property
+    def stateful(self) -> bool:
+        """True exactly when ``single_use``: each control run needs ``fresh()`` or ``reset()``."""
     @property
     def used(self) -> _IntArray:
         """The exemplars spent since the last reset."""

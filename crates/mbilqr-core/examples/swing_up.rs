@@ -8,7 +8,6 @@
 use mbilqr_core::cost::QuadraticCost;
 use mbilqr_core::ilqr::{Ilqr, IlqrOptions};
 use mbilqr_core::pendulum::Pendulum;
-use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng, rngs::StdRng};
 use std::time::Instant;
 
@@ -18,9 +17,9 @@ fn main() -> mbilqr_core::Result<()> {
         .and_then(|a| a.parse().ok())
         .unwrap_or(20);
     let cost = QuadraticCost::new(
-        DMatrix::from_diagonal(&DVector::from_vec(vec![10.0, 100.0, 1.0])),
-        DMatrix::from_element(1, 1, 0.01),
-        DMatrix::from_diagonal(&DVector::from_vec(vec![10.0, 1000.0, 1000.0])),
+        &[10.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 1.0],
+        &[0.01],
+        &[10.0, 0.0, 0.0, 0.0, 1000.0, 0.0, 0.0, 0.0, 1000.0],
         vec![0.0, -1.0, 0.0],
         vec![0.0],
     )?;

@@ -25,7 +25,7 @@ use crate::dense::{
     Dim, Dynamic, Fixed, chol_solve, cholesky_in_place, dot, gemm, gemm_acc, gemm_tn_acc, gemv_acc,
     gemv_t_acc,
 };
-use crate::error::{Error, Result, ensure_len};
+use crate::error::{Error, Result, buffer_len, ensure_bounds, ensure_finite, ensure_len};
 
 /// The output of a backward pass: feed-forward `k` (H x m), gains `K` (H x m x n), and the
 /// expected-reduction coefficients `ΔV = [Σ k'Q_u, Σ 1/2 k'Q_uu k]`.
@@ -41,12 +41,14 @@ pub struct Gains {
 
 impl Gains {
     /// Zeroed gains for `h` steps.
-    pub fn zeros(h: usize, n: usize, m: usize) -> Self {
-        Self {
-            kff: vec![0.0; h * m],
-            gains: vec![0.0; h * m * n],
+    ///
+    /// Errors: sizes whose product overflows ([`Error::InvalidArgument`]).
+    pub fn zeros(h: usize, n: usize, m: usize) -> Result<Self> {
+        Ok(Self {
+            kff: vec![0.0; buffer_len("k", &[h, m])?],
+            gains: vec![0.0; buffer_len("K", &[h, m, n])?],
             dv: [0.0; 2],
-        }
+        })
     }
 }
 
@@ -98,11 +100,20 @@ pub struct PassInputs<'a> {
 
 impl BackwardPass {
     /// A backward pass for n states and m controls.
-    pub fn new(n: usize, m: usize) -> Self {
-        Self {
+    ///
+    /// Errors: `n` or `m` zero ([`Error::Shape`]), or too large for the `n x n` workspaces
+    /// ([`Error::InvalidArgument`]).
+    pub fn new(n: usize, m: usize) -> Result<Self> {
+        if n == 0 || m == 0 {
+            return Err(Error::Shape(format!(
+                "a backward pass needs n, m >= 1, not n = {n}, m = {m}"
+            )));
+        }
+        buffer_len("the backward-pass workspaces", &[n.max(m), n.max(m)])?;
+        Ok(Self {
             n,
             m,
-            qp: BoxQp::new(m, BoxQpOptions::default()),
+            qp: BoxQp::new(m, BoxQpOptions::default())?,
             vx: vec![0.0; n],
             vxx: vec![0.0; n * n],
             qx: vec![0.0; n],
@@ -119,7 +130,7 @@ impl BackwardPass {
             du_upper: vec![0.0; m],
             rhs: vec![0.0; m],
             chol: vec![0.0; m * m],
-        }
+        })
     }
 
     /// Runs the recursion from k = H-1 down to 0 with regularization `mu`, writing into `out`.
@@ -127,6 +138,10 @@ impl BackwardPass {
     /// `out.kff` holds the warm start of each box-QP on entry (zeros are fine). Returns
     /// [`Error::NotPositiveDefinite`] when some `Q_uu + μI` has a non-positive-definite free
     /// block, which tells the caller to raise `mu`.
+    ///
+    /// Errors on bad input: lengths that do not fit `n`, `m` and `H = len(us) / m`
+    /// ([`Error::Shape`]), a non-finite input or warm start ([`Error::NonFinite`]), and a `mu`
+    /// that is not finite and `>= 0` or `lower > upper` ([`Error::InvalidArgument`]).
     pub fn run(&mut self, p: &PassInputs<'_>, mu: f64, out: &mut Gains) -> Result<()> {
         self.run_opt(p, mu, out, None)
     }
@@ -142,7 +157,7 @@ impl BackwardPass {
         out: &mut Gains,
         unclamped: &mut Gains,
     ) -> Result<()> {
-        self.check(p, unclamped)?;
+        self.check_lengths(p, unclamped)?;
         unclamped.dv = [0.0; 2];
         self.run_opt(p, mu, out, Some(unclamped))
     }
@@ -155,7 +170,7 @@ impl BackwardPass {
         out: &mut Gains,
         unclamped: Option<&mut Gains>,
     ) -> Result<()> {
-        let h = self.check(p, out)?;
+        let h = self.check(p, mu, out)?;
         // Monomorphized for single-control systems with up to 8 states, so that the small
         // kernels unroll; any other size takes the same code with run-time dimensions.
         match (self.n, self.m) {
@@ -214,24 +229,54 @@ impl BackwardPass {
         Ok(())
     }
 
-    /// Checks every input length; returns H.
-    fn check(&self, p: &PassInputs<'_>, out: &Gains) -> Result<usize> {
+    /// Checks every input (see [`BackwardPass::run`]); returns H.
+    fn check(&self, p: &PassInputs<'_>, mu: f64, out: &Gains) -> Result<usize> {
+        let h = self.check_lengths(p, out)?;
+        let d = p.derivs;
+        let inputs = [
+            ("A", p.a),
+            ("B", p.b),
+            ("l_x", &d.lx),
+            ("l_u", &d.lu),
+            ("l_xx", &d.lxx),
+            ("l_uu", &d.luu),
+            ("l_ux", &d.lux),
+            ("V_x", p.vx_final),
+            ("V_xx", p.vxx_final),
+            ("U", p.us),
+            ("k (warm start)", &out.kff),
+        ];
+        for (what, values) in inputs {
+            ensure_finite(what, values)?;
+        }
+        if !(mu >= 0.0 && mu.is_finite()) {
+            return Err(Error::InvalidArgument(format!(
+                "mu = {mu} must be finite and >= 0"
+            )));
+        }
+        ensure_bounds("the control bounds", p.lower, p.upper)?;
+        Ok(h)
+    }
+
+    /// Checks every input length against `n`, `m` and `H = len(us) / m`; returns H.
+    fn check_lengths(&self, p: &PassInputs<'_>, out: &Gains) -> Result<usize> {
         let (n, m) = (self.n, self.m);
         let h = p.us.len() / m;
+        let len = |dims: &[usize]| buffer_len("a trajectory input", dims);
         ensure_len("U", p.us, h * m)?;
-        ensure_len("A", p.a, h * n * n)?;
-        ensure_len("B", p.b, h * n * m)?;
-        ensure_len("l_x", &p.derivs.lx, h * n)?;
+        ensure_len("A", p.a, len(&[h, n, n])?)?;
+        ensure_len("B", p.b, len(&[h, n, m])?)?;
+        ensure_len("l_x", &p.derivs.lx, len(&[h, n])?)?;
         ensure_len("l_u", &p.derivs.lu, h * m)?;
-        ensure_len("l_xx", &p.derivs.lxx, h * n * n)?;
-        ensure_len("l_uu", &p.derivs.luu, h * m * m)?;
-        ensure_len("l_ux", &p.derivs.lux, h * m * n)?;
+        ensure_len("l_xx", &p.derivs.lxx, len(&[h, n, n])?)?;
+        ensure_len("l_uu", &p.derivs.luu, len(&[h, m, m])?)?;
+        ensure_len("l_ux", &p.derivs.lux, len(&[h, m, n])?)?;
         ensure_len("V_x", p.vx_final, n)?;
         ensure_len("V_xx", p.vxx_final, n * n)?;
         ensure_len("lower", p.lower, m)?;
         ensure_len("upper", p.upper, m)?;
         ensure_len("k (output)", &out.kff, h * m)?;
-        ensure_len("K (output)", &out.gains, h * m * n)?;
+        ensure_len("K (output)", &out.gains, len(&[h, m, n])?)?;
         Ok(h)
     }
 
@@ -281,7 +326,7 @@ impl BackwardPass {
             self.du_upper[i] = p.upper[i] - p.us[k * m + i];
         }
         self.qp
-            .solve(&self.quu_reg, &self.qu, &self.du_lower, &self.du_upper, kff)?;
+            .solve_checked(&self.quu_reg, &self.qu, &self.du_lower, &self.du_upper, kff)?;
         gain.fill(0.0);
         let free = self.qp.free();
         let nf = free.iter().filter(|&&f| f).count();
@@ -289,7 +334,7 @@ impl BackwardPass {
             for (a, i) in (0..m).filter(|&i| free[i]).enumerate() {
                 self.rhs[a] = -self.qux[i * n + j];
             }
-            self.qp.solve_free(&mut self.rhs[..nf]);
+            self.qp.solve_free_checked(&mut self.rhs[..nf]);
             for (a, i) in (0..m).filter(|&i| free[i]).enumerate() {
                 gain[i * n + j] = self.rhs[a];
             }
@@ -370,7 +415,7 @@ mod tests {
         let eye = |i: usize| f64::from(u8::from((i % (n * n)).is_multiple_of(n + 1)));
         let a = (0..h * n * n).map(|i| next(0.4) + eye(i)).collect();
         let b = (0..h * n * m).map(|_| next(1.0)).collect();
-        let mut d = StageDerivatives::zeros(h, n, m);
+        let mut d = StageDerivatives::zeros(h, n, m).unwrap();
         d.lx.iter_mut().for_each(|x| *x = next(3.0));
         d.lu.iter_mut().for_each(|x| *x = next(3.0));
         for k in 0..h {
@@ -410,11 +455,11 @@ mod tests {
                 a: &a, b: &b, derivs: &d, vx_final: &vx, vxx_final: &vxx, us: &us,
                 lower: &lower, upper: &upper,
             };
-            let mut pass = BackwardPass::new(n, m);
-            let mut plain = Gains::zeros(h, n, m);
+            let mut pass = BackwardPass::new(n, m).unwrap();
+            let mut plain = Gains::zeros(h, n, m).unwrap();
             pass.run(&p, 0.0, &mut plain).unwrap();
-            let mut out = Gains::zeros(h, n, m);
-            let mut free = Gains::zeros(h, n, m);
+            let mut out = Gains::zeros(h, n, m).unwrap();
+            let mut free = Gains::zeros(h, n, m).unwrap();
             pass.run_with_unclamped(&p, 0.0, &mut out, &mut free).unwrap();
             prop_assert_eq!(&out.kff, &plain.kff);
             prop_assert_eq!(&out.gains, &plain.gains);
@@ -444,7 +489,7 @@ mod tests {
     fn unclamped_law_answers_deviations_where_the_box_qp_gain_is_zero() {
         let (n, m, h) = (2, 1, 1);
         let (a, b) = (vec![1.0, 0.1, 0.0, 1.0], vec![0.0, 0.1]);
-        let mut d = StageDerivatives::zeros(h, n, m);
+        let mut d = StageDerivatives::zeros(h, n, m).unwrap();
         d.luu[0] = 0.02;
         d.lu[0] = -1.0; // the model wants u far above the bound
         let (vx, vxx) = (vec![0.0; n], vec![10.0, 0.0, 0.0, 10.0]);
@@ -459,8 +504,11 @@ mod tests {
             lower: &lower,
             upper: &upper,
         };
-        let mut pass = BackwardPass::new(n, m);
-        let (mut out, mut free) = (Gains::zeros(h, n, m), Gains::zeros(h, n, m));
+        let mut pass = BackwardPass::new(n, m).unwrap();
+        let (mut out, mut free) = (
+            Gains::zeros(h, n, m).unwrap(),
+            Gains::zeros(h, n, m).unwrap(),
+        );
         pass.run_with_unclamped(&p, 0.0, &mut out, &mut free)
             .unwrap();
         assert_eq!(out.gains, vec![0.0, 0.0], "clamped: the box-QP row is zero");

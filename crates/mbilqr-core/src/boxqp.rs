@@ -14,7 +14,7 @@
 //! Matrices are flat, row-major `m x m` slices.
 
 use crate::dense::{chol_solve, cholesky_in_place};
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, buffer_len, ensure_bounds, ensure_finite, ensure_len};
 
 /// Tolerances of [`BoxQp::solve`].
 #[derive(Debug, Clone, Copy)]
@@ -31,6 +31,27 @@ pub struct BoxQpOptions {
     pub min_step: f64,
     /// The Armijo constant: accept when the decrease is at least this share of the predicted.
     pub armijo: f64,
+}
+
+impl BoxQpOptions {
+    /// Checks `0 < step_dec < 1`, `min_step > 0`, `0 <= armijo < 1` and non-negative
+    /// tolerances ([`Error::InvalidArgument`] otherwise), so that the line search ends.
+    fn validate(&self) -> Result<()> {
+        let ok = self.step_dec > 0.0
+            && self.step_dec < 1.0
+            && self.min_step > 0.0
+            && self.armijo >= 0.0
+            && self.armijo < 1.0
+            && self.min_grad >= 0.0
+            && self.min_rel_improve >= 0.0;
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::InvalidArgument(
+                "box-QP options need 0 < step_dec < 1, min_step > 0, 0 <= armijo < 1 and tolerances >= 0".into(),
+            ))
+        }
+    }
 }
 
 impl Default for BoxQpOptions {
@@ -79,8 +100,13 @@ pub struct BoxQp {
 
 impl BoxQp {
     /// A solver for QPs of dimension `m`.
-    pub fn new(m: usize, options: BoxQpOptions) -> Self {
-        Self {
+    ///
+    /// Errors: options under which the line search may not end, or an `m` too large for its
+    /// `m x m` workspace ([`Error::InvalidArgument`]).
+    pub fn new(m: usize, options: BoxQpOptions) -> Result<Self> {
+        options.validate()?;
+        buffer_len("the box-QP workspace", &[m, m])?;
+        Ok(Self {
             m,
             options,
             free: vec![true; m],
@@ -90,14 +116,44 @@ impl BoxQp {
             search: vec![0.0; m],
             trial: vec![0.0; m],
             rhs: vec![0.0; m],
-        }
+        })
+    }
+
+    /// The dimension `m`.
+    pub fn dim(&self) -> usize {
+        self.m
     }
 
     /// Minimises `1/2 x'Hx + g'x` over `lower <= x <= upper`, starting from `x` (clamped
     /// first) and overwriting it with the solution.
     ///
-    /// Returns [`Error::NotPositiveDefinite`] when the free block `H_ff` has no Cholesky factor.
+    /// Errors: lengths other than `m x m` and `m` ([`Error::Shape`]), a non-finite `H`, `g`
+    /// or `x` ([`Error::NonFinite`]), `lower > upper` or a NaN bound
+    /// ([`Error::InvalidArgument`]), and [`Error::NotPositiveDefinite`] when the free block
+    /// `H_ff` has no Cholesky factor.
     pub fn solve(
+        &mut self,
+        h: &[f64],
+        g: &[f64],
+        lower: &[f64],
+        upper: &[f64],
+        x: &mut [f64],
+    ) -> Result<BoxQpStatus> {
+        let m = self.m;
+        ensure_len("H", h, m * m)?;
+        for (what, v) in [("g", g), ("lower", lower), ("upper", upper), ("x", &*x)] {
+            ensure_len(what, v, m)?;
+        }
+        for (what, v) in [("H", h), ("g", g), ("x", &*x)] {
+            ensure_finite(what, v)?;
+        }
+        ensure_bounds("the box-QP bounds", lower, upper)?;
+        self.solve_checked(h, g, lower, upper, x)
+    }
+
+    /// [`BoxQp::solve`] on inputs of the right lengths with `lower <= upper` (the backward
+    /// pass's own calls, which must keep reporting a NaN Hessian as not positive definite).
+    pub(crate) fn solve_checked(
         &mut self,
         h: &[f64],
         g: &[f64],
@@ -182,8 +238,17 @@ impl BoxQp {
     }
 
     /// Overwrites `rhs` (one value per free variable, in index order) with `H_ff^-1 rhs`,
-    /// using the factor of the last [`BoxQp::solve`].
-    pub fn solve_free(&self, rhs: &mut [f64]) {
+    /// using the factor of the last successful [`BoxQp::solve`].
+    ///
+    /// Errors: a length other than the number of free variables ([`Error::Shape`]).
+    pub fn solve_free(&self, rhs: &mut [f64]) -> Result<()> {
+        ensure_len("the free right-hand side", rhs, self.free_idx.len())?;
+        self.solve_free_checked(rhs);
+        Ok(())
+    }
+
+    /// [`BoxQp::solve_free`] for a `rhs` of the right length.
+    pub(crate) fn solve_free_checked(&self, rhs: &mut [f64]) {
         chol_solve(&self.chol, self.free_idx.len(), rhs);
     }
 
@@ -325,7 +390,7 @@ mod tests {
         /// variables, an outward gradient on variables at a bound.
         #[test]
         fn solution_satisfies_kkt((m, h, g, lower, upper) in arb_qp()) {
-            let mut qp = BoxQp::new(m, BoxQpOptions::default());
+            let mut qp = BoxQp::new(m, BoxQpOptions::default()).unwrap();
             let mut x = vec![0.0; m];
             qp.solve(&h, &g, &lower, &upper, &mut x).unwrap();
             let mut grad = vec![0.0; m];
@@ -348,7 +413,7 @@ mod tests {
         fn unconstrained_matches_newton((m, h, g, _lo, _hi) in arb_qp()) {
             let inf = vec![f64::INFINITY; m];
             let ninf = vec![f64::NEG_INFINITY; m];
-            let mut qp = BoxQp::new(m, BoxQpOptions::default());
+            let mut qp = BoxQp::new(m, BoxQpOptions::default()).unwrap();
             let mut x = vec![0.0; m];
             qp.solve(&h, &g, &ninf, &inf, &mut x).unwrap();
             let mut l = h.clone();
@@ -364,7 +429,7 @@ mod tests {
     #[test]
     fn indefinite_free_block_is_reported() {
         let h = [1.0, 0.0, 0.0, -1.0];
-        let mut qp = BoxQp::new(2, BoxQpOptions::default());
+        let mut qp = BoxQp::new(2, BoxQpOptions::default()).unwrap();
         let mut x = [0.0, 0.0];
         let err = qp
             .solve(&h, &[1.0, 1.0], &[-1.0, -1.0], &[1.0, 1.0], &mut x)

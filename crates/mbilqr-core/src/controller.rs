@@ -19,11 +19,13 @@
 //! `k` nearest *unused* exemplars, which are then marked used until [`Controller::reset`];
 //! once every exemplar is spent, the marks clear by themselves and a new pass begins.
 
+use std::fmt;
+use std::str::FromStr;
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 
 use rayon::prelude::*;
 
-use crate::error::{Error, Result, ensure_finite};
+use crate::error::{Error, Result, ensure_finite, ensure_len, parse_name};
 use crate::kdtree::{Neighbor, Scratch, UsedMask};
 use crate::memory::Memory;
 
@@ -43,28 +45,75 @@ pub enum Variant {
 }
 
 impl Variant {
-    /// Parses the paper's names `"A"`, `"C-TD"`, `"C-TI"`, and `"C-TI-FF"`
-    /// ([`Error::InvalidArgument`] otherwise).
-    pub fn parse(name: &str) -> Result<Self> {
-        match name {
-            "A" => Ok(Variant::A),
-            "C-TD" => Ok(Variant::CTd),
-            "C-TI" => Ok(Variant::CTi),
-            "C-TI-FF" => Ok(Variant::CTiFf),
-            _ => Err(Error::InvalidArgument(format!(
-                "unknown variant {name:?} (expected \"A\", \"C-TD\", \"C-TI\" or \"C-TI-FF\")"
-            ))),
-        }
-    }
+    /// Every variant, in the order of [`Variant::NAMES`].
+    pub const ALL: [Variant; 4] = [Variant::A, Variant::CTd, Variant::CTi, Variant::CTiFf];
+
+    /// The paper's names of the variants, as [`FromStr`] reads and [`fmt::Display`] writes them.
+    pub const NAMES: [&'static str; 4] = ["A", "C-TD", "C-TI", "C-TI-FF"];
 
     /// The paper's name of the variant.
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
-            Variant::A => "A",
-            Variant::CTd => "C-TD",
-            Variant::CTi => "C-TI",
-            Variant::CTiFf => "C-TI-FF",
+            Variant::A => Self::NAMES[0],
+            Variant::CTd => Self::NAMES[1],
+            Variant::CTi => Self::NAMES[2],
+            Variant::CTiFf => Self::NAMES[3],
         }
+    }
+}
+
+impl fmt::Display for Variant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Variant {
+    type Err = Error;
+
+    /// Parses one of [`Variant::NAMES`] ([`Error::InvalidArgument`] otherwise).
+    fn from_str(name: &str) -> Result<Self> {
+        parse_name("variant", name, &Self::ALL, Self::name)
+    }
+}
+
+/// The kernel of an [`Averaging`], without its bandwidth: `c_j = 1` or the Gaussian.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    /// `c_j = 1`.
+    Mean,
+    /// `c_j = exp(-(d_j² - d_1²) / (2 h²))`.
+    Gaussian,
+}
+
+impl Kernel {
+    /// Every kernel, in the order of [`Kernel::NAMES`].
+    pub const ALL: [Kernel; 2] = [Kernel::Mean, Kernel::Gaussian];
+
+    /// The names of the kernels, as [`FromStr`] reads and [`fmt::Display`] writes them.
+    pub const NAMES: [&'static str; 2] = ["mean", "gaussian"];
+
+    /// The name of the kernel.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Kernel::Mean => Self::NAMES[0],
+            Kernel::Gaussian => Self::NAMES[1],
+        }
+    }
+}
+
+impl fmt::Display for Kernel {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Kernel {
+    type Err = Error;
+
+    /// Parses one of [`Kernel::NAMES`] ([`Error::InvalidArgument`] otherwise).
+    fn from_str(name: &str) -> Result<Self> {
+        parse_name("kernel", name, &Self::ALL, Self::name)
     }
 }
 
@@ -78,6 +127,42 @@ pub enum Averaging {
         /// The bandwidth `h`.
         bandwidth: f64,
     },
+}
+
+impl Averaging {
+    /// The averaging of `kernel` with `bandwidth`: [`Averaging::Mean`] takes none,
+    /// [`Averaging::Gaussian`] needs one (finite and `> 0`, checked by [`Controller::new`]).
+    ///
+    /// Errors: a bandwidth given to the mean or missing for the Gaussian
+    /// ([`Error::InvalidArgument`]).
+    pub fn new(kernel: Kernel, bandwidth: Option<f64>) -> Result<Self> {
+        match (kernel, bandwidth) {
+            (Kernel::Mean, None) => Ok(Averaging::Mean),
+            (Kernel::Gaussian, Some(bandwidth)) => Ok(Averaging::Gaussian { bandwidth }),
+            (Kernel::Mean, Some(_)) => Err(Error::InvalidArgument(
+                "kernel=\"mean\" takes no bandwidth".into(),
+            )),
+            (Kernel::Gaussian, None) => Err(Error::InvalidArgument(
+                "kernel=\"gaussian\" needs a bandwidth".into(),
+            )),
+        }
+    }
+
+    /// The kernel.
+    pub fn kernel(self) -> Kernel {
+        match self {
+            Averaging::Mean => Kernel::Mean,
+            Averaging::Gaussian { .. } => Kernel::Gaussian,
+        }
+    }
+
+    /// The bandwidth `h` of the Gaussian; `None` for the mean.
+    pub fn bandwidth(self) -> Option<f64> {
+        match self {
+            Averaging::Mean => None,
+            Averaging::Gaussian { bandwidth } => Some(bandwidth),
+        }
+    }
 }
 
 /// The configuration of a [`Controller`].
@@ -170,8 +255,8 @@ impl Controller {
     ///
     /// Errors: a wrong length ([`Error::Shape`]) or a non-finite state ([`Error::NonFinite`]).
     pub fn control(&self, x: &[f64], u: &mut [f64], scratch: &mut Scratch) -> Result<()> {
-        crate::error::ensure_len("u", u, self.memory.control_dim())?;
-        crate::error::ensure_len("query", x, self.memory.state_dim())?;
+        ensure_len("u", u, self.memory.control_dim())?;
+        ensure_len("query", x, self.memory.state_dim())?;
         ensure_finite("query", x)?;
         self.serve(x, u, scratch)
     }
@@ -212,7 +297,9 @@ impl Controller {
                 }
                 let found = tree.knn_unused(x, self.options.k, &mask, scratch)?;
                 self.combine(x, found, u);
-                found.iter().for_each(|nb| mask.mark(tree, nb.index));
+                for nb in found {
+                    mask.mark(tree, nb.index)?;
+                }
             }
         }
         Ok(())
@@ -260,6 +347,25 @@ impl Controller {
             })
     }
 
+    /// A controller over the same memory with the same options and no spent exemplars: the
+    /// fresh copy for a new control run.
+    pub fn fresh(&self) -> Self {
+        Controller {
+            memory: self.memory.clone(),
+            options: self.options,
+            used: self
+                .used
+                .as_ref()
+                .map(|_| Mutex::new(UsedMask::new(self.memory.tree()))),
+        }
+    }
+
+    /// Whether the controls depend on the calls before (`single_use`), so that each control
+    /// run needs a [`Controller::fresh`] copy or a [`Controller::reset`].
+    pub fn is_stateful(&self) -> bool {
+        self.used.is_some()
+    }
+
     /// Forgets every single-use mark (a no-op without `single_use`).
     pub fn reset(&self) {
         if let Some(mask) = &self.used {
@@ -275,7 +381,7 @@ impl Controller {
         let mask = lock(mask);
         let tree = self.memory.tree();
         (0..self.memory.len() as u32)
-            .filter(|&i| mask.is_used(tree, i))
+            .filter(|&i| mask.is_used(tree, i).unwrap_or(false))
             .collect()
     }
 
@@ -298,8 +404,7 @@ impl Controller {
         let mut mask = lock(mask);
         indices
             .iter()
-            .for_each(|&i| mask.mark(self.memory.tree(), i));
-        Ok(())
+            .try_for_each(|&i| mask.mark(self.memory.tree(), i))
     }
 
     /// `u = clip(Σ c_j y_j / Σ c_j)` over the neighbours `found` (non-empty).
@@ -541,8 +646,20 @@ mod tests {
             Err(Error::InvalidArgument(_))
         ));
         assert!(matches!(
-            Variant::parse("B"),
+            "B".parse::<Variant>(),
             Err(Error::InvalidArgument(_))
         ));
+        for (v, name) in Variant::ALL.iter().zip(Variant::NAMES) {
+            assert_eq!(
+                (name.parse::<Variant>().unwrap(), v.to_string()),
+                (*v, name.into())
+            );
+        }
+        for (k, name) in Kernel::ALL.iter().zip(Kernel::NAMES) {
+            assert_eq!(
+                (name.parse::<Kernel>().unwrap(), k.to_string()),
+                (*k, name.into())
+            );
+        }
     }
 }

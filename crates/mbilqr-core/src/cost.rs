@@ -10,7 +10,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::dare::symmetric_psd;
-use crate::error::{Error, Result, ensure_finite, ensure_len};
+use crate::error::{Error, Result, buffer_len, ensure_finite, ensure_len};
 
 /// A quadratic cost towards the goal `x_G` (with reference control `u_G`).
 #[derive(Debug, Clone)]
@@ -24,36 +24,35 @@ pub struct QuadraticCost {
 
 impl QuadraticCost {
     /// A cost with running weights `Q` (n x n, PSD), `R` (m x m, PD), terminal weight `Qf`
-    /// (n x n, PSD), goal state `x_G` (n) and reference control `u_G` (m).
-    pub fn new(
-        q: DMatrix<f64>,
-        r: DMatrix<f64>,
-        qf: DMatrix<f64>,
-        goal: Vec<f64>,
-        u_goal: Vec<f64>,
-    ) -> Result<Self> {
+    /// (n x n, PSD), all row-major, goal state `x_G` (n) and reference control `u_G` (m).
+    ///
+    /// Errors: `n` or `m` zero or a weight of the wrong length ([`Error::Shape`]), a non-finite
+    /// value ([`Error::NonFinite`]), an asymmetric weight ([`Error::InvalidArgument`]), a weight
+    /// that is not positive (semi)definite ([`Error::NotPositiveDefinite`]).
+    pub fn new(q: &[f64], r: &[f64], qf: &[f64], goal: Vec<f64>, u_goal: Vec<f64>) -> Result<Self> {
         let (n, m) = (goal.len(), u_goal.len());
-        if n == 0 || m == 0 || q.shape() != (n, n) || qf.shape() != (n, n) || r.shape() != (m, m) {
-            return Err(Error::Shape(format!(
-                "cost needs Q, Qf {n} x {n} and R {m} x {m} (n = len(goal), m = len(u_goal) >= 1); got Q {:?}, R {:?}, Qf {:?}",
-                q.shape(),
-                r.shape(),
-                qf.shape()
-            )));
+        if n == 0 || m == 0 {
+            return Err(Error::Shape(
+                "a cost needs n = len(goal) >= 1 and m = len(u_goal) >= 1".into(),
+            ));
         }
+        ensure_len("Q", q, buffer_len("Q", &[n, n])?)?;
+        ensure_len("R", r, buffer_len("R", &[m, m])?)?;
+        ensure_len("Qf", qf, n * n)?;
         for (name, values) in [
-            ("Q", q.as_slice()),
-            ("R", r.as_slice()),
-            ("Qf", qf.as_slice()),
+            ("Q", q),
+            ("R", r),
+            ("Qf", qf),
             ("goal", &goal),
             ("u_goal", &u_goal),
         ] {
             ensure_finite(name, values)?;
         }
+        let square = |v: &[f64], k: usize| DMatrix::from_row_slice(k, k, v);
         Ok(Self {
-            q: symmetric_psd("Q", &q, false)?,
-            r: symmetric_psd("R", &r, true)?,
-            qf: symmetric_psd("Qf", &qf, false)?,
+            q: symmetric_psd("Q", &square(q, n), false)?,
+            r: symmetric_psd("R", &square(r, m), true)?,
+            qf: symmetric_psd("Qf", &square(qf, n), false)?,
             goal: DVector::from_vec(goal),
             u_goal: DVector::from_vec(u_goal),
         })
@@ -69,19 +68,19 @@ impl QuadraticCost {
         self.u_goal.len()
     }
 
-    /// The running state weight `Q`.
-    pub fn q(&self) -> &DMatrix<f64> {
-        &self.q
+    /// The running state weight `Q`, row-major (symmetric).
+    pub fn q(&self) -> &[f64] {
+        self.q.as_slice()
     }
 
-    /// The control weight `R`.
-    pub fn r(&self) -> &DMatrix<f64> {
-        &self.r
+    /// The control weight `R`, row-major (symmetric).
+    pub fn r(&self) -> &[f64] {
+        self.r.as_slice()
     }
 
-    /// The terminal weight `Qf`.
-    pub fn qf(&self) -> &DMatrix<f64> {
-        &self.qf
+    /// The terminal weight `Qf`, row-major (symmetric).
+    pub fn qf(&self) -> &[f64] {
+        self.qf.as_slice()
     }
 
     /// The goal state `x_G`.
@@ -102,49 +101,77 @@ impl QuadraticCost {
         ensure_len("X", xs, (h + 1) * n)?;
         let running: f64 = (0..h)
             .map(|k| {
-                quad(&self.q, &xs[k * n..(k + 1) * n], self.goal.as_slice())
-                    + quad(&self.r, &us[k * m..(k + 1) * m], self.u_goal.as_slice())
+                quad(self.q(), &xs[k * n..(k + 1) * n], self.goal())
+                    + quad(self.r(), &us[k * m..(k + 1) * m], self.u_goal())
             })
             .sum();
-        Ok(running + quad(&self.qf, &xs[h * n..], self.goal.as_slice()))
+        Ok(running + quad(self.qf(), &xs[h * n..], self.goal()))
     }
 
     /// The terminal value derivatives `V_x = 2 Qf (x_H - x_G)` and `V_xx = 2 Qf` (row-major).
-    pub fn terminal(&self, x_h: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        value_derivatives(&self.qf, x_h, self.goal.as_slice())
+    ///
+    /// Errors: `x_h` not of length `n` ([`Error::Shape`]).
+    pub fn terminal(&self, x_h: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
+        ensure_len("x_H", x_h, self.state_dim())?;
+        Ok(value_derivatives(self.qf(), x_h, self.goal()))
     }
 
     /// Writes the stage derivatives `l_x = 2Q(x - x_G)`, `l_u = 2R(u - u_G)`, `l_xx = 2Q`,
     /// `l_uu = 2R` and `l_ux = 0` along the trajectory into `d`.
-    pub fn stage_derivatives(&self, xs: &[f64], us: &[f64], d: &mut StageDerivatives) {
-        self.stage_gradients(xs, us, d);
-        self.stage_hessians(d);
+    ///
+    /// Errors: as [`QuadraticCost::stage_gradients`] and [`QuadraticCost::stage_hessians`].
+    pub fn stage_derivatives(
+        &self,
+        xs: &[f64],
+        us: &[f64],
+        d: &mut StageDerivatives,
+    ) -> Result<()> {
+        self.stage_gradients(xs, us, d)?;
+        self.stage_hessians(d)
     }
 
     /// Writes only the gradients `l_x = 2Q(x - x_G)` and `l_u = 2R(u - u_G)` into `d`.
-    pub fn stage_gradients(&self, xs: &[f64], us: &[f64], d: &mut StageDerivatives) {
+    ///
+    /// Errors: `us` not `H x m`, `xs` not `(H+1) x n` or `d` not sized for `H` steps
+    /// ([`Error::Shape`]).
+    pub fn stage_gradients(&self, xs: &[f64], us: &[f64], d: &mut StageDerivatives) -> Result<()> {
         let (n, m) = (self.state_dim(), self.control_dim());
-        for k in 0..us.len() / m {
+        let h = us.len() / m;
+        ensure_len("U", us, h * m)?;
+        ensure_len("X", xs, buffer_len("X", &[h + 1, n])?)?;
+        ensure_len("l_x", &d.lx, h * n)?;
+        ensure_len("l_u", &d.lu, h * m)?;
+        for k in 0..h {
             affine(
-                &self.q,
+                self.q(),
                 &xs[k * n..(k + 1) * n],
-                self.goal.as_slice(),
+                self.goal(),
                 &mut d.lx[k * n..(k + 1) * n],
             );
             affine(
-                &self.r,
+                self.r(),
                 &us[k * m..(k + 1) * m],
-                self.u_goal.as_slice(),
+                self.u_goal(),
                 &mut d.lu[k * m..(k + 1) * m],
             );
         }
+        Ok(())
     }
 
     /// Writes only the constant Hessians `l_xx = 2Q`, `l_uu = 2R` and `l_ux = 0` into `d`.
-    pub fn stage_hessians(&self, d: &mut StageDerivatives) {
-        fill_repeated(&mut d.lxx, &self.q);
-        fill_repeated(&mut d.luu, &self.r);
+    ///
+    /// Errors: `d` not sized for one horizon of this cost's `n` and `m` ([`Error::Shape`]).
+    pub fn stage_hessians(&self, d: &mut StageDerivatives) -> Result<()> {
+        let (n, m) = (self.state_dim(), self.control_dim());
+        let h = d.lx.len() / n;
+        ensure_len("l_x", &d.lx, h * n)?;
+        ensure_len("l_xx", &d.lxx, h * n * n)?;
+        ensure_len("l_uu", &d.luu, buffer_len("l_uu", &[h, m, m])?)?;
+        ensure_len("l_ux", &d.lux, buffer_len("l_ux", &[h, m, n])?)?;
+        fill_repeated(&mut d.lxx, self.q());
+        fill_repeated(&mut d.luu, self.r());
         d.lux.fill(0.0);
+        Ok(())
     }
 }
 
@@ -166,32 +193,33 @@ pub struct StageDerivatives {
 
 impl StageDerivatives {
     /// Zeroed derivatives for `h` steps of an n-state, m-control problem.
-    pub fn zeros(h: usize, n: usize, m: usize) -> Self {
-        Self {
-            lx: vec![0.0; h * n],
-            lu: vec![0.0; h * m],
-            lxx: vec![0.0; h * n * n],
-            luu: vec![0.0; h * m * m],
-            lux: vec![0.0; h * m * n],
-        }
+    ///
+    /// Errors: sizes whose product overflows ([`Error::InvalidArgument`]).
+    pub fn zeros(h: usize, n: usize, m: usize) -> Result<Self> {
+        let zeros = |what: &str, dims: &[usize]| Ok::<_, Error>(vec![0.0; buffer_len(what, dims)?]);
+        Ok(Self {
+            lx: zeros("l_x", &[h, n])?,
+            lu: zeros("l_u", &[h, m])?,
+            lxx: zeros("l_xx", &[h, n, n])?,
+            luu: zeros("l_uu", &[h, m, m])?,
+            lux: zeros("l_ux", &[h, m, n])?,
+        })
     }
 }
 
 // The weights are symmetric, so their column-major storage reads as row-major too.
 
 /// `(x - c)' W (x - c)`.
-fn quad(w: &DMatrix<f64>, x: &[f64], c: &[f64]) -> f64 {
+fn quad(w: &[f64], x: &[f64], c: &[f64]) -> f64 {
     let n = x.len();
-    let w = w.as_slice();
     (0..n)
         .map(|i| (x[i] - c[i]) * (0..n).map(|j| w[i * n + j] * (x[j] - c[j])).sum::<f64>())
         .sum()
 }
 
 /// `out = 2 W (x - c)`.
-fn affine(w: &DMatrix<f64>, x: &[f64], c: &[f64], out: &mut [f64]) {
+fn affine(w: &[f64], x: &[f64], c: &[f64], out: &mut [f64]) {
     let n = x.len();
-    let w = w.as_slice();
     for (i, o) in out.iter_mut().enumerate() {
         *o = 2.0 * (0..n).map(|j| w[i * n + j] * (x[j] - c[j])).sum::<f64>();
     }
@@ -199,15 +227,14 @@ fn affine(w: &DMatrix<f64>, x: &[f64], c: &[f64], out: &mut [f64]) {
 
 /// `(2 W (x - c), 2 W)`, the gradient and Hessian of `(x - c)' W (x - c)` for a symmetric `W`
 /// (row-major).
-pub(crate) fn value_derivatives(w: &DMatrix<f64>, x: &[f64], c: &[f64]) -> (Vec<f64>, Vec<f64>) {
+pub(crate) fn value_derivatives(w: &[f64], x: &[f64], c: &[f64]) -> (Vec<f64>, Vec<f64>) {
     let mut vx = vec![0.0; x.len()];
     affine(w, x, c, &mut vx);
-    (vx, w.as_slice().iter().map(|v| 2.0 * v).collect())
+    (vx, w.iter().map(|v| 2.0 * v).collect())
 }
 
 /// Writes `2 W` (row-major, `W` symmetric) into every block of `dst`.
-fn fill_repeated(dst: &mut [f64], w: &DMatrix<f64>) {
-    let w = w.as_slice();
+fn fill_repeated(dst: &mut [f64], w: &[f64]) {
     for chunk in dst.chunks_exact_mut(w.len()) {
         for (d, v) in chunk.iter_mut().zip(w) {
             *d = 2.0 * v;

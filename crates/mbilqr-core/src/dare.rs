@@ -18,13 +18,17 @@ use crate::dense::{
 };
 use crate::error::{Error, Result, ensure_finite};
 
-/// The stabilizing DARE solution `P` and its gain `K = (R + B'PB)^-1 B'PA`.
+/// The stabilizing DARE solution `P` and its gain `K = (R + B'PB)^-1 B'PA`, row-major.
 #[derive(Debug, Clone)]
 pub struct Dare {
+    /// The state dimension n.
+    pub n: usize,
+    /// The control dimension m.
+    pub m: usize,
     /// The symmetric positive semidefinite solution `P` (n x n).
-    pub p: DMatrix<f64>,
+    pub p: Vec<f64>,
     /// The optimal state-feedback gain `K` (m x n), for the control law `u = -K x`.
-    pub k: DMatrix<f64>,
+    pub k: Vec<f64>,
     /// The number of doubling steps taken.
     pub iterations: usize,
 }
@@ -51,16 +55,61 @@ impl Default for DareOptions {
 }
 
 /// Solves the DARE with [`DareOptions::default`]; see [`solve_dare_with`].
-pub fn solve_dare(
-    a: &DMatrix<f64>,
-    b: &DMatrix<f64>,
-    q: &DMatrix<f64>,
-    r: &DMatrix<f64>,
-) -> Result<Dare> {
-    solve_dare_with(a, b, q, r, &DareOptions::default())
+///
+/// ```
+/// // x' = a x + b u: p solves b² p² + (r - a² r - q b²) p - q r = 0 (the positive root).
+/// let (a, b, q, r) = (1.2, 0.5, 2.0, 0.3);
+/// let dare = mbilqr_core::solve_dare(1, 1, &[a], &[b], &[q], &[r]).unwrap();
+/// let (qa, qb, qc) = (b * b, r - a * a * r - q * b * b, -q * r);
+/// let p = (-qb + (qb * qb - 4.0 * qa * qc).sqrt()) / (2.0 * qa);
+/// assert!((dare.p[0] - p).abs() < 1e-12 * p);
+/// assert!((dare.k[0] - b * p * a / (r + b * b * p)).abs() < 1e-12);
+/// ```
+pub fn solve_dare(n: usize, m: usize, a: &[f64], b: &[f64], q: &[f64], r: &[f64]) -> Result<Dare> {
+    solve_dare_with(n, m, a, b, q, r, &DareOptions::default())
 }
 
-/// Solves `P = Q + A'PA - A'PB (R + B'PB)^-1 B'PA` for the stabilizing `P`.
+/// Solves `P = Q + A'PA - A'PB (R + B'PB)^-1 B'PA` for the stabilizing `P`, with the matrices
+/// as row-major slices: `A` n x n, `B` n x m, `Q` n x n, `R` m x m; see
+/// [`solve_dare_matrices`] for the method.
+///
+/// Errors: `n` or `m` zero or a length that does not fit them ([`Error::Shape`]), and those
+/// of [`solve_dare_matrices`].
+pub fn solve_dare_with(
+    n: usize,
+    m: usize,
+    a: &[f64],
+    b: &[f64],
+    q: &[f64],
+    r: &[f64],
+    options: &DareOptions,
+) -> Result<Dare> {
+    let fits = n > 0
+        && m > 0
+        && Some(a.len()) == n.checked_mul(n)
+        && Some(b.len()) == n.checked_mul(m)
+        && q.len() == a.len()
+        && Some(r.len()) == m.checked_mul(m);
+    if !fits {
+        return Err(Error::Shape(format!(
+            "DARE needs A n x n, B n x m, Q n x n, R m x m with n = {n}, m = {m} >= 1; got {}, {}, {} and {} values",
+            a.len(),
+            b.len(),
+            q.len(),
+            r.len()
+        )));
+    }
+    let mat = |v: &[f64], rows: usize, cols: usize| DMatrix::from_row_slice(rows, cols, v);
+    solve_dare_matrices(
+        &mat(a, n, n),
+        &mat(b, n, m),
+        &mat(q, n, n),
+        &mat(r, m, m),
+        options,
+    )
+}
+
+/// [`solve_dare_with`] on nalgebra matrices.
 ///
 /// `A` is n x n, `B` n x m, `Q` n x n symmetric positive semidefinite and `R` m x m symmetric
 /// positive definite. The doubling iteration, with `A_0 = A`, `G_0 = B R^-1 B'`, `H_0 = Q` and
@@ -71,7 +120,12 @@ pub fn solve_dare(
 /// G_{j+1} = G_j + A_j W_j^-1 G_j A_j'
 /// H_{j+1} = H_j + A_j' H_j W_j^-1 A_j            (H_j -> P)
 /// ```
-pub fn solve_dare_with(
+///
+/// Errors: shapes that do not fit ([`Error::Shape`]), a non-finite entry
+/// ([`Error::NonFinite`]), an asymmetric weight ([`Error::InvalidArgument`]), `Q` not positive
+/// semidefinite or `R` not positive definite ([`Error::NotPositiveDefinite`]), no stabilizing
+/// solution ([`Error::Unstabilizable`]) or no verified one ([`Error::NoConvergence`]).
+pub fn solve_dare_matrices(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
     q: &DMatrix<f64>,
@@ -102,7 +156,18 @@ pub fn solve_dare_with(
     let k = gain(a, b, &r, &p)?;
     verify(a, b, &q, &r, &p, &k, options)?;
     debug_assert_eq!(k.shape(), (m, n));
-    Ok(Dare { p, k, iterations })
+    Ok(Dare {
+        n,
+        m,
+        p: row_major(&p),
+        k: row_major(&k),
+        iterations,
+    })
+}
+
+/// The entries of `m` in row-major order.
+fn row_major(m: &DMatrix<f64>) -> Vec<f64> {
+    m.transpose().as_slice().to_vec()
 }
 
 /// At most this many Newton refinements follow the doubling iteration.
@@ -368,6 +433,15 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    fn solve_dare(
+        a: &DMatrix<f64>,
+        b: &DMatrix<f64>,
+        q: &DMatrix<f64>,
+        r: &DMatrix<f64>,
+    ) -> Result<Dare> {
+        solve_dare_matrices(a, b, q, r, &DareOptions::default())
+    }
+
     #[test]
     fn scalar_case_matches_closed_form() {
         // x' = a x + b u, q, r: p = q + a^2 p - a^2 b^2 p^2 / (r + b^2 p).
@@ -382,7 +456,7 @@ mod tests {
         // Quadratic b^2 p^2 + (r - a^2 r - q b^2) p - q r = 0, positive root.
         let (qa, qb, qc) = (b * b, r - a * a * r - q * b * b, -q * r);
         let exact = (-qb + (qb * qb - 4.0 * qa * qc).sqrt()) / (2.0 * qa);
-        assert!((sol.p[(0, 0)] - exact).abs() < 1e-12 * exact);
+        assert!((sol.p[0] - exact).abs() < 1e-12 * exact);
     }
 
     #[test]
@@ -460,10 +534,12 @@ mod tests {
         fn solutions_are_stabilizing_with_small_residual((a, b, q, r) in arb_system()) {
             match solve_dare(&a, &b, &q, &r) {
                 Ok(sol) => {
-                    let res = relative_residual(&a, &b, &q, &r, &sol.p);
+                    let p = DMatrix::from_row_slice(sol.n, sol.n, &sol.p);
+                    let k = DMatrix::from_row_slice(sol.m, sol.n, &sol.k);
+                    let res = relative_residual(&a, &b, &q, &r, &p);
                     prop_assert!(res < 1e-9, "residual {res:e}");
-                    prop_assert!(spectral_radius(&(&a - &b * &sol.k)) < 1.0);
-                    prop_assert!(sol.p.symmetric_eigenvalues().min() > -1e-9 * sol.p.norm());
+                    prop_assert!(spectral_radius(&(&a - &b * &k)) < 1.0);
+                    prop_assert!(p.symmetric_eigenvalues().min() > -1e-9 * p.norm());
                 }
                 Err(Error::Unstabilizable(_)) => {
                     prop_assert!(uncontrollable_unstable_mode(&a, &b).is_some());

@@ -4,7 +4,7 @@
 //! Python) pays the crossing once per rollout or linearization. Arrays are flat and row-major:
 //! `xs` is (H+1) x n, `us` is H x m, `a` is H x n x n and `b` is H x n x m.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 
 /// A discrete-time model `x_{k+1} = f(x_k, u_k)` with batched rollouts and linearizations.
 pub trait Dynamics {
@@ -58,24 +58,45 @@ pub struct AffinePolicy<'a> {
 }
 
 impl AffinePolicy<'_> {
-    /// The horizon `H`.
+    /// The horizon `H = len(us) / m` (0 without controls).
     pub fn horizon(&self) -> usize {
-        self.us.len() / self.lower.len()
+        self.us.len().checked_div(self.lower.len()).unwrap_or(0)
     }
 
     /// Writes `u = clip(ū_k + α k_k + K_k (x - x̄_k))` into `u` (m).
-    pub fn control(&self, k: usize, x: &[f64], u: &mut [f64]) {
+    ///
+    /// Errors: `k >= H`, or `x`, `u` and the policy's arrays of lengths that do not fit
+    /// `n = len(x)`, `m = len(u)` ([`Error::Shape`]); a bound pair with `lower > upper` or NaN
+    /// ([`Error::InvalidArgument`]).
+    pub fn control(&self, k: usize, x: &[f64], u: &mut [f64]) -> Result<()> {
         let (n, m) = (x.len(), u.len());
-        let x_nom = &self.xs[k * n..(k + 1) * n];
+        let shape = || Error::Shape(format!("the policy has no step {k} for n = {n}, m = {m}"));
+        let x_nom = self.xs.get(k * n..(k + 1) * n).ok_or_else(shape)?;
+        let u_nom = self.us.get(k * m..(k + 1) * m).ok_or_else(shape)?;
+        let kff = self.kff.get(k * m..(k + 1) * m).ok_or_else(shape)?;
+        let gains = self
+            .gains
+            .get(k * m * n..(k + 1) * m * n)
+            .ok_or_else(shape)?;
+        if self.lower.len() != m || self.upper.len() != m || k >= self.horizon() {
+            return Err(shape());
+        }
         for (i, ui) in u.iter_mut().enumerate() {
-            let row = &self.gains[(k * m + i) * n..(k * m + i + 1) * n];
+            let (lo, hi) = (self.lower[i], self.upper[i]);
+            if !(lo <= hi) {
+                return Err(Error::InvalidArgument(format!(
+                    "control bound {i}: need lower <= upper, without NaN"
+                )));
+            }
+            let row = &gains[i * n..(i + 1) * n];
             let feedback: f64 = row
                 .iter()
                 .zip(x.iter().zip(x_nom))
                 .map(|(g, (a, b))| g * (a - b))
                 .sum();
-            let raw = self.us[k * m + i] + self.alpha * self.kff[k * m + i] + feedback;
-            *ui = raw.clamp(self.lower[i], self.upper[i]);
+            let raw = u_nom[i] + self.alpha * kff[i] + feedback;
+            *ui = raw.clamp(lo, hi);
         }
+        Ok(())
     }
 }

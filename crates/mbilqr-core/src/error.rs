@@ -74,3 +74,47 @@ pub fn ensure_len(what: &str, values: &[f64], expected: usize) -> Result<()> {
         )))
     }
 }
+
+/// Returns [`Error::InvalidArgument`] naming `what` unless `lower_i <= upper_i` for every `i`,
+/// with no NaN (infinite bounds are fine).
+pub fn ensure_bounds(what: &str, lower: &[f64], upper: &[f64]) -> Result<()> {
+    if lower.iter().zip(upper).all(|(l, u)| l <= u) {
+        Ok(())
+    } else {
+        Err(Error::InvalidArgument(format!(
+            "{what} need lower <= upper, without NaN"
+        )))
+    }
+}
+
+/// The length `Π dims` of a buffer of `f64`, or [`Error::InvalidArgument`] naming `what` when
+/// the product overflows or exceeds what one allocation can hold.
+pub fn buffer_len(what: &str, dims: &[usize]) -> Result<usize> {
+    let len = dims.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d));
+    match len {
+        Some(len) if len <= isize::MAX as usize / size_of::<f64>() => Ok(len),
+        _ => Err(Error::InvalidArgument(format!(
+            "{what}: dimensions {dims:?} are too large"
+        ))),
+    }
+}
+
+/// The item of `all` whose `name` is `text`, or [`Error::InvalidArgument`] listing the valid
+/// names of `what`: the [`std::str::FromStr`] of the core's named enums.
+pub(crate) fn parse_name<T: Copy>(
+    what: &str,
+    text: &str,
+    all: &[T],
+    name: impl Fn(T) -> &'static str,
+) -> Result<T> {
+    all.iter()
+        .copied()
+        .find(|&v| name(v) == text)
+        .ok_or_else(|| {
+            let names: Vec<String> = all.iter().map(|&v| format!("{:?}", name(v))).collect();
+            Error::InvalidArgument(format!(
+                "unknown {what} {text:?} (expected one of {})",
+                names.join(", ")
+            ))
+        })
+}

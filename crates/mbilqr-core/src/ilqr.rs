@@ -13,7 +13,8 @@
 //! (section II-D): the backward pass rerun with the terminal value `V_H = P_G`, the DARE
 //! solution of the dynamics linearized at the goal.
 
-use nalgebra::DMatrix;
+use std::fmt;
+use std::str::FromStr;
 
 use crate::backward::{BackwardPass, Gains, PassInputs};
 use crate::cost::{QuadraticCost, StageDerivatives, value_derivatives};
@@ -31,6 +32,37 @@ pub enum ForwardPass {
     /// Propagate `δx_{k+1} = A_k δx_k + B_k δu_k` through the update law, then replay the
     /// resulting controls open-loop with [`Dynamics::rollout`] (one batched call per step size).
     LinearModel,
+}
+
+impl ForwardPass {
+    /// Every mode, in the order of [`ForwardPass::NAMES`].
+    pub const ALL: [ForwardPass; 2] = [ForwardPass::Auto, ForwardPass::LinearModel];
+
+    /// The names of the modes, as [`FromStr`] reads and [`fmt::Display`] writes them.
+    pub const NAMES: [&'static str; 2] = ["auto", "linear"];
+
+    /// The name of the mode: `"auto"` or `"linear"`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            ForwardPass::Auto => Self::NAMES[0],
+            ForwardPass::LinearModel => Self::NAMES[1],
+        }
+    }
+}
+
+impl fmt::Display for ForwardPass {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for ForwardPass {
+    type Err = Error;
+
+    /// Parses `"auto"` or `"linear"` ([`Error::InvalidArgument`] otherwise).
+    fn from_str(name: &str) -> Result<Self> {
+        crate::error::parse_name("forward", name, &Self::ALL, Self::name)
+    }
 }
 
 /// Options of the iLQR loop.
@@ -111,7 +143,7 @@ pub struct Solution {
 impl Solution {
     /// The horizon H.
     pub fn horizon(&self) -> usize {
-        self.us.len() / self.m
+        self.us.len().checked_div(self.m).unwrap_or(0)
     }
 }
 
@@ -207,7 +239,7 @@ impl Ilqr {
         let gains = run.final_pass(None, None)?.gains;
         let (ti_gains, ti_feedforward) = if time_independent {
             let p_goal = self.goal_riccati(run.dynamics)?;
-            let mut ti = Gains::zeros(run.h, n, m);
+            let mut ti = Gains::zeros(run.h, n, m)?;
             run.final_pass(Some(&p_goal), Some(&mut ti))?;
             (Some(ti.gains), Some(ti.kff))
         } else {
@@ -231,10 +263,13 @@ impl Ilqr {
         })
     }
 
-    /// The DARE solution `P_G` (n x n) of the dynamics linearized at `(x_G, u_G)` (with `u_G`
-    /// clipped to the bounds), with the running weights `Q` and `R`.
-    pub fn goal_riccati<D: Dynamics + ?Sized>(&self, dynamics: &mut D) -> Result<DMatrix<f64>> {
-        let (n, m) = (self.cost.state_dim(), self.cost.control_dim());
+    /// The DARE solution `P_G` (n x n, row-major) of the dynamics linearized at `(x_G, u_G)`
+    /// (with `u_G` clipped to the bounds), with the running weights `Q` and `R`.
+    ///
+    /// Errors: dynamics of other dimensions than the cost ([`Error::Shape`]), a failed or
+    /// non-finite linearization, and those of [`solve_dare`].
+    pub fn goal_riccati<D: Dynamics + ?Sized>(&self, dynamics: &mut D) -> Result<Vec<f64>> {
+        let (n, m) = self.check_dims(dynamics)?;
         let goal = self.cost.goal();
         let xs: Vec<f64> = goal.iter().chain(goal).copied().collect();
         let us: Vec<f64> = (0..m)
@@ -244,9 +279,22 @@ impl Ilqr {
         dynamics.linearize(&xs, &us, &mut a, &mut b)?;
         ensure_finite("the goal linearization", &a)?;
         ensure_finite("the goal linearization", &b)?;
-        let a = DMatrix::from_row_slice(n, n, &a);
-        let b = DMatrix::from_row_slice(n, m, &b);
-        Ok(solve_dare(&a, &b, self.cost.q(), self.cost.r())?.p)
+        Ok(solve_dare(n, m, &a, &b, self.cost.q(), self.cost.r())?.p)
+    }
+
+    /// Checks that `dynamics` have the cost's dimensions; returns (n, m).
+    ///
+    /// Errors: other dimensions ([`Error::Shape`]).
+    pub fn check_dims<D: Dynamics + ?Sized>(&self, dynamics: &D) -> Result<(usize, usize)> {
+        let (n, m) = (self.cost.state_dim(), self.cost.control_dim());
+        if dynamics.state_dim() != n || dynamics.control_dim() != m {
+            return Err(Error::Shape(format!(
+                "the dynamics have n = {}, m = {} but the cost has n = {n}, m = {m}",
+                dynamics.state_dim(),
+                dynamics.control_dim()
+            )));
+        }
+        Ok((n, m))
     }
 
     /// Checks dimensions and finiteness of the problem data; returns (n, m).
@@ -256,14 +304,7 @@ impl Ilqr {
         x0: &[f64],
         u_init: &[f64],
     ) -> Result<(usize, usize)> {
-        let (n, m) = (self.cost.state_dim(), self.cost.control_dim());
-        if dynamics.state_dim() != n || dynamics.control_dim() != m {
-            return Err(Error::Shape(format!(
-                "the dynamics have n = {}, m = {} but the cost has n = {n}, m = {m}",
-                dynamics.state_dim(),
-                dynamics.control_dim()
-            )));
-        }
+        let (n, m) = self.check_dims(dynamics)?;
         ensure_len("x0", x0, n)?;
         if u_init.is_empty() || !u_init.len().is_multiple_of(m) {
             return Err(Error::Shape(format!(
@@ -330,8 +371,8 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
         dynamics.rollout(x0, &us, &mut xs)?;
         ensure_finite("the initial rollout", &xs)?;
         let cost = problem.cost.total(&xs, &us)?;
-        let mut derivs = StageDerivatives::zeros(h, n, m);
-        problem.cost.stage_hessians(&mut derivs);
+        let mut derivs = StageDerivatives::zeros(h, n, m)?;
+        problem.cost.stage_hessians(&mut derivs)?;
         Ok(Self {
             problem,
             dynamics,
@@ -346,8 +387,8 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
             a: vec![0.0; h * n * n],
             b: vec![0.0; h * n * m],
             derivs,
-            pass: BackwardPass::new(n, m),
-            gains: Gains::zeros(h, n, m),
+            pass: BackwardPass::new(n, m)?,
+            gains: Gains::zeros(h, n, m)?,
             dx: vec![0.0; n],
             dx_next: vec![0.0; n],
             mu: problem.options.mu_init,
@@ -396,8 +437,7 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
         ensure_finite("the linearization B", &self.b)?;
         self.problem
             .cost
-            .stage_gradients(&self.xs, &self.us, &mut self.derivs);
-        Ok(())
+            .stage_gradients(&self.xs, &self.us, &mut self.derivs)
     }
 
     /// Runs the backward pass with terminal value `2 Qf (x_H - x_G)` (or `2 P (x_H - x_G)`
@@ -405,7 +445,7 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
     /// into `unclamped` when given. False once `μ > μ_max`.
     fn backward(
         &mut self,
-        p_terminal: Option<&DMatrix<f64>>,
+        p_terminal: Option<&[f64]>,
         mut unclamped: Option<&mut Gains>,
     ) -> Result<bool> {
         let n = self.problem.cost.state_dim();
@@ -499,7 +539,7 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
             &mut self.dx,
             &mut self.dx_next,
             &mut self.trial_us,
-        );
+        )?;
         self.dynamics
             .rollout(&self.x0, &self.trial_us, &mut self.trial_xs)?;
         Ok(true)
@@ -509,7 +549,7 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
     /// where possible; returns its feed-forward and gains (with `unclamped`, also that law).
     fn final_pass(
         &mut self,
-        p_terminal: Option<&DMatrix<f64>>,
+        p_terminal: Option<&[f64]>,
         unclamped: Option<&mut Gains>,
     ) -> Result<Gains> {
         self.gains.kff.fill(0.0);
@@ -552,14 +592,14 @@ fn linear_model_controls(
     dx: &mut [f64],
     next: &mut [f64],
     us: &mut [f64],
-) {
+) -> Result<()> {
     let (n, m) = (dx.len(), policy.lower.len());
     dx.fill(0.0);
     for k in 0..policy.horizon() {
         for i in 0..n {
             next[i] = policy.xs[k * n + i] + dx[i];
         }
-        policy.control(k, next, &mut us[k * m..(k + 1) * m]);
+        policy.control(k, next, &mut us[k * m..(k + 1) * m])?;
         let (ak, bk) = (
             &a[k * n * n..(k + 1) * n * n],
             &b[k * n * m..(k + 1) * n * m],
@@ -573,6 +613,7 @@ fn linear_model_controls(
         }
         dx.copy_from_slice(next);
     }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -614,9 +655,9 @@ mod tests {
 
     fn problem(bound: f64) -> Ilqr {
         let cost = QuadraticCost::new(
-            DMatrix::identity(2, 2),
-            DMatrix::identity(1, 1) * 0.1,
-            DMatrix::identity(2, 2) * 100.0,
+            &[1.0, 0.0, 0.0, 1.0],
+            &[0.1],
+            &[100.0, 0.0, 0.0, 100.0],
             vec![0.0, 0.0],
             vec![0.0],
         )

@@ -40,4 +40,14 @@ pub mod memory;
 mod pages;
 pub mod pendulum;
 
+pub use backward::{BackwardPass, Gains, PassInputs};
+pub use boxqp::{BoxQp, BoxQpOptions, BoxQpStatus};
+pub use controller::{Averaging, Controller, ControllerOptions, Kernel, Variant};
+pub use cost::{QuadraticCost, StageDerivatives};
+pub use dare::{Dare, DareOptions, solve_dare, solve_dare_with};
+pub use dynamics::{AffinePolicy, Dynamics};
 pub use error::{Error, Result};
+pub use ilqr::{ForwardPass, Ilqr, IlqrOptions, Solution};
+pub use kdtree::{KdTree, Neighbor, Scratch, UsedMask};
+pub use memory::{Exemplars, Memory, Metadata};
+pub use pendulum::Pendulum;

@@ -11,7 +11,7 @@
 
 use serde_json::{Map, Value};
 
-use crate::error::{Error, Result, ensure_finite, ensure_len};
+use crate::error::{Error, Result, buffer_len, ensure_finite, ensure_len};
 use crate::kdtree::KdTree;
 use crate::pages;
 
@@ -41,6 +41,24 @@ pub struct Exemplars {
 }
 
 impl Exemplars {
+    /// Exemplars of `n` states and `m` controls from the states (`N x n`), controls (`N x m`)
+    /// and TD gains (`N x m x n`), without TI gains, all from one solution in time order:
+    /// `solution_ids_i = 0`, `steps_i = i` (checked by [`Memory::new`]).
+    pub fn new(n: usize, m: usize, states: Vec<f64>, controls: Vec<f64>, gains: Vec<f64>) -> Self {
+        let len = states.len() / n.max(1);
+        Exemplars {
+            state_dim: n,
+            control_dim: m,
+            states,
+            controls,
+            gains,
+            ti_gains: None,
+            ti_controls: None,
+            solution_ids: vec![0; len],
+            steps: (0..len).map(|i| i as u32).collect(),
+        }
+    }
+
     /// The number of exemplars `N`, `states.len() / n`.
     pub fn len(&self) -> usize {
         self.states.len() / self.state_dim.max(1)
@@ -66,17 +84,26 @@ impl Exemplars {
             )));
         }
         let len = self.len();
-        ensure_len("controls", &self.controls, len * m)?;
-        ensure_len("gains", &self.gains, len * m * n)?;
+        if len > u32::MAX as usize {
+            return Err(Error::InvalidArgument(format!(
+                "{len} exemplars exceed u32::MAX"
+            )));
+        }
+        let (per_u, per_k) = (
+            buffer_len("controls", &[len, m])?,
+            buffer_len("gains", &[len, m, n])?,
+        );
+        ensure_len("controls", &self.controls, per_u)?;
+        ensure_len("gains", &self.gains, per_k)?;
         if let Some(ti) = &self.ti_gains {
-            ensure_len("ti_gains", ti, len * m * n)?;
+            ensure_len("ti_gains", ti, per_k)?;
             ensure_finite("ti_gains", ti)?;
         }
         if let Some(tc) = &self.ti_controls {
             if self.ti_gains.is_none() {
                 return Err(Error::InvalidArgument("ti_controls need ti_gains".into()));
             }
-            ensure_len("ti_controls", tc, len * m)?;
+            ensure_len("ti_controls", tc, per_u)?;
             ensure_finite("ti_controls", tc)?;
         }
         for (what, v) in [("solution_ids", &self.solution_ids), ("steps", &self.steps)] {

@@ -15,6 +15,21 @@
 use crate::dynamics::{AffinePolicy, Dynamics};
 use crate::error::{Error, Result, ensure_len};
 
+/// The paper's torque bound `|τ| <= 0.4` N m (Table I).
+pub const TORQUE_LIMIT: f64 = 0.4;
+
+/// The control bounds `([-limit], [limit])` of the torque bound `|τ| <= limit`.
+///
+/// Errors: a `limit` that is not `> 0` ([`Error::InvalidArgument`]; `inf` means none).
+pub fn torque_bounds(limit: f64) -> Result<(Vec<f64>, Vec<f64>)> {
+    if !(limit > 0.0) {
+        return Err(Error::InvalidArgument(
+            "torque_limit must be > 0 (use inf for none)".into(),
+        ));
+    }
+    Ok((vec![-limit], vec![limit]))
+}
+
 /// The torque-limited pendulum; the torque bound itself is the iLQR problem's business.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pendulum {
@@ -92,7 +107,7 @@ impl Pendulum {
     /// One step in the features: `x' = f(x, τ)`. With `(sin θ, cos θ) = (s, c) / |(s, c)|`
     /// and `δ = dt θ̇'`, the new angle's features follow by rotation, without recovering θ:
     /// `sin θ' = sin θ cos δ + cos θ sin δ`, `cos θ' = cos θ cos δ - sin θ sin δ`.
-    pub fn step(&self, x: &[f64], tau: f64, next: &mut [f64]) {
+    pub fn step(&self, x: &[f64; 3], tau: f64, next: &mut [f64; 3]) {
         let r = (x[0] * x[0] + x[1] * x[1]).sqrt();
         let (s, c) = (x[0] / r, x[1] / r);
         let thd = self.next_velocity(s, x[2], tau);
@@ -128,7 +143,7 @@ impl Pendulum {
     /// `A = df/dx` (3 x 3, row-major) and `B = df/dτ` (3) at `(x, τ)` by the chain rule
     /// `x -> (θ, θ̇) -> (θ', θ̇') -> x'`, with `dθ/d(s, c) = (c, -s) / (s² + c²)` and
     /// `d(sin θ', cos θ')/dθ' = (cos θ', -sin θ')`.
-    pub fn jacobian(&self, x: &[f64], tau: f64, a: &mut [f64], b: &mut [f64]) {
+    pub fn jacobian(&self, x: &[f64; 3], tau: f64, a: &mut [f64; 9], b: &mut [f64; 3]) {
         let (s, c) = (x[0], x[1]);
         let r2 = s * s + c * c;
         let j = self.angle_jacobian(c / r2.sqrt());
@@ -162,9 +177,10 @@ impl Dynamics for Pendulum {
         ensure_len("x0", x0, 3)?;
         ensure_len("X", xs, 3 * (us.len() + 1))?;
         xs[..3].copy_from_slice(x0);
+        let (states, _) = xs.as_chunks_mut::<3>();
         for (k, &u) in us.iter().enumerate() {
-            let (cur, next) = xs[3 * k..3 * k + 6].split_at_mut(3);
-            self.step(cur, u, next);
+            let (cur, next) = states[k..k + 2].split_at_mut(1);
+            self.step(&cur[0], u, &mut next[0]);
         }
         Ok(())
     }
@@ -174,13 +190,11 @@ impl Dynamics for Pendulum {
         ensure_len("X", xs, 3 * (h + 1))?;
         ensure_len("A", a, 9 * h)?;
         ensure_len("B", b, 3 * h)?;
-        for (k, &u) in us.iter().enumerate() {
-            self.jacobian(
-                &xs[3 * k..3 * k + 3],
-                u,
-                &mut a[9 * k..9 * k + 9],
-                &mut b[3 * k..3 * k + 3],
-            );
+        let states = xs.as_chunks::<3>().0.iter();
+        let jacobians = a.as_chunks_mut::<9>().0.iter_mut();
+        let inputs = b.as_chunks_mut::<3>().0.iter_mut();
+        for (((x, &u), a), b) in states.zip(us).zip(jacobians).zip(inputs) {
+            self.jacobian(x, u, a, b);
         }
         Ok(())
     }
@@ -199,10 +213,13 @@ impl Dynamics for Pendulum {
             )));
         }
         xs[..3].copy_from_slice(x0);
+        let (states, _) = xs.as_chunks_mut::<3>();
         for k in 0..h {
-            let (cur, next) = xs[3 * k..3 * k + 6].split_at_mut(3);
-            policy.control(k, cur, &mut us[k..k + 1]);
-            self.step(cur, us[k], next);
+            let (cur, next) = states[k..k + 2].split_at_mut(1);
+            if let Err(e) = policy.control(k, &cur[0], &mut us[k..k + 1]) {
+                return Some(Err(e));
+            }
+            self.step(&cur[0], us[k], &mut next[0]);
         }
         Some(Ok(()))
     }

@@ -5,14 +5,13 @@ use mbilqr_core::cost::QuadraticCost;
 use mbilqr_core::dynamics::Dynamics;
 use mbilqr_core::ilqr::{ForwardPass, Ilqr, IlqrOptions};
 use mbilqr_core::pendulum::Pendulum;
-use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
 fn paper_problem(forward: ForwardPass) -> Ilqr {
     let cost = QuadraticCost::new(
-        DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![10.0, 100.0, 1.0])),
-        DMatrix::from_element(1, 1, 0.01),
-        DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![10.0, 1000.0, 1000.0])),
+        &[10.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 1.0],
+        &[0.01],
+        &[10.0, 0.0, 0.0, 0.0, 1000.0, 0.0, 0.0, 0.0, 1000.0],
         vec![0.0, -1.0, 0.0],
         vec![0.0],
     )

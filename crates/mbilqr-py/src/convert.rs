@@ -1,7 +1,6 @@
 //! Conversions between NumPy arrays and the core's flat, row-major `f64` slices.
 
 use mbilqr_core::Error;
-use nalgebra::DMatrix;
 use numpy::ndarray::{ArrayD, IxDyn};
 use numpy::{AllowTypeChange, IntoPyArray, PyArrayDyn, PyArrayLikeDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -54,32 +53,16 @@ pub(crate) fn read(
     Ok(Array { shape, data })
 }
 
-/// Reads an optional length-`len` vector, falling back to `default`.
-pub(crate) fn read_vec_or(
+/// Reads `obj` as [`read`] does, unless it is absent or `None`.
+pub(crate) fn read_opt(
     obj: Option<&Bound<'_, PyAny>>,
     name: &str,
-    len: usize,
-    default: f64,
-) -> PyResult<Vec<f64>> {
-    match obj {
-        Some(o) if !o.is_none() => Ok(read(o, name, &[Some(len)])?.data),
-        _ => Ok(vec![default; len]),
+    expected: &[Option<usize>],
+) -> PyResult<Option<Vec<f64>>> {
+    match obj.filter(|o| !o.is_none()) {
+        Some(o) => Ok(Some(read(o, name, expected)?.data)),
+        None => Ok(None),
     }
-}
-
-/// Reads a 2-D array into a nalgebra matrix.
-pub(crate) fn matrix(
-    obj: &Bound<'_, PyAny>,
-    name: &str,
-    rows: Option<usize>,
-    cols: Option<usize>,
-) -> PyResult<DMatrix<f64>> {
-    let arr = read(obj, name, &[rows, cols])?;
-    Ok(DMatrix::from_row_slice(
-        arr.shape[0],
-        arr.shape[1],
-        &arr.data,
-    ))
 }
 
 /// Moves `data` into a new NumPy array of `shape` without copying.
@@ -94,16 +77,4 @@ pub(crate) fn to_numpy<'py>(
         )))
     })?;
     Ok(arr.into_pyarray(py))
-}
-
-/// A nalgebra matrix as a NumPy array of the same shape.
-pub(crate) fn matrix_to_numpy<'py>(
-    py: Python<'py>,
-    m: &DMatrix<f64>,
-) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    to_numpy(
-        py,
-        m.transpose().as_slice().to_vec(),
-        &[m.nrows(), m.ncols()],
-    )
 }

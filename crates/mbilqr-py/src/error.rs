@@ -1,47 +1,75 @@
 //! The core [`Error`] enum mapped, variant by variant, onto the exception classes of
 //! `mbilqr.errors` (a small hierarchy under `mbilqr.MbilqrError`, defined in Python so that
-//! classes such as `ShapeError` can also derive from `ValueError`).
+//! classes such as `ShapeError` can also derive from `ValueError`). The classes are looked up
+//! once, when `mbilqr._core` is imported ([`init`]).
 
 use mbilqr_core::Error;
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::PyType;
 
-/// The `mbilqr.errors` class for a core error variant.
-fn class_name(err: &Error) -> &'static str {
-    match err {
-        Error::Shape(_) => "ShapeError",
-        Error::NonFinite(_) => "NonFiniteError",
-        Error::InvalidArgument(_) => "InvalidArgumentError",
-        Error::NotPositiveDefinite(_) => "NotPositiveDefiniteError",
-        Error::Unstabilizable(_) => "UnstabilizableError",
-        Error::NoConvergence(_) => "ConvergenceError",
-        Error::Dynamics(_) => "DynamicsError",
-        Error::EmptyMemory => "EmptyMemoryError",
-        Error::Corrupt(_) => "CorruptFileError",
-        Error::UnsupportedVersion { .. } => "UnsupportedVersionError",
-        Error::FileExists(_) => "MemoryFileExistsError",
-        Error::Io(_) => "OSError",
-    }
+/// The `mbilqr.errors` class of each error variant, in the order of [`slot`].
+const CLASS_NAMES: [&str; 11] = [
+    "ShapeError",
+    "NonFiniteError",
+    "InvalidArgumentError",
+    "NotPositiveDefiniteError",
+    "UnstabilizableError",
+    "ConvergenceError",
+    "DynamicsError",
+    "EmptyMemoryError",
+    "CorruptFileError",
+    "UnsupportedVersionError",
+    "MemoryFileExistsError",
+];
+
+/// The classes of [`CLASS_NAMES`], resolved at import.
+static CLASSES: PyOnceLock<Vec<Py<PyType>>> = PyOnceLock::new();
+
+/// Resolves the exception classes of `mbilqr.errors` (which does not import `_core`, so this
+/// is safe from the module's init).
+pub(crate) fn init(py: Python<'_>) -> PyResult<()> {
+    CLASSES.get_or_try_init(py, || {
+        let module = py.import("mbilqr.errors")?;
+        CLASS_NAMES
+            .iter()
+            .map(|name| Ok(module.getattr(*name)?.cast_into::<PyType>()?.unbind()))
+            .collect::<PyResult<Vec<_>>>()
+    })?;
+    Ok(())
 }
 
-/// Looks up `mbilqr.errors.<name>` once per class.
-fn exception_type<'py>(py: Python<'py>, name: &'static str) -> PyResult<Bound<'py, PyType>> {
-    static MODULE: PyOnceLock<Py<PyModule>> = PyOnceLock::new();
-    let module = MODULE.get_or_try_init(py, || py.import("mbilqr.errors").map(Bound::unbind))?;
-    Ok(module.bind(py).getattr(name)?.cast_into::<PyType>()?)
+/// The index in [`CLASS_NAMES`] of an error variant; `None` for I/O errors, which map onto
+/// the builtin `OSError` classes.
+fn slot(err: &Error) -> Option<usize> {
+    Some(match err {
+        Error::Shape(_) => 0,
+        Error::NonFinite(_) => 1,
+        Error::InvalidArgument(_) => 2,
+        Error::NotPositiveDefinite(_) => 3,
+        Error::Unstabilizable(_) => 4,
+        Error::NoConvergence(_) => 5,
+        Error::Dynamics(_) => 6,
+        Error::EmptyMemory => 7,
+        Error::Corrupt(_) => 8,
+        Error::UnsupportedVersion { .. } => 9,
+        Error::FileExists(_) => 10,
+        Error::Io(_) => return None,
+    })
 }
 
 /// Converts a core error into the matching Python exception. I/O errors become the builtin
 /// `OSError` subclass for their kind (`FileNotFoundError`, `PermissionError`, ...).
 pub(crate) fn to_py(err: Error) -> PyErr {
-    if let Error::Io(io) = err {
-        return io.into();
+    match (slot(&err), err) {
+        (_, Error::Io(io)) => io.into(),
+        (Some(i), err) => Python::attach(|py| match CLASSES.get(py) {
+            Some(classes) => PyErr::from_type(classes[i].bind(py).clone(), err.to_string()),
+            None => PyRuntimeError::new_err(format!("mbilqr._core is not initialized: {err}")),
+        }),
+        (None, err) => PyRuntimeError::new_err(err.to_string()),
     }
-    Python::attach(|py| match exception_type(py, class_name(&err)) {
-        Ok(cls) => PyErr::from_type(cls, err.to_string()),
-        Err(lookup) => lookup,
-    })
 }
 
 /// `.py()` turns a core `Result` into a `PyResult` through [`to_py`].

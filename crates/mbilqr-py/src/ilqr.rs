@@ -1,321 +1,25 @@
-//! `mbilqr.AnalyticPendulum`, `mbilqr.ILQR`, `mbilqr.Solution`, `mbilqr.backward_pass` and
-//! `mbilqr.box_qp`.
+//! `mbilqr._core.ILQR`, `Solution` and `backward_pass`: control-limited iLQR over an
+//! `AnalyticPendulum` (run without the GIL) or a Python dynamics object.
 
-use mbilqr_core::Error;
 use mbilqr_core::backward::{BackwardPass, Gains, PassInputs};
-use mbilqr_core::boxqp::{BoxQp, BoxQpOptions};
 use mbilqr_core::cost::{QuadraticCost, StageDerivatives};
-use mbilqr_core::dynamics::{AffinePolicy, Dynamics};
-use mbilqr_core::ilqr::{ForwardPass, Ilqr, IlqrOptions, Solution};
+use mbilqr_core::dynamics::Dynamics;
+use mbilqr_core::ilqr::{Ilqr, IlqrOptions, Solution};
 use mbilqr_core::pendulum::Pendulum;
 use numpy::{PyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use crate::convert::{
-    Array, NdArray, NdPair, matrix, matrix_to_numpy, read, read_vec_or, to_numpy,
-};
+use crate::convert::{NdArray, read, read_opt, to_numpy};
+use crate::dynamics::{PyDynamics, PyPendulum};
 use crate::error::{CoreResultExt, to_py};
 
 /// Registers the classes and functions of this module.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_class::<PyPendulum>()?;
     m.add_class::<PyIlqr>()?;
     m.add_class::<PySolution>()?;
     m.add_function(wrap_pyfunction!(backward_pass, m)?)?;
-    m.add_function(wrap_pyfunction!(box_qp, m)?)?;
     Ok(())
-}
-
-/// The constructor arguments of `AnalyticPendulum`, for pickling.
-type PendulumArgs = (f64, f64, f64, f64, f64, f64);
-
-/// The paper's torque-limited pendulum (Table I), in the features [sin θ, cos θ, θ̇], with the
-/// Euler / implicit-damping discretization of MuJoCo.
-#[pyclass(name = "AnalyticPendulum", module = "mbilqr._core", frozen)]
-#[derive(Clone, Copy)]
-pub(crate) struct PyPendulum {
-    inner: Pendulum,
-    torque_limit: f64,
-}
-
-#[pymethods]
-impl PyPendulum {
-    #[new]
-    #[pyo3(signature = (dt = 0.02, mass = 0.15, length = 0.61, damping = 0.05, gravity = 9.81, torque_limit = 0.4))]
-    fn new(
-        dt: f64,
-        mass: f64,
-        length: f64,
-        damping: f64,
-        gravity: f64,
-        torque_limit: f64,
-    ) -> PyResult<Self> {
-        if !(torque_limit > 0.0) {
-            return Err(to_py(Error::InvalidArgument(
-                "torque_limit must be > 0 (use inf for none)".into(),
-            )));
-        }
-        let inner = Pendulum::new(dt, mass, length, damping, gravity).py()?;
-        Ok(Self {
-            inner,
-            torque_limit,
-        })
-    }
-
-    /// The time step (s).
-    #[getter]
-    fn dt(&self) -> f64 {
-        self.inner.dt
-    }
-
-    /// The bob mass (kg).
-    #[getter]
-    fn mass(&self) -> f64 {
-        self.inner.mass
-    }
-
-    /// The rod length (m).
-    #[getter]
-    fn length(&self) -> f64 {
-        self.inner.length
-    }
-
-    /// The joint damping (N m s / rad).
-    #[getter]
-    fn damping(&self) -> f64 {
-        self.inner.damping
-    }
-
-    /// Gravity (m / s²).
-    #[getter]
-    fn gravity(&self) -> f64 {
-        self.inner.gravity
-    }
-
-    /// The torque bound |τ| <= torque_limit (N m).
-    #[getter]
-    fn torque_limit(&self) -> f64 {
-        self.torque_limit
-    }
-
-    /// The lower control bound, shape (1,).
-    #[getter]
-    fn lower<'py>(&self, py: Python<'py>) -> PyResult<NdArray<'py>> {
-        to_numpy(py, vec![-self.torque_limit], &[1])
-    }
-
-    /// The upper control bound, shape (1,).
-    #[getter]
-    fn upper<'py>(&self, py: Python<'py>) -> PyResult<NdArray<'py>> {
-        to_numpy(py, vec![self.torque_limit], &[1])
-    }
-
-    /// n = 3.
-    #[getter]
-    fn state_dim(&self) -> usize {
-        3
-    }
-
-    /// m = 1.
-    #[getter]
-    fn control_dim(&self) -> usize {
-        1
-    }
-
-    /// X[0] = x0, X[k+1] = f(X[k], U[k]); x0 (3,), U (H, 1) -> X (H+1, 3).
-    fn rollout<'py>(
-        &self,
-        py: Python<'py>,
-        x0: &Bound<'py, PyAny>,
-        u: &Bound<'py, PyAny>,
-    ) -> PyResult<NdArray<'py>> {
-        let x0 = read(x0, "x0", &[Some(3)])?.data;
-        let u = read(u, "U", &[None, Some(1)])?;
-        let h = u.shape[0];
-        let mut xs = vec![0.0; 3 * (h + 1)];
-        self.inner.clone().rollout(&x0, &u.data, &mut xs).py()?;
-        to_numpy(py, xs, &[h + 1, 3])
-    }
-
-    /// A[k] = df/dx, B[k] = df/du at (X[k], U[k]); X (H+1, 3), U (H, 1) -> A (H, 3, 3), B (H, 3, 1).
-    fn linearize<'py>(
-        &self,
-        py: Python<'py>,
-        x: &Bound<'py, PyAny>,
-        u: &Bound<'py, PyAny>,
-    ) -> PyResult<NdPair<'py>> {
-        let u = read(u, "U", &[None, Some(1)])?;
-        let h = u.shape[0];
-        let x = read(x, "X", &[Some(h + 1), Some(3)])?;
-        let (mut a, mut b) = (vec![0.0; 9 * h], vec![0.0; 3 * h]);
-        self.inner
-            .clone()
-            .linearize(&x.data, &u.data, &mut a, &mut b)
-            .py()?;
-        Ok((to_numpy(py, a, &[h, 3, 3])?, to_numpy(py, b, &[h, 3, 1])?))
-    }
-
-    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, PendulumArgs)> {
-        let p = slf.get();
-        let i = p.inner;
-        Ok((
-            slf.get_type().into_any(),
-            (i.dt, i.mass, i.length, i.damping, i.gravity, p.torque_limit),
-        ))
-    }
-
-    fn __repr__(&self) -> String {
-        let i = self.inner;
-        format!(
-            "AnalyticPendulum(dt={}, mass={}, length={}, damping={}, gravity={}, torque_limit={})",
-            i.dt, i.mass, i.length, i.damping, i.gravity, self.torque_limit
-        )
-    }
-}
-
-/// A Python object with batched `rollout(x0, U) -> X` and `linearize(X, U) -> (A, B)` (and
-/// optionally `rollout_policy`), seen by the core as [`Dynamics`]. The first Python exception
-/// it meets is kept, to be re-raised as the cause of the `DynamicsError`.
-struct PyDynamics<'a, 'py> {
-    obj: &'a Bound<'py, PyAny>,
-    n: usize,
-    m: usize,
-    has_policy: bool,
-    error: Option<PyErr>,
-}
-
-impl<'a, 'py> PyDynamics<'a, 'py> {
-    fn new(obj: &'a Bound<'py, PyAny>, n: usize, m: usize) -> PyResult<Self> {
-        for method in ["rollout", "linearize"] {
-            if !obj.hasattr(method)? {
-                return Err(to_py(Error::InvalidArgument(format!(
-                    "dynamics must be an AnalyticPendulum or have a `{method}` method"
-                ))));
-            }
-        }
-        let has_policy = obj.hasattr("rollout_policy")?;
-        Ok(Self {
-            obj,
-            n,
-            m,
-            has_policy,
-            error: None,
-        })
-    }
-
-    /// Runs `f`, stashing a Python error and reporting it to the core as [`Error::Dynamics`].
-    fn guard<T>(
-        &mut self,
-        what: &str,
-        f: impl FnOnce(&Self) -> PyResult<T>,
-    ) -> mbilqr_core::Result<T> {
-        f(self).map_err(|e| {
-            let msg = format!("{what}: {e}");
-            self.error.get_or_insert(e);
-            Error::Dynamics(msg)
-        })
-    }
-
-    /// Copies an array returned by Python into `dst` after checking its shape.
-    fn copy_out(
-        result: &Bound<'py, PyAny>,
-        name: &str,
-        shape: &[usize],
-        dst: &mut [f64],
-    ) -> PyResult<()> {
-        let want: Vec<Option<usize>> = shape.iter().map(|&d| Some(d)).collect();
-        let Array { data, .. } = read(result, name, &want)?;
-        dst.copy_from_slice(&data);
-        Ok(())
-    }
-}
-
-impl Dynamics for PyDynamics<'_, '_> {
-    fn state_dim(&self) -> usize {
-        self.n
-    }
-
-    fn control_dim(&self) -> usize {
-        self.m
-    }
-
-    fn rollout(&mut self, x0: &[f64], us: &[f64], xs: &mut [f64]) -> mbilqr_core::Result<()> {
-        let (n, m, h) = (self.n, self.m, us.len() / self.m);
-        self.guard("rollout", |s| {
-            let py = s.obj.py();
-            let out = s.obj.call_method1(
-                "rollout",
-                (
-                    to_numpy(py, x0.to_vec(), &[n])?,
-                    to_numpy(py, us.to_vec(), &[h, m])?,
-                ),
-            )?;
-            Self::copy_out(&out, "rollout(x0, U)", &[h + 1, n], xs)
-        })
-    }
-
-    fn linearize(
-        &mut self,
-        xs: &[f64],
-        us: &[f64],
-        a: &mut [f64],
-        b: &mut [f64],
-    ) -> mbilqr_core::Result<()> {
-        let (n, m, h) = (self.n, self.m, us.len() / self.m);
-        self.guard("linearize", |s| {
-            let py = s.obj.py();
-            let out = s.obj.call_method1(
-                "linearize",
-                (
-                    to_numpy(py, xs.to_vec(), &[h + 1, n])?,
-                    to_numpy(py, us.to_vec(), &[h, m])?,
-                ),
-            )?;
-            let pair = out
-                .cast::<PyTuple>()
-                .map_err(|_| to_py(Error::Shape("linearize must return a tuple (A, B)".into())))?;
-            if pair.len() != 2 {
-                return Err(to_py(Error::Shape(
-                    "linearize must return a tuple (A, B)".into(),
-                )));
-            }
-            Self::copy_out(&pair.get_item(0)?, "A", &[h, n, n], a)?;
-            Self::copy_out(&pair.get_item(1)?, "B", &[h, n, m], b)
-        })
-    }
-
-    fn rollout_policy(
-        &mut self,
-        x0: &[f64],
-        p: &AffinePolicy<'_>,
-        xs: &mut [f64],
-        us: &mut [f64],
-    ) -> Option<mbilqr_core::Result<()>> {
-        if !self.has_policy {
-            return None;
-        }
-        let (n, m, h) = (self.n, self.m, p.horizon());
-        Some(self.guard("rollout_policy", |s| {
-            let py = s.obj.py();
-            let args = (
-                to_numpy(py, x0.to_vec(), &[n])?,
-                to_numpy(py, p.xs.to_vec(), &[h + 1, n])?,
-                to_numpy(py, p.us.to_vec(), &[h, m])?,
-                to_numpy(py, p.kff.to_vec(), &[h, m])?,
-                to_numpy(py, p.gains.to_vec(), &[h, m, n])?,
-                p.alpha,
-                to_numpy(py, p.lower.to_vec(), &[m])?,
-                to_numpy(py, p.upper.to_vec(), &[m])?,
-            );
-            let out = s.obj.call_method1("rollout_policy", args)?;
-            let pair = out
-                .cast::<PyTuple>()
-                .map_err(|_| to_py(Error::Shape("rollout_policy must return (X, U)".into())))?;
-            Self::copy_out(&pair.get_item(0)?, "X", &[h + 1, n], xs)?;
-            Self::copy_out(&pair.get_item(1)?, "U", &[h, m], us)
-        }))
-    }
 }
 
 /// Control-limited iLQR over an `AnalyticPendulum` (run in Rust without the GIL) or a Python
@@ -357,27 +61,30 @@ impl PyIlqr {
     }
 }
 
-/// Reads a control bound: the argument, else `dynamics.<name>`, else `default`.
+/// Reads a control bound: the argument, else `dynamics.<name>`, else `unbounded` (m values).
 fn bound(
     dynamics: &Bound<'_, PyAny>,
     arg: Option<&Bound<'_, PyAny>>,
     name: &str,
     m: usize,
-    default: f64,
+    unbounded: f64,
 ) -> PyResult<Vec<f64>> {
-    match arg {
-        Some(a) if !a.is_none() => read_vec_or(Some(a), name, m, default),
-        _ if dynamics.hasattr(name)? => {
-            read_vec_or(Some(&dynamics.getattr(name)?), name, m, default)
-        }
-        _ => Ok(vec![default; m]),
+    let shape = [Some(m)];
+    if let Some(values) = read_opt(arg, name, &shape)? {
+        return Ok(values);
     }
+    if dynamics.hasattr(name)?
+        && let Some(values) = read_opt(Some(&dynamics.getattr(name)?), name, &shape)?
+    {
+        return Ok(values);
+    }
+    Ok(vec![unbounded; m])
 }
 
 #[pymethods]
 impl PyIlqr {
     #[new]
-    #[pyo3(signature = (dynamics, Q, R, Qf, goal, *, lower = None, upper = None, u_goal = None, max_iter = 100, tol = 1e-9, grad_tol = 1e-6, mu_init = 1.0, mu_min = 1e-6, mu_max = 1e10, mu_factor = 1.6, alphas = None, forward = "auto"))]
+    #[pyo3(signature = (dynamics, Q, R, Qf, goal, *, lower = None, upper = None, u_goal = None, max_iter = None, tol = None, grad_tol = None, mu_init = None, mu_min = None, mu_max = None, mu_factor = None, alphas = None, forward = None))]
     #[allow(non_snake_case, clippy::too_many_arguments)]
     fn new(
         dynamics: &Bound<'_, PyAny>,
@@ -388,60 +95,50 @@ impl PyIlqr {
         lower: Option<&Bound<'_, PyAny>>,
         upper: Option<&Bound<'_, PyAny>>,
         u_goal: Option<&Bound<'_, PyAny>>,
-        max_iter: usize,
-        tol: f64,
-        grad_tol: f64,
-        mu_init: f64,
-        mu_min: f64,
-        mu_max: f64,
-        mu_factor: f64,
+        max_iter: Option<usize>,
+        tol: Option<f64>,
+        grad_tol: Option<f64>,
+        mu_init: Option<f64>,
+        mu_min: Option<f64>,
+        mu_max: Option<f64>,
+        mu_factor: Option<f64>,
         alphas: Option<Vec<f64>>,
-        forward: &str,
+        forward: Option<&str>,
     ) -> PyResult<Self> {
         let goal = read(goal, "goal", &[None])?.data;
         let n = goal.len();
-        let r = matrix(R, "R", None, None)?;
-        let m = r.nrows();
-        let cost = QuadraticCost::new(
-            matrix(Q, "Q", Some(n), Some(n))?,
-            r,
-            matrix(Qf, "Qf", Some(n), Some(n))?,
-            goal,
-            read_vec_or(u_goal, "u_goal", m, 0.0)?,
-        )
-        .py()?;
-        let forward = match forward {
-            "auto" => ForwardPass::Auto,
-            "linear" => ForwardPass::LinearModel,
-            other => {
-                return Err(to_py(Error::InvalidArgument(format!(
-                    "forward must be 'auto' or 'linear', not {other:?}"
-                ))));
-            }
+        let r = read(R, "R", &[None, None])?;
+        let m = r.shape[0];
+        let square = |obj: &Bound<'_, PyAny>, name: &str| {
+            Ok::<_, PyErr>(read(obj, name, &[Some(n), Some(n)])?.data)
         };
-        let defaults = IlqrOptions::default();
+        let u_goal = read_opt(u_goal, "u_goal", &[Some(m)])?.unwrap_or_else(|| vec![0.0; m]);
+        let cost =
+            QuadraticCost::new(&square(Q, "Q")?, &r.data, &square(Qf, "Qf")?, goal, u_goal).py()?;
+        let d = IlqrOptions::default();
         let options = IlqrOptions {
-            max_iter,
-            tol,
-            grad_tol,
-            mu_init,
-            mu_min,
-            mu_max,
-            mu_factor,
-            alphas: alphas.unwrap_or(defaults.alphas),
-            forward,
+            max_iter: max_iter.unwrap_or(d.max_iter),
+            tol: tol.unwrap_or(d.tol),
+            grad_tol: grad_tol.unwrap_or(d.grad_tol),
+            mu_init: mu_init.unwrap_or(d.mu_init),
+            mu_min: mu_min.unwrap_or(d.mu_min),
+            mu_max: mu_max.unwrap_or(d.mu_max),
+            mu_factor: mu_factor.unwrap_or(d.mu_factor),
+            alphas: alphas.unwrap_or(d.alphas),
+            forward: forward
+                .map(str::parse)
+                .transpose()
+                .py()?
+                .unwrap_or(d.forward),
         };
         let lower = bound(dynamics, lower, "lower", m, f64::NEG_INFINITY)?;
         let upper = bound(dynamics, upper, "upper", m, f64::INFINITY)?;
         let problem = Ilqr::new(cost, lower, upper, options).py()?;
         let analytic = dynamics.cast::<PyPendulum>().ok().map(|p| p.get().inner);
-        if analytic.is_none() {
-            PyDynamics::new(dynamics, n, m)?;
-        } else if (n, m) != (3, 1) {
-            return Err(to_py(Error::Shape(format!(
-                "the pendulum has n = 3, m = 1, but the cost has n = {n}, m = {m}"
-            ))));
-        }
+        match analytic {
+            Some(pendulum) => problem.check_dims(&pendulum).py()?,
+            None => PyDynamics::new(dynamics, n, m).map(|_| (n, m))?,
+        };
         Ok(Self {
             problem,
             dynamics: dynamics.clone().unbind(),
@@ -476,7 +173,7 @@ impl PyIlqr {
     fn goal_riccati<'py>(&self, py: Python<'py>) -> PyResult<NdArray<'py>> {
         let problem = &self.problem;
         let p = self.with_dynamics(py, |d| problem.goal_riccati(d))?;
-        matrix_to_numpy(py, &p)
+        to_numpy(py, p, &[self.state_dim(), self.state_dim()])
     }
 
     /// The dynamics object.
@@ -518,19 +215,22 @@ impl PyIlqr {
     /// The running state weight Q (n, n).
     #[getter(Q)]
     fn q<'py>(&self, py: Python<'py>) -> PyResult<NdArray<'py>> {
-        matrix_to_numpy(py, self.problem.cost().q())
+        let k = self.state_dim();
+        to_numpy(py, self.problem.cost().q().to_vec(), &[k, k])
     }
 
     /// The control weight R (m, m).
     #[getter(R)]
     fn r<'py>(&self, py: Python<'py>) -> PyResult<NdArray<'py>> {
-        matrix_to_numpy(py, self.problem.cost().r())
+        let k = self.control_dim();
+        to_numpy(py, self.problem.cost().r().to_vec(), &[k, k])
     }
 
     /// The terminal weight Qf (n, n).
     #[getter(Qf)]
     fn qf<'py>(&self, py: Python<'py>) -> PyResult<NdArray<'py>> {
-        matrix_to_numpy(py, self.problem.cost().qf())
+        let k = self.state_dim();
+        to_numpy(py, self.problem.cost().qf().to_vec(), &[k, k])
     }
 }
 
@@ -731,27 +431,7 @@ fn backward_pass<'py>(
     let us = read(U, "U", &[sh, sm])?.data;
     let lower = read(lower, "lower", &[sm])?.data;
     let upper = read(upper, "upper", &[sm])?.data;
-    let all = [
-        &a,
-        &b.data,
-        &derivs.lx,
-        &derivs.lu,
-        &derivs.lxx,
-        &derivs.luu,
-        &derivs.lux,
-        &vx,
-        &vxx,
-        &us,
-    ];
-    for values in all {
-        mbilqr_core::error::ensure_finite("backward_pass input", values).py()?;
-    }
-    if !(mu >= 0.0 && mu.is_finite()) || lower.iter().zip(&upper).any(|(l, u)| !(l <= u)) {
-        return Err(to_py(Error::InvalidArgument(
-            "need a finite mu >= 0 and lower <= upper".into(),
-        )));
-    }
-    let mut gains = Gains::zeros(h, n, m);
+    let mut gains = Gains::zeros(h, n, m).py()?;
     let inputs = PassInputs {
         a: &a,
         b: &b.data,
@@ -762,9 +442,9 @@ fn backward_pass<'py>(
         lower: &lower,
         upper: &upper,
     };
-    let mut pass = BackwardPass::new(n, m);
+    let mut pass = BackwardPass::new(n, m).py()?;
     let free = if unclamped {
-        let mut free = Gains::zeros(h, n, m);
+        let mut free = Gains::zeros(h, n, m).py()?;
         pass.run_with_unclamped(&inputs, mu, &mut gains, &mut free)
             .py()?;
         Some(free)
@@ -782,35 +462,4 @@ fn backward_pass<'py>(
         all.push(to_numpy(py, free.gains, &[h, m, n])?);
     }
     PyTuple::new(py, all)
-}
-
-/// Solves min 1/2 x'Hx + g'x subject to lower <= x <= upper by projected Newton; returns
-/// (x, free) where free[i] is False for variables clamped at the solution.
-#[pyfunction]
-#[pyo3(signature = (H, g, lower, upper, x0 = None))]
-#[allow(non_snake_case)]
-fn box_qp<'py>(
-    py: Python<'py>,
-    H: &Bound<'py, PyAny>,
-    g: &Bound<'py, PyAny>,
-    lower: &Bound<'py, PyAny>,
-    upper: &Bound<'py, PyAny>,
-    x0: Option<&Bound<'py, PyAny>>,
-) -> PyResult<(NdArray<'py>, Vec<bool>)> {
-    let g = read(g, "g", &[None])?.data;
-    let m = g.len();
-    let h = read(H, "H", &[Some(m), Some(m)])?.data;
-    let lower = read(lower, "lower", &[Some(m)])?.data;
-    let upper = read(upper, "upper", &[Some(m)])?.data;
-    let mut x = read_vec_or(x0, "x0", m, 0.0)?;
-    for (name, values) in [("H", &h), ("g", &g), ("x0", &x)] {
-        mbilqr_core::error::ensure_finite(name, values).py()?;
-    }
-    if lower.iter().zip(&upper).any(|(l, u)| !(l <= u)) {
-        return Err(to_py(Error::InvalidArgument("need lower <= upper".into())));
-    }
-    let mut qp = BoxQp::new(m, BoxQpOptions::default());
-    qp.solve(&h, &g, &lower, &upper, &mut x).py()?;
-    let free = qp.free().to_vec();
-    Ok((to_numpy(py, x, &[m])?, free))
 }

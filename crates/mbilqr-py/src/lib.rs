@@ -1,23 +1,35 @@
-//! `mbilqr._core`: the PyO3 binding of `mbilqr-core`. Each submodule wraps pure core functions
-//! in thin `#[pyfunction]`s and `#[pyclass]`es; errors map onto `mbilqr.errors`.
+//! `mbilqr._core`: the PyO3 binding of `mbilqr-core`, one file per family of the Python
+//! package: the dynamics ([`dynamics`]), iLQR ([`ilqr`]), the small numerical kernels
+//! ([`kernels`]), the memory ([`memory`]) and its controllers ([`controller`]). Each wraps pure
+//! core functions in thin `#[pyfunction]`s and `#[pyclass]`es: it converts arrays, fills
+//! omitted options from the core's defaults, and maps errors onto `mbilqr.errors`.
 
-// `!(x > 0.0)` is deliberate: unlike `x <= 0.0`, it also rejects NaN.
-#![allow(clippy::neg_cmp_op_on_partial_ord)]
-
+use mbilqr_core::controller::{Kernel, Variant};
+use mbilqr_core::ilqr::ForwardPass;
 use pyo3::prelude::*;
+use pyo3::types::PyTuple;
 
+mod controller;
 mod convert;
-mod dare;
+mod dynamics;
 mod error;
 mod ilqr;
+mod kernels;
 mod memory;
 
 /// The extension module `mbilqr._core`.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    error::init(m.py())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
-    m.add_function(wrap_pyfunction!(dare::py_solve_dare, m)?)?;
+    let py = m.py();
+    m.add("VARIANTS", PyTuple::new(py, Variant::NAMES)?)?;
+    m.add("KERNELS", PyTuple::new(py, Kernel::NAMES)?)?;
+    m.add("FORWARD_PASSES", PyTuple::new(py, ForwardPass::NAMES)?)?;
+    m.add_class::<dynamics::PyPendulum>()?;
     ilqr::register(m)?;
+    kernels::register(m)?;
     memory::register(m)?;
+    controller::register(m)?;
     Ok(())
 }

@@ -1,37 +1,28 @@
-//! `mbilqr._core.Memory` and `mbilqr._core.Controller`: the exemplar memory and its
-//! controllers (`mbilqr_core::memory`, `::controller`, `::format`). The user-facing
-//! `mbilqr.Memory` is a thin Python class around `_core.Memory` (python/mbilqr/memory.py).
+//! `mbilqr._core.Memory`: the exemplar memory with its k-d tree and its file format
+//! (`mbilqr_core::memory`, `::format`). The user-facing `mbilqr.Memory` is a thin Python class
+//! around it.
 
-use std::cell::RefCell;
 use std::path::PathBuf;
 use std::sync::Arc;
 
 use mbilqr_core::Error;
-use mbilqr_core::controller::{Averaging, Controller, ControllerOptions, Variant};
 use mbilqr_core::format;
-use mbilqr_core::kdtree::Scratch;
 use mbilqr_core::memory::{Exemplars, Memory, Metadata};
-use numpy::ndarray::{Array2, ArrayView, Dimension, Ix1, Ix2, Ix3};
+use numpy::ndarray::{ArrayView, Dimension, Ix1, Ix2, Ix3};
 use numpy::{
-    AllowTypeChange, Element, IntoPyArray, PyArray, PyArray1, PyArrayLike1, PyArrayLikeDyn,
-    PyArrayMethods, PyUntypedArrayMethods,
+    AllowTypeChange, Element, PyArray, PyArray1, PyArrayLike1, PyArrayLikeDyn, PyArrayMethods,
+    PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
 
-use crate::convert::{read, read_vec_or};
+use crate::controller::PyController;
+use crate::convert::{read, read_opt};
 use crate::error::{CoreResultExt, to_py};
 
-/// Registers `Memory` and `Controller`.
+/// Registers `Memory`.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_class::<PyMemory>()?;
-    m.add_class::<PyController>()?;
-    Ok(())
-}
-
-thread_local! {
-    /// The query buffers of `Controller.__call__` on this thread.
-    static SCRATCH: RefCell<Scratch> = RefCell::default();
+    m.add_class::<PyMemory>()
 }
 
 /// A typed error as a `PyErr`.
@@ -40,20 +31,14 @@ fn err(e: Error) -> PyErr {
 }
 
 /// An `InvalidArgumentError`.
-fn invalid(why: String) -> PyErr {
+pub(crate) fn invalid(why: String) -> PyErr {
     err(Error::InvalidArgument(why))
 }
 
-/// Reads an optional integer vector of `len` values in `0..=u32::MAX`; `None` gives
-/// `default(i)`.
-fn read_u32s(
-    obj: Option<&Bound<'_, PyAny>>,
-    name: &str,
-    len: usize,
-    default: impl Fn(usize) -> u32,
-) -> PyResult<Vec<u32>> {
+/// Reads an optional integer vector of `len` values in `0..=u32::MAX` (`None` when absent).
+fn read_u32s(obj: Option<&Bound<'_, PyAny>>, name: &str, len: usize) -> PyResult<Option<Vec<u32>>> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else {
-        return Ok((0..len).map(default).collect());
+        return Ok(None);
     };
     let arr: PyArrayLike1<'_, i64, AllowTypeChange> = obj.extract().map_err(|_| {
         err(Error::Shape(format!(
@@ -71,12 +56,13 @@ fn read_u32s(
         .map(|&v| {
             u32::try_from(v).map_err(|_| invalid(format!("{name} value {v} is not in 0..2^32")))
         })
-        .collect()
+        .collect::<PyResult<Vec<u32>>>()
+        .map(Some)
 }
 
 /// Reads one state (`n`) or a batch (`B x n`); returns the values, `B` and whether `obj` was
 /// a single state.
-fn read_states(obj: &Bound<'_, PyAny>, n: usize) -> PyResult<(Vec<f64>, usize, bool)> {
+pub(crate) fn read_states(obj: &Bound<'_, PyAny>, n: usize) -> PyResult<(Vec<f64>, usize, bool)> {
     let ndim = obj
         .extract::<PyArrayLikeDyn<'_, f64, AllowTypeChange>>()
         .map(|a| a.ndim())
@@ -104,23 +90,10 @@ fn view<'py, T: Element, D: Dimension>(
     Ok(arr)
 }
 
-/// Parses the kernel name and bandwidth of a controller.
-fn averaging(kernel: &str, bandwidth: Option<f64>) -> PyResult<Averaging> {
-    match (kernel, bandwidth) {
-        ("mean", None) => Ok(Averaging::Mean),
-        ("gaussian", Some(bandwidth)) => Ok(Averaging::Gaussian { bandwidth }),
-        ("mean", Some(_)) => Err(invalid("kernel=\"mean\" takes no bandwidth".into())),
-        ("gaussian", None) => Err(invalid("kernel=\"gaussian\" needs a bandwidth".into())),
-        (other, _) => Err(invalid(format!(
-            "unknown kernel {other:?} (expected \"mean\" or \"gaussian\")"
-        ))),
-    }
-}
-
 /// A memory of exemplars with an exact k-d tree over its states (immutable).
 #[pyclass(name = "Memory", module = "mbilqr._core", frozen)]
 pub(crate) struct PyMemory {
-    inner: Arc<Memory>,
+    pub(crate) inner: Arc<Memory>,
 }
 
 #[pymethods]
@@ -159,27 +132,26 @@ impl PyMemory {
             Some(t) => Some(read(t, "ti_controls", &[Some(len), Some(m)])?.data),
             None => None,
         };
-        let data = Exemplars {
-            state_dim: n,
-            control_dim: m,
-            states: x.data,
-            controls: u.data,
-            gains: read(gains, "gains", &k_shape)?.data,
-            ti_gains,
-            ti_controls,
-            solution_ids: read_u32s(solution_ids, "solution_ids", len, |_| 0)?,
-            steps: read_u32s(steps, "steps", len, |i| i as u32)?,
-        };
-        let mut meta_data = Metadata {
-            lower: read_vec_or(lower, "lower", m, f64::NEG_INFINITY)?,
-            upper: read_vec_or(upper, "upper", m, f64::INFINITY)?,
-            weights: read_vec_or(weights, "weights", n, 1.0)?,
-            goal: match goal.filter(|g| !g.is_none()) {
-                Some(g) => Some(read(g, "goal", &[Some(n)])?.data),
-                None => None,
-            },
-            ..Metadata::unbounded(n, m)
-        };
+        let mut data = Exemplars::new(n, m, x.data, u.data, read(gains, "gains", &k_shape)?.data);
+        (data.ti_gains, data.ti_controls) = (ti_gains, ti_controls);
+        if let Some(ids) = read_u32s(solution_ids, "solution_ids", len)? {
+            data.solution_ids = ids;
+        }
+        if let Some(steps) = read_u32s(steps, "steps", len)? {
+            data.steps = steps;
+        }
+        let mut meta_data = Metadata::unbounded(n, m);
+        let fields = [
+            (&mut meta_data.lower, lower, "lower", m),
+            (&mut meta_data.upper, upper, "upper", m),
+            (&mut meta_data.weights, weights, "weights", n),
+        ];
+        for (field, obj, name, len) in fields {
+            if let Some(values) = read_opt(obj, name, &[Some(len)])? {
+                *field = values;
+            }
+        }
+        meta_data.goal = read_opt(goal, "goal", &[Some(n)])?;
         if let Some(json) = meta {
             meta_data = meta_data.with_extra_json(json).py()?;
         }
@@ -273,14 +245,14 @@ impl PyMemory {
     }
 
     /// A controller over this memory (see `Controller`).
-    #[pyo3(signature = (variant = "C-TI", k = 1, *, kernel = "mean", bandwidth = None, single_use = false))]
+    #[pyo3(signature = (variant = None, k = None, *, kernel = None, bandwidth = None, single_use = None))]
     fn controller(
         slf: &Bound<'_, Self>,
-        variant: &str,
-        k: i64,
-        kernel: &str,
+        variant: Option<&str>,
+        k: Option<i64>,
+        kernel: Option<&str>,
         bandwidth: Option<f64>,
-        single_use: bool,
+        single_use: Option<bool>,
     ) -> PyResult<PyController> {
         PyController::new(slf, variant, k, kernel, bandwidth, single_use, None)
     }
@@ -414,187 +386,6 @@ impl PyMemory {
             self.inner.state_dim(),
             self.inner.control_dim(),
             self.inner.exemplars().ti_gains.is_some()
-        )
-    }
-}
-
-/// A memory-based controller x -> u: variant "A" (u_i), "C-TD" (u_i + K_i (x - x_i)),
-/// "C-TI" (TI gains) or "C-TI-FF" (u_i + k^TI_i + K^TI_i (x - x_i)), averaged over the k nearest exemplars ("mean", or "gaussian" with
-/// weights exp(-(d_j² - d_1²) / 2h²)), clipped to the bounds; with single_use, each
-/// exemplar serves once until reset().
-#[pyclass(name = "Controller", module = "mbilqr._core", frozen)]
-pub(crate) struct PyController {
-    inner: Controller,
-}
-
-#[pymethods]
-impl PyController {
-    #[new]
-    #[pyo3(signature = (memory, variant = "C-TI", k = 1, kernel = "mean", bandwidth = None, single_use = false, used = None))]
-    fn new(
-        memory: &Bound<'_, PyMemory>,
-        variant: &str,
-        k: i64,
-        kernel: &str,
-        bandwidth: Option<f64>,
-        single_use: bool,
-        used: Option<Vec<u32>>,
-    ) -> PyResult<Self> {
-        let options = ControllerOptions {
-            variant: Variant::parse(variant).py()?,
-            k: usize::try_from(k).map_err(|_| invalid(format!("k = {k} must be >= 1")))?,
-            averaging: averaging(kernel, bandwidth)?,
-            single_use,
-        };
-        let inner = Controller::new(memory.get().inner.clone(), options).py()?;
-        if let Some(used) = used.filter(|u| !u.is_empty()) {
-            inner.mark_used(&used).py()?;
-        }
-        Ok(PyController { inner })
-    }
-
-    /// The control u (m,) for one state x (n,): a 1-D float array or a sequence of floats.
-    fn __call__<'py>(
-        &self,
-        py: Python<'py>,
-        x: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let m = self.inner.memory().control_dim();
-        let fast = x.cast::<PyArray1<f64>>().ok();
-        // SAFETY: the GIL is held and no Python code runs until the state has been read, so
-        // nothing can write to the array meanwhile.
-        let slice = fast.and_then(|a| unsafe { a.as_slice() }.ok());
-        let owned;
-        let state = match slice {
-            Some(s) => s,
-            None => {
-                owned = read(x, "x", &[Some(self.inner.memory().state_dim())])?.data;
-                &owned
-            }
-        };
-        let mut buf = [0.0; 8];
-        let mut heap = Vec::new();
-        let u = if m <= buf.len() {
-            &mut buf[..m]
-        } else {
-            heap.resize(m, 0.0);
-            &mut heap[..]
-        };
-        SCRATCH
-            .with_borrow_mut(|s| self.inner.control(state, u, s))
-            .py()?;
-        Ok(PyArray1::from_slice(py, u))
-    }
-
-    /// The controls U (B, m) for the states X (B, n), computed without the GIL on rayon's
-    /// threads (in order, one by one, in single-use mode).
-    #[allow(non_snake_case)]
-    fn batch<'py>(&self, py: Python<'py>, X: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-        let (n, m) = (
-            self.inner.memory().state_dim(),
-            self.inner.memory().control_dim(),
-        );
-        let x = read(X, "X", &[None, Some(n)])?;
-        let rows = x.shape[0];
-        let mut us = vec![0.0; rows * m];
-        py.detach(|| self.inner.batch(&x.data, &mut us)).py()?;
-        let arr = Array2::from_shape_vec((rows, m), us)
-            .map_err(|e| err(Error::Shape(format!("internal array: {e}"))))?;
-        Ok(arr.into_pyarray(py).into_any())
-    }
-
-    /// Forgets the single-use marks (a new control run starts).
-    fn reset(&self) {
-        self.inner.reset();
-    }
-
-    /// The indices of the exemplars spent since the last reset, ascending (int64).
-    #[getter]
-    fn used<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
-        let used: Vec<i64> = self.inner.used().into_iter().map(i64::from).collect();
-        PyArray1::from_vec(py, used)
-    }
-
-    /// The memory.
-    #[getter]
-    fn memory(&self) -> PyMemory {
-        PyMemory {
-            inner: self.inner.memory().clone(),
-        }
-    }
-
-    /// "A", "C-TD", "C-TI" or "C-TI-FF".
-    #[getter]
-    fn variant(&self) -> &'static str {
-        self.inner.options().variant.name()
-    }
-
-    /// The number of neighbours.
-    #[getter]
-    fn k(&self) -> usize {
-        self.inner.options().k
-    }
-
-    /// "mean" or "gaussian".
-    #[getter]
-    fn kernel(&self) -> &'static str {
-        match self.inner.options().averaging {
-            Averaging::Mean => "mean",
-            Averaging::Gaussian { .. } => "gaussian",
-        }
-    }
-
-    /// The Gaussian bandwidth h, or None.
-    #[getter]
-    fn bandwidth(&self) -> Option<f64> {
-        match self.inner.options().averaging {
-            Averaging::Mean => None,
-            Averaging::Gaussian { bandwidth } => Some(bandwidth),
-        }
-    }
-
-    /// Whether each exemplar serves only once until reset().
-    #[getter]
-    fn single_use(&self) -> bool {
-        self.inner.options().single_use
-    }
-
-    #[allow(clippy::type_complexity)]
-    fn __reduce__<'py>(
-        slf: &Bound<'py, Self>,
-    ) -> PyResult<(
-        Bound<'py, PyAny>,
-        (
-            PyMemory,
-            &'static str,
-            usize,
-            &'static str,
-            Option<f64>,
-            bool,
-            Vec<u32>,
-        ),
-    )> {
-        let c = slf.get();
-        let args = (
-            c.memory(),
-            c.variant(),
-            c.k(),
-            c.kernel(),
-            c.bandwidth(),
-            c.single_use(),
-            c.inner.used(),
-        );
-        Ok((slf.get_type().into_any(), args))
-    }
-
-    fn __repr__(&self) -> String {
-        format!(
-            "Controller(variant={:?}, k={}, kernel={:?}, bandwidth={:?}, single_use={})",
-            self.variant(),
-            self.k(),
-            self.kernel(),
-            self.bandwidth(),
-            self.single_use()
         )
     }
 }

@@ -1,6 +1,6 @@
 //! Which rows a search may return: every row ([`NoMask`]) or the unspent ones ([`UsedMask`]).
 
-use super::KdTree;
+use super::{Error, KdTree, Result};
 
 /// Which rows a search may return.
 pub(super) trait Mask {
@@ -48,7 +48,7 @@ impl UsedMask {
     /// An empty mask (nothing spent) for `tree`.
     pub fn new(tree: &KdTree) -> Self {
         let mut mask = UsedMask {
-            used: vec![false; tree.len()],
+            used: Vec::new(),
             leaf_left: Vec::new(),
             n_used: 0,
         };
@@ -56,9 +56,10 @@ impl UsedMask {
         mask
     }
 
-    /// Clears every mark: `used_i = false` for all `i`.
+    /// Clears every mark, `used_i = false` for all `i`, and makes this the mask of `tree`.
     pub fn reset(&mut self, tree: &KdTree) {
-        self.used.fill(false);
+        self.used.clear();
+        self.used.resize(tree.len(), false);
         self.n_used = 0;
         self.leaf_left = vec![0; 1 << tree.depth];
         tree.for_each_leaf(0, 0, tree.len(), &mut |leaf, lo, hi| {
@@ -67,22 +68,53 @@ impl UsedMask {
     }
 
     /// Marks the exemplar with original index `index` as spent (a no-op if it already is).
-    pub fn mark(&mut self, tree: &KdTree, index: u32) {
-        let pos = tree.position[index as usize] as usize;
+    ///
+    /// Errors: as [`UsedMask::is_used`].
+    pub fn mark(&mut self, tree: &KdTree, index: u32) -> Result<()> {
+        let pos = self.position(tree, index)?;
         if !self.used[pos] {
             self.used[pos] = true;
             self.n_used += 1;
             self.leaf_left[tree.leaf_of(pos)] -= 1;
         }
+        Ok(())
     }
 
     /// Whether the exemplar with original index `index` is spent.
-    pub fn is_used(&self, tree: &KdTree, index: u32) -> bool {
-        self.used[tree.position[index as usize] as usize]
+    ///
+    /// Errors: `index >= len` ([`Error::InvalidArgument`]), or a mask made for a tree of
+    /// another size ([`Error::Shape`]).
+    pub fn is_used(&self, tree: &KdTree, index: u32) -> Result<bool> {
+        Ok(self.used[self.position(tree, index)?])
     }
 
     /// The number of spent exemplars.
     pub fn n_used(&self) -> usize {
         self.n_used
+    }
+
+    /// [`Error::Shape`] unless this mask was made for a tree of the size and depth of `tree`.
+    pub(super) fn check_fits(&self, tree: &KdTree) -> Result<()> {
+        if self.used.len() == tree.len() && self.leaf_left.len() == 1 << tree.depth {
+            Ok(())
+        } else {
+            Err(Error::Shape(format!(
+                "a mask of {} exemplars does not fit a tree of {}",
+                self.used.len(),
+                tree.len()
+            )))
+        }
+    }
+
+    /// The tree row of exemplar `index`, after checking it and the mask.
+    fn position(&self, tree: &KdTree, index: u32) -> Result<usize> {
+        self.check_fits(tree)?;
+        match tree.position.get(index as usize) {
+            Some(&pos) => Ok(pos as usize),
+            None => Err(Error::InvalidArgument(format!(
+                "index {index} out of range for {} exemplars",
+                tree.len()
+            ))),
+        }
     }
 }

@@ -283,6 +283,9 @@ impl KdTree {
 
     /// As [`KdTree::knn`], over the exemplars that `mask` has not marked: the
     /// `min(k, unused)` nearest unused points (none when every point is spent).
+    ///
+    /// Errors: as [`KdTree::knn`], and a mask made for a tree of another size
+    /// ([`Error::Shape`]).
     pub fn knn_unused<'s>(
         &self,
         q: &[f64],
@@ -291,6 +294,7 @@ impl KdTree {
         scratch: &'s mut Scratch,
     ) -> Result<&'s [Neighbor]> {
         self.check_query(q, k)?;
+        mask.check_fits(self)?;
         if mask.n_used() == self.len() {
             scratch.found.clear();
         } else {

@@ -127,7 +127,7 @@ proptest! {
             let got = tree.knn_unused(q, k, &mask, &mut scratch).unwrap().to_vec();
             prop_assert_eq!(&got, &brute(&pts, dim, None, q, k, &spent));
             for n in got {
-                mask.mark(&tree, n.index);
+                mask.mark(&tree, n.index).unwrap();
                 spent[n.index as usize] = true;
             }
             prop_assert_eq!(mask.n_used(), spent.iter().filter(|s| **s).count());
@@ -259,12 +259,12 @@ fn leaf_rows_follow_the_boundary_formula() {
 fn all_spent_returns_nothing() {
     let tree = KdTree::new(&[0.0, 1.0, 2.0], 1, None).unwrap();
     let mut mask = UsedMask::new(&tree);
-    (0..3).for_each(|i| mask.mark(&tree, i));
+    (0..3).for_each(|i| mask.mark(&tree, i).unwrap());
     let mut s = Scratch::default();
     assert!(
         tree.knn_unused(&[0.0], 1, &mask, &mut s)
             .unwrap()
             .is_empty()
     );
-    assert!(mask.is_used(&tree, 1));
+    assert!(mask.is_used(&tree, 1).unwrap());
 }

@@ -1,0 +1,228 @@
+//! No public entry point of the core panics on bad input: random shapes, lengths, bounds,
+//! options, NaN and infinities go to every one of them, which must return `Ok` or `Err`
+//! (proptest fails the case on a panic).
+
+use std::sync::Arc;
+
+use mbilqr_core::backward::{BackwardPass, Gains, PassInputs};
+use mbilqr_core::boxqp::{BoxQp, BoxQpOptions};
+use mbilqr_core::controller::{Averaging, Controller, ControllerOptions, Kernel, Variant};
+use mbilqr_core::cost::{QuadraticCost, StageDerivatives};
+use mbilqr_core::dynamics::{AffinePolicy, Dynamics};
+use mbilqr_core::ilqr::{ForwardPass, Ilqr, IlqrOptions};
+use mbilqr_core::kdtree::{KdTree, Scratch, UsedMask, squared_distance};
+use mbilqr_core::memory::{Exemplars, Memory, Metadata};
+use mbilqr_core::pendulum::Pendulum;
+use mbilqr_core::{format, solve_dare};
+use proptest::prelude::*;
+
+/// A value that is usually finite, sometimes NaN, an infinity or zero.
+fn val() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        8 => -3.0f64..3.0,
+        1 => Just(f64::NAN),
+        1 => Just(f64::INFINITY),
+        1 => Just(f64::NEG_INFINITY),
+        1 => Just(0.0),
+    ]
+}
+
+/// A dimension, usually small, sometimes zero or absurd.
+fn dim() -> impl Strategy<Value = usize> {
+    prop_oneof![8 => 1usize..4, 1 => Just(0), 1 => Just(usize::MAX / 2)]
+}
+
+/// A small memory (n = 2, m = 1) over `len` exemplars with TI gains, or an error.
+fn memory(states: Vec<f64>, bounds: (f64, f64)) -> Option<Arc<Memory>> {
+    let len = states.len() / 2;
+    let mut data = Exemplars::new(2, 1, states, vec![0.1; len], vec![0.5; 2 * len]);
+    data.ti_gains = Some(vec![-0.5; 2 * len]);
+    data.ti_controls = Some(vec![0.2; len]);
+    let mut meta = Metadata::unbounded(2, 1);
+    (meta.lower, meta.upper) = (vec![bounds.0], vec![bounds.1]);
+    Memory::new(data, meta).ok().map(Arc::new)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(128))]
+
+    #[test]
+    fn box_qp(m in 0usize..4, step_dec in val(), min_step in val(), data in prop::collection::vec(val(), 0..30),
+              lens in prop::collection::vec(0usize..10, 6)) {
+        let options = BoxQpOptions { step_dec, min_step, ..BoxQpOptions::default() };
+        let _ = BoxQp::new(usize::MAX, BoxQpOptions::default());
+        if let Ok(mut qp) = BoxQp::new(m, options).or_else(|_| BoxQp::new(m, BoxQpOptions::default())) {
+            let pick = |i: usize| -> Vec<f64> { data.iter().copied().cycle().take(lens[i].min(m * m + 1)).collect() };
+            let (h, g, lo, hi) = (pick(0), pick(1), pick(2), pick(3));
+            let mut x = pick(4);
+            let _ = qp.solve(&h, &g, &lo, &hi, &mut x);
+            let exact = |v: &[f64], len: usize| v.iter().copied().cycle().take(len).collect::<Vec<f64>>();
+            if !data.is_empty() {
+                let _ = qp.solve(&exact(&data, m * m), &exact(&data, m), &exact(&data, m), &exact(&data[1..], m), &mut exact(&data, m));
+            }
+            let _ = qp.solve_free(&mut pick(5));
+            let _ = qp.free();
+        }
+    }
+
+    #[test]
+    fn backward_pass(n in dim(), m in dim(), h in 0usize..4, mu in val(), v in prop::collection::vec(val(), 64),
+                     extra in prop::collection::vec(0usize..3, 14)) {
+        let _ = Gains::zeros(h, n, m);
+        let _ = StageDerivatives::zeros(h, n, m);
+        let Ok(mut pass) = BackwardPass::new(n, m) else { return Ok(()) };
+        let take = |i: usize, len: usize| -> Vec<f64> { v.iter().copied().cycle().skip(i).take((len + extra[i]).saturating_sub(1)).collect() };
+        let d = StageDerivatives {
+            lx: take(0, h * n), lu: take(1, h * m), lxx: take(2, h * n * n), luu: take(3, h * m * m), lux: take(4, h * m * n),
+        };
+        let (a, b, vx, vxx, us, lo, hi) = (take(5, h * n * n), take(6, h * n * m), take(7, n), take(8, n * n), take(9, h * m), take(10, m), take(11, m));
+        let p = PassInputs { a: &a, b: &b, derivs: &d, vx_final: &vx, vxx_final: &vxx, us: &us, lower: &lo, upper: &hi };
+        let mut out = Gains { kff: take(12, h * m), gains: take(13, h * m * n), dv: [0.0; 2] };
+        let _ = pass.run(&p, mu, &mut out);
+        let mut free = Gains { kff: take(0, h * m), gains: take(1, h * m * n), dv: [0.0; 2] };
+        let _ = pass.run_with_unclamped(&p, mu, &mut out, &mut free);
+    }
+
+    #[test]
+    fn cost_and_ilqr(n in 1usize..4, weights in prop::collection::vec(val(), 0..12), goal in prop::collection::vec(val(), 0..4),
+                     u_goal in prop::collection::vec(val(), 0..2), xs in prop::collection::vec(val(), 0..14), us in prop::collection::vec(val(), 0..5),
+                     lo in val(), hi in val(), max_iter in 0usize..3, alpha in val(), forward in prop::bool::ANY) {
+        let q: Vec<f64> = weights.iter().copied().take(n * n).collect();
+        let cost = QuadraticCost::new(&q, &weights[..weights.len().min(1)], &q, goal.clone(), u_goal.clone())
+            .or_else(|_| QuadraticCost::new(&[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], &[0.1], &[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], vec![0.0, -1.0, 0.0], vec![0.0]));
+        let cost = cost.unwrap();
+        let _ = cost.total(&xs, &us);
+        let _ = cost.terminal(&xs);
+        if let Ok(mut d) = StageDerivatives::zeros(us.len(), goal.len(), 1) {
+            let _ = cost.stage_derivatives(&xs, &us, &mut d);
+        }
+        let options = IlqrOptions {
+            max_iter,
+            alphas: vec![alpha, 0.5],
+            forward: if forward { ForwardPass::Auto } else { ForwardPass::LinearModel },
+            ..IlqrOptions::default()
+        };
+        let x0: Vec<f64> = xs.iter().copied().take(3).collect();
+        if let Ok(ilqr) = Ilqr::new(cost, vec![lo], vec![hi], options) {
+            let _ = ilqr.solve(&mut Pendulum::default(), &x0, &us, true);
+            let _ = ilqr.goal_riccati(&mut Pendulum::default());
+        }
+    }
+
+    #[test]
+    fn dare(n in dim(), m in dim(), v in prop::collection::vec(val(), 0..40), cut in prop::collection::vec(0usize..12, 4)) {
+        let part = |i: usize| -> Vec<f64> { v.iter().copied().skip(i).take(cut[i]).collect() };
+        let _ = solve_dare(n, m, &part(0), &part(1), &part(2), &part(3));
+        if n < 4 && m < 3 && v.len() > 4 {
+            let exact = |len: usize, at: usize| -> Vec<f64> { v.iter().copied().cycle().skip(at).take(len).collect() };
+            let _ = solve_dare(n, m, &exact(n * n, 0), &exact(n * m, 1), &exact(n * n, 2), &exact(m * m, 3));
+        }
+    }
+
+    #[test]
+    fn kdtree_and_masks(dim in 0usize..4, points in prop::collection::vec(val(), 0..60), weights in prop::collection::vec(val(), 0..4),
+                        q in prop::collection::vec(val(), 0..5), k in 0usize..5, index in 0u32..40, slots in 0usize..8) {
+        let _ = squared_distance(&points, &q);
+        let finite: Vec<f64> = points.iter().map(|v| if v.is_finite() { *v } else { 0.5 }).collect();
+        let _ = KdTree::new(&points, dim, Some(&weights));
+        let Ok(tree) = KdTree::new(&finite[..finite.len() - finite.len() % dim.max(1)], dim, None) else { return Ok(()) };
+        let mut scratch = Scratch::default();
+        let _ = tree.knn(&q, k, &mut scratch);
+        let (mut ix, mut dx) = (vec![0; slots], vec![0.0; slots]);
+        let _ = tree.knn_batch(&q, k, &mut ix, &mut dx);
+        let batch: Vec<f64> = finite.iter().copied().cycle().take(600 * dim).collect();
+        let (mut ix, mut dx) = (vec![0; 600], vec![0.0; 600 + slots]);
+        let _ = tree.knn_batch(&batch, 1, &mut ix, &mut dx);
+        let other = KdTree::new(&[0.0; 3], 1, None).unwrap();
+        let mut mask = UsedMask::new(&other);
+        let _ = tree.knn_unused(&q, k, &mask, &mut scratch);
+        let _ = mask.mark(&tree, index);
+        let _ = mask.is_used(&tree, index);
+        mask.reset(&tree);
+        let _ = mask.mark(&tree, index);
+        let _ = mask.is_used(&other, index);
+        let _ = tree.knn_unused(&q, k, &mask, &mut scratch);
+    }
+
+    #[test]
+    fn memory_and_controller(states in prop::collection::vec(val(), 0..40), lo in val(), hi in val(), k in 0usize..4,
+                             variant in 0usize..4, bandwidth in prop::option::of(val()), kernel in 0usize..2, single_use in prop::bool::ANY,
+                             x in prop::collection::vec(val(), 0..4), ulen in 0usize..3, indices in prop::collection::vec(0usize..30, 0..5),
+                             rows in 0usize..700) {
+        let mut data = Exemplars::new(2, 1, states.clone(), vec![0.0; states.len() / 2], vec![0.0; states.len()]);
+        data.ti_controls = Some(vec![0.0; 1]);
+        let _ = Memory::new(data, Metadata::unbounded(2, 1));
+        let _ = Exemplars::new(0, 0, states.clone(), Vec::new(), Vec::new());
+        let _ = Metadata::unbounded(2, 1).with_extra_json("[1, 2");
+        let finite: Vec<f64> = states.iter().map(|v| if v.is_finite() { *v } else { 1.0 }).collect();
+        let Some(mem) = memory(finite[..finite.len() & !1].to_vec(), (lo, hi)).or_else(|| memory(finite[..finite.len() & !1].to_vec(), (-1.0, 1.0))) else { return Ok(()) };
+        let _ = mem.select(&indices);
+        let _ = Memory::concat(&[]);
+        let other = memory(vec![0.0, 1.0], (-2.0, 2.0)).unwrap();
+        let _ = Memory::concat(&[&mem, &other]);
+        let averaging = Averaging::new(Kernel::ALL[kernel], bandwidth).unwrap_or(Averaging::Gaussian { bandwidth: bandwidth.unwrap_or(f64::NAN) });
+        let options = ControllerOptions { variant: Variant::ALL[variant], k, averaging, single_use };
+        let Ok(c) = Controller::new(mem.clone(), options) else { return Ok(()) };
+        let mut u = vec![0.0; ulen];
+        let _ = c.control(&x, &mut u, &mut Scratch::default());
+        let xs: Vec<f64> = finite.iter().copied().cycle().take(rows * 2 + x.len() % 2).collect();
+        let mut us = vec![0.0; rows + ulen % 2];
+        let _ = c.batch(&xs, &mut us);
+        let marks: Vec<u32> = indices.iter().map(|&i| i as u32).collect();
+        let _ = c.mark_used(&marks);
+        let _ = c.fresh().control(&x, &mut u, &mut Scratch::default());
+        c.reset();
+        let _ = c.used();
+    }
+
+    #[test]
+    fn files(bytes in prop::collection::vec(any::<u8>(), 0..200), at in 0usize..64, value in any::<u64>()) {
+        let _ = format::from_bytes(&bytes);
+        let mem = memory(vec![0.0, 1.0, 2.0, 3.0], (-1.0, 1.0)).unwrap();
+        let mut file = format::to_bytes(&mem);
+        let at = 16 + at % 32;
+        file[at..at + 8].copy_from_slice(&value.to_le_bytes());
+        let body = file.len() - 4;
+        let crc = crc32fast_hash(&file[..body]);
+        file[body..].copy_from_slice(&crc.to_le_bytes());
+        let _ = format::from_bytes(&file);
+    }
+
+    #[test]
+    fn names_policies_and_pendulum(text in "[A-Za-z-]{0,8}", params in prop::collection::vec(val(), 5), k in 0usize..6,
+                                   v in prop::collection::vec(val(), 0..30), lens in prop::collection::vec(0usize..8, 8)) {
+        let _ = text.parse::<Variant>();
+        let _ = text.parse::<Kernel>();
+        let _ = text.parse::<ForwardPass>();
+        let _ = Pendulum::new(params[0], params[1], params[2], params[3], params[4]);
+        let part = |i: usize| -> Vec<f64> { v.iter().copied().cycle().skip(i).take(lens[i]).collect() };
+        let (xs, us, kff, gains, lower, upper) = (part(0), part(1), part(2), part(3), part(4), part(5));
+        let policy = AffinePolicy { xs: &xs, us: &us, kff: &kff, gains: &gains, alpha: 0.5, lower: &lower, upper: &upper };
+        let _ = policy.horizon();
+        let (x, mut u) = (part(6), part(7));
+        let _ = policy.control(k, &x, &mut u);
+        let mut p = Pendulum::default();
+        let (mut a, mut b) = (part(2), part(3));
+        let mut out = part(0);
+        let _ = p.rollout(&x, &us, &mut out);
+        let _ = p.linearize(&xs, &us, &mut a, &mut b);
+        let mut trial_us = part(1);
+        let _ = p.rollout_policy(&x, &policy, &mut out, &mut trial_us);
+    }
+}
+
+/// The CRC-32 of the file format (IEEE), bit by bit.
+fn crc32fast_hash(bytes: &[u8]) -> u32 {
+    let mut crc = !0u32;
+    for &byte in bytes {
+        crc ^= u32::from(byte);
+        for _ in 0..8 {
+            crc = if crc & 1 == 1 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
+        }
+    }
+    !crc
+}

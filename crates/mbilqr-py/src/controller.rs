@@ -1,0 +1,228 @@
+//! `mbilqr._core.Controller`: the memory-based controllers (`mbilqr_core::controller`), with
+//! the controller protocol of `mbilqr.controllers` (`__call__`, `batch`, `reset`, `fresh`,
+//! `stateful`).
+
+use std::cell::RefCell;
+
+use mbilqr_core::Error;
+use mbilqr_core::controller::{Averaging, Controller, ControllerOptions};
+use mbilqr_core::kdtree::Scratch;
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArrayMethods};
+use pyo3::prelude::*;
+
+use crate::convert::read;
+use crate::error::{CoreResultExt, to_py};
+use crate::memory::{PyMemory, invalid};
+
+/// Registers `Controller`.
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyController>()
+}
+
+thread_local! {
+    /// The query buffers of `Controller.__call__` on this thread.
+    static SCRATCH: RefCell<Scratch> = RefCell::default();
+}
+
+/// A memory-based controller x -> u: variant "A" (u_i), "C-TD" (u_i + K_i (x - x_i)),
+/// "C-TI" (TI gains) or "C-TI-FF" (u_i + k^TI_i + K^TI_i (x - x_i)), averaged over the k nearest exemplars ("mean", or "gaussian" with
+/// weights exp(-(d_j² - d_1²) / 2h²)), clipped to the bounds; with single_use, each
+/// exemplar serves once until reset().
+#[pyclass(name = "Controller", module = "mbilqr._core", frozen)]
+pub(crate) struct PyController {
+    pub(crate) inner: Controller,
+}
+
+#[pymethods]
+impl PyController {
+    #[new]
+    #[pyo3(signature = (memory, variant = None, k = None, kernel = None, bandwidth = None, single_use = None, used = None))]
+    pub(crate) fn new(
+        memory: &Bound<'_, PyMemory>,
+        variant: Option<&str>,
+        k: Option<i64>,
+        kernel: Option<&str>,
+        bandwidth: Option<f64>,
+        single_use: Option<bool>,
+        used: Option<Vec<u32>>,
+    ) -> PyResult<Self> {
+        let d = ControllerOptions::default();
+        let kernel = kernel.map(str::parse).transpose().py()?;
+        let options = ControllerOptions {
+            variant: variant
+                .map(str::parse)
+                .transpose()
+                .py()?
+                .unwrap_or(d.variant),
+            k: match k {
+                Some(k) => {
+                    usize::try_from(k).map_err(|_| invalid(format!("k = {k} must be >= 1")))?
+                }
+                None => d.k,
+            },
+            averaging: Averaging::new(kernel.unwrap_or(d.averaging.kernel()), bandwidth).py()?,
+            single_use: single_use.unwrap_or(d.single_use),
+        };
+        let inner = Controller::new(memory.get().inner.clone(), options).py()?;
+        if let Some(used) = used.filter(|u| !u.is_empty()) {
+            inner.mark_used(&used).py()?;
+        }
+        Ok(PyController { inner })
+    }
+
+    /// The control u (m,) for one state x (n,): a 1-D float array or a sequence of floats.
+    fn __call__<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let m = self.inner.memory().control_dim();
+        let fast = x.cast::<PyArray1<f64>>().ok();
+        // SAFETY: the GIL is held and no Python code runs until the state has been read, so
+        // nothing can write to the array meanwhile.
+        let slice = fast.and_then(|a| unsafe { a.as_slice() }.ok());
+        let owned;
+        let state = match slice {
+            Some(s) => s,
+            None => {
+                owned = read(x, "x", &[Some(self.inner.memory().state_dim())])?.data;
+                &owned
+            }
+        };
+        let mut buf = [0.0; 8];
+        let mut heap = Vec::new();
+        let u = if m <= buf.len() {
+            &mut buf[..m]
+        } else {
+            heap.resize(m, 0.0);
+            &mut heap[..]
+        };
+        SCRATCH
+            .with_borrow_mut(|s| self.inner.control(state, u, s))
+            .py()?;
+        Ok(PyArray1::from_slice(py, u))
+    }
+
+    /// The controls U (B, m) for the states X (B, n), computed without the GIL on rayon's
+    /// threads (in order, one by one, in single-use mode).
+    #[allow(non_snake_case)]
+    fn batch<'py>(&self, py: Python<'py>, X: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let (n, m) = (
+            self.inner.memory().state_dim(),
+            self.inner.memory().control_dim(),
+        );
+        let x = read(X, "X", &[None, Some(n)])?;
+        let rows = x.shape[0];
+        let mut us = vec![0.0; rows * m];
+        py.detach(|| self.inner.batch(&x.data, &mut us)).py()?;
+        let arr = Array2::from_shape_vec((rows, m), us)
+            .map_err(|e| to_py(Error::Shape(format!("internal array: {e}"))))?;
+        Ok(arr.into_pyarray(py).into_any())
+    }
+
+    /// Forgets the single-use marks (a new control run starts); a no-op for a controller
+    /// without state.
+    fn reset(&self) {
+        self.inner.reset();
+    }
+
+    /// A new controller over the same memory with the same settings and no spent exemplars:
+    /// the fresh copy for one control run.
+    fn fresh(&self) -> Self {
+        PyController {
+            inner: self.inner.fresh(),
+        }
+    }
+
+    /// True when the controls depend on the calls before (exactly when single_use), so that
+    /// each control run needs fresh() or reset().
+    #[getter]
+    fn stateful(&self) -> bool {
+        self.inner.is_stateful()
+    }
+
+    /// The indices of the exemplars spent since the last reset, ascending (int64).
+    #[getter]
+    fn used<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
+        let used: Vec<i64> = self.inner.used().into_iter().map(i64::from).collect();
+        PyArray1::from_vec(py, used)
+    }
+
+    /// The memory.
+    #[getter]
+    fn memory(&self) -> PyMemory {
+        PyMemory {
+            inner: self.inner.memory().clone(),
+        }
+    }
+
+    /// "A", "C-TD", "C-TI" or "C-TI-FF".
+    #[getter]
+    fn variant(&self) -> &'static str {
+        self.inner.options().variant.name()
+    }
+
+    /// The number of neighbours.
+    #[getter]
+    fn k(&self) -> usize {
+        self.inner.options().k
+    }
+
+    /// "mean" or "gaussian".
+    #[getter]
+    fn kernel(&self) -> &'static str {
+        self.inner.options().averaging.kernel().name()
+    }
+
+    /// The Gaussian bandwidth h, or None.
+    #[getter]
+    fn bandwidth(&self) -> Option<f64> {
+        self.inner.options().averaging.bandwidth()
+    }
+
+    /// Whether each exemplar serves only once until reset().
+    #[getter]
+    fn single_use(&self) -> bool {
+        self.inner.options().single_use
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(
+        Bound<'py, PyAny>,
+        (
+            PyMemory,
+            &'static str,
+            usize,
+            &'static str,
+            Option<f64>,
+            bool,
+            Vec<u32>,
+        ),
+    )> {
+        let c = slf.get();
+        let args = (
+            c.memory(),
+            c.variant(),
+            c.k(),
+            c.kernel(),
+            c.bandwidth(),
+            c.single_use(),
+            c.inner.used(),
+        );
+        Ok((slf.get_type().into_any(), args))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Controller(variant={:?}, k={}, kernel={:?}, bandwidth={:?}, single_use={})",
+            self.variant(),
+            self.k(),
+            self.kernel(),
+            self.bandwidth(),
+            self.single_use()
+        )
+    }
+}

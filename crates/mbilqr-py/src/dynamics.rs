@@ -1,0 +1,308 @@
+//! `mbilqr._core.AnalyticPendulum` and the adapter that shows a Python dynamics object
+//! (batched `rollout`, `linearize`, optionally `rollout_policy`) to the core as [`Dynamics`].
+
+use mbilqr_core::Error;
+use mbilqr_core::dynamics::{AffinePolicy, Dynamics};
+use mbilqr_core::pendulum::{Pendulum, TORQUE_LIMIT, torque_bounds};
+use pyo3::prelude::*;
+use pyo3::types::PyTuple;
+
+use crate::convert::{Array, NdArray, NdPair, read, to_numpy};
+use crate::error::{CoreResultExt, to_py};
+
+/// The constructor arguments of `AnalyticPendulum`, for pickling.
+type PendulumArgs = (f64, f64, f64, f64, f64, f64);
+
+/// The paper's torque-limited pendulum (Table I), in the features [sin θ, cos θ, θ̇], with the
+/// Euler / implicit-damping discretization of MuJoCo.
+#[pyclass(name = "AnalyticPendulum", module = "mbilqr._core", frozen)]
+#[derive(Clone, Copy)]
+pub(crate) struct PyPendulum {
+    pub(crate) inner: Pendulum,
+    torque_limit: f64,
+}
+
+#[pymethods]
+impl PyPendulum {
+    #[new]
+    #[pyo3(signature = (dt = None, mass = None, length = None, damping = None, gravity = None, torque_limit = None))]
+    fn new(
+        dt: Option<f64>,
+        mass: Option<f64>,
+        length: Option<f64>,
+        damping: Option<f64>,
+        gravity: Option<f64>,
+        torque_limit: Option<f64>,
+    ) -> PyResult<Self> {
+        let d = Pendulum::default();
+        let inner = Pendulum::new(
+            dt.unwrap_or(d.dt),
+            mass.unwrap_or(d.mass),
+            length.unwrap_or(d.length),
+            damping.unwrap_or(d.damping),
+            gravity.unwrap_or(d.gravity),
+        )
+        .py()?;
+        let torque_limit = torque_limit.unwrap_or(TORQUE_LIMIT);
+        torque_bounds(torque_limit).py()?;
+        Ok(Self {
+            inner,
+            torque_limit,
+        })
+    }
+
+    /// The time step (s).
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.dt
+    }
+
+    /// The bob mass (kg).
+    #[getter]
+    fn mass(&self) -> f64 {
+        self.inner.mass
+    }
+
+    /// The rod length (m).
+    #[getter]
+    fn length(&self) -> f64 {
+        self.inner.length
+    }
+
+    /// The joint damping (N m s / rad).
+    #[getter]
+    fn damping(&self) -> f64 {
+        self.inner.damping
+    }
+
+    /// Gravity (m / s²).
+    #[getter]
+    fn gravity(&self) -> f64 {
+        self.inner.gravity
+    }
+
+    /// The torque bound |τ| <= torque_limit (N m).
+    #[getter]
+    fn torque_limit(&self) -> f64 {
+        self.torque_limit
+    }
+
+    /// The lower control bound, shape (1,).
+    #[getter]
+    fn lower<'py>(&self, py: Python<'py>) -> PyResult<NdArray<'py>> {
+        to_numpy(py, torque_bounds(self.torque_limit).py()?.0, &[1])
+    }
+
+    /// The upper control bound, shape (1,).
+    #[getter]
+    fn upper<'py>(&self, py: Python<'py>) -> PyResult<NdArray<'py>> {
+        to_numpy(py, torque_bounds(self.torque_limit).py()?.1, &[1])
+    }
+
+    /// n = 3.
+    #[getter]
+    fn state_dim(&self) -> usize {
+        3
+    }
+
+    /// m = 1.
+    #[getter]
+    fn control_dim(&self) -> usize {
+        1
+    }
+
+    /// X[0] = x0, X[k+1] = f(X[k], U[k]); x0 (3,), U (H, 1) -> X (H+1, 3).
+    fn rollout<'py>(
+        &self,
+        py: Python<'py>,
+        x0: &Bound<'py, PyAny>,
+        u: &Bound<'py, PyAny>,
+    ) -> PyResult<NdArray<'py>> {
+        let x0 = read(x0, "x0", &[Some(3)])?.data;
+        let u = read(u, "U", &[None, Some(1)])?;
+        let h = u.shape[0];
+        let mut xs = vec![0.0; 3 * (h + 1)];
+        self.inner.clone().rollout(&x0, &u.data, &mut xs).py()?;
+        to_numpy(py, xs, &[h + 1, 3])
+    }
+
+    /// A[k] = df/dx, B[k] = df/du at (X[k], U[k]); X (H+1, 3), U (H, 1) -> A (H, 3, 3), B (H, 3, 1).
+    fn linearize<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+        u: &Bound<'py, PyAny>,
+    ) -> PyResult<NdPair<'py>> {
+        let u = read(u, "U", &[None, Some(1)])?;
+        let h = u.shape[0];
+        let x = read(x, "X", &[Some(h + 1), Some(3)])?;
+        let (mut a, mut b) = (vec![0.0; 9 * h], vec![0.0; 3 * h]);
+        self.inner
+            .clone()
+            .linearize(&x.data, &u.data, &mut a, &mut b)
+            .py()?;
+        Ok((to_numpy(py, a, &[h, 3, 3])?, to_numpy(py, b, &[h, 3, 1])?))
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, PendulumArgs)> {
+        let p = slf.get();
+        let i = p.inner;
+        Ok((
+            slf.get_type().into_any(),
+            (i.dt, i.mass, i.length, i.damping, i.gravity, p.torque_limit),
+        ))
+    }
+
+    fn __repr__(&self) -> String {
+        let i = self.inner;
+        format!(
+            "AnalyticPendulum(dt={}, mass={}, length={}, damping={}, gravity={}, torque_limit={})",
+            i.dt, i.mass, i.length, i.damping, i.gravity, self.torque_limit
+        )
+    }
+}
+
+/// A Python object with batched `rollout(x0, U) -> X` and `linearize(X, U) -> (A, B)` (and
+/// optionally `rollout_policy`), seen by the core as [`Dynamics`]. The first Python exception
+/// it meets is kept, to be re-raised as the cause of the `DynamicsError`.
+pub(crate) struct PyDynamics<'a, 'py> {
+    obj: &'a Bound<'py, PyAny>,
+    n: usize,
+    m: usize,
+    has_policy: bool,
+    pub(crate) error: Option<PyErr>,
+}
+
+impl<'a, 'py> PyDynamics<'a, 'py> {
+    /// Wraps `obj` for `n` states and `m` controls, after checking that it has the methods.
+    pub(crate) fn new(obj: &'a Bound<'py, PyAny>, n: usize, m: usize) -> PyResult<Self> {
+        for method in ["rollout", "linearize"] {
+            if !obj.hasattr(method)? {
+                return Err(to_py(Error::InvalidArgument(format!(
+                    "dynamics must be an AnalyticPendulum or have a `{method}` method"
+                ))));
+            }
+        }
+        let has_policy = obj.hasattr("rollout_policy")?;
+        Ok(Self {
+            obj,
+            n,
+            m,
+            has_policy,
+            error: None,
+        })
+    }
+
+    /// Runs `f`, stashing a Python error and reporting it to the core as [`Error::Dynamics`].
+    fn guard<T>(
+        &mut self,
+        what: &str,
+        f: impl FnOnce(&Self) -> PyResult<T>,
+    ) -> mbilqr_core::Result<T> {
+        f(self).map_err(|e| {
+            let msg = format!("{what}: {e}");
+            self.error.get_or_insert(e);
+            Error::Dynamics(msg)
+        })
+    }
+
+    /// Copies an array returned by Python into `dst` after checking its shape.
+    fn copy_out(
+        result: &Bound<'py, PyAny>,
+        name: &str,
+        shape: &[usize],
+        dst: &mut [f64],
+    ) -> PyResult<()> {
+        let want: Vec<Option<usize>> = shape.iter().map(|&d| Some(d)).collect();
+        let Array { data, .. } = read(result, name, &want)?;
+        dst.copy_from_slice(&data);
+        Ok(())
+    }
+}
+
+impl Dynamics for PyDynamics<'_, '_> {
+    fn state_dim(&self) -> usize {
+        self.n
+    }
+
+    fn control_dim(&self) -> usize {
+        self.m
+    }
+
+    fn rollout(&mut self, x0: &[f64], us: &[f64], xs: &mut [f64]) -> mbilqr_core::Result<()> {
+        let (n, m, h) = (self.n, self.m, us.len() / self.m);
+        self.guard("rollout", |s| {
+            let py = s.obj.py();
+            let out = s.obj.call_method1(
+                "rollout",
+                (
+                    to_numpy(py, x0.to_vec(), &[n])?,
+                    to_numpy(py, us.to_vec(), &[h, m])?,
+                ),
+            )?;
+            Self::copy_out(&out, "rollout(x0, U)", &[h + 1, n], xs)
+        })
+    }
+
+    fn linearize(
+        &mut self,
+        xs: &[f64],
+        us: &[f64],
+        a: &mut [f64],
+        b: &mut [f64],
+    ) -> mbilqr_core::Result<()> {
+        let (n, m, h) = (self.n, self.m, us.len() / self.m);
+        self.guard("linearize", |s| {
+            let py = s.obj.py();
+            let out = s.obj.call_method1(
+                "linearize",
+                (
+                    to_numpy(py, xs.to_vec(), &[h + 1, n])?,
+                    to_numpy(py, us.to_vec(), &[h, m])?,
+                ),
+            )?;
+            let pair = out
+                .cast::<PyTuple>()
+                .map_err(|_| to_py(Error::Shape("linearize must return a tuple (A, B)".into())))?;
+            if pair.len() != 2 {
+                return Err(to_py(Error::Shape(
+                    "linearize must return a tuple (A, B)".into(),
+                )));
+            }
+            Self::copy_out(&pair.get_item(0)?, "A", &[h, n, n], a)?;
+            Self::copy_out(&pair.get_item(1)?, "B", &[h, n, m], b)
+        })
+    }
+
+    fn rollout_policy(
+        &mut self,
+        x0: &[f64],
+        p: &AffinePolicy<'_>,
+        xs: &mut [f64],
+        us: &mut [f64],
+    ) -> Option<mbilqr_core::Result<()>> {
+        if !self.has_policy {
+            return None;
+        }
+        let (n, m, h) = (self.n, self.m, p.horizon());
+        Some(self.guard("rollout_policy", |s| {
+            let py = s.obj.py();
+            let args = (
+                to_numpy(py, x0.to_vec(), &[n])?,
+                to_numpy(py, p.xs.to_vec(), &[h + 1, n])?,
+                to_numpy(py, p.us.to_vec(), &[h, m])?,
+                to_numpy(py, p.kff.to_vec(), &[h, m])?,
+                to_numpy(py, p.gains.to_vec(), &[h, m, n])?,
+                p.alpha,
+                to_numpy(py, p.lower.to_vec(), &[m])?,
+                to_numpy(py, p.upper.to_vec(), &[m])?,
+            );
+            let out = s.obj.call_method1("rollout_policy", args)?;
+            let pair = out
+                .cast::<PyTuple>()
+                .map_err(|_| to_py(Error::Shape("rollout_policy must return (X, U)".into())))?;
+            Self::copy_out(&pair.get_item(0)?, "X", &[h + 1, n], xs)?;
+            Self::copy_out(&pair.get_item(1)?, "U", &[h, m], us)
+        }))
+    }
+}
