@@ -85,6 +85,18 @@ pub enum BoxQpStatus {
 }
 
 /// A reusable box-QP solver for `m` variables; it allocates only in [`BoxQp::new`].
+///
+/// In one dimension the minimizer of `1/2 h x² + g x` on `[l, u]` is `clip(-g/h, l, u)`:
+///
+/// ```
+/// use mbilqr_core::{BoxQp, BoxQpOptions};
+/// let mut qp = BoxQp::new(2, BoxQpOptions::default()).unwrap();
+/// let mut x = [0.0, 0.0];
+/// qp.solve(&[2.0, 0.0, 0.0, 1.0], &[-1.0, -3.0], &[-1.0, -1.0], &[1.0, 1.0], &mut x).unwrap();
+/// assert!((x[0] - 0.5).abs() < 1e-12 && x[1] == 1.0);
+/// assert_eq!(qp.free(), &[true, false]);
+/// assert!(qp.solve(&[1.0; 4], &[0.0; 2], &[1.0, 1.0], &[0.0, 0.0], &mut x).is_err(), "lower > upper");
+/// ```
 #[derive(Debug, Clone)]
 pub struct BoxQp {
     m: usize,

@@ -30,6 +30,14 @@ use crate::kdtree::{Neighbor, Scratch, UsedMask};
 use crate::memory::Memory;
 
 /// Which output the exemplars propose (see the module docs).
+///
+/// ```
+/// use mbilqr_core::Variant;
+/// assert_eq!("C-TI".parse::<Variant>().unwrap(), Variant::CTi);
+/// assert_eq!(Variant::CTiFf.to_string(), "C-TI-FF");
+/// assert!("B".parse::<Variant>().is_err());
+/// assert_eq!(Variant::NAMES.len(), Variant::ALL.len());
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Variant {
     /// `y_j = u_j`.
@@ -78,6 +86,14 @@ impl FromStr for Variant {
 }
 
 /// The kernel of an [`Averaging`], without its bandwidth: `c_j = 1` or the Gaussian.
+///
+/// ```
+/// use mbilqr_core::{Averaging, Kernel};
+/// let kernel: Kernel = "gaussian".parse().unwrap();
+/// let averaging = Averaging::new(kernel, Some(0.5)).unwrap();
+/// assert_eq!((averaging.kernel().to_string(), averaging.bandwidth()), ("gaussian".into(), Some(0.5)));
+/// assert!(Averaging::new(Kernel::Mean, Some(0.5)).is_err(), "the mean takes no bandwidth");
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kernel {
     /// `c_j = 1`.
@@ -117,7 +133,13 @@ impl FromStr for Kernel {
     }
 }
 
-/// How the `k` proposals are averaged (see the module docs).
+/// How the `k` proposals are averaged (see the module docs): `u = Σ c_j y_j / Σ c_j`.
+///
+/// ```
+/// use mbilqr_core::{Averaging, Kernel};
+/// assert_eq!(Averaging::new(Kernel::Mean, None).unwrap(), Averaging::Mean);
+/// assert_eq!(Averaging::Gaussian { bandwidth: 2.0 }.bandwidth(), Some(2.0));
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Averaging {
     /// `c_j = 1`.
@@ -166,6 +188,12 @@ impl Averaging {
 }
 
 /// The configuration of a [`Controller`].
+///
+/// ```
+/// use mbilqr_core::{Averaging, ControllerOptions, Variant};
+/// let o = ControllerOptions::default();
+/// assert_eq!((o.variant, o.k, o.averaging, o.single_use), (Variant::CTi, 1, Averaging::Mean, false));
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControllerOptions {
     /// The proposal of each exemplar.
@@ -192,6 +220,25 @@ impl Default for ControllerOptions {
 
 /// A memory-based controller `x -> u` (see the module docs). Cheap to share between
 /// threads: the memory is behind an [`Arc`], the single-use state behind a [`Mutex`].
+///
+/// Two exemplars on a line, `x_1 = 0` with `u_1 = 0.1`, `K_1 = 1` and `x_2 = 1` with
+/// `u_2 = 0.3`, `K_2 = 2`: C-TD at `x = 0.8` takes the nearest, `u = 0.3 + 2 (0.8 - 1) = -0.1`;
+/// the mean of both is `(0.1 + 0.8 + (-0.1)) / 2 = 0.4`.
+///
+/// ```
+/// use std::sync::Arc;
+/// use mbilqr_core::{Controller, ControllerOptions, Exemplars, Memory, Metadata, Scratch, Variant};
+/// let data = Exemplars::new(1, 1, vec![0.0, 1.0], vec![0.1, 0.3], vec![1.0, 2.0]);
+/// let memory = Arc::new(Memory::new(data, Metadata::unbounded(1, 1)).unwrap());
+/// let options = ControllerOptions { variant: Variant::CTd, ..Default::default() };
+/// let c = Controller::new(memory.clone(), options).unwrap();
+/// let mut u = [0.0];
+/// c.control(&[0.8], &mut u, &mut Scratch::default()).unwrap();
+/// assert!((u[0] - -0.1).abs() < 1e-15);
+/// let both = Controller::new(memory, ControllerOptions { k: 2, ..options }).unwrap();
+/// both.control(&[0.8], &mut u, &mut Scratch::default()).unwrap();
+/// assert!((u[0] - 0.4).abs() < 1e-15);
+/// ```
 #[derive(Debug)]
 pub struct Controller {
     memory: Arc<Memory>,

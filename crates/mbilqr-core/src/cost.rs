@@ -13,6 +13,14 @@ use crate::dare::symmetric_psd;
 use crate::error::{Error, Result, buffer_len, ensure_finite, ensure_len};
 
 /// A quadratic cost towards the goal `x_G` (with reference control `u_G`).
+///
+/// For `n = m = 1`, `Q = 2`, `R = 3`, `Qf = 5`, `x_G = 1` and `u_G = 0`, the trajectory
+/// `x = (0, 2)`, `u = (1)` costs `2 (0 - 1)² + 3 (1)² + 5 (2 - 1)² = 10`:
+///
+/// ```
+/// let cost = mbilqr_core::QuadraticCost::new(&[2.0], &[3.0], &[5.0], vec![1.0], vec![0.0]).unwrap();
+/// assert_eq!(cost.total(&[0.0, 2.0], &[1.0]).unwrap(), 10.0);
+/// ```
 #[derive(Debug, Clone)]
 pub struct QuadraticCost {
     q: DMatrix<f64>,

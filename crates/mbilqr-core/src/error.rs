@@ -6,6 +6,12 @@
 use std::path::PathBuf;
 
 /// Everything that can go wrong in `mbilqr-core`.
+///
+/// ```
+/// use mbilqr_core::{Error, QuadraticCost};
+/// let err = QuadraticCost::new(&[1.0], &[1.0], &[1.0], vec![f64::NAN], vec![0.0]).unwrap_err();
+/// assert!(matches!(err, Error::NonFinite(_)));
+/// ```
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// An array or matrix has the wrong shape or length.

@@ -23,6 +23,12 @@ use crate::dynamics::{AffinePolicy, Dynamics};
 use crate::error::{Error, Result, ensure_finite, ensure_len};
 
 /// How candidate trajectories are produced in the line search.
+///
+/// ```
+/// use mbilqr_core::ForwardPass;
+/// assert_eq!("linear".parse::<ForwardPass>().unwrap(), ForwardPass::LinearModel);
+/// assert_eq!(ForwardPass::default().to_string(), "auto");
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ForwardPass {
     /// Closed-loop through [`Dynamics::rollout_policy`] when the model offers it, else
@@ -148,6 +154,21 @@ impl Solution {
 }
 
 /// A control-limited iLQR problem: a quadratic cost and box bounds on the controls.
+///
+/// The paper's pendulum from hanging down: the cost never increases and the torque stays
+/// within its bound.
+///
+/// ```
+/// use mbilqr_core::{Ilqr, IlqrOptions, Pendulum, QuadraticCost};
+/// let diag = |a: f64, b: f64, c: f64| [a, 0.0, 0.0, 0.0, b, 0.0, 0.0, 0.0, c];
+/// let cost = QuadraticCost::new(&diag(10.0, 100.0, 1.0), &[0.01], &diag(10.0, 1000.0, 1000.0),
+///     vec![0.0, -1.0, 0.0], vec![0.0]).unwrap();
+/// let options = IlqrOptions { max_iter: 20, ..Default::default() };
+/// let ilqr = Ilqr::new(cost, vec![-0.4], vec![0.4], options).unwrap();
+/// let sol = ilqr.solve(&mut Pendulum::default(), &[0.0, 1.0, 0.0], &[0.0; 100], false).unwrap();
+/// assert!(sol.cost_history.windows(2).all(|w| w[1] <= w[0]));
+/// assert!(sol.us.iter().all(|u| u.abs() <= 0.4) && sol.horizon() == 100);
+/// ```
 #[derive(Debug, Clone)]
 pub struct Ilqr {
     cost: QuadraticCost,

@@ -16,6 +16,11 @@ use crate::kdtree::KdTree;
 use crate::pages;
 
 /// The per-exemplar arrays of a memory (row-major, `N` rows each).
+///
+/// ```
+/// let data = mbilqr_core::Exemplars::new(2, 1, vec![0.0, 0.0, 1.0, 1.0], vec![0.5, -0.5], vec![0.0; 4]);
+/// assert_eq!((data.len(), data.steps.clone()), (2, vec![0, 1]));
+/// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct Exemplars {
     /// `n`, the state dimension.
@@ -121,6 +126,12 @@ impl Exemplars {
 }
 
 /// The per-memory metadata.
+///
+/// ```
+/// let meta = mbilqr_core::Metadata::unbounded(2, 1).with_extra_json(r#"{"dt": 0.02}"#).unwrap();
+/// assert_eq!(meta.extra_json(), r#"{"dt":0.02}"#);
+/// assert_eq!(meta.weights, vec![1.0, 1.0]);
+/// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct Metadata {
     /// The lower control bound (`m`; `-inf` where unbounded).
@@ -192,6 +203,15 @@ impl Metadata {
 
 /// A memory: exemplars, metadata and the k-d tree over the (weighted) states. Immutable;
 /// growing or pruning makes a new memory ([`Memory::concat`], [`Memory::select`]).
+///
+/// ```
+/// use mbilqr_core::{Exemplars, Memory, Metadata};
+/// let data = Exemplars::new(1, 1, vec![0.0, 1.0, 3.0], vec![0.1, 0.2, 0.3], vec![0.0; 3]);
+/// let memory = Memory::new(data, Metadata::unbounded(1, 1)).unwrap();
+/// let picked = memory.select(&[2, 0]).unwrap();
+/// assert_eq!(picked.exemplars().controls, vec![0.3, 0.1]);
+/// assert_eq!(Memory::concat(&[&memory, &picked]).unwrap().len(), 5);
+/// ```
 #[derive(Debug, Clone)]
 pub struct Memory {
     data: Exemplars,

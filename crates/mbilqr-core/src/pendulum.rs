@@ -31,6 +31,14 @@ pub fn torque_bounds(limit: f64) -> Result<(Vec<f64>, Vec<f64>)> {
 }
 
 /// The torque-limited pendulum; the torque bound itself is the iLQR problem's business.
+///
+/// At rest hanging down (`θ = 0`) without torque it stays there:
+///
+/// ```
+/// let mut next = [0.0; 3];
+/// mbilqr_core::Pendulum::default().step(&[0.0, 1.0, 0.0], 0.0, &mut next);
+/// assert_eq!(next, [0.0, 1.0, 0.0]);
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pendulum {
     /// The time step dt (s).

@@ -147,6 +147,16 @@ pub struct Scratch {
 }
 
 /// The static k-d tree (see the module docs for the metric, the exactness and the layout).
+///
+/// With weights `w = (1, 4)`, the query `(0, 0)` is at `d² = 4` from `(0, 1)` and at `d² = 1`
+/// from `(1, 0)`:
+///
+/// ```
+/// use mbilqr_core::{KdTree, Scratch};
+/// let tree = KdTree::new(&[0.0, 1.0, 1.0, 0.0], 2, Some(&[1.0, 4.0])).unwrap();
+/// let found = tree.knn(&[0.0, 0.0], 2, &mut Scratch::default()).unwrap().to_vec();
+/// assert_eq!((found[0].index, found[0].dist2, found[1].index, found[1].dist2), (1, 1.0, 0, 4.0));
+/// ```
 #[derive(Debug, Clone)]
 pub struct KdTree {
     dim: usize,

@@ -272,9 +272,9 @@ impl KdTree {
     /// The `min(k, len)` nearest points to `q` in the order of the module docs, written to
     /// (and borrowed from) `scratch`.
     ///
-    /// Errors: a wrong query length ([`Error::Shape`]), a non-finite query
-    /// ([`Error::NonFinite`]), `k == 0` ([`Error::InvalidArgument`]), an empty tree
-    /// ([`Error::EmptyMemory`]).
+    /// Errors: a wrong query length ([`Error::Shape`](crate::Error::Shape)), a non-finite query
+    /// ([`Error::NonFinite`](crate::Error::NonFinite)), `k == 0` ([`Error::InvalidArgument`](crate::Error::InvalidArgument)), an empty tree
+    /// ([`Error::EmptyMemory`](crate::Error::EmptyMemory)).
     pub fn knn<'s>(&self, q: &[f64], k: usize, scratch: &'s mut Scratch) -> Result<&'s [Neighbor]> {
         self.check_query(q, k)?;
         self.dispatch_unmasked(q, k, scratch);
@@ -285,7 +285,7 @@ impl KdTree {
     /// `min(k, unused)` nearest unused points (none when every point is spent).
     ///
     /// Errors: as [`KdTree::knn`], and a mask made for a tree of another size
-    /// ([`Error::Shape`]).
+    /// ([`Error::Shape`](crate::Error::Shape)).
     pub fn knn_unused<'s>(
         &self,
         q: &[f64],
