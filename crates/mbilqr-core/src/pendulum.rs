@@ -270,7 +270,8 @@ mod tests {
 
     #[test]
     fn torque_gain_is_the_implicit_damping_value() {
-        // dθ̇'/dτ = dt / (I + dt b) = 0.352 at dt = 0.02 (FACTS.md), not dt / I = 0.358.
+        // The Euler integrator treats the damping implicitly, so
+        // dθ̇'/dτ = dt / (I + dt b) = 0.352 at dt = 0.02, not dt / I = 0.358.
         let p = Pendulum::default();
         let expected = p.dt / (p.inertia() + p.dt * p.damping);
         let (mut a, mut b) = ([0.0; 9], [0.0; 3]);
