@@ -73,7 +73,12 @@ def test_name_registries_parse() -> None:
     for variant in _core.VARIANTS:
         assert memory.controller(variant).variant == variant
     default = memory.controller()
-    assert (default.variant, default.k, default.kernel, default.bandwidth) == ("C-TI", 1, "mean", None)
+    assert (default.variant, default.k, default.kernel, default.bandwidth) == (
+        "C-TI",
+        1,
+        "mean",
+        None,
+    )
     assert default.stateful is False
     from mbilqr import errors
 

@@ -5,6 +5,13 @@ that implement it, the memory's variants first (:mod:`~mbilqr.controllers.memory
 from __future__ import annotations
 
 from mbilqr.controllers.base import BaseController, ControllerProtocol, lockstep
-from mbilqr.controllers.memory import VARIANTS, MemoryController
+from mbilqr.controllers.memory import KERNELS, VARIANTS, MemoryController
 
-__all__ = ["VARIANTS", "BaseController", "ControllerProtocol", "MemoryController", "lockstep"]
+__all__ = [
+    "KERNELS",
+    "VARIANTS",
+    "BaseController",
+    "ControllerProtocol",
+    "MemoryController",
+    "lockstep",
+]
