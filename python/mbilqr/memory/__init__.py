@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from mbilqr.memory.attempt import Attempt, Trajectory, run_attempt
 from mbilqr.memory.build_log import BuildLog
-from mbilqr.memory.builder import MAX_RETRIES, strip_runtime
+from mbilqr.memory.builder import MAX_RETRIES, BuildOptions, strip_runtime
 from mbilqr.memory.executors import RayExecutor, WorkerPool, local_pool
 from mbilqr.memory.identity import check_system, system_of
 from mbilqr.memory.journal import journal_path, read_journal
@@ -26,6 +26,7 @@ __all__ = [
     "MAX_RETRIES",
     "Attempt",
     "BuildLog",
+    "BuildOptions",
     "Memory",
     "MemoryStore",
     "RayExecutor",

@@ -23,6 +23,7 @@ import sys
 import time
 from collections.abc import Mapping
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -44,9 +45,37 @@ from mbilqr.memory.journal import JOURNAL_KIND, Journal, journal_path
 from mbilqr.memory.store import MemoryStore
 from mbilqr.systems import TI_LAW, System
 
-__all__ = ["MAX_RETRIES", "build", "extend", "log_of", "strip_runtime"]
+__all__ = ["MAX_RETRIES", "BuildOptions", "build", "extend", "log_of", "strip_runtime"]
 
 _M = TypeVar("_M", bound=MemoryStore)
+
+
+@dataclass(frozen=True)
+class BuildOptions:
+    """How a build runs; only ``max_attempts`` can change what it returns (by stopping it).
+
+    ``executor`` is any ``concurrent.futures.Executor`` (None: :func:`local_pool`); ``progress``
+    shows a tqdm bar on stderr; ``max_attempts`` caps the attempts; ``path`` saves the memory
+    there, journaling every attempt to ``path + ".partial"``; ``batch`` is the number of
+    attempts in flight. :meth:`check` validates them.
+    """
+
+    executor: Executor | None = None
+    progress: bool = True
+    max_attempts: int | None = None
+    path: str | os.PathLike[str] | None = None
+    batch: int | None = None
+
+    def check(self) -> None:
+        """InvalidArgumentError for an executor that is none, or a cap or batch below 1."""
+        if self.executor is not None and not isinstance(self.executor, Executor):
+            raise InvalidArgumentError(
+                f"executor must be a concurrent.futures.Executor, got "
+                f"{type(self.executor).__name__}"
+            )
+        _check_count("max_attempts", self.max_attempts, allow_none=True)
+        _check_count("batch", self.batch, allow_none=True)
+
 
 MAX_RETRIES = 3
 """How many times an attempt whose worker failed (an exception, a crashed process) is retried."""
@@ -255,21 +284,13 @@ def _check_count(name: str, value: object, allow_none: bool = False) -> None:
         raise InvalidArgumentError(f"{name} must be an integer >= 1, got {value!r}")
 
 
-def _check_arguments(
-    system: object, count_name: str, count: object, seed: object, executor: object, **more: object
-) -> None:
-    """Validates the common arguments of :func:`build` and :func:`extend`."""
+def _check_arguments(system: object, count_name: str, count: object, seed: object) -> None:
+    """Validates the system, the count and the seed of :func:`build` and :func:`extend`."""
     if not isinstance(system, System):
         raise InvalidArgumentError(f"system must be an mbilqr.System, got {type(system).__name__}")
     _check_count(count_name, count)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise InvalidArgumentError(f"seed must be an integer >= 0, got {seed!r}")
-    if executor is not None and not isinstance(executor, Executor):
-        raise InvalidArgumentError(
-            f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}"
-        )
-    for name, value in more.items():
-        _check_count(name, value, allow_none=True)
 
 
 def _finished(
@@ -316,11 +337,7 @@ def _build_from(
     base: MemoryStore | None,
     needed: int,
     seed: int,
-    executor: Executor | None,
-    progress: bool,
-    max_attempts: int | None,
-    path: str | os.PathLike[str] | None,
-    batch: int | None,
+    options: BuildOptions,
 ) -> _M:
     """The shared body of :func:`build` and :func:`extend`: ``needed`` more kept solutions
     after ``base`` (None: from scratch)."""
@@ -328,7 +345,7 @@ def _build_from(
     settings = json.loads(json.dumps(system.settings()))
     base_log = BuildLog(settings) if base is None else log_of(base)
     first = base_log.tried
-    target = Path(path) if path is not None else None
+    target = Path(options.path) if options.path is not None else None
     existing = _finished(memory_class, target, settings, base_log, seed, base_log.kept + needed)
     if existing is not None:
         if target is not None:
@@ -336,14 +353,14 @@ def _build_from(
         return existing
     header = {"kind": JOURNAL_KIND, "seed": seed, "first": first, "settings": settings}
     journal = Journal(None if target is None else journal_path(target), header)
-    runner = _Runner(system, seed, executor, batch)
-    limit = sys.maxsize if max_attempts is None else first + max_attempts
+    runner = _Runner(system, seed, options.executor, options.batch)
+    limit = sys.maxsize if options.max_attempts is None else first + options.max_attempts
     bar = tqdm(
         total=needed,
         desc=f"build {system.name}",
         unit="sol",
         file=sys.stderr,
-        disable=not progress,
+        disable=not options.progress,
         dynamic_ncols=True,
     )
     try:
@@ -360,13 +377,13 @@ def _build_from(
         time.perf_counter() - began,
         runner.failures,
         sum(a.index in resumed for a in accepted),
-        "WorkerPool (default)" if executor is None else type(executor).__name__,
+        "WorkerPool (default)" if options.executor is None else type(options.executor).__name__,
     )
     log = base_log.merged(settings, session)
     memory = _memory(memory_class, system, base, log, accepted)
     if not complete:
         raise AttemptsExhaustedError(
-            f"max_attempts={max_attempts} attempts kept only "
+            f"max_attempts={options.max_attempts} attempts kept only "
             f"{log.kept - base_log.kept} of the {needed} solutions asked for",
             memory=memory,
         )
@@ -382,29 +399,13 @@ def build(
     *,
     memory_class: type[_M],
     seed: int = 0,
-    executor: Executor | None = None,
-    progress: bool = True,
-    max_attempts: int | None = None,
-    path: str | os.PathLike[str] | None = None,
-    batch: int | None = None,
+    options: BuildOptions = BuildOptions(),
 ) -> _M:
     """A ``memory_class`` of the first ``n_solutions`` kept iLQR solutions of ``system``
     (module docs); :meth:`mbilqr.Memory.build` documents the arguments."""
-    _check_arguments(
-        system, "n_solutions", n_solutions, seed, executor, max_attempts=max_attempts, batch=batch
-    )
-    return _build_from(
-        memory_class,
-        system,
-        None,
-        int(n_solutions),
-        int(seed),
-        executor,
-        progress,
-        max_attempts,
-        path,
-        batch,
-    )
+    _check_arguments(system, "n_solutions", n_solutions, seed)
+    options.check()
+    return _build_from(memory_class, system, None, int(n_solutions), int(seed), options)
 
 
 def extend(
@@ -413,11 +414,7 @@ def extend(
     n_more: int,
     *,
     seed: int | None = None,
-    executor: Executor | None = None,
-    progress: bool = True,
-    max_attempts: int | None = None,
-    path: str | os.PathLike[str] | None = None,
-    batch: int | None = None,
+    options: BuildOptions = BuildOptions(),
 ) -> _M:
     """``memory`` (made by :func:`build`) with ``n_more`` further kept solutions;
     :meth:`mbilqr.Memory.extend` documents the arguments."""
@@ -428,9 +425,8 @@ def extend(
             "the memory has no build log; only built memories can grow"
         ) from err
     chosen = log.segments[-1][0] if seed is None and log.segments else seed
-    _check_arguments(
-        system, "n_more", n_more, chosen, executor, max_attempts=max_attempts, batch=batch
-    )
+    _check_arguments(system, "n_more", n_more, chosen)
+    options.check()
     changed = changed_settings(log.settings, system.settings())
     if changed == ["ti_law"]:
         raise BuildMismatchError(
@@ -439,15 +435,4 @@ def extend(
         )
     if changed:
         raise BuildMismatchError(f"the system differs from the memory's build in {changed}")
-    return _build_from(
-        type(memory),
-        system,
-        memory,
-        int(n_more),
-        int(chosen),  # type: ignore[arg-type]
-        executor,
-        progress,
-        max_attempts,
-        path,
-        batch,
-    )
+    return _build_from(type(memory), system, memory, int(n_more), int(chosen), options)  # type: ignore[arg-type]

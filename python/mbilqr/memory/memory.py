@@ -61,17 +61,8 @@ class Memory(MemoryStore):
         process) is logged on the ``mbilqr.builder`` logger, counted in the build log and
         retried up to :data:`~mbilqr.memory.builder.MAX_RETRIES` times before ``BuildError``.
         """
-        return builder.build(
-            system,
-            n_solutions,
-            memory_class=cls,
-            seed=seed,
-            executor=executor,
-            progress=progress,
-            max_attempts=max_attempts,
-            path=path,
-            batch=batch,
-        )
+        options = builder.BuildOptions(executor, progress, max_attempts, path, batch)
+        return builder.build(system, n_solutions, memory_class=cls, seed=seed, options=options)
 
     def extend(
         self: _M,
@@ -90,17 +81,8 @@ class Memory(MemoryStore):
         extend(m) equals build(n + m), up to the runtime log). The other arguments are those of
         :meth:`build`; ``system`` must have the build's settings, else ``BuildMismatchError``.
         """
-        return builder.extend(
-            self,
-            system,
-            n_more,
-            seed=seed,
-            executor=executor,
-            progress=progress,
-            max_attempts=max_attempts,
-            path=path,
-            batch=batch,
-        )
+        options = builder.BuildOptions(executor, progress, max_attempts, path, batch)
+        return builder.extend(self, system, n_more, seed=seed, options=options)
 
     @property
     def build_log(self) -> BuildLog | None:
