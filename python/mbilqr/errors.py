@@ -24,6 +24,7 @@ __all__ = [
     "NotPositiveDefiniteError",
     "RiccatiError",
     "ShapeError",
+    "SimulationError",
     "SpecError",
     "SystemMismatchError",
     "UnstabilizableError",
@@ -65,6 +66,19 @@ class ConvergenceError(RiccatiError):
 
 class DynamicsError(MbilqrError, RuntimeError):
     """A dynamics model failed or returned bad data; the original exception is the cause."""
+
+
+class SimulationError(DynamicsError):
+    """MuJoCo found a simulation unstable (NaN, Inf or a huge acceleration) and reset it.
+
+    ``step`` is the step (0-based, within the call) at which it happened, ``state`` the
+    ``(qpos, qvel)`` the step started from.
+    """
+
+    def __init__(self, message: str, *, step: int, state: object) -> None:
+        super().__init__(message)
+        self.step = step
+        self.state = state
 
 
 class EmptyMemoryError(MbilqrError, ValueError):

@@ -5,7 +5,8 @@ scores each by the paper's criterion (``||x_T - x_G|| <= eps`` after ``steps`` c
 a stricter one ("held": inside eps for the whole last second). All episodes advance in lockstep:
 each control step is one ``controller.batch(X)`` over every running episode and one batched
 ``mujoco.rollout`` step, so 1000 episodes cost little more than one. Every episode is independent
-of the others, so the lockstep result equals the one-at-a-time result bit for bit.
+of the others, so the lockstep result equals the one-at-a-time result bit for bit. An episode
+that MuJoCo finds unstable (and resets) fails, and ``unstable_step`` says when.
 
 A controller implements :class:`~mbilqr.controllers.ControllerProtocol`. A stateful one (a
 single-use :class:`mbilqr.Controller` remembers the exemplars it spent) gets one fresh copy per
@@ -21,6 +22,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from mbilqr.checks import count
+from mbilqr.checks import seed as check_seed
+from mbilqr.checks import states as check_states
 from mbilqr.controllers import ControllerProtocol, lockstep
 from mbilqr.errors import InvalidArgumentError
 from mbilqr.evaluation.latency import Latency, measure_latency
@@ -30,6 +34,7 @@ __all__ = ["Evaluation", "evaluate"]
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.int64]
 
 
 @dataclass(frozen=True)
@@ -38,7 +43,9 @@ class Evaluation:
 
     ``time_to_goal`` is the time (s) of the first state within eps of the goal, NaN when the
     episode never gets there; ``distances`` (n_tests, steps + 1) is ``||x_k - x_G||`` along each
-    episode; ``trajectories`` (n_tests, steps + 1, n) holds the states when requested, else None.
+    episode; ``unstable_step`` is the first control step at which MuJoCo reset the episode as
+    unstable (-1: never; such an episode fails and is not held); ``trajectories``
+    (n_tests, steps + 1, n) holds the states when requested, else None.
     """
 
     starts: FloatArray
@@ -51,6 +58,7 @@ class Evaluation:
     steps: int
     eps: float
     wall_s: float
+    unstable_step: IntArray
     trajectories: FloatArray | None = None
 
     @property
@@ -79,6 +87,7 @@ class Evaluation:
             "held_rate": self.held_rate,
             "median_time_to_goal_s": float(np.median(reached)) if reached.size else None,
             "median_final_distance": float(np.median(self.final_distance)),
+            "unstable": int(np.count_nonzero(self.unstable_step >= 0)),
             "latency": self.latency.to_dict(),
             "wall_s": self.wall_s,
         }
@@ -86,17 +95,22 @@ class Evaluation:
 
 def _simulate(
     system: System, controller: ControllerProtocol, starts: FloatArray, steps: int, progress: bool
-) -> FloatArray:
-    """The feature trajectories (B, steps + 1, n) of the closed loop from ``starts`` (B, n)."""
+) -> tuple[FloatArray, IntArray]:
+    """The feature trajectories (B, steps + 1, n) of the closed loop from ``starts`` (B, n), and
+    the first step at which MuJoCo reset each episode as unstable (-1: never)."""
     physics = system.features.physics(starts)
     policy = lockstep(controller, starts.shape[0])
     X = np.empty((starts.shape[0], steps + 1, system.state_dim))
     X[:, 0] = system.features.of_physics(physics)
+    unstable = np.full(starts.shape[0], -1, dtype=np.int64)
     for k in _progress(range(steps), progress, "closed loop"):
         U = np.asarray(policy(np.ascontiguousarray(X[:, k])), dtype=np.float64)
-        physics = system.simulator.step(physics, U.reshape(starts.shape[0], system.control_dim))
+        physics, reset = system.simulator.step(
+            physics, U.reshape(starts.shape[0], system.control_dim)
+        )
+        unstable[reset & (unstable < 0)] = k
         X[:, k + 1] = system.features.of_physics(physics)
-    return X
+    return X, unstable
 
 
 def _progress(items: range, enabled: bool, desc: str) -> Any:
@@ -142,25 +156,27 @@ def evaluate(
     Returns:
         The per-episode :class:`Evaluation`.
     """
-    steps = 2 * system.horizon if steps is None else int(steps)
-    if steps < 1:
-        raise InvalidArgumentError(f"steps must be >= 1, got {steps}")
+    if not isinstance(system, System):
+        raise InvalidArgumentError(f"system must be an mbilqr.System, got {type(system).__name__}")
+    steps = 2 * system.horizon if steps is None else count("steps", steps)
+    latency_calls = count("latency_calls", latency_calls)
     x0 = (
-        system.sample_starts(n_tests, seed)
+        system.sample_starts(count("n_tests", n_tests), check_seed("seed", seed))
         if starts is None
-        else np.atleast_2d(np.asarray(starts, dtype=np.float64))
+        else check_states("starts", starts, system.state_dim)
     )
     t0 = time.perf_counter()
-    X = _simulate(system, controller, x0, steps, progress)
+    X, unstable = _simulate(system, controller, x0, steps, progress)
     wall = time.perf_counter() - t0
     distances = np.linalg.norm(X - system.goal, axis=2)
     inside = distances <= system.eps
     hold = min(steps + 1, max(1, round(1.0 / system.timestep)))
+    stable = unstable < 0
     return Evaluation(
         starts=x0,
         final_distance=distances[:, -1],
-        success=inside[:, -1],
-        held=inside[:, -hold:].all(axis=1),
+        success=inside[:, -1] & stable,
+        held=inside[:, -hold:].all(axis=1) & stable,
         time_to_goal=_time_to_goal(inside, system.timestep),
         distances=distances,
         latency=measure_latency(
@@ -169,5 +185,6 @@ def evaluate(
         steps=steps,
         eps=system.eps,
         wall_s=wall,
+        unstable_step=unstable,
         trajectories=X if keep_trajectories else None,
     )

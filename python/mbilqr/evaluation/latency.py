@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from mbilqr.checks import count
 from mbilqr.controllers import ControllerProtocol
 from mbilqr.errors import InvalidArgumentError
 
@@ -44,6 +45,7 @@ def measure_latency(
     pool = np.asarray(states, dtype=np.float64)
     if pool.ndim != 2 or pool.shape[0] == 0:
         raise InvalidArgumentError("measure_latency needs a non-empty (B, n) array of states")
+    calls = count("calls", calls)
     rng = np.random.default_rng(seed)
     sample = np.ascontiguousarray(pool[rng.integers(0, pool.shape[0], size=calls)])
     stateful = controller.stateful

@@ -31,6 +31,8 @@ import numpy as np
 import numpy.typing as npt
 from tqdm import tqdm  # type: ignore[import-untyped]
 
+from mbilqr.checks import count
+from mbilqr.checks import seed as check_seed
 from mbilqr.errors import (
     AttemptsExhaustedError,
     BuildError,
@@ -73,8 +75,9 @@ class BuildOptions:
                 f"executor must be a concurrent.futures.Executor, got "
                 f"{type(self.executor).__name__}"
             )
-        _check_count("max_attempts", self.max_attempts, allow_none=True)
-        _check_count("batch", self.batch, allow_none=True)
+        for name, value in (("max_attempts", self.max_attempts), ("batch", self.batch)):
+            if value is not None:
+                count(name, value)
 
 
 MAX_RETRIES = 3
@@ -276,21 +279,12 @@ def _run(
             journal.append(attempt)
 
 
-def _check_count(name: str, value: object, allow_none: bool = False) -> None:
-    """Raises InvalidArgumentError unless ``value`` is an int >= 1 (or None when allowed)."""
-    if value is None and allow_none:
-        return
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise InvalidArgumentError(f"{name} must be an integer >= 1, got {value!r}")
-
-
-def _check_arguments(system: object, count_name: str, count: object, seed: object) -> None:
+def _check_arguments(system: object, count_name: str, number: object, seed: object) -> None:
     """Validates the system, the count and the seed of :func:`build` and :func:`extend`."""
     if not isinstance(system, System):
         raise InvalidArgumentError(f"system must be an mbilqr.System, got {type(system).__name__}")
-    _check_count(count_name, count)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InvalidArgumentError(f"seed must be an integer >= 0, got {seed!r}")
+    count(count_name, number)
+    check_seed("seed", seed)
 
 
 def _finished(

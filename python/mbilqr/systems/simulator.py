@@ -5,6 +5,12 @@ Every call is one ``mujoco.rollout`` over a batch of full-physics states ``(time
 The derivatives are those of ``mujoco.mjd_transitionFD`` with ``eps = 1e-6``, bit for bit:
 ``A^mj = d(q, v)'/d(q, v)`` and ``B^mj = d(q, v)'/du`` by forward differences, a control within
 1e-6 of its upper bound differenced backwards.
+
+**Unstable simulations.** When an acceleration is NaN, infinite or huge, MuJoCo prints a warning
+and resets the simulation to ``qpos0`` at rest and time 0, then goes on. Every batch here starts
+its clock at :data:`CLOCK` (time enters none of the dynamics mbilqr accepts), so a reset shows
+as a time below it: :meth:`Simulator.simulate` raises :class:`~mbilqr.errors.SimulationError`
+with the step and the state, and :meth:`Simulator.step` reports the rows it reset.
 """
 
 from __future__ import annotations
@@ -14,12 +20,18 @@ import numpy as np
 import numpy.typing as npt
 from mujoco import rollout as mj_rollout
 
-__all__ = ["FD_EPS", "Simulator"]
+from mbilqr.errors import ShapeError, SimulationError
+
+__all__ = ["CLOCK", "FD_EPS", "Simulator"]
 
 FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
 
 FD_EPS = 1e-6
 """The finite-difference step of :meth:`Simulator.transition_fd`."""
+
+CLOCK = 1000.0
+"""The simulation time every batch starts from; a reset by MuJoCo brings it below."""
 
 
 class Simulator:
@@ -33,30 +45,43 @@ class Simulator:
         self._roller = mj_rollout.Rollout(nthread=0)
         self._model_lists: dict[int, list[mujoco.MjModel]] = {}
 
-    def simulate(self, state0: FloatArray, controls: FloatArray, nstep: int) -> FloatArray:
+    def simulate(
+        self, state0: FloatArray, controls: FloatArray, nstep: int, *, check: bool = True
+    ) -> FloatArray:
         """state0 (B, 1+nq+nv), controls (B, nstep, nu) -> the states after each step
-        (B, nstep, 1+nq+nv)."""
+        (B, nstep, 1+nq+nv), their clocks started at :data:`CLOCK`. ``check``: raise
+        SimulationError when MuJoCo reset any row (see the module docs). ShapeError for an
+        empty batch (MuJoCo's rollout would crash on it)."""
         nbatch = state0.shape[0]
+        if nbatch == 0 or nstep < 1:
+            raise ShapeError(
+                f"a simulation needs at least one state and one step, got {nbatch} and {nstep}"
+            )
+        start = np.array(state0, dtype=np.float64, order="C")
+        start[:, 0] = CLOCK
         models = self._model_lists.setdefault(nbatch, [self.model] * nbatch)
         state = np.empty((nbatch, nstep, state0.shape[1]))
         sensordata = np.empty((nbatch, nstep, self.model.nsensordata))
         self._roller.rollout(
             models,
             [self._data],
-            np.ascontiguousarray(state0),
+            start,
             np.ascontiguousarray(controls),
             skip_checks=True,
             nstep=nstep,
             state=state,
             sensordata=sensordata,
         )
+        if check:
+            _raise_on_reset(start, state)
         return state
 
-    def step(self, physics: FloatArray, controls: FloatArray) -> FloatArray:
+    def step(self, physics: FloatArray, controls: FloatArray) -> tuple[FloatArray, BoolArray]:
         """The full-physics states (B, 1+nq+nv) after one step of each of ``physics``
-        (B, 1+nq+nv) under ``controls`` (B, nu): the lockstep of a closed-loop evaluation."""
-        states: FloatArray = self.simulate(physics, controls[:, None, :], 1)[:, 0]
-        return states
+        (B, 1+nq+nv) under ``controls`` (B, nu), the lockstep of a closed-loop evaluation, and
+        which rows MuJoCo reset as unstable in that step (B,)."""
+        states = self.simulate(physics, controls[:, None, :], 1, check=False)[:, 0]
+        return states, states[:, 0] < CLOCK
 
     def transition_fd(
         self, base: FloatArray, controls: FloatArray, nominal: FloatArray | None
@@ -82,3 +107,20 @@ class Simulator:
         a_mj = diff[:, : 2 * nv].transpose(0, 2, 1) / FD_EPS
         b_mj = diff[:, 2 * nv :].transpose(0, 2, 1) / du[:, None, :]
         return a_mj, b_mj, successors
+
+
+def _raise_on_reset(start: FloatArray, states: FloatArray) -> None:
+    """SimulationError naming the first row and step of ``states`` (B, nstep, 1+nq+nv) whose
+    clock fell below :data:`CLOCK`, and the state that step started from."""
+    reset = states[:, :, 0] < CLOCK
+    if not reset.any():
+        return
+    row = int(np.argmax(reset.any(axis=1)))
+    step = int(np.argmax(reset[row]))
+    before = start[row, 1:] if step == 0 else states[row, step - 1, 1:]
+    raise SimulationError(
+        f"MuJoCo found the simulation unstable and reset it at step {step} (of batch row {row}), "
+        f"from (qpos, qvel) = {before.tolist()}",
+        step=step,
+        state=before.copy(),
+    )

@@ -22,7 +22,8 @@ import numpy as np
 import numpy.typing as npt
 
 from mbilqr._core import ILQR, Solution
-from mbilqr.errors import InvalidArgumentError, ShapeError, SpecError
+from mbilqr.checks import positive
+from mbilqr.errors import ShapeError, SpecError
 from mbilqr.systems.features import FeatureMap
 from mbilqr.systems.model import check_model, load_model, model_digest
 from mbilqr.systems.simulator import Simulator
@@ -89,9 +90,7 @@ class System:
         self.model, source = load_model(model)
         check_model(self.model)
         if timestep is not None:
-            if not (isinstance(timestep, (int, float)) and np.isfinite(timestep) and timestep > 0):
-                raise InvalidArgumentError(f"timestep must be a positive number, got {timestep!r}")
-            self.model.opt.timestep = float(timestep)
+            self.model.opt.timestep = positive("timestep", timestep)
         self.name: str = (
             name if name is not None else (self.model.names.split(b"\0")[0].decode() or "model")
         )

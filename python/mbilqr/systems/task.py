@@ -12,21 +12,14 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
-from mbilqr.errors import InvalidArgumentError, NonFiniteError, NotPositiveDefiniteError, ShapeError
+from mbilqr.checks import count, finite, positive
+from mbilqr.errors import InvalidArgumentError, NotPositiveDefiniteError, ShapeError
 
 __all__ = ["Rng", "Task"]
 
 FloatArray = npt.NDArray[np.float64]
 Rng = np.random.Generator | int | None
 """A NumPy Generator, or a seed for ``numpy.random.default_rng``."""
-
-
-def finite(name: str, value: npt.ArrayLike) -> FloatArray:
-    """``value`` as a float64 array; NonFiniteError if it holds NaN or an infinity."""
-    array = np.array(value, dtype=np.float64)
-    if not np.all(np.isfinite(array)):
-        raise NonFiniteError(f"{name} must be finite")
-    return array
 
 
 def weight(name: str, value: npt.ArrayLike, size: int, definite: bool) -> FloatArray:
@@ -49,13 +42,6 @@ def weight(name: str, value: npt.ArrayLike, size: int, definite: bool) -> FloatA
             f"{name} must be {kind}; its smallest eigenvalue is {smallest}"
         )
     return array
-
-
-def count(name: str, value: object) -> int:
-    """``value`` as an int >= 1, else InvalidArgumentError (a bool is no count)."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise InvalidArgumentError(f"{name} must be an integer >= 1, got {value!r}")
-    return int(value)
 
 
 class Task:
@@ -95,9 +81,7 @@ class Task:
         self.Qf: FloatArray = weight("Qf", Qf, n, definite=False)
         self.horizon: int = count("horizon", horizon)
         self.iterations: int = count("iterations", iterations)
-        if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not eps > 0:
-            raise InvalidArgumentError(f"eps must be a positive number, got {eps!r}")
-        self.eps: float = float(eps)
+        self.eps: float = positive("eps", eps)
         self.start_low: FloatArray = finite("start_low", start_low)
         self.start_high: FloatArray = finite("start_high", start_high)
         for label, bound in (("start_low", self.start_low), ("start_high", self.start_high)):
