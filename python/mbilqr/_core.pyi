@@ -49,10 +49,11 @@ def backward_pass(
     lower: ArrayLike,
     upper: ArrayLike,
     *,
-    mu: float = 0.0,
-    unclamped: Literal[False] = False,
+    mu: float | None = None,
+    unclamped: Literal[False] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """One control-limited backward pass; returns (k (H, m), K (H, m, n), dV (2,))."""
+    """One control-limited backward pass; returns (k (H, m), K (H, m, n), dV (2,)). mu and
+    unclamped default (None) to the core's: 0 and False."""
 
 @overload
 def backward_pass(
@@ -69,7 +70,7 @@ def backward_pass(
     lower: ArrayLike,
     upper: ArrayLike,
     *,
-    mu: float = 0.0,
+    mu: float | None = None,
     unclamped: Literal[True],
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Also each step's unconstrained minimizer k~ (H, m), K~ (H, m, n)."""

@@ -65,7 +65,8 @@ def test_build_then_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
 
 
 def test_build_on_dask(tmp_path: Path) -> None:
-    distributed = pytest.importorskip("distributed")
+    import distributed
+
     out = tmp_path / "dask.mbq"
     with distributed.LocalCluster(
         n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
@@ -89,9 +90,7 @@ def test_info_of_a_plain_memory(tmp_path: Path, capsys: pytest.CaptureFixture[st
     ("extra", "message"),
     [
         (["--system", "nonesuch"], "the system must be one of"),
-        (["--system", "pendulum", "--workers", "0"], "--workers must be >= 1"),
         (["--system", "pendulum", "--workers", "1", "--dask", "x:1"], "not both"),
-        (["--system", "pendulum", "--solutions", "0"], "n_solutions"),
     ],
 )
 def test_build_errors(
@@ -101,6 +100,28 @@ def test_build_errors(
     assert main(argv) == 2
     captured = capsys.readouterr()
     assert message in captured.err and captured.out == ""
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["build", "--system", "pendulum", "--solutions", "1", "-o", "x.mbq", "--workers", "0"],
+        ["build", "--system", "pendulum", "--solutions", "0", "-o", "x.mbq"],
+        ["evaluate", "x.mbq", "--tests", "-1"],
+        ["demo", "--trials", "0"],
+        ["demo", "--dt", "nan"],
+        ["reproduce", "--sizes", "0"],
+    ],
+)
+def test_bad_numbers_are_one_line_errors(
+    argv: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and len(captured.err.strip().splitlines()) == 1
+    assert captured.err.startswith(f"mbilqr {argv[0]}: error: argument")
 
 
 def test_build_from_a_spec_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

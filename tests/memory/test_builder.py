@@ -154,7 +154,8 @@ def test_one_and_two_workers_give_the_same_memory() -> None:
 
 @pytest.mark.slow
 def test_dask_local_cluster_matches_the_local_build() -> None:
-    distributed = pytest.importorskip("distributed")
+    import distributed
+
     with (
         distributed.LocalCluster(
             n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
@@ -166,8 +167,10 @@ def test_dask_local_cluster_matches_the_local_build() -> None:
     assert same(memory, reference(3))
 
 
+@pytest.mark.slow
 def test_ray_adapter_matches_the_local_build() -> None:
-    ray = pytest.importorskip("ray")
+    import ray
+
     ray.init(num_cpus=2, include_dashboard=False)
     try:
         memory = mbilqr.Memory.build(

@@ -18,7 +18,7 @@ from mbilqr.cli.demo import add_demo
 from mbilqr.cli.evaluate import add_evaluate
 from mbilqr.cli.info import add_info
 from mbilqr.cli.reproduce import add_reproduce
-from mbilqr.cli.types import Subparsers
+from mbilqr.cli.types import Parser, Subparsers
 from mbilqr.errors import MbilqrError
 
 __all__ = ["SUBCOMMANDS", "build_parser", "main"]
@@ -35,14 +35,14 @@ SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
 ]
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser() -> Parser:
     """The parser with every registered subcommand."""
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="mbilqr",
         description="Memory-based global iterative LQR: build, evaluate and reproduce.",
     )
     parser.add_argument("--version", action="version", version=__version__)
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     for add in SUBCOMMANDS:
         add(sub)
     return parser

@@ -8,7 +8,7 @@ from concurrent.futures import Executor
 from typing import Any
 
 from mbilqr.cli.info import describe
-from mbilqr.cli.types import Subparsers
+from mbilqr.cli.types import Subparsers, count, seed
 from mbilqr.errors import BuildError, InvalidArgumentError
 from mbilqr.memory import Memory, local_pool
 from mbilqr.systems import BUILTIN, load_system
@@ -36,8 +36,6 @@ def _executor(
     if args.workers is not None and args.dask is not None:
         raise InvalidArgumentError("give --workers or --dask, not both")
     if args.workers is not None:
-        if args.workers < 1:
-            raise InvalidArgumentError(f"--workers must be >= 1, got {args.workers}")
         return stack.enter_context(local_pool(args.workers)), None
     if args.dask is not None:
         return _dask_executor(args.dask, stack)
@@ -85,11 +83,11 @@ def add_build(sub: Subparsers) -> None:
         required=True,
         help=f"a built-in system ({', '.join(sorted(BUILTIN))}) or a TOML spec file",
     )
-    p.add_argument("--solutions", type=int, required=True, help="kept solutions to collect")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--solutions", type=count, required=True, help="kept solutions to collect")
+    p.add_argument("--seed", type=seed, default=0, help="random seed (default 0)")
     p.add_argument("-o", "--output", required=True, help="the memory file to write")
-    p.add_argument("--workers", type=int, help="local worker processes (default: one per CPU)")
+    p.add_argument("--workers", type=count, help="local worker processes (default: one per CPU)")
     p.add_argument("--dask", metavar="ADDRESS", help="run on the Dask scheduler at ADDRESS")
-    p.add_argument("--max-attempts", type=int, help="stop with an error after this many attempts")
+    p.add_argument("--max-attempts", type=count, help="stop with an error after this many attempts")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_build)

@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from mbilqr._core import ILQR, AnalyticPendulum
-from mbilqr.cli.types import Subparsers
+from mbilqr.cli.types import Subparsers, count, positive, seed
 
 __all__ = ["add_demo"]
 
@@ -52,9 +52,9 @@ def _demo(args: argparse.Namespace) -> int:
 def add_demo(sub: Subparsers) -> None:
     """Register ``mbilqr demo``."""
     p = sub.add_parser("demo", help="iLQR swing-up of the paper's pendulum (cost and time)")
-    p.add_argument("--trials", type=int, default=10, help="random starts (default 10)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--horizon", type=int, default=200, help="iLQR horizon H (default 200)")
-    p.add_argument("--iterations", type=int, default=100, help="iteration cap (default 100)")
-    p.add_argument("--dt", type=float, default=0.02, help="time step in s (default 0.02)")
+    p.add_argument("--trials", type=count, default=10, help="random starts (default 10)")
+    p.add_argument("--seed", type=seed, default=0, help="random seed (default 0)")
+    p.add_argument("--horizon", type=count, default=200, help="iLQR horizon H (default 200)")
+    p.add_argument("--iterations", type=count, default=100, help="iteration cap (default 100)")
+    p.add_argument("--dt", type=positive, default=0.02, help="time step in s (default 0.02)")
     p.set_defaults(func=_demo)

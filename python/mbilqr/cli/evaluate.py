@@ -6,7 +6,7 @@ import argparse
 import json
 from typing import Any
 
-from mbilqr.cli.types import Subparsers
+from mbilqr.cli.types import Subparsers, count, seed
 from mbilqr.controllers import VARIANTS
 from mbilqr.evaluation import evaluate
 from mbilqr.memory import Memory, system_of
@@ -63,10 +63,10 @@ def add_evaluate(sub: Subparsers) -> None:
         "--system", help="the system: a built-in name or a spec file (default: the memory's own)"
     )
     p.add_argument("--variant", default="C-TI", choices=list(VARIANTS))
-    p.add_argument("-k", type=int, default=1, help="neighbours (default 1)")
+    p.add_argument("-k", type=count, default=1, help="neighbours (default 1)")
     p.add_argument("--single-use", action="store_true", help="each exemplar once per run")
-    p.add_argument("--tests", type=int, default=1000, help="test runs (default 1000)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the test starts (default 0)")
-    p.add_argument("--steps", type=int, help="control steps per run (default 2H)")
+    p.add_argument("--tests", type=count, default=1000, help="test runs (default 1000)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the test starts (default 0)")
+    p.add_argument("--steps", type=count, help="control steps per run (default 2H)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_evaluate)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from mbilqr.cli.types import Subparsers
+from mbilqr.cli.types import Subparsers, count
 from mbilqr.experiments import reproduce
 
 __all__ = ["add_reproduce"]
@@ -33,8 +33,8 @@ def add_reproduce(sub: Subparsers) -> None:
     p.add_argument("--quick", action="store_true", help="2 seeds, up to 20 solutions, 200 tests")
     p.add_argument("--fresh", action="store_true", help="rebuild cached memories")
     p.add_argument("-o", "--output", default="reproduction", help="output folder (reproduction)")
-    p.add_argument("--seeds", type=int, help="number of seeds (5; quick: 2)")
-    p.add_argument("--sizes", type=int, nargs="+", help="memory sizes (1 2 5 ... 200)")
-    p.add_argument("--tests", type=int, help="tests per seed and size (1000; quick: 200)")
-    p.add_argument("--workers", type=int, help="build processes (default: all cores)")
+    p.add_argument("--seeds", type=count, help="number of seeds (5; quick: 2)")
+    p.add_argument("--sizes", type=count, nargs="+", help="memory sizes (1 2 5 ... 200)")
+    p.add_argument("--tests", type=count, help="tests per seed and size (1000; quick: 200)")
+    p.add_argument("--workers", type=count, help="build processes (default: all cores)")
     p.set_defaults(func=_reproduce)

@@ -20,6 +20,7 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 import warnings
 from collections.abc import Callable
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
@@ -35,8 +36,9 @@ _BOOT = (
     "import pickle, struct, sys; "
     "n = struct.unpack('<Q', sys.stdin.buffer.read(8))[0]; "
     "sys.path[:] = pickle.loads(sys.stdin.buffer.read(n)); "
-    "from mbilqr.memory.executors import serve; serve()"
+    "from mbilqr.memory.executors import serve; serve({parent})"
 )
+_WATCH_S = 0.25
 _WARNED: set[str] = set()
 
 
@@ -61,14 +63,17 @@ def _read(stream: IO[bytes]) -> bytes | None:
     return payload
 
 
-def serve() -> None:
+def serve(parent: int) -> None:
     """The loop of a worker process: read a pickled ``(fn, args, kwargs)`` from stdin, write
     the pickled ``(True, result)`` or ``(False, exception)`` to stdout, until stdin closes.
 
     Ctrl-C is left to the parent (which stops the workers); whatever the tasks print goes to
-    stderr, so that stdout carries only the answers.
+    stderr, so that stdout carries only the answers. The worker ends itself within
+    ``_WATCH_S`` seconds when its ``parent`` process is gone (killed, or ended by SIGTERM), even
+    in the middle of a task, so that no worker outlives the process that started it.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_watch, args=(parent,), name="mbilqr-watch", daemon=True).start()
     inbox = sys.stdin.buffer
     outbox = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
@@ -83,6 +88,13 @@ def serve() -> None:
         except Exception as err:
             answer = pickle.dumps((False, RuntimeError(f"the result does not pickle: {err!r}")))
         _write(outbox, answer)
+
+
+def _watch(parent: int) -> None:
+    """Ends this process as soon as ``parent`` is no longer its parent."""
+    while os.getppid() == parent:
+        time.sleep(_WATCH_S)
+    os._exit(1)
 
 
 class WorkerPool(Executor):
@@ -116,7 +128,9 @@ class WorkerPool(Executor):
     def _spawn(self) -> subprocess.Popen[bytes]:
         """A new worker process, handed this process's ``sys.path``."""
         process = subprocess.Popen(
-            [sys.executable, "-c", _BOOT], stdin=subprocess.PIPE, stdout=subprocess.PIPE
+            [sys.executable, "-c", _BOOT.format(parent=os.getpid())],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
         )
         with self._lock:
             self._processes.add(process)
@@ -225,7 +239,7 @@ class RayExecutor(Executor):
 
     def __init__(self, **options: Any) -> None:
         """``options`` are Ray task options (``num_cpus``, ``max_retries``, ...)."""
-        import ray  # type: ignore[import-not-found]
+        import ray  # type: ignore[import-not-found, unused-ignore]
 
         self._ray: Any = ray
         self._options = options
