@@ -18,7 +18,7 @@ fn paper_cost() -> QuadraticCost {
         &[0.01],
         &[10.0, 0.0, 0.0, 0.0, 1000.0, 0.0, 0.0, 0.0, 1000.0],
         vec![0.0, -1.0, 0.0],
-        vec![0.0],
+        None,
     )
     .unwrap()
 }
@@ -69,7 +69,7 @@ fn bench_solve(c: &mut Criterion) {
         grad_tol: 0.0,
         ..IlqrOptions::default()
     };
-    let problem = Ilqr::new(paper_cost(), vec![-0.4], vec![0.4], forced).unwrap();
+    let problem = Ilqr::new(paper_cost(), Some(vec![-0.4]), Some(vec![0.4]), forced).unwrap();
     let iterations = problem
         .solve(&mut Pendulum::default(), &x0, &us, false)
         .unwrap()
@@ -83,7 +83,13 @@ fn bench_solve(c: &mut Criterion) {
                 .unwrap()
         })
     });
-    let paper = Ilqr::new(paper_cost(), vec![-0.4], vec![0.4], IlqrOptions::default()).unwrap();
+    let paper = Ilqr::new(
+        paper_cost(),
+        Some(vec![-0.4]),
+        Some(vec![0.4]),
+        IlqrOptions::default(),
+    )
+    .unwrap();
     group.throughput(Throughput::Elements(1));
     group.bench_function("solve_default_tolerances_with_ti_gains", |bench| {
         bench.iter(|| {

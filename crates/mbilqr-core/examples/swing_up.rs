@@ -21,9 +21,14 @@ fn main() -> mbilqr_core::Result<()> {
         &[0.01],
         &[10.0, 0.0, 0.0, 0.0, 1000.0, 0.0, 0.0, 0.0, 1000.0],
         vec![0.0, -1.0, 0.0],
-        vec![0.0],
+        None,
     )?;
-    let solver = Ilqr::new(cost, vec![-0.4], vec![0.4], IlqrOptions::default())?;
+    let solver = Ilqr::new(
+        cost,
+        Some(vec![-0.4]),
+        Some(vec![0.4]),
+        IlqrOptions::default(),
+    )?;
     let mut rng = StdRng::seed_from_u64(0);
     let (mut kept, mut iterations) = (0, 0);
     let start = Instant::now();

@@ -52,6 +52,16 @@ impl Gains {
     }
 }
 
+/// The options of one backward pass, as the binding's `backward_pass` takes them.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PassOptions {
+    /// The regularization `μ >= 0` on the diagonal of `Q_uu` (default 0: none).
+    pub mu: f64,
+    /// Whether to also compute the unclamped law of [`BackwardPass::run_with_unclamped`]
+    /// (default false).
+    pub unclamped: bool,
+}
+
 /// A reusable backward pass for n states and m controls; it allocates only in
 /// [`BackwardPass::new`]. All workspaces are flat and row-major.
 #[derive(Debug, Clone)]

@@ -92,10 +92,10 @@ pub enum BoxQpStatus {
 /// use mbilqr_core::{BoxQp, BoxQpOptions};
 /// let mut qp = BoxQp::new(2, BoxQpOptions::default()).unwrap();
 /// let mut x = [0.0, 0.0];
-/// qp.solve(&[2.0, 0.0, 0.0, 1.0], &[-1.0, -3.0], &[-1.0, -1.0], &[1.0, 1.0], &mut x).unwrap();
+/// qp.solve(&[2.0, 0.0, 0.0, 1.0], &[-1.0, -3.0], &[-1.0, -1.0], &[1.0, 1.0], None, &mut x).unwrap();
 /// assert!((x[0] - 0.5).abs() < 1e-12 && x[1] == 1.0);
 /// assert_eq!(qp.free(), &[true, false]);
-/// assert!(qp.solve(&[1.0; 4], &[0.0; 2], &[1.0, 1.0], &[0.0, 0.0], &mut x).is_err(), "lower > upper");
+/// assert!(qp.solve(&[1.0; 4], &[0.0; 2], &[1.0, 1.0], &[0.0, 0.0], None, &mut x).is_err(), "lower > upper");
 /// ```
 #[derive(Debug, Clone)]
 pub struct BoxQp {
@@ -136,11 +136,11 @@ impl BoxQp {
         self.m
     }
 
-    /// Minimises `1/2 x'Hx + g'x` over `lower <= x <= upper`, starting from `x` (clamped
-    /// first) and overwriting it with the solution.
+    /// Minimises `1/2 x'Hx + g'x` over `lower <= x <= upper`, starting from `start` (zeros
+    /// when `None`) clamped to the box, and writes the solution into `x`.
     ///
     /// Errors: lengths other than `m x m` and `m` ([`Error::Shape`]), a non-finite `H`, `g`
-    /// or `x` ([`Error::NonFinite`]), `lower > upper` or a NaN bound
+    /// or `start` ([`Error::NonFinite`]), `lower > upper` or a NaN bound
     /// ([`Error::InvalidArgument`]), and [`Error::NotPositiveDefinite`] when the free block
     /// `H_ff` has no Cholesky factor.
     pub fn solve(
@@ -149,6 +149,7 @@ impl BoxQp {
         g: &[f64],
         lower: &[f64],
         upper: &[f64],
+        start: Option<&[f64]>,
         x: &mut [f64],
     ) -> Result<BoxQpStatus> {
         let m = self.m;
@@ -156,10 +157,18 @@ impl BoxQp {
         for (what, v) in [("g", g), ("lower", lower), ("upper", upper), ("x", &*x)] {
             ensure_len(what, v, m)?;
         }
-        for (what, v) in [("H", h), ("g", g), ("x", &*x)] {
+        if let Some(start) = start {
+            ensure_len("the start", start, m)?;
+            ensure_finite("the start", start)?;
+        }
+        for (what, v) in [("H", h), ("g", g)] {
             ensure_finite(what, v)?;
         }
         ensure_bounds("the box-QP bounds", lower, upper)?;
+        match start {
+            Some(start) => x.copy_from_slice(start),
+            None => x.fill(0.0),
+        }
         self.solve_checked(h, g, lower, upper, x)
     }
 
@@ -404,7 +413,7 @@ mod tests {
         fn solution_satisfies_kkt((m, h, g, lower, upper) in arb_qp()) {
             let mut qp = BoxQp::new(m, BoxQpOptions::default()).unwrap();
             let mut x = vec![0.0; m];
-            qp.solve(&h, &g, &lower, &upper, &mut x).unwrap();
+            qp.solve(&h, &g, &lower, &upper, None, &mut x).unwrap();
             let mut grad = vec![0.0; m];
             gradient(&h, &g, &x, &mut grad);
             let scale = 1e-6 * (1.0 + g.iter().map(|v| v.abs()).fold(0.0, f64::max));
@@ -427,7 +436,7 @@ mod tests {
             let ninf = vec![f64::NEG_INFINITY; m];
             let mut qp = BoxQp::new(m, BoxQpOptions::default()).unwrap();
             let mut x = vec![0.0; m];
-            qp.solve(&h, &g, &ninf, &inf, &mut x).unwrap();
+            qp.solve(&h, &g, &ninf, &inf, None, &mut x).unwrap();
             let mut l = h.clone();
             prop_assert!(cholesky_in_place(&mut l, m));
             let mut newton: Vec<f64> = g.iter().map(|v| -v).collect();
@@ -444,7 +453,7 @@ mod tests {
         let mut qp = BoxQp::new(2, BoxQpOptions::default()).unwrap();
         let mut x = [0.0, 0.0];
         let err = qp
-            .solve(&h, &[1.0, 1.0], &[-1.0, -1.0], &[1.0, 1.0], &mut x)
+            .solve(&h, &[1.0, 1.0], &[-1.0, -1.0], &[1.0, 1.0], None, &mut x)
             .unwrap_err();
         assert!(matches!(err, Error::NotPositiveDefinite(_)));
     }

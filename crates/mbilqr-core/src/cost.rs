@@ -14,11 +14,11 @@ use crate::error::{Error, Result, buffer_len, ensure_finite, ensure_len};
 
 /// A quadratic cost towards the goal `x_G` (with reference control `u_G`).
 ///
-/// For `n = m = 1`, `Q = 2`, `R = 3`, `Qf = 5`, `x_G = 1` and `u_G = 0`, the trajectory
+/// For `n = m = 1`, `Q = 2`, `R = 3`, `Qf = 5`, `x_G = 1` and `u_G = 0` (the default), the trajectory
 /// `x = (0, 2)`, `u = (1)` costs `2 (0 - 1)² + 3 (1)² + 5 (2 - 1)² = 10`:
 ///
 /// ```
-/// let cost = mbilqr_core::QuadraticCost::new(&[2.0], &[3.0], &[5.0], vec![1.0], vec![0.0]).unwrap();
+/// let cost = mbilqr_core::QuadraticCost::new(&[2.0], &[3.0], &[5.0], vec![1.0], None).unwrap();
 /// assert_eq!(cost.total(&[0.0, 2.0], &[1.0]).unwrap(), 10.0);
 /// ```
 #[derive(Debug, Clone)]
@@ -32,12 +32,34 @@ pub struct QuadraticCost {
 
 impl QuadraticCost {
     /// A cost with running weights `Q` (n x n, PSD), `R` (m x m, PD), terminal weight `Qf`
-    /// (n x n, PSD), all row-major, goal state `x_G` (n) and reference control `u_G` (m).
+    /// (n x n, PSD), all row-major, goal state `x_G` (n) and reference control `u_G` (m;
+    /// `None` means zeros, the paper's). `n = len(goal)`, and `m = len(u_goal)`, or
+    /// `sqrt(len(R))` without `u_goal`.
     ///
-    /// Errors: `n` or `m` zero or a weight of the wrong length ([`Error::Shape`]), a non-finite
-    /// value ([`Error::NonFinite`]), an asymmetric weight ([`Error::InvalidArgument`]), a weight
-    /// that is not positive (semi)definite ([`Error::NotPositiveDefinite`]).
-    pub fn new(q: &[f64], r: &[f64], qf: &[f64], goal: Vec<f64>, u_goal: Vec<f64>) -> Result<Self> {
+    /// Errors: `n` or `m` zero, an `R` of no square length without `u_goal`, or a weight of the
+    /// wrong length ([`Error::Shape`]), a non-finite value ([`Error::NonFinite`]), an
+    /// asymmetric weight ([`Error::InvalidArgument`]), a weight that is not positive
+    /// (semi)definite ([`Error::NotPositiveDefinite`]).
+    pub fn new(
+        q: &[f64],
+        r: &[f64],
+        qf: &[f64],
+        goal: Vec<f64>,
+        u_goal: Option<Vec<f64>>,
+    ) -> Result<Self> {
+        let u_goal = match u_goal {
+            Some(u_goal) => u_goal,
+            None => {
+                let m = r.len().isqrt();
+                if m * m != r.len() {
+                    return Err(Error::Shape(format!(
+                        "R has {} values, not those of an m x m matrix",
+                        r.len()
+                    )));
+                }
+                vec![0.0; m]
+            }
+        };
         let (n, m) = (goal.len(), u_goal.len());
         if n == 0 || m == 0 {
             return Err(Error::Shape(

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 ///
 /// ```
 /// use mbilqr_core::{Error, QuadraticCost};
-/// let err = QuadraticCost::new(&[1.0], &[1.0], &[1.0], vec![f64::NAN], vec![0.0]).unwrap_err();
+/// let err = QuadraticCost::new(&[1.0], &[1.0], &[1.0], vec![f64::NAN], None).unwrap_err();
 /// assert!(matches!(err, Error::NonFinite(_)));
 /// ```
 #[derive(Debug, thiserror::Error)]

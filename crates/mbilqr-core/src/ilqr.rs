@@ -162,9 +162,9 @@ impl Solution {
 /// use mbilqr_core::{Ilqr, IlqrOptions, Pendulum, QuadraticCost};
 /// let diag = |a: f64, b: f64, c: f64| [a, 0.0, 0.0, 0.0, b, 0.0, 0.0, 0.0, c];
 /// let cost = QuadraticCost::new(&diag(10.0, 100.0, 1.0), &[0.01], &diag(10.0, 1000.0, 1000.0),
-///     vec![0.0, -1.0, 0.0], vec![0.0]).unwrap();
+///     vec![0.0, -1.0, 0.0], None).unwrap();
 /// let options = IlqrOptions { max_iter: 20, ..Default::default() };
-/// let ilqr = Ilqr::new(cost, vec![-0.4], vec![0.4], options).unwrap();
+/// let ilqr = Ilqr::new(cost, Some(vec![-0.4]), Some(vec![0.4]), options).unwrap();
 /// let sol = ilqr.solve(&mut Pendulum::default(), &[0.0, 1.0, 0.0], &[0.0; 100], false).unwrap();
 /// assert!(sol.cost_history.windows(2).all(|w| w[1] <= w[0]));
 /// assert!(sol.us.iter().all(|u| u.abs() <= 0.4) && sol.horizon() == 100);
@@ -178,14 +178,20 @@ pub struct Ilqr {
 }
 
 impl Ilqr {
-    /// A solver for `cost` with `lower <= u <= upper` (infinite bounds allowed).
+    /// A solver for `cost` with `lower <= u <= upper` (m values each, infinite ones allowed);
+    /// a bound left `None` is `-inf` (lower) or `+inf` (upper) for every control.
+    ///
+    /// Errors: bounds of other lengths than m ([`Error::Shape`]), `lower > upper`, a NaN
+    /// bound or invalid options ([`Error::InvalidArgument`]).
     pub fn new(
         cost: QuadraticCost,
-        lower: Vec<f64>,
-        upper: Vec<f64>,
+        lower: Option<Vec<f64>>,
+        upper: Option<Vec<f64>>,
         options: IlqrOptions,
     ) -> Result<Self> {
         let m = cost.control_dim();
+        let lower = lower.unwrap_or_else(|| vec![f64::NEG_INFINITY; m]);
+        let upper = upper.unwrap_or_else(|| vec![f64::INFINITY; m]);
         ensure_len("lower", &lower, m)?;
         ensure_len("upper", &upper, m)?;
         if lower.iter().chain(&upper).any(|v| v.is_nan())
@@ -680,10 +686,16 @@ mod tests {
             &[0.1],
             &[100.0, 0.0, 0.0, 100.0],
             vec![0.0, 0.0],
-            vec![0.0],
+            None,
         )
         .unwrap();
-        Ilqr::new(cost, vec![-bound], vec![bound], IlqrOptions::default()).unwrap()
+        Ilqr::new(
+            cost,
+            Some(vec![-bound]),
+            Some(vec![bound]),
+            IlqrOptions::default(),
+        )
+        .unwrap()
     }
 
     #[test]
@@ -714,7 +726,12 @@ mod tests {
         ));
         let cost = p.cost().clone();
         assert!(matches!(
-            Ilqr::new(cost, vec![1.0], vec![-1.0], IlqrOptions::default()),
+            Ilqr::new(
+                cost,
+                Some(vec![1.0]),
+                Some(vec![-1.0]),
+                IlqrOptions::default()
+            ),
             Err(Error::InvalidArgument(_))
         ));
     }

@@ -40,7 +40,7 @@ pub mod memory;
 mod pages;
 pub mod pendulum;
 
-pub use backward::{BackwardPass, Gains, PassInputs};
+pub use backward::{BackwardPass, Gains, PassInputs, PassOptions};
 pub use boxqp::{BoxQp, BoxQpOptions, BoxQpStatus};
 pub use controller::{Averaging, Controller, ControllerOptions, Kernel, Variant};
 pub use cost::{QuadraticCost, StageDerivatives};

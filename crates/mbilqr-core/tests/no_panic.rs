@@ -55,10 +55,10 @@ proptest! {
             let pick = |i: usize| -> Vec<f64> { data.iter().copied().cycle().take(lens[i].min(m * m + 1)).collect() };
             let (h, g, lo, hi) = (pick(0), pick(1), pick(2), pick(3));
             let mut x = pick(4);
-            let _ = qp.solve(&h, &g, &lo, &hi, &mut x);
+            let _ = qp.solve(&h, &g, &lo, &hi, None, &mut x);
             let exact = |v: &[f64], len: usize| v.iter().copied().cycle().take(len).collect::<Vec<f64>>();
             if !data.is_empty() {
-                let _ = qp.solve(&exact(&data, m * m), &exact(&data, m), &exact(&data, m), &exact(&data[1..], m), &mut exact(&data, m));
+                let _ = qp.solve(&exact(&data, m * m), &exact(&data, m), &exact(&data, m), &exact(&data[1..], m), Some(&exact(&data, m)), &mut exact(&data, m));
             }
             let _ = qp.solve_free(&mut pick(5));
             let _ = qp.free();
@@ -85,11 +85,11 @@ proptest! {
 
     #[test]
     fn cost_and_ilqr(n in 1usize..4, weights in prop::collection::vec(val(), 0..12), goal in prop::collection::vec(val(), 0..4),
-                     u_goal in prop::collection::vec(val(), 0..2), xs in prop::collection::vec(val(), 0..14), us in prop::collection::vec(val(), 0..5),
-                     lo in val(), hi in val(), max_iter in 0usize..3, alpha in val(), forward in prop::bool::ANY) {
+                     u_goal in prop::option::of(prop::collection::vec(val(), 0..2)), xs in prop::collection::vec(val(), 0..14), us in prop::collection::vec(val(), 0..5),
+                     lo in prop::option::of(val()), hi in prop::option::of(val()), max_iter in 0usize..3, alpha in val(), forward in prop::bool::ANY) {
         let q: Vec<f64> = weights.iter().copied().take(n * n).collect();
         let cost = QuadraticCost::new(&q, &weights[..weights.len().min(1)], &q, goal.clone(), u_goal.clone())
-            .or_else(|_| QuadraticCost::new(&[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], &[0.1], &[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], vec![0.0, -1.0, 0.0], vec![0.0]));
+            .or_else(|_| QuadraticCost::new(&[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], &[0.1], &[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], vec![0.0, -1.0, 0.0], None));
         let cost = cost.unwrap();
         let _ = cost.total(&xs, &us);
         let _ = cost.terminal(&xs);
@@ -103,7 +103,7 @@ proptest! {
             ..IlqrOptions::default()
         };
         let x0: Vec<f64> = xs.iter().copied().take(3).collect();
-        if let Ok(ilqr) = Ilqr::new(cost, vec![lo], vec![hi], options) {
+        if let Ok(ilqr) = Ilqr::new(cost, lo.map(|v| vec![v]), hi.map(|v| vec![v]), options) {
             let _ = ilqr.solve(&mut Pendulum::default(), &x0, &us, true);
             let _ = ilqr.goal_riccati(&mut Pendulum::default());
         }

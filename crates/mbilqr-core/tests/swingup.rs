@@ -13,14 +13,14 @@ fn paper_problem(forward: ForwardPass) -> Ilqr {
         &[0.01],
         &[10.0, 0.0, 0.0, 0.0, 1000.0, 0.0, 0.0, 0.0, 1000.0],
         vec![0.0, -1.0, 0.0],
-        vec![0.0],
+        None,
     )
     .unwrap();
     let options = IlqrOptions {
         forward,
         ..IlqrOptions::default()
     };
-    Ilqr::new(cost, vec![-0.4], vec![0.4], options).unwrap()
+    Ilqr::new(cost, Some(vec![-0.4]), Some(vec![0.4]), options).unwrap()
 }
 
 /// Solves from `trials` random starts; returns the share within 0.2 of the goal.

@@ -1,7 +1,7 @@
 //! `mbilqr._core.ILQR`, `Solution` and `backward_pass`: control-limited iLQR over an
 //! `AnalyticPendulum` (run without the GIL) or a Python dynamics object.
 
-use mbilqr_core::backward::{BackwardPass, Gains, PassInputs};
+use mbilqr_core::backward::{BackwardPass, Gains, PassInputs, PassOptions};
 use mbilqr_core::cost::{QuadraticCost, StageDerivatives};
 use mbilqr_core::dynamics::Dynamics;
 use mbilqr_core::ilqr::{Ilqr, IlqrOptions, Solution};
@@ -61,24 +61,22 @@ impl PyIlqr {
     }
 }
 
-/// Reads a control bound: the argument, else `dynamics.<name>`, else `unbounded` (m values).
+/// Reads a control bound (m values): the argument, else `dynamics.<name>`, else `None` (the
+/// core's default, unbounded).
 fn bound(
     dynamics: &Bound<'_, PyAny>,
     arg: Option<&Bound<'_, PyAny>>,
     name: &str,
     m: usize,
-    unbounded: f64,
-) -> PyResult<Vec<f64>> {
+) -> PyResult<Option<Vec<f64>>> {
     let shape = [Some(m)];
     if let Some(values) = read_opt(arg, name, &shape)? {
-        return Ok(values);
+        return Ok(Some(values));
     }
-    if dynamics.hasattr(name)?
-        && let Some(values) = read_opt(Some(&dynamics.getattr(name)?), name, &shape)?
-    {
-        return Ok(values);
+    if dynamics.hasattr(name)? {
+        return read_opt(Some(&dynamics.getattr(name)?), name, &shape);
     }
-    Ok(vec![unbounded; m])
+    Ok(None)
 }
 
 #[pymethods]
@@ -107,14 +105,13 @@ impl PyIlqr {
     ) -> PyResult<Self> {
         let goal = read(goal, "goal", &[None])?.data;
         let n = goal.len();
-        let r = read(R, "R", &[None, None])?;
-        let m = r.shape[0];
-        let square = |obj: &Bound<'_, PyAny>, name: &str| {
-            Ok::<_, PyErr>(read(obj, name, &[Some(n), Some(n)])?.data)
+        let m = read(R, "R", &[None, None])?.shape[0];
+        let square = |obj: &Bound<'_, PyAny>, name: &str, k: usize| {
+            Ok::<_, PyErr>(read(obj, name, &[Some(k), Some(k)])?.data)
         };
-        let u_goal = read_opt(u_goal, "u_goal", &[Some(m)])?.unwrap_or_else(|| vec![0.0; m]);
-        let cost =
-            QuadraticCost::new(&square(Q, "Q")?, &r.data, &square(Qf, "Qf")?, goal, u_goal).py()?;
+        let u_goal = read_opt(u_goal, "u_goal", &[Some(m)])?;
+        let (q, r, qf) = (square(Q, "Q", n)?, square(R, "R", m)?, square(Qf, "Qf", n)?);
+        let cost = QuadraticCost::new(&q, &r, &qf, goal, u_goal).py()?;
         let d = IlqrOptions::default();
         let options = IlqrOptions {
             max_iter: max_iter.unwrap_or(d.max_iter),
@@ -131,8 +128,8 @@ impl PyIlqr {
                 .py()?
                 .unwrap_or(d.forward),
         };
-        let lower = bound(dynamics, lower, "lower", m, f64::NEG_INFINITY)?;
-        let upper = bound(dynamics, upper, "upper", m, f64::INFINITY)?;
+        let lower = bound(dynamics, lower, "lower", m)?;
+        let upper = bound(dynamics, upper, "upper", m)?;
         let problem = Ilqr::new(cost, lower, upper, options).py()?;
         let analytic = dynamics.cast::<PyPendulum>().ok().map(|p| p.get().inner);
         match analytic {
@@ -394,9 +391,10 @@ impl PySolution {
 /// lux (H, m, n), Vx (n,), Vxx (n, n), U (H, m), lower/upper (m,). Returns (k (H, m),
 /// K (H, m, n), dV (2,)), and with `unclamped=True` also each step's unconstrained minimizer
 /// (k~ = -(Q_uu + mu I)^-1 Q_u (H, m), K~ = -(Q_uu + mu I)^-1 Q_ux (H, m, n)); raises
-/// NotPositiveDefiniteError when Q_uu + mu I is not positive definite.
+/// NotPositiveDefiniteError when Q_uu + mu I is not positive definite. `mu` and `unclamped`
+/// default (None) to the core's `PassOptions::default()`: 0 and False.
 #[pyfunction]
-#[pyo3(signature = (A, B, lx, lu, lxx, luu, lux, Vx, Vxx, U, lower, upper, *, mu = 0.0, unclamped = false))]
+#[pyo3(signature = (A, B, lx, lu, lxx, luu, lux, Vx, Vxx, U, lower, upper, *, mu = None, unclamped = None))]
 #[allow(non_snake_case, clippy::too_many_arguments)]
 fn backward_pass<'py>(
     py: Python<'py>,
@@ -412,9 +410,14 @@ fn backward_pass<'py>(
     U: &Bound<'py, PyAny>,
     lower: &Bound<'py, PyAny>,
     upper: &Bound<'py, PyAny>,
-    mu: f64,
-    unclamped: bool,
+    mu: Option<f64>,
+    unclamped: Option<bool>,
 ) -> PyResult<Bound<'py, PyTuple>> {
+    let defaults = PassOptions::default();
+    let (mu, unclamped) = (
+        mu.unwrap_or(defaults.mu),
+        unclamped.unwrap_or(defaults.unclamped),
+    );
     let b = read(B, "B", &[None, None, None])?;
     let (h, n, m) = (b.shape[0], b.shape[1], b.shape[2]);
     let (sh, sn, sm) = (Some(h), Some(n), Some(m));

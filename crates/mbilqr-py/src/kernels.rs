@@ -55,9 +55,11 @@ fn box_qp<'py>(
     let h = read(H, "H", &[Some(m), Some(m)])?.data;
     let lower = read(lower, "lower", &[Some(m)])?.data;
     let upper = read(upper, "upper", &[Some(m)])?.data;
-    let mut x = read_opt(x0, "x0", &[Some(m)])?.unwrap_or_else(|| vec![0.0; m]);
+    let start = read_opt(x0, "x0", &[Some(m)])?;
     let mut qp = BoxQp::new(m, BoxQpOptions::default()).py()?;
-    qp.solve(&h, &g, &lower, &upper, &mut x).py()?;
+    let mut x = vec![0.0; m]; // the output
+    qp.solve(&h, &g, &lower, &upper, start.as_deref(), &mut x)
+        .py()?;
     let free = qp.free().to_vec();
     Ok((to_numpy(py, x, &[m])?, free))
 }
