@@ -1,6 +1,8 @@
 //! No public entry point of the core panics on bad input: random shapes, lengths, bounds,
 //! options, NaN and infinities go to every one of them, which must return `Ok` or `Err`
 //! (proptest fails the case on a panic).
+//!
+//! mutation-checked: dropping BoxQp::solve's `H` length check or BackwardPass's `l_uu` one fails `box_qp` or `backward_pass` (each input is wrong alone, so it passes the other checks; the former random lengths missed the first).
 
 use std::sync::Arc;
 
@@ -32,6 +34,70 @@ fn dim() -> impl Strategy<Value = usize> {
     prop_oneof![8 => 1usize..4, 1 => Just(0), 1 => Just(usize::MAX / 2)]
 }
 
+/// At most one wrong input of `inputs`: `None`, or which one and how its length is off (by
+/// -1, usually, or +1). One wrong input at a time passes every other check, so that it reaches
+/// whatever code sits behind its own.
+fn one_bad(inputs: usize) -> impl Strategy<Value = Option<(usize, isize)>> {
+    prop::option::weighted(
+        0.75,
+        (0..inputs, prop_oneof![2 => Just(-1isize), 1 => Just(1)]),
+    )
+}
+
+/// At most one non-finite value: `None`, or the input, the position within it and the value.
+fn poison(inputs: usize) -> impl Strategy<Value = Option<(usize, usize, f64)>> {
+    let bad = prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(f64::NEG_INFINITY)];
+    prop::option::weighted(0.15, (0..inputs, any::<usize>(), bad))
+}
+
+/// Input `i` of a call: `len` finite values cycled from `v` (`len` off as `bad` says when it
+/// names `i`), with `poison`'s value at one position when it names `i`.
+fn input(
+    v: &[f64],
+    i: usize,
+    len: usize,
+    bad: Option<(usize, isize)>,
+    poison: Option<(usize, usize, f64)>,
+) -> Vec<f64> {
+    let len = match bad {
+        Some((j, d)) if j == i => len.saturating_add_signed(d),
+        _ => len,
+    };
+    let mut out: Vec<f64> = v.iter().copied().cycle().skip(i).take(len).collect();
+    if let Some((j, at, value)) = poison
+        && j == i
+        && !out.is_empty()
+    {
+        let at = at % out.len();
+        out[at] = value;
+    }
+    out
+}
+
+/// Control bounds from `lower` and `width` (of equal lengths): `lower <= lower + |width|`
+/// usually, else infinite, crossed or NaN.
+fn bounds(mode: u8, lower: Vec<f64>, width: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let upper: Vec<f64> = lower
+        .iter()
+        .zip(width.iter().chain(std::iter::repeat(&1.0)))
+        .map(|(l, w)| l + w.abs())
+        .collect();
+    match mode {
+        0 => (
+            vec![f64::NEG_INFINITY; lower.len()],
+            vec![f64::INFINITY; upper.len()],
+        ),
+        1 => (upper, lower),
+        2 => (lower.iter().map(|_| f64::NAN).collect(), upper),
+        _ => (lower, upper),
+    }
+}
+
+/// A regularization: usually valid (`>= 0`), sometimes NaN, negative or infinite.
+fn mu() -> impl Strategy<Value = f64> {
+    prop_oneof![8 => 0.0f64..2.0, 1 => Just(f64::NAN), 1 => Just(-1.0), 1 => Just(f64::INFINITY)]
+}
+
 /// A small memory (n = 2, m = 1) over `len` exemplars with TI gains, or an error.
 fn memory(states: Vec<f64>, bounds: (f64, f64)) -> Option<Arc<Memory>> {
     let len = states.len() / 2;
@@ -44,44 +110,49 @@ fn memory(states: Vec<f64>, bounds: (f64, f64)) -> Option<Arc<Memory>> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(128))]
+    // More cases: a mutation behind one length check shows only when that input alone is wrong.
+    #![proptest_config(ProptestConfig::with_cases(1024))]
 
     #[test]
-    fn box_qp(m in 0usize..4, step_dec in val(), min_step in val(), data in prop::collection::vec(val(), 0..30),
-              lens in prop::collection::vec(0usize..10, 6)) {
+    fn box_qp(m in 0usize..5, step_dec in val(), min_step in val(), v in prop::collection::vec(-3.0f64..3.0, 1..40),
+              bad in one_bad(7), poison in poison(7), mode in 0u8..6, start in any::<bool>()) {
         let options = BoxQpOptions { step_dec, min_step, ..BoxQpOptions::default() };
         let _ = BoxQp::new(usize::MAX, BoxQpOptions::default());
-        if let Ok(mut qp) = BoxQp::new(m, options).or_else(|_| BoxQp::new(m, BoxQpOptions::default())) {
-            let pick = |i: usize| -> Vec<f64> { data.iter().copied().cycle().take(lens[i].min(m * m + 1)).collect() };
-            let (h, g, lo, hi) = (pick(0), pick(1), pick(2), pick(3));
-            let mut x = pick(4);
-            let _ = qp.solve(&h, &g, &lo, &hi, None, &mut x);
-            let exact = |v: &[f64], len: usize| v.iter().copied().cycle().take(len).collect::<Vec<f64>>();
-            if !data.is_empty() {
-                let _ = qp.solve(&exact(&data, m * m), &exact(&data, m), &exact(&data, m), &exact(&data[1..], m), Some(&exact(&data, m)), &mut exact(&data, m));
-            }
-            let _ = qp.solve_free(&mut pick(5));
-            let _ = qp.free();
-        }
+        let Ok(mut qp) = BoxQp::new(m, options).or_else(|_| BoxQp::new(m, BoxQpOptions::default())) else { return Ok(()) };
+        let input = |i: usize, len: usize| input(&v, i, len, bad, poison);
+        let (lo, hi) = bounds(mode, input(2, m), &input(3, m));
+        let x0 = input(4, m);
+        let mut x = input(5, m);
+        let _ = qp.solve(&input(0, m * m), &input(1, m), &lo, &hi, start.then_some(&x0[..]), &mut x);
+        let free = qp.free().iter().filter(|&&f| f).count();
+        let _ = qp.solve_free(&mut input(6, free));
     }
 
     #[test]
-    fn backward_pass(n in dim(), m in dim(), h in 0usize..4, mu in val(), v in prop::collection::vec(val(), 64),
-                     extra in prop::collection::vec(0usize..3, 14)) {
+    fn backward_pass(n in dim(), m in dim(), h in 1usize..4, mu in mu(), v in prop::collection::vec(-3.0f64..3.0, 1..40),
+                     bad in one_bad(16), poison in poison(16), mode in 0u8..6, unclamped in any::<bool>()) {
         let _ = Gains::zeros(h, n, m);
         let _ = StageDerivatives::zeros(h, n, m);
         let Ok(mut pass) = BackwardPass::new(n, m) else { return Ok(()) };
-        let take = |i: usize, len: usize| -> Vec<f64> { v.iter().copied().cycle().skip(i).take((len + extra[i]).saturating_sub(1)).collect() };
+        let input = |i: usize, len: usize| input(&v, i, len, bad, poison);
         let d = StageDerivatives {
-            lx: take(0, h * n), lu: take(1, h * m), lxx: take(2, h * n * n), luu: take(3, h * m * m), lux: take(4, h * m * n),
+            lx: input(0, h * n), lu: input(1, h * m), lxx: input(2, h * n * n), luu: input(3, h * m * m), lux: input(4, h * m * n),
         };
-        let (a, b, vx, vxx, us, lo, hi) = (take(5, h * n * n), take(6, h * n * m), take(7, n), take(8, n * n), take(9, h * m), take(10, m), take(11, m));
+        let (a, b, vx, vxx, us) = (input(5, h * n * n), input(6, h * n * m), input(7, n), input(8, n * n), input(9, h * m));
+        let (lo, hi) = bounds(mode, input(10, m), &input(11, m));
         let p = PassInputs { a: &a, b: &b, derivs: &d, vx_final: &vx, vxx_final: &vxx, us: &us, lower: &lo, upper: &hi };
-        let mut out = Gains { kff: take(12, h * m), gains: take(13, h * m * n), dv: [0.0; 2] };
-        let _ = pass.run(&p, mu, &mut out);
-        let mut free = Gains { kff: take(0, h * m), gains: take(1, h * m * n), dv: [0.0; 2] };
-        let _ = pass.run_with_unclamped(&p, mu, &mut out, &mut free);
+        let mut out = Gains { kff: input(12, h * m), gains: input(13, h * m * n), dv: [0.0; 2] };
+        if unclamped {
+            let mut free = Gains { kff: input(14, h * m), gains: input(15, h * m * n), dv: [0.0; 2] };
+            let _ = pass.run_with_unclamped(&p, mu, &mut out, &mut free);
+        } else {
+            let _ = pass.run(&p, mu, &mut out);
+        }
     }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(128))]
 
     #[test]
     fn cost_and_ilqr(n in 1usize..4, weights in prop::collection::vec(val(), 0..12), goal in prop::collection::vec(val(), 0..4),
