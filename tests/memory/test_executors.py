@@ -4,8 +4,10 @@ have no ``__main__`` guard (a file, stdin, ``python -c``)."""
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
+import time
 from concurrent.futures import CancelledError, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -106,3 +108,62 @@ def test_a_script_without_a_main_guard_builds(how: str, tmp_path: Path) -> None:
         )
     built = mbilqr.Memory.load(out)
     assert strip_runtime(built).to_bytes() == strip_runtime(reference).to_bytes()
+
+
+LONG_BUILD = """\
+import sys
+import mbilqr
+mbilqr.Memory.build(mbilqr.systems.acrobot(), 500, seed=0, progress=False, path=sys.argv[1])
+"""
+
+
+def workers_of(parent: int) -> list[int]:
+    """The pids of the worker processes that ``parent`` started (from ``ps``)."""
+    listing = subprocess.run(
+        ["ps", "-ww", "-eo", "pid=,args="], capture_output=True, text=True, check=True
+    ).stdout
+    marker = f"serve({parent})"
+    return [int(line.split()[0]) for line in listing.splitlines() if marker in line]
+
+
+def start_long_build(tmp_path: Path) -> subprocess.Popen[bytes]:
+    """A build of many acrobot solutions in a child process, once its workers run."""
+    proc = subprocess.Popen([sys.executable, "-c", LONG_BUILD, str(tmp_path / "a.mbq")])
+    deadline = time.monotonic() + 60
+    while len(workers_of(proc.pid)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    if len(workers_of(proc.pid)) != 2:
+        proc.kill()
+        proc.wait()
+        raise AssertionError("the workers did not start")
+    return proc
+
+
+def gone_within(parent: int, seconds: float) -> bool:
+    """Whether every worker of ``parent`` has ended within ``seconds``."""
+    deadline = time.monotonic() + seconds
+    while workers_of(parent) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return not workers_of(parent)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", [signal.SIGTERM, signal.SIGKILL])
+def test_no_worker_outlives_a_killed_build(how: signal.Signals, tmp_path: Path) -> None:
+    proc = start_long_build(tmp_path)
+    proc.send_signal(how)
+    proc.wait(timeout=10)
+    assert gone_within(proc.pid, 2.0)
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_a_build_and_its_workers_and_keeps_the_journal(tmp_path: Path) -> None:
+    proc = start_long_build(tmp_path)
+    time.sleep(1.0)  # let some attempts finish
+    began = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=10)
+    assert time.monotonic() - began < 3.0
+    assert proc.returncode != 0
+    assert gone_within(proc.pid, 1.0)
+    assert (tmp_path / "a.mbq.partial").exists() and not (tmp_path / "a.mbq").exists()
