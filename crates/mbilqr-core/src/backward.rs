@@ -29,6 +29,21 @@ use crate::error::{Error, Result, buffer_len, ensure_bounds, ensure_finite, ensu
 
 /// The output of a backward pass: feed-forward `k` (H x m), gains `K` (H x m x n), and the
 /// expected-reduction coefficients `ΔV = [Σ k'Q_u, Σ 1/2 k'Q_uu k]`.
+///
+/// One step of `x' = x + u` with `l_uu = 2`, `l_u = -8` and `V_xx = 2` has `Q_uu = 4`,
+/// `Q_u = -8` and `Q_ux = 2`: the free step `k = 2` is clamped by `u <= 1` to `k = 1`, its
+/// gain row is zero, and `ΔV = [k Q_u, k² Q_uu / 2] = [-8, 2]`:
+///
+/// ```
+/// use mbilqr_core::{BackwardPass, Gains, PassInputs, StageDerivatives};
+/// let mut d = StageDerivatives::zeros(1, 1, 1).unwrap();
+/// (d.luu[0], d.lu[0]) = (2.0, -8.0);
+/// let p = PassInputs { a: &[1.0], b: &[1.0], derivs: &d, vx_final: &[0.0], vxx_final: &[2.0],
+///     us: &[0.0], lower: &[-1.0], upper: &[1.0] };
+/// let mut out = Gains::zeros(1, 1, 1).unwrap();
+/// BackwardPass::new(1, 1).unwrap().run(&p, 0.0, &mut out).unwrap();
+/// assert_eq!((out.kff, out.gains, out.dv), (vec![1.0], vec![0.0], [-8.0, 2.0]));
+/// ```
 #[derive(Debug, Clone)]
 pub struct Gains {
     /// Feed-forward terms `k_k`, row-major H x m.
@@ -52,7 +67,23 @@ impl Gains {
     }
 }
 
-/// The options of one backward pass, as the binding's `backward_pass` takes them.
+/// The options of [`BackwardPass::run_fresh`] (the binding's `backward_pass`).
+///
+/// With `Q_uu = 2` and `Q_u = -1` (one step of `x' = x + u`, `l_uu = 2`, `l_u = -1`, `V = 0`),
+/// the step is `k = -Q_u / (Q_uu + μ)`: 1/2 by default, 1/3 with `μ = 1`:
+///
+/// ```
+/// use mbilqr_core::{BackwardPass, PassInputs, PassOptions, StageDerivatives};
+/// let mut d = StageDerivatives::zeros(1, 1, 1).unwrap();
+/// (d.luu[0], d.lu[0]) = (2.0, -1.0);
+/// let p = PassInputs { a: &[1.0], b: &[1.0], derivs: &d, vx_final: &[0.0], vxx_final: &[0.0],
+///     us: &[0.0], lower: &[f64::NEG_INFINITY], upper: &[f64::INFINITY] };
+/// let mut pass = BackwardPass::new(1, 1).unwrap();
+/// let (plain, none) = pass.run_fresh(&p, PassOptions::default()).unwrap();
+/// assert_eq!((plain.kff, none.is_none()), (vec![0.5], true));
+/// let (_, free) = pass.run_fresh(&p, PassOptions { mu: 1.0, unclamped: true }).unwrap();
+/// assert!((free.unwrap().kff[0] - 1.0 / 3.0).abs() < 1e-15);
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PassOptions {
     /// The regularization `μ >= 0` on the diagonal of `Q_uu` (default 0: none).
@@ -64,6 +95,25 @@ pub struct PassOptions {
 
 /// A reusable backward pass for n states and m controls; it allocates only in
 /// [`BackwardPass::new`]. All workspaces are flat and row-major.
+///
+/// For `x' = a x + b u` with stage cost `q x² + r u²` and terminal value `p_2 x²`, around the
+/// zero trajectory, the gains are LQR's, `K_k = -a b p_{k+1} / (r + b² p_{k+1})`, after the
+/// Riccati step `p_1 = q + a² p_2 - (a b p_2)² / (r + b² p_2)`:
+///
+/// ```
+/// use mbilqr_core::{BackwardPass, Gains, PassInputs, StageDerivatives};
+/// let (a, b, q, r, p2) = (1.2, 0.5, 2.0, 0.3, 1.0);
+/// let mut d = StageDerivatives::zeros(2, 1, 1).unwrap();
+/// d.lxx.fill(2.0 * q);
+/// d.luu.fill(2.0 * r);
+/// let p = PassInputs { a: &[a, a], b: &[b, b], derivs: &d, vx_final: &[0.0], vxx_final: &[2.0 * p2],
+///     us: &[0.0; 2], lower: &[f64::NEG_INFINITY], upper: &[f64::INFINITY] };
+/// let mut out = Gains::zeros(2, 1, 1).unwrap();
+/// BackwardPass::new(1, 1).unwrap().run(&p, 0.0, &mut out).unwrap();
+/// let gain = |p: f64| -a * b * p / (r + b * b * p);
+/// let p1 = q + a * a * p2 - (a * b * p2).powi(2) / (r + b * b * p2);
+/// assert!((out.gains[1] - gain(p2)).abs() < 1e-12 && (out.gains[0] - gain(p1)).abs() < 1e-12);
+/// ```
 #[derive(Debug, Clone)]
 pub struct BackwardPass {
     n: usize,
@@ -88,6 +138,22 @@ pub struct BackwardPass {
 }
 
 /// The per-trajectory inputs of a backward pass (flat, row-major, H steps).
+///
+/// The bounds hold for the new control `ū + k`: from `ū = 0.75`, the pull of `l = (u - 2)²`
+/// (`l_u = 2 (ū - 2) = -2.5`, `l_uu = 2`) towards `u = 2` stops at `u <= 1`, so `k = 0.25`:
+///
+/// ```
+/// use mbilqr_core::{BackwardPass, Gains, PassInputs, StageDerivatives};
+/// let mut d = StageDerivatives::zeros(1, 1, 1).unwrap();
+/// (d.luu[0], d.lu[0]) = (2.0, -2.5);
+/// let p = PassInputs { a: &[1.0], b: &[1.0], derivs: &d, vx_final: &[0.0], vxx_final: &[0.0],
+///     us: &[0.75], lower: &[-1.0], upper: &[1.0] };
+/// let mut out = Gains::zeros(1, 1, 1).unwrap();
+/// BackwardPass::new(1, 1).unwrap().run(&p, 0.0, &mut out).unwrap();
+/// assert_eq!(out.kff, [0.25]);
+/// let short = PassInputs { us: &[0.75, 0.0], ..p }; // two steps, but A and B of one
+/// assert!(BackwardPass::new(1, 1).unwrap().run(&short, 0.0, &mut out).is_err());
+/// ```
 #[derive(Debug, Clone, Copy)]
 pub struct PassInputs<'a> {
     /// `A_k`, H x n x n.
@@ -170,6 +236,28 @@ impl BackwardPass {
         self.check_lengths(p, unclamped)?;
         unclamped.dv = [0.0; 2];
         self.run_opt(p, mu, out, Some(unclamped))
+    }
+
+    /// One pass under `options` from zero warm starts, into new [`Gains`]: the box-QP law,
+    /// and the unclamped one when `options.unclamped` (see [`BackwardPass::run_with_unclamped`]).
+    ///
+    /// Errors: as [`BackwardPass::run`], and an `H x m x n` too large to allocate
+    /// ([`Error::InvalidArgument`]).
+    pub fn run_fresh(
+        &mut self,
+        p: &PassInputs<'_>,
+        options: PassOptions,
+    ) -> Result<(Gains, Option<Gains>)> {
+        let h = p.us.len() / self.m;
+        let mut out = Gains::zeros(h, self.n, self.m)?;
+        if options.unclamped {
+            let mut free = Gains::zeros(h, self.n, self.m)?;
+            self.run_with_unclamped(p, options.mu, &mut out, &mut free)?;
+            Ok((out, Some(free)))
+        } else {
+            self.run(p, options.mu, &mut out)?;
+            Ok((out, None))
+        }
     }
 
     /// [`BackwardPass::run`] with an optional unclamped output.

@@ -6,7 +6,7 @@
 
 use std::sync::Arc;
 
-use mbilqr_core::backward::{BackwardPass, Gains, PassInputs};
+use mbilqr_core::backward::{BackwardPass, Gains, PassInputs, PassOptions};
 use mbilqr_core::boxqp::{BoxQp, BoxQpOptions};
 use mbilqr_core::controller::{Averaging, Controller, ControllerOptions, Kernel, Variant};
 use mbilqr_core::cost::{QuadraticCost, StageDerivatives};
@@ -148,6 +148,7 @@ proptest! {
         } else {
             let _ = pass.run(&p, mu, &mut out);
         }
+        let _ = pass.run_fresh(&p, PassOptions { mu, unclamped });
     }
 }
 

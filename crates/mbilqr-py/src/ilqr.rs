@@ -1,7 +1,7 @@
 //! `mbilqr._core.ILQR`, `Solution` and `backward_pass`: control-limited iLQR over an
 //! `AnalyticPendulum` (run without the GIL) or a Python dynamics object.
 
-use mbilqr_core::backward::{BackwardPass, Gains, PassInputs, PassOptions};
+use mbilqr_core::backward::{BackwardPass, PassInputs, PassOptions};
 use mbilqr_core::cost::{QuadraticCost, StageDerivatives};
 use mbilqr_core::dynamics::Dynamics;
 use mbilqr_core::ilqr::{Ilqr, IlqrOptions, Solution};
@@ -414,10 +414,10 @@ fn backward_pass<'py>(
     unclamped: Option<bool>,
 ) -> PyResult<Bound<'py, PyTuple>> {
     let defaults = PassOptions::default();
-    let (mu, unclamped) = (
-        mu.unwrap_or(defaults.mu),
-        unclamped.unwrap_or(defaults.unclamped),
-    );
+    let options = PassOptions {
+        mu: mu.unwrap_or(defaults.mu),
+        unclamped: unclamped.unwrap_or(defaults.unclamped),
+    };
     let b = read(B, "B", &[None, None, None])?;
     let (h, n, m) = (b.shape[0], b.shape[1], b.shape[2]);
     let (sh, sn, sm) = (Some(h), Some(n), Some(m));
@@ -434,7 +434,6 @@ fn backward_pass<'py>(
     let us = read(U, "U", &[sh, sm])?.data;
     let lower = read(lower, "lower", &[sm])?.data;
     let upper = read(upper, "upper", &[sm])?.data;
-    let mut gains = Gains::zeros(h, n, m).py()?;
     let inputs = PassInputs {
         a: &a,
         b: &b.data,
@@ -445,16 +444,10 @@ fn backward_pass<'py>(
         lower: &lower,
         upper: &upper,
     };
-    let mut pass = BackwardPass::new(n, m).py()?;
-    let free = if unclamped {
-        let mut free = Gains::zeros(h, n, m).py()?;
-        pass.run_with_unclamped(&inputs, mu, &mut gains, &mut free)
-            .py()?;
-        Some(free)
-    } else {
-        pass.run(&inputs, mu, &mut gains).py()?;
-        None
-    };
+    let (gains, free) = BackwardPass::new(n, m)
+        .py()?
+        .run_fresh(&inputs, options)
+        .py()?;
     let mut all = vec![
         to_numpy(py, gains.kff, &[h, m])?,
         to_numpy(py, gains.gains, &[h, m, n])?,
