@@ -17,6 +17,18 @@ use crate::dense::{chol_solve, cholesky_in_place};
 use crate::error::{Error, Result, buffer_len, ensure_bounds, ensure_finite, ensure_len};
 
 /// Tolerances of [`BoxQp::solve`].
+///
+/// Without iterations the solver only projects its start onto the box; options under which
+/// the line search may not end are refused:
+///
+/// ```
+/// use mbilqr_core::{BoxQp, BoxQpOptions, BoxQpStatus};
+/// let mut qp = BoxQp::new(2, BoxQpOptions { max_iter: 0, ..Default::default() }).unwrap();
+/// let (h, g, mut x) = ([1.0, 0.0, 0.0, 1.0], [0.0; 2], [0.0; 2]);
+/// let status = qp.solve(&h, &g, &[-1.0; 2], &[1.0; 2], Some(&[3.0, -0.5]), &mut x).unwrap();
+/// assert_eq!((status, x), (BoxQpStatus::MaxIterations, [1.0, -0.5]));
+/// assert!(BoxQp::new(2, BoxQpOptions { step_dec: 1.0, ..Default::default() }).is_err());
+/// ```
 #[derive(Debug, Clone, Copy)]
 pub struct BoxQpOptions {
     /// The most projected-Newton iterations.
@@ -68,6 +80,19 @@ impl Default for BoxQpOptions {
 }
 
 /// Why [`BoxQp::solve`] stopped (every status leaves a feasible `x`).
+///
+/// With `H = I`, the minimizer `-g = (5, -5)` lies outside the box `[-1, 1]²`, and both
+/// variables end clamped; `-g = (0.5, 0.25)` lies inside, and one Newton step reaches it:
+///
+/// ```
+/// use mbilqr_core::{BoxQp, BoxQpOptions, BoxQpStatus};
+/// let mut qp = BoxQp::new(2, BoxQpOptions::default()).unwrap();
+/// let (h, lower, upper, mut x) = ([1.0, 0.0, 0.0, 1.0], [-1.0; 2], [1.0; 2], [0.0; 2]);
+/// let status = qp.solve(&h, &[-5.0, 5.0], &lower, &upper, None, &mut x).unwrap();
+/// assert_eq!((status, x), (BoxQpStatus::AllClamped, [1.0, -1.0]));
+/// let status = qp.solve(&h, &[-0.5, -0.25], &lower, &upper, None, &mut x).unwrap();
+/// assert_eq!((status, x), (BoxQpStatus::SmallGradient, [0.5, 0.25]));
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BoxQpStatus {
     /// The Newton direction was not a descent direction.

@@ -207,6 +207,18 @@ impl QuadraticCost {
 
 /// Cost derivatives along a trajectory of H steps, each array flat and row-major:
 /// `lx` (H x n), `lu` (H x m), `lxx` (H x n x n), `luu` (H x m x m), `lux` (H x m x n).
+///
+/// For `l = 2 (x - 1)² + 3 u²` at `x = 0`, `u = 1`: `l_x = 4 (x - 1) = -4`, `l_u = 6 u = 6`,
+/// `l_xx = 4`, `l_uu = 6`, `l_ux = 0`:
+///
+/// ```
+/// use mbilqr_core::{QuadraticCost, StageDerivatives};
+/// let cost = QuadraticCost::new(&[2.0], &[3.0], &[5.0], vec![1.0], None).unwrap();
+/// let mut d = StageDerivatives::zeros(1, 1, 1).unwrap();
+/// cost.stage_derivatives(&[0.0, 2.0], &[1.0], &mut d).unwrap();
+/// let all = [d.lx, d.lu, d.lxx, d.luu, d.lux];
+/// assert_eq!(all, [[-4.0], [6.0], [4.0], [6.0], [0.0]]);
+/// ```
 #[derive(Debug, Clone)]
 pub struct StageDerivatives {
     /// `dl/dx` per step.

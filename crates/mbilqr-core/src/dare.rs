@@ -19,6 +19,16 @@ use crate::dense::{
 use crate::error::{Error, Result, ensure_finite};
 
 /// The stabilizing DARE solution `P` and its gain `K = (R + B'PB)^-1 B'PA`, row-major.
+///
+/// For `x' = 2x + u`, `Q = R = 1`, `p = 1 + 4p - 4p² / (1 + p)`, i.e. `p² - 4p - 1 = 0`, so
+/// `p = 2 + √5`, `K = 2p / (1 + p)`, and the closed loop `2 - K = 2 / (1 + p)` is stable:
+///
+/// ```
+/// let dare = mbilqr_core::solve_dare(1, 1, &[2.0], &[1.0], &[1.0], &[1.0]).unwrap();
+/// let p = 2.0 + 5f64.sqrt();
+/// assert!((dare.p[0] - p).abs() < 1e-12 && (dare.k[0] - 2.0 * p / (1.0 + p)).abs() < 1e-12);
+/// assert!((2.0 - dare.k[0]).abs() < 1.0 && dare.iterations >= 1);
+/// ```
 #[derive(Debug, Clone)]
 pub struct Dare {
     /// The state dimension n.
@@ -34,6 +44,15 @@ pub struct Dare {
 }
 
 /// Iteration limits and tolerances of [`solve_dare_with`].
+///
+/// ```
+/// use mbilqr_core::{DareOptions, solve_dare_with};
+/// let defaults = DareOptions::default();
+/// assert_eq!((defaults.tol, defaults.max_iter, defaults.residual_tol), (1e-14, 64, 1e-8));
+/// // x' = 2x + u: one doubling step does not converge to the default tolerance.
+/// let one_step = DareOptions { max_iter: 1, ..defaults };
+/// assert!(solve_dare_with(1, 1, &[2.0], &[1.0], &[1.0], &[1.0], &one_step).is_err());
+/// ```
 #[derive(Debug, Clone, Copy)]
 pub struct DareOptions {
     /// Stop when `||H_{j+1} - H_j||_F <= tol * max(1, ||H_{j+1}||_F)`.
@@ -75,6 +94,25 @@ pub fn solve_dare(n: usize, m: usize, a: &[f64], b: &[f64], q: &[f64], r: &[f64]
 ///
 /// Errors: `n` or `m` zero or a length that does not fit them ([`Error::Shape`]), and those
 /// of [`solve_dare_matrices`].
+///
+/// The double integrator `x' = [[1, 1], [0, 1]] x + [0, 1]' u` with `Q = I`, `R = 1`: its
+/// `P` satisfies the DARE, checked here by the residual of the equation itself:
+///
+/// ```
+/// use mbilqr_core::{DareOptions, solve_dare_with};
+/// let (a, b, q, r) = ([1.0, 1.0, 0.0, 1.0], [0.0, 1.0], [1.0, 0.0, 0.0, 1.0], [1.0]);
+/// let p = solve_dare_with(2, 1, &a, &b, &q, &r, &DareOptions::default()).unwrap().p;
+/// let at = |i: usize, j: usize| p[2 * i + j];
+/// // A'PA, B'PA (1 x 2) and B'PB for this A and B.
+/// let apa = [at(0, 0), at(0, 0) + at(0, 1),
+///     at(0, 0) + at(1, 0), at(0, 0) + at(0, 1) + at(1, 0) + at(1, 1)];
+/// let bpa = [at(1, 0), at(1, 0) + at(1, 1)];
+/// let s = r[0] + at(1, 1);
+/// for (i, j) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+///     let rhs = q[2 * i + j] + apa[2 * i + j] - bpa[i] * bpa[j] / s;
+///     assert!((at(i, j) - rhs).abs() < 1e-10 * at(i, j).abs().max(1.0));
+/// }
+/// ```
 pub fn solve_dare_with(
     n: usize,
     m: usize,

@@ -7,6 +7,32 @@
 use crate::error::{Error, Result};
 
 /// A discrete-time model `x_{k+1} = f(x_k, u_k)` with batched rollouts and linearizations.
+///
+/// The integrator `x' = x + u` from `x_0 = 1` over one step, with `Q = R = Qf = 1`: the cost
+/// `1 + u² + (1 + u)²` is least at `u = -1/2`, where it is `3/2`:
+///
+/// ```
+/// use mbilqr_core::{Dynamics, Ilqr, IlqrOptions, QuadraticCost, Result};
+/// struct Integrator;
+/// impl Dynamics for Integrator {
+///     fn state_dim(&self) -> usize { 1 }
+///     fn control_dim(&self) -> usize { 1 }
+///     fn rollout(&mut self, x0: &[f64], us: &[f64], xs: &mut [f64]) -> Result<()> {
+///         xs[0] = x0[0];
+///         for (k, u) in us.iter().enumerate() { xs[k + 1] = xs[k] + u; }
+///         Ok(())
+///     }
+///     fn linearize(&mut self, _: &[f64], _: &[f64], a: &mut [f64], b: &mut [f64]) -> Result<()> {
+///         a.fill(1.0);
+///         b.fill(1.0);
+///         Ok(())
+///     }
+/// }
+/// let cost = QuadraticCost::new(&[1.0], &[1.0], &[1.0], vec![0.0], None).unwrap();
+/// let ilqr = Ilqr::new(cost, None, None, IlqrOptions::default()).unwrap();
+/// let sol = ilqr.solve(&mut Integrator, &[1.0], &[0.0], false).unwrap();
+/// assert!(sol.converged && (sol.us[0] + 0.5).abs() < 1e-6 && (sol.cost - 1.5).abs() < 1e-9);
+/// ```
 pub trait Dynamics {
     /// The state dimension `n`.
     fn state_dim(&self) -> usize;
@@ -39,6 +65,21 @@ pub trait Dynamics {
 
 /// The iLQR update law `u_k = clip(ū_k + α k_k + K_k (x - x̄_k), lower, upper)` around a
 /// nominal trajectory `(x̄, ū)`, with feed-forward `k` and gains `K` (row-major, H x m x n).
+///
+/// With `ū_0 = 0.1`, `k_0 = 0.2`, `K_0 = -0.5`, `x̄_0 = 1` and `α = 1/2`, the state 3 gets
+/// `0.1 + 0.1 - 0.5 (3 - 1) = -0.8`, and the state 5 gets `-1.8`, clipped to -1:
+///
+/// ```
+/// use mbilqr_core::AffinePolicy;
+/// let policy = AffinePolicy { xs: &[1.0, 0.0], us: &[0.1], kff: &[0.2], gains: &[-0.5],
+///     alpha: 0.5, lower: &[-1.0], upper: &[1.0] };
+/// let mut u = [0.0];
+/// policy.control(0, &[3.0], &mut u).unwrap();
+/// assert!((u[0] + 0.8).abs() < 1e-15);
+/// policy.control(0, &[5.0], &mut u).unwrap();
+/// assert_eq!((u, policy.horizon()), ([-1.0], 1));
+/// assert!(policy.control(1, &[5.0], &mut u).is_err(), "no step 1");
+/// ```
 #[derive(Debug, Clone, Copy)]
 pub struct AffinePolicy<'a> {
     /// The nominal states x̄, (H+1) x n.

@@ -58,6 +58,15 @@ pub enum Error {
 }
 
 /// `Result` specialised to [`Error`].
+///
+/// ```
+/// use mbilqr_core::{Error, QuadraticCost, Result};
+/// fn cost_of(x: &[f64], u: &[f64]) -> Result<f64> {
+///     QuadraticCost::new(&[2.0], &[3.0], &[5.0], vec![1.0], None)?.total(x, u)
+/// }
+/// assert_eq!(cost_of(&[0.0, 2.0], &[1.0]).unwrap(), 10.0); // 2 (0 - 1)² + 3 + 5 (2 - 1)²
+/// assert!(matches!(cost_of(&[0.0], &[1.0]), Err(Error::Shape(_))), "X needs H + 1 states");
+/// ```
 pub type Result<T> = std::result::Result<T, Error>;
 
 /// Returns [`Error::NonFinite`] naming `what` unless every value is finite.

@@ -72,6 +72,34 @@ impl FromStr for ForwardPass {
 }
 
 /// Options of the iLQR loop.
+///
+/// Without regularization (`mu_init = 0`) the first iteration of a linear-quadratic problem
+/// is its exact Newton step: for `x' = x + u` from `x_0 = 1` with `Q = R = Qf = 1` over one
+/// step, `u = -1/2` and `J = 1 + 1/4 + 1/4`, after one iteration:
+///
+/// ```
+/// use mbilqr_core::{Dynamics, Ilqr, IlqrOptions, QuadraticCost, Result};
+/// struct Integrator;
+/// impl Dynamics for Integrator {
+///     fn state_dim(&self) -> usize { 1 }
+///     fn control_dim(&self) -> usize { 1 }
+///     fn rollout(&mut self, x0: &[f64], us: &[f64], xs: &mut [f64]) -> Result<()> {
+///         (xs[0], xs[1]) = (x0[0], x0[0] + us[0]);
+///         Ok(())
+///     }
+///     fn linearize(&mut self, _: &[f64], _: &[f64], a: &mut [f64], b: &mut [f64]) -> Result<()> {
+///         (a[0], b[0]) = (1.0, 1.0);
+///         Ok(())
+///     }
+/// }
+/// let cost = QuadraticCost::new(&[1.0], &[1.0], &[1.0], vec![0.0], None).unwrap();
+/// let options = IlqrOptions { mu_init: 0.0, max_iter: 1, ..Default::default() };
+/// let sol = Ilqr::new(cost, None, None, options).unwrap().solve(&mut Integrator, &[1.0], &[0.0], false).unwrap();
+/// assert_eq!((sol.iterations, sol.us[0], sol.cost), (1, -0.5, 1.5));
+/// let no_steps = IlqrOptions { alphas: vec![], ..Default::default() };
+/// let cost = QuadraticCost::new(&[1.0], &[1.0], &[1.0], vec![0.0], None).unwrap();
+/// assert!(Ilqr::new(cost, None, None, no_steps).is_err());
+/// ```
 #[derive(Debug, Clone)]
 pub struct IlqrOptions {
     /// The iteration cap (the paper runs 100).
@@ -111,6 +139,27 @@ impl Default for IlqrOptions {
 }
 
 /// A solved trajectory with its feedback gains (all arrays flat, row-major).
+///
+/// Its cost is the cost of its trajectory, which is the rollout of its controls, and its
+/// terminal distance that of the last state from the goal:
+///
+/// ```
+/// use mbilqr_core::{Dynamics, Ilqr, IlqrOptions, Pendulum, QuadraticCost};
+/// let eye = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+/// let cost = QuadraticCost::new(&eye, &[0.1], &eye, vec![0.0, -1.0, 0.0], None).unwrap();
+/// let options = IlqrOptions { max_iter: 5, ..Default::default() };
+/// let ilqr = Ilqr::new(cost, Some(vec![-0.4]), Some(vec![0.4]), options).unwrap();
+/// let x0 = [0.0, 1.0, 0.0];
+/// let sol = ilqr.solve(&mut Pendulum::default(), &x0, &[0.1; 50], true).unwrap();
+/// assert_eq!((sol.horizon(), sol.gains.len(), sol.ti_gains.map(|k| k.len())), (50, 150, Some(150)));
+/// let mut xs = vec![0.0; 51 * 3];
+/// Pendulum::default().rollout(&x0, &sol.us, &mut xs).unwrap();
+/// assert_eq!(xs, sol.xs);
+/// let total = ilqr.cost().total(&xs, &sol.us).unwrap();
+/// assert!((sol.cost - total).abs() <= 1e-12 * total && sol.cost_history.last() == Some(&sol.cost));
+/// let (s, c, w) = (xs[150], xs[151], xs[152]);
+/// assert!((sol.terminal_distance - (s * s + (c + 1.0).powi(2) + w * w).sqrt()).abs() < 1e-12);
+/// ```
 #[derive(Debug, Clone)]
 pub struct Solution {
     /// The state dimension n.

@@ -26,6 +26,19 @@ impl Mask for NoMask {
 
 /// Exemplars spent by a single-use control run (the paper's "each reference point is chosen
 /// only a single time during a single control run"), with a count of unspent rows per leaf.
+///
+/// Once the point 1 is spent, the nearest unused point to 1.2 is 0 (`d² = 1.44`), not 5:
+///
+/// ```
+/// use mbilqr_core::{KdTree, Scratch, UsedMask};
+/// let tree = KdTree::new(&[0.0, 1.0, 5.0], 1, None).unwrap();
+/// let (mut mask, mut scratch) = (UsedMask::new(&tree), Scratch::default());
+/// assert_eq!(tree.knn_unused(&[1.2], 1, &mask, &mut scratch).unwrap()[0].index, 1);
+/// mask.mark(&tree, 1).unwrap();
+/// let found = tree.knn_unused(&[1.2], 1, &mask, &mut scratch).unwrap()[0];
+/// assert_eq!((found.index, mask.is_used(&tree, 1).unwrap(), mask.n_used()), (0, true, 1));
+/// assert!((found.dist2 - 1.44).abs() < 1e-15 && mask.mark(&tree, 3).is_err());
+/// ```
 #[derive(Debug, Clone)]
 pub struct UsedMask {
     used: Vec<bool>,

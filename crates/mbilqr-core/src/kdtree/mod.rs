@@ -122,6 +122,15 @@ const ORDER_DEPTH: u32 = 12;
 const PRUNE_SLACK: f64 = 1.0 + 1e-12;
 
 /// One neighbour: its original index and its squared (weighted) distance `d²`.
+///
+/// From 2, the points 3 and 1 are both at `d² = 1`; the tie goes to the lower index:
+///
+/// ```
+/// use mbilqr_core::{KdTree, Neighbor, Scratch};
+/// let tree = KdTree::new(&[0.0, 3.0, 1.0], 1, None).unwrap();
+/// let found = tree.knn(&[2.0], 2, &mut Scratch::default()).unwrap().to_vec();
+/// assert_eq!(found, [Neighbor { index: 1, dist2: 1.0 }, Neighbor { index: 2, dist2: 1.0 }]);
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Neighbor {
     /// The row of the point in the data the tree was built from.
@@ -139,6 +148,17 @@ impl Neighbor {
 }
 
 /// Reusable per-thread buffers of a query (the scaled query, the box offsets, the results).
+///
+/// One `Scratch` serves any number of queries, each result borrowing it until the next:
+///
+/// ```
+/// use mbilqr_core::{KdTree, Scratch};
+/// let tree = KdTree::new(&[0.0, 10.0], 1, None).unwrap();
+/// let mut scratch = Scratch::default();
+/// let near_zero = tree.knn(&[4.0], 1, &mut scratch).unwrap()[0];
+/// let near_ten = tree.knn(&[7.0], 1, &mut scratch).unwrap()[0];
+/// assert_eq!((near_zero.index, near_zero.dist2, near_ten.index, near_ten.dist2), (0, 16.0, 1, 9.0));
+/// ```
 #[derive(Debug, Default, Clone)]
 pub struct Scratch {
     query: Vec<f64>,
