@@ -69,7 +69,7 @@ fn memory(n: usize, solutions: usize, steps: usize, uniform: bool) -> Memory {
         solution_ids: (0..len as u32).map(|i| i / steps as u32).collect(),
         steps: (0..len as u32).map(|i| i % steps as u32).collect(),
     };
-    let mut meta = Metadata::unbounded(n, 1);
+    let mut meta = Metadata::unbounded(n, 1).expect("small dimensions");
     meta.lower = vec![-0.4];
     meta.upper = vec![0.4];
     Memory::new(data, meta).expect("valid memory")

@@ -229,7 +229,7 @@ impl Default for ControllerOptions {
 /// use std::sync::Arc;
 /// use mbilqr_core::{Controller, ControllerOptions, Exemplars, Memory, Metadata, Scratch, Variant};
 /// let data = Exemplars::new(1, 1, vec![0.0, 1.0], vec![0.1, 0.3], vec![1.0, 2.0]);
-/// let memory = Arc::new(Memory::new(data, Metadata::unbounded(1, 1)).unwrap());
+/// let memory = Arc::new(Memory::new(data, Metadata::unbounded(1, 1).unwrap()).unwrap());
 /// let options = ControllerOptions { variant: Variant::CTd, ..Default::default() };
 /// let c = Controller::new(memory.clone(), options).unwrap();
 /// let mut u = [0.0];
@@ -541,7 +541,7 @@ mod tests {
             solution_ids: vec![0, 0, 1],
             steps: vec![0, 1, 0],
         };
-        let mut meta = Metadata::unbounded(2, 1);
+        let mut meta = Metadata::unbounded(2, 1).unwrap();
         meta.lower = vec![-0.4];
         meta.upper = vec![0.4];
         Arc::new(Memory::new(data, meta).unwrap())
@@ -630,7 +630,7 @@ mod tests {
             solution_ids: (0..len as u32).map(|i| i / 200).collect(),
             steps: (0..len as u32).map(|i| i % 200).collect(),
         };
-        let mut meta = Metadata::unbounded(n, m);
+        let mut meta = Metadata::unbounded(n, m).unwrap();
         (meta.lower, meta.upper) = (vec![-0.4, -1.0], vec![0.4, 1.0]);
         meta.weights = vec![1.0, 4.0, 0.25];
         let memory = Arc::new(Memory::new(data, meta).unwrap());

@@ -349,7 +349,7 @@ mod tests {
             solution_ids: vec![7, 8],
             steps: vec![0, 1],
         };
-        let mut meta = Metadata::unbounded(2, 1);
+        let mut meta = Metadata::unbounded(2, 1).unwrap();
         meta.goal = Some(vec![0.0, 1.0]);
         meta.extra.insert("system".into(), Value::from("pendulum"));
         Memory::new(data, meta).unwrap()

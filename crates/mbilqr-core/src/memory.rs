@@ -49,6 +49,10 @@ impl Exemplars {
     /// Exemplars of `n` states and `m` controls from the states (`N x n`), controls (`N x m`)
     /// and TD gains (`N x m x n`), without TI gains, all from one solution in time order:
     /// `solution_ids_i = 0`, `steps_i = i` (checked by [`Memory::new`]).
+    ///
+    /// It cannot fail: it allocates only `N = len(states) / n` ids and steps, fewer bytes than
+    /// the states the caller already holds, whatever `n`; the fields are public, so the
+    /// checks belong to [`Memory::new`].
     pub fn new(n: usize, m: usize, states: Vec<f64>, controls: Vec<f64>, gains: Vec<f64>) -> Self {
         let len = states.len() / n.max(1);
         Exemplars {
@@ -128,7 +132,8 @@ impl Exemplars {
 /// The per-memory metadata.
 ///
 /// ```
-/// let meta = mbilqr_core::Metadata::unbounded(2, 1).with_extra_json(r#"{"dt": 0.02}"#).unwrap();
+/// let meta = mbilqr_core::Metadata::unbounded(2, 1).unwrap().with_extra_json(r#"{"dt": 0.02}"#).unwrap();
+/// assert!(mbilqr_core::Metadata::unbounded(usize::MAX, 1).is_err());
 /// assert_eq!(meta.extra_json(), r#"{"dt":0.02}"#);
 /// assert_eq!(meta.weights, vec![1.0, 1.0]);
 /// ```
@@ -149,14 +154,16 @@ pub struct Metadata {
 impl Metadata {
     /// Unbounded controls, unit weights, no goal and no extra fields for `n` states and
     /// `m` controls.
-    pub fn unbounded(n: usize, m: usize) -> Self {
-        Metadata {
-            lower: vec![f64::NEG_INFINITY; m],
+    ///
+    /// Errors: an `n` or `m` too large to allocate ([`Error::InvalidArgument`]).
+    pub fn unbounded(n: usize, m: usize) -> Result<Self> {
+        Ok(Metadata {
+            lower: vec![f64::NEG_INFINITY; buffer_len("lower", &[m])?],
             upper: vec![f64::INFINITY; m],
-            weights: vec![1.0; n],
+            weights: vec![1.0; buffer_len("weights", &[n])?],
             goal: None,
             extra: Map::new(),
-        }
+        })
     }
 
     /// Replaces the free-form fields by the JSON object `json`
@@ -207,7 +214,7 @@ impl Metadata {
 /// ```
 /// use mbilqr_core::{Exemplars, Memory, Metadata};
 /// let data = Exemplars::new(1, 1, vec![0.0, 1.0, 3.0], vec![0.1, 0.2, 0.3], vec![0.0; 3]);
-/// let memory = Memory::new(data, Metadata::unbounded(1, 1)).unwrap();
+/// let memory = Memory::new(data, Metadata::unbounded(1, 1).unwrap()).unwrap();
 /// let picked = memory.select(&[2, 0]).unwrap();
 /// assert_eq!(picked.exemplars().controls, vec![0.3, 0.1]);
 /// assert_eq!(Memory::concat(&[&memory, &picked]).unwrap().len(), 5);
@@ -408,7 +415,7 @@ mod tests {
             solution_ids: vec![ids; 2],
             steps: vec![0, 1],
         };
-        Memory::new(data, Metadata::unbounded(2, 1)).unwrap()
+        Memory::new(data, Metadata::unbounded(2, 1).unwrap()).unwrap()
     }
 
     #[test]

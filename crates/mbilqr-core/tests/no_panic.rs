@@ -104,7 +104,7 @@ fn memory(states: Vec<f64>, bounds: (f64, f64)) -> Option<Arc<Memory>> {
     let mut data = Exemplars::new(2, 1, states, vec![0.1; len], vec![0.5; 2 * len]);
     data.ti_gains = Some(vec![-0.5; 2 * len]);
     data.ti_controls = Some(vec![0.2; len]);
-    let mut meta = Metadata::unbounded(2, 1);
+    let mut meta = Metadata::unbounded(2, 1).unwrap();
     (meta.lower, meta.upper) = (vec![bounds.0], vec![bounds.1]);
     Memory::new(data, meta).ok().map(Arc::new)
 }
@@ -223,9 +223,11 @@ proptest! {
                              rows in 0usize..700) {
         let mut data = Exemplars::new(2, 1, states.clone(), vec![0.0; states.len() / 2], vec![0.0; states.len()]);
         data.ti_controls = Some(vec![0.0; 1]);
-        let _ = Memory::new(data, Metadata::unbounded(2, 1));
+        let _ = Memory::new(data, Metadata::unbounded(2, 1).unwrap());
+        let _ = Metadata::unbounded(usize::MAX / 2, usize::MAX);
+        let _ = Exemplars::new(usize::MAX, usize::MAX, states.clone(), Vec::new(), Vec::new());
         let _ = Exemplars::new(0, 0, states.clone(), Vec::new(), Vec::new());
-        let _ = Metadata::unbounded(2, 1).with_extra_json("[1, 2");
+        let _ = Metadata::unbounded(2, 1).unwrap().with_extra_json("[1, 2");
         let finite: Vec<f64> = states.iter().map(|v| if v.is_finite() { *v } else { 1.0 }).collect();
         let Some(mem) = memory(finite[..finite.len() & !1].to_vec(), (lo, hi)).or_else(|| memory(finite[..finite.len() & !1].to_vec(), (-1.0, 1.0))) else { return Ok(()) };
         let _ = mem.select(&indices);

@@ -140,7 +140,7 @@ impl PyMemory {
         if let Some(steps) = read_u32s(steps, "steps", len)? {
             data.steps = steps;
         }
-        let mut meta_data = Metadata::unbounded(n, m);
+        let mut meta_data = Metadata::unbounded(n, m).py()?;
         let fields = [
             (&mut meta_data.lower, lower, "lower", m),
             (&mut meta_data.upper, upper, "upper", m),
