@@ -265,6 +265,15 @@ def test_missing_model_file(tmp_path: Path) -> None:
         mbilqr.System(tmp_path / "nope.xml", **task_args())
 
 
+def test_numpy_scalars_are_numbers() -> None:
+    system = cart_pole(
+        timestep=np.float32(0.02), horizon=np.int64(20), iterations=np.int32(5), eps=np.float64(0.1)
+    )
+    assert (system.horizon, system.iterations) == (20, 5)
+    assert system.timestep == float(np.float32(0.02)) and system.eps == 0.1
+    assert type(system.horizon) is int and type(system.timestep) is float
+
+
 @pytest.mark.parametrize(
     ("overrides", "error"),
     [
@@ -282,6 +291,10 @@ def test_missing_model_file(tmp_path: Path) -> None:
         ({"horizon": 0}, InvalidArgumentError),
         ({"eps": -0.1}, InvalidArgumentError),
         ({"timestep": 0.0}, InvalidArgumentError),
+        ({"timestep": np.float32("nan")}, InvalidArgumentError),
+        ({"timestep": True}, InvalidArgumentError),
+        ({"horizon": 20.0}, InvalidArgumentError),
+        ({"goal": [0.0, 0.0, 1.0j, 0.0, 0.0]}, InvalidArgumentError),
     ],
 )
 def test_bad_tasks(overrides: dict[str, Any], error: type[Exception]) -> None:
