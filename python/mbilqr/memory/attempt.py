@@ -23,7 +23,7 @@ import numpy.typing as npt
 from mbilqr.errors import BuildMismatchError, MbilqrError
 from mbilqr.systems import System
 
-__all__ = ["Attempt", "Trajectory", "json_float", "run_attempt"]
+__all__ = ["Attempt", "Trajectory", "json_float", "run_attempt", "solve_attempt"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -134,25 +134,34 @@ def _worker_system(blob: bytes) -> System:
 
 
 def run_attempt(system: System | bytes, seed: int, index: int) -> Attempt:
-    """Attempt ``index``: start ``x0`` and initial controls ``U0`` from
-    ``default_rng([seed, index])`` (``x0`` first), then ``system.solve(x0, U0,
-    time_independent=True)``. ``system`` may be given pickled (as the executors receive it).
-
-    An :class:`~mbilqr.errors.MbilqrError` of the solve rejects the attempt (it is a property of
-    the start, the same on every run); any other exception propagates to the builder, which
-    retries the attempt.
-    """
+    """Attempt ``index`` of a build: start ``x0`` and initial controls ``U0`` from
+    ``default_rng([seed, index])`` (``x0`` first), then :func:`solve_attempt`. ``system`` may be
+    given pickled (as the executors receive it)."""
     model = _worker_system(system) if isinstance(system, bytes) else system
     rng = np.random.default_rng([seed, index])
     x0 = model.sample_starts(1, rng)[0]
-    U0 = model.random_controls(rng)
+    return solve_attempt(model, index, x0, model.random_controls(rng))
+
+
+def solve_attempt(
+    system: System | bytes, index: int, x0: npt.ArrayLike, U0: npt.ArrayLike
+) -> Attempt:
+    """``system.solve(x0, U0, time_independent=True)`` as attempt ``index``: kept when it ends
+    within eps of the goal. ``system`` may be given pickled.
+
+    An :class:`~mbilqr.errors.MbilqrError` of the solve rejects the attempt (it is a property of
+    the start, the same on every run); any other exception propagates to the caller, which
+    retries the attempt.
+    """
+    model = _worker_system(system) if isinstance(system, bytes) else system
+    start = np.array(x0, dtype=np.float64)
     began = time.perf_counter()
     try:
-        sol = model.solve(x0, U0, time_independent=True)
+        sol = model.solve(start, U0, time_independent=True)
     except MbilqrError as err:
         seconds = time.perf_counter() - began
         message = f"{type(err).__name__}: {err}"
-        return Attempt(index, x0, False, math.nan, math.nan, 0, False, seconds, message)
+        return Attempt(index, start, False, math.nan, math.nan, 0, False, seconds, message)
     seconds = time.perf_counter() - began
     kept = bool(sol.terminal_distance <= model.eps) and sol.K_ti is not None
     trajectory = None
@@ -162,7 +171,7 @@ def run_attempt(system: System | bytes, seed: int, index: int) -> Attempt:
         )
     return Attempt(
         index,
-        x0,
+        start,
         kept,
         float(sol.terminal_distance),
         float(sol.cost),

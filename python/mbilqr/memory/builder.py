@@ -16,34 +16,31 @@ attempts it lacks. The finished memory is saved atomically to ``path`` and the j
 from __future__ import annotations
 
 import json
-import logging
 import os
 import pickle
 import sys
 import time
 from collections.abc import Mapping
-from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
-import numpy as np
-import numpy.typing as npt
 from tqdm import tqdm  # type: ignore[import-untyped]
 
 from mbilqr.checks import count
 from mbilqr.checks import seed as check_seed
 from mbilqr.errors import (
     AttemptsExhaustedError,
-    BuildError,
     BuildMismatchError,
     FormatError,
     InvalidArgumentError,
 )
+from mbilqr.memory.assemble import assemble
 from mbilqr.memory.attempt import Attempt, run_attempt
 from mbilqr.memory.build_log import BuildLog, Session, changed_settings
-from mbilqr.memory.executors import local_pool
 from mbilqr.memory.journal import JOURNAL_KIND, Journal, journal_path
+from mbilqr.memory.runner import MAX_RETRIES, AttemptRunner
 from mbilqr.memory.store import MemoryStore
 from mbilqr.systems import TI_LAW, System
 
@@ -80,75 +77,6 @@ class BuildOptions:
                 count(name, value)
 
 
-MAX_RETRIES = 3
-"""How many times an attempt whose worker failed (an exception, a crashed process) is retried."""
-
-_LOG = logging.getLogger("mbilqr.builder")
-
-
-class _Runner:
-    """Runs attempts on an executor, retrying failed ones; owns the default pool (which
-    replaces a crashed worker itself) when no executor was given."""
-
-    def __init__(
-        self, system: System, seed: int, executor: Executor | None, batch: int | None
-    ) -> None:
-        self._blob = pickle.dumps(system)
-        self._seed = seed
-        self._owned = executor is None
-        self._executor = executor
-        workers = getattr(executor, "_max_workers", None) or os.cpu_count() or 1
-        self.capacity = batch if batch is not None else 2 * int(workers)
-        self.inflight: dict[Future[Attempt], int] = {}
-        self.retries: dict[int, int] = {}
-        self.failures: list[str] = []
-
-    def submit(self, index: int) -> None:
-        """Queues attempt ``index``; a failure to submit counts as a failed attempt."""
-        if self._executor is None:
-            self._executor = local_pool()
-        try:
-            future = self._executor.submit(run_attempt, self._blob, self._seed, index)
-        except Exception as err:
-            self._failed(index, err)
-            return
-        self.inflight[future] = index
-
-    def collect(self) -> list[Attempt]:
-        """Waits for at least one attempt in flight to end; the attempts that succeeded."""
-        finished, _ = wait(list(self.inflight), return_when=FIRST_COMPLETED)
-        results: list[Attempt] = []
-        for future in finished:
-            index = self.inflight.pop(future)
-            try:
-                results.append(future.result())
-            except Exception as err:
-                self._failed(index, err)
-        return results
-
-    def _failed(self, index: int, err: BaseException) -> None:
-        """Logs the failure of attempt ``index`` and resubmits it, or raises BuildError once it
-        has failed more than MAX_RETRIES times."""
-        count = self.retries.get(index, 0) + 1
-        self.retries[index] = count
-        message = f"attempt {index}: {type(err).__name__}: {err}"
-        self.failures.append(message)
-        _LOG.warning("worker failed (try %d of %d), %s", count, MAX_RETRIES + 1, message)
-        if count > MAX_RETRIES:
-            raise BuildError(
-                f"attempt {index} failed {count} times; the last failure: {err}"
-            ) from err
-        self.submit(index)
-
-    def close(self) -> None:
-        """Cancels what is still in flight and shuts the default pool down."""
-        for future in self.inflight:
-            future.cancel()
-        self.inflight.clear()
-        if self._owned and self._executor is not None:
-            self._executor.shutdown(wait=True, cancel_futures=True)
-
-
 def log_of(memory: MemoryStore) -> BuildLog:
     """The typed build log of a built memory; BuildMismatchError when it has none."""
     return BuildLog.from_json(memory.meta.get("build"))
@@ -178,49 +106,12 @@ def _memory(
     attempts: list[Attempt],
 ) -> _M:
     """``base``'s exemplars followed by those of the kept ``attempts``, with ``log``."""
+    if base is not None and base.ti_controls is None:
+        raise BuildMismatchError("the memory predates TI controls; build it anew to extend it")
     trajectories = [a.trajectory for a in attempts if a.trajectory is not None]
-    first_id = 0 if base is None else log.kept - len(trajectories)
-    horizon = system.horizon
-    parts: dict[str, list[npt.NDArray[Any]]] = {
-        "states": [t.states for t in trajectories],
-        "controls": [t.controls for t in trajectories],
-        "gains": [t.gains for t in trajectories],
-        "ti_gains": [t.ti_gains for t in trajectories],
-        "ti_controls": [t.ti_controls for t in trajectories],
-        "solution_ids": [np.full(horizon, first_id + j) for j in range(len(trajectories))],
-        "steps": [np.arange(horizon) for _ in trajectories],
-    }
-    if base is not None:
-        if base.ti_controls is None:
-            raise BuildMismatchError("the memory predates TI controls; build it anew to extend it")
-        for name, part in parts.items():
-            part.insert(0, np.asarray(getattr(base, name)))
-    n, m = system.state_dim, system.control_dim
-    empty = {
-        "states": (0, n),
-        "controls": (0, m),
-        "gains": (0, m, n),
-        "ti_gains": (0, m, n),
-        "ti_controls": (0, m),
-    }
-    arrays = {
-        name: np.concatenate(part) if part else np.empty(empty.get(name, (0,)))
-        for name, part in parts.items()
-    }
-    return memory_class.from_arrays(
-        arrays["states"],
-        arrays["controls"],
-        arrays["gains"],
-        ti_gains=arrays["ti_gains"],
-        ti_controls=arrays["ti_controls"],
-        solution_ids=arrays["solution_ids"].astype(np.uint32),
-        steps=arrays["steps"].astype(np.uint32),
-        lower=system.lower,
-        upper=system.upper,
-        weights=np.ones(n),
-        goal=system.goal,
-        meta=_meta(system, log),
-    )
+    meta = _meta(system, log) if base is None else {**base.meta, "build": log.to_json()}
+    weights = None if base is None else base.weights
+    return assemble(memory_class, system, base, trajectories, meta, weights)
 
 
 def strip_runtime(memory: _M) -> _M:
@@ -252,7 +143,7 @@ def _accept(
 
 
 def _run(
-    runner: _Runner,
+    runner: AttemptRunner,
     journal: Journal,
     first: int,
     needed: int,
@@ -347,7 +238,10 @@ def _build_from(
         return existing
     header = {"kind": JOURNAL_KIND, "seed": seed, "first": first, "settings": settings}
     journal = Journal(None if target is None else journal_path(target), header)
-    runner = _Runner(system, seed, options.executor, options.batch)
+    blob = pickle.dumps(system)
+    runner = AttemptRunner(
+        lambda index: (run_attempt, (blob, seed, index)), options.executor, options.batch
+    )
     limit = sys.maxsize if options.max_attempts is None else first + options.max_attempts
     bar = tqdm(
         total=needed,
