@@ -115,11 +115,13 @@ def _memory(
 
 
 def strip_runtime(memory: _M) -> _M:
-    """A copy of ``memory`` without the wall-clock part of its build log
-    (``meta["build"]["runtime"]``): what is bit-for-bit identical between builds with the same
-    seed, for comparing them (``strip_runtime(a).to_bytes() == strip_runtime(b).to_bytes()``)."""
+    """A copy of ``memory`` without the wall-clock parts of its build and growth logs
+    (``meta["build"]["runtime"]``, ``meta["growth"]["runtime"]``): what is bit-for-bit
+    identical between builds (and growths) with the same seed, for comparing them
+    (``strip_runtime(a).to_bytes() == strip_runtime(b).to_bytes()``)."""
     meta = memory.meta
-    meta.get("build", {}).pop("runtime", None)
+    for log in ("build", "growth"):
+        meta.get(log, {}).pop("runtime", None)
     return memory.replace(meta=meta)
 
 

@@ -1,14 +1,23 @@
 """The memory that users hold: the exemplar storage of :mod:`~mbilqr.memory.store` plus the
-ways to make it (:meth:`Memory.build`) and grow it (:meth:`Memory.extend`)."""
+ways to make it (:meth:`Memory.build`), extend it (:meth:`Memory.extend`), grow it where it
+fails (:meth:`Memory.grow`) and add solutions computed elsewhere (:meth:`Memory.add_solutions`)."""
 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from concurrent.futures import Executor
-from typing import TypeVar
+from typing import Any, TypeVar
 
-from mbilqr.memory import builder
+import numpy.typing as npt
+
+from mbilqr._core import Solution
+from mbilqr.errors import InvalidArgumentError
+from mbilqr.memory import builder, growth
+from mbilqr.memory.assemble import assemble
+from mbilqr.memory.attempt import Trajectory
 from mbilqr.memory.build_log import BuildLog
+from mbilqr.memory.identity import check_system
 from mbilqr.memory.store import MemoryStore
 from mbilqr.systems import System
 
@@ -83,6 +92,81 @@ class Memory(MemoryStore):
         """
         options = builder.BuildOptions(executor, progress, max_attempts, path, batch)
         return builder.extend(self, system, n_more, seed=seed, options=options)
+
+    @classmethod
+    def grow(
+        cls: type[_M],
+        system: System,
+        *,
+        start: MemoryStore | None = None,
+        target: float = 0.99,
+        confidence: float = 0.95,
+        max_solutions: int = 200,
+        seed: int = 0,
+        weights: npt.ArrayLike | str | None = None,
+        executor: Executor | None = None,
+        progress: bool = True,
+        path: str | os.PathLike[str] | None = None,
+        batch: int | None = None,
+        **settings: Any,
+    ) -> _M:
+        """A memory grown on ``system`` where its controller fails, until ``N`` fresh random
+        starts in a row succeed, ``N`` the smallest with ``target^N <= 1 - confidence`` (so the
+        failing share of the start region is below ``1 - target`` at that confidence), or
+        until ``max_solutions`` (:mod:`mbilqr.memory.growth`).
+
+        Args:
+            system: the :class:`mbilqr.System`.
+            start: the memory to grow (it must be of ``system``); by default a build of
+                ``initial`` (10) random solutions with ``seed``.
+            target, confidence: the coverage to show, each in (0, 1).
+            max_solutions: the budget of solutions, the start's included.
+            seed: an integer >= 0; the whole growth is the same bit for bit given it.
+            weights: the metric weights: ``"q"`` for ``diag(Q) / max(diag(Q))``, an array
+                (n,), or None (the start's own; ones for a new memory).
+            executor, progress, batch: as for :meth:`build` (the iLQR solves run there).
+            path: save the memory there after every round, so that rerunning the same call
+                after a kill continues; a finished growth there is returned as it is.
+            settings: the other :class:`~mbilqr.memory.growth.GrowthSettings` (``initial``,
+                ``failures_per_round``, ``mid_run``, ``accept``, ``variant``, ``steps``,
+                ``max_rounds``).
+
+        ``meta["growth"]`` records every round: its probes, failures, the solves tried and
+        kept by kind (warm or random, from the start or mid-run), whether the acceptance rule
+        let them in, and the solutions it added.
+        """
+        try:
+            chosen = growth.GrowthSettings(
+                target=target, confidence=confidence, max_solutions=max_solutions, **settings
+            )
+        except TypeError as err:
+            raise InvalidArgumentError(f"Memory.grow: {err}") from err
+        options = builder.BuildOptions(executor, progress, None, path, batch)
+        return growth.grow(
+            system,
+            memory_class=cls,
+            start=start,
+            seed=seed,
+            settings=chosen,
+            weights=weights,
+            options=options,
+        )
+
+    def add_solutions(self: _M, system: System, solutions: Sequence[Solution]) -> _M:
+        """This memory with the exemplars of ``solutions`` (``mbilqr.Solution`` objects solved
+        with ``time_independent=True`` on ``system``, e.g. by ``system.solve``) appended, under
+        new solution ids after the largest so far and steps ``0..H-1``. ``system`` must be the
+        memory's (SystemMismatchError otherwise); ``meta["added"]`` counts what was added."""
+        check_system(self, system)
+        trajectories = []
+        for i, sol in enumerate(solutions):
+            if sol.K_ti is None or sol.k_ti is None:
+                raise InvalidArgumentError(
+                    f"solution {i} has no TI law; solve it with time_independent=True"
+                )
+            trajectories.append(Trajectory(sol.X[:-1], sol.U, sol.K, sol.K_ti, sol.U + sol.k_ti))
+        meta = {**self.meta, "added": int(self.meta.get("added", 0)) + len(trajectories)}
+        return assemble(type(self), system, self, trajectories, meta, self.weights)
 
     @property
     def build_log(self) -> BuildLog | None:
