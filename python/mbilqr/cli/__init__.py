@@ -16,6 +16,7 @@ from mbilqr._core import __version__
 from mbilqr.cli.build import add_build
 from mbilqr.cli.demo import add_demo
 from mbilqr.cli.evaluate import add_evaluate
+from mbilqr.cli.grow import add_grow
 from mbilqr.cli.info import add_info
 from mbilqr.cli.reproduce import add_reproduce
 from mbilqr.cli.types import Parser, Subparsers
@@ -31,6 +32,7 @@ SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
     add_reproduce,
     add_evaluate,
     add_build,
+    add_grow,
     add_info,
 ]
 

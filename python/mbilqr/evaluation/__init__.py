@@ -5,5 +5,6 @@ from __future__ import annotations
 
 from mbilqr.evaluation.closed_loop import Evaluation, evaluate
 from mbilqr.evaluation.latency import Latency, measure_latency
+from mbilqr.evaluation.metrics import wilson
 
-__all__ = ["Evaluation", "Latency", "evaluate", "measure_latency"]
+__all__ = ["Evaluation", "Latency", "evaluate", "measure_latency", "wilson"]

@@ -9,12 +9,13 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 from matplotlib.figure import Figure
 
-__all__ = ["fig2_phase", "fig3_success", "wrapped_angle"]
+__all__ = ["coverage_map", "fig2_phase", "fig3_success", "growth_curve", "wrapped_angle"]
 
 FloatArray = npt.NDArray[np.float64]
 _COLORS = {
@@ -92,5 +93,51 @@ def fig3_success(
     ax.set_title("Success rate vs memory size (mean ± std over seeds)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="center right")
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def growth_curve(
+    growth: Sequence[Mapping[str, Any]],
+    sampled: Sequence[Mapping[str, Any]],
+    path: str | os.PathLike[str],
+) -> None:
+    """Success and held rate on the held-out starts against the solutions in the memory, for
+    growth and for random sampling, with the 95 % intervals as bands."""
+    fig = Figure(figsize=(7, 4.5), dpi=110)
+    ax = fig.subplots()
+    for rows, label, color in ((growth, "growth", "tab:green"), (sampled, "random", "tab:gray")):
+        if not rows:
+            continue
+        n = [row["solutions"] for row in rows]
+        for key, style in (("success", "-"), ("held", "--")):
+            rate = [100 * row[f"{key}_rate"] for row in rows]
+            low = [100 * row[f"{key}_ci95"][0] for row in rows]
+            high = [100 * row[f"{key}_ci95"][1] for row in rows]
+            ax.plot(n, rate, style, color=color, marker="o", ms=3, label=f"{label}: {key}")
+            ax.fill_between(n, low, high, color=color, alpha=0.15, lw=0)
+    ax.set_xlabel("solutions in the memory")
+    ax.set_ylabel("held-out starts (%)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def coverage_map(coverage: Mapping[str, Any], path: str | os.PathLike[str]) -> None:
+    """Success (green) and failure (red) over the coverage grid, before and after growth."""
+    maps = coverage["maps"]
+    fig = Figure(figsize=(4 * len(maps), 3.8), dpi=110)
+    axes = fig.subplots(1, len(maps), squeeze=False)[0]
+    first, second = coverage["ticks"]
+    extent = (second[0], second[-1], first[0], first[-1])
+    for ax, (name, grid) in zip(axes, maps.items(), strict=True):
+        image = np.asarray(grid, dtype=float)
+        ax.imshow(
+            image, origin="lower", extent=extent, aspect="auto", cmap="RdYlGn", vmin=0, vmax=1
+        )
+        ax.set_title(f"{name}: {100 * image.mean():.1f} % of the grid")
+        ax.set_xlabel(coverage["axes"][1])
+        ax.set_ylabel(coverage["axes"][0])
     fig.tight_layout()
     fig.savefig(path)

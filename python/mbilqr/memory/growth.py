@@ -103,6 +103,10 @@ class GrowthSettings:
             count(name, getattr(self, name))
         if self.steps is not None:
             count("steps", self.steps)
+        if self.initial > self.max_solutions:
+            raise InvalidArgumentError(
+                f"initial ({self.initial}) must not exceed max_solutions ({self.max_solutions})"
+            )
         if self.variant not in VARIANTS:
             raise InvalidArgumentError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
 
