@@ -52,9 +52,15 @@ pub enum Error {
     /// Saving would overwrite an existing file and `overwrite` was not requested.
     #[error("file exists: {0} (pass overwrite=True to replace it)")]
     FileExists(PathBuf),
-    /// An operating-system I/O error.
-    #[error("I/O error: {0}")]
-    Io(#[from] std::io::Error),
+    /// An operating-system I/O error on a file or directory.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file or directory concerned, as the caller named it.
+        path: PathBuf,
+        /// The error of the operating system (its `raw_os_error` is the errno).
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// `Result` specialised to [`Error`].

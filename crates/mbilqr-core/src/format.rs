@@ -24,9 +24,15 @@
 //! every error burst of up to 32 bits, so every single-byte change), and finally the contents
 //! themselves through [`Memory::new`]. Every failure other than the version is
 //! [`Error::Corrupt`].
+//!
+//! [`load`] reads a file once, in chunks, straight into the memory's final arrays, updating
+//! the CRC on the way; it reads only regular files (a FIFO, a device such as `/dev/zero`, a
+//! socket or a directory is refused before anything is read) and no more bytes than the
+//! header declares. [`save`] writes the same way, in chunks, without a copy of the file in
+//! memory. Operating-system failures are [`Error::Io`] with the path they concern.
 
-use std::fs::{self, File};
-use std::io::{self, Write};
+use std::fs::{self, File, FileType};
+use std::io::{self, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -34,6 +40,7 @@ use serde_json::Value;
 
 use crate::error::{Error, Result};
 use crate::memory::{Exemplars, Memory, Metadata};
+use crate::pages;
 
 /// The first eight bytes of a memory file.
 pub const MAGIC: [u8; 8] = *b"\x89MBILQR\n";
@@ -44,123 +51,40 @@ const HEADER: usize = 48;
 const FLAG_TI: u32 = 1;
 const FLAG_GOAL: u32 = 2;
 const FLAG_TI_CONTROLS: u32 = 4;
+/// The bytes read or written at a time: small enough to stay in the caches between the
+/// system call, the CRC and the conversion of the numbers.
+const CHUNK: usize = 1 << 20;
+/// `EISDIR`, the same on Linux, the BSDs and macOS.
+const EISDIR: i32 = 21;
 
 /// Serializes `memory` in the format of the module docs.
 pub fn to_bytes(memory: &Memory) -> Vec<u8> {
-    let (d, meta) = (memory.exemplars(), memory.metadata());
-    let json = Value::Object(meta.extra.clone()).to_string().into_bytes();
-    let flags = u32::from(d.ti_gains.is_some()) * FLAG_TI
-        + u32::from(meta.goal.is_some()) * FLAG_GOAL
-        + u32::from(d.ti_controls.is_some()) * FLAG_TI_CONTROLS;
-    let mut out =
-        Vec::with_capacity(HEADER + 8 * (d.states.len() + d.gains.len() * 2) + json.len());
-    out.extend_from_slice(&MAGIC);
-    out.extend_from_slice(&VERSION.to_le_bytes());
-    out.extend_from_slice(&flags.to_le_bytes());
-    for v in [d.state_dim, d.control_dim, d.len(), json.len()] {
-        out.extend_from_slice(&(v as u64).to_le_bytes());
-    }
-    let f64s = [
-        Some(&d.states),
-        Some(&d.controls),
-        Some(&d.gains),
-        d.ti_gains.as_ref(),
-        d.ti_controls.as_ref(),
-    ];
-    f64s.into_iter()
-        .flatten()
-        .flatten()
-        .for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
-    d.solution_ids
-        .iter()
-        .chain(&d.steps)
-        .for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
-    let tail = [
-        Some(&meta.lower),
-        Some(&meta.upper),
-        Some(&meta.weights),
-        meta.goal.as_ref(),
-    ];
-    tail.into_iter()
-        .flatten()
-        .flatten()
-        .for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
-    out.extend_from_slice(&json);
-    let crc = crc32fast::hash(&out);
-    out.extend_from_slice(&crc.to_le_bytes());
+    let mut out = Vec::with_capacity(HEADER + 4);
+    write_to(memory, &mut out).expect("writing to a Vec cannot fail");
     out
 }
 
 /// Parses a memory from `bytes` (see the module docs for the checks and errors).
 pub fn from_bytes(bytes: &[u8]) -> Result<Memory> {
-    if bytes.len() < HEADER + 4 {
-        return Err(corrupt(format!(
-            "{} bytes is shorter than any memory file",
-            bytes.len()
-        )));
-    }
-    if bytes[..8] != MAGIC {
-        return Err(corrupt("not a memory file (bad magic)".into()));
-    }
-    let mut r = Reader { bytes, at: 8 };
-    let version = r.u32();
-    if version == 0 {
-        return Err(corrupt("format version 0".into()));
-    }
-    if version > VERSION {
-        return Err(Error::UnsupportedVersion {
-            found: version,
-            supported: VERSION,
-        });
-    }
-    let flags = r.u32();
-    let known = if version == 1 {
-        FLAG_TI | FLAG_GOAL
-    } else {
-        FLAG_TI | FLAG_GOAL | FLAG_TI_CONTROLS
-    };
-    if flags & !known != 0 {
-        return Err(corrupt(format!("unknown flags {flags:#x}")));
-    }
-    let [n, m, len, json] = [r.u64(), r.u64(), r.u64(), r.u64()];
-    let shape = Shape {
-        n,
-        m,
-        len,
-        json,
-        ti: flags & FLAG_TI != 0,
-        ti_controls: flags & FLAG_TI_CONTROLS != 0,
-        goal: flags & FLAG_GOAL != 0,
-    };
-    let expected = shape
-        .file_len()
-        .ok_or_else(|| corrupt("header counts overflow".into()))?;
-    if expected != bytes.len() as u64 {
-        return Err(corrupt(format!(
-            "the header implies {expected} bytes, the file has {}",
-            bytes.len()
-        )));
-    }
-    let (body, crc) = bytes.split_at(bytes.len() - 4);
-    if crc32fast::hash(body).to_le_bytes() != crc {
-        return Err(corrupt("checksum mismatch".into()));
-    }
-    shape.parse(&mut r).map_err(|e| match e {
-        Error::Corrupt(_) => e,
-        other => corrupt(format!("invalid contents: {other}")),
-    })
+    read_from(bytes, bytes.len() as u64, None)
 }
 
 /// Writes `memory` to `path` atomically: a temporary file in the same directory is written
 /// and fsynced, then renamed onto `path` (and the directory fsynced). Without `overwrite`,
-/// an existing `path` is never replaced ([`Error::FileExists`]).
+/// an existing `path` is never replaced ([`Error::FileExists`]); a directory never is
+/// ([`Error::Io`], `EISDIR`). Every [`Error::Io`] names `path` (the directory, for its
+/// fsync), not the temporary file.
 pub fn save(memory: &Memory, path: &Path, overwrite: bool) -> Result<()> {
+    if path.is_dir() {
+        return Err(io_error(path, io::Error::from_raw_os_error(EISDIR)));
+    }
     if !overwrite && path.exists() {
         return Err(Error::FileExists(path.to_path_buf()));
     }
     let tmp = temp_path(path);
-    let written =
-        write_synced(&tmp, &to_bytes(memory)).and_then(|()| publish(&tmp, path, overwrite));
+    let written = write_synced(memory, &tmp)
+        .map_err(|e| io_error(path, e))
+        .and_then(|()| publish(&tmp, path, overwrite));
     if written.is_err() {
         // Best effort: the temporary file may not exist, and the original error matters more.
         let _ = fs::remove_file(&tmp);
@@ -169,14 +93,78 @@ pub fn save(memory: &Memory, path: &Path, overwrite: bool) -> Result<()> {
     sync_dir(path)
 }
 
-/// Reads a memory file (see [`from_bytes`]).
+/// Reads a memory file (see the module docs): only a regular file, and only the bytes its
+/// header declares.
+///
+/// Errors: [`Error::Io`] with `path` (`EISDIR` for a directory), [`Error::Corrupt`] for
+/// anything that is not a regular file (a FIFO or a device is never opened) or whose length
+/// is not the one its header implies, and those of [`from_bytes`].
 pub fn load(path: &Path) -> Result<Memory> {
-    from_bytes(&fs::read(path)?)
+    let file = open_regular(path)?;
+    let len = file.metadata().map_err(|e| io_error(path, e))?.len();
+    read_from(file, len, Some(path))
 }
 
 /// An [`Error::Corrupt`].
 fn corrupt(why: String) -> Error {
     Error::Corrupt(why)
+}
+
+/// An [`Error::Io`] about `path`.
+fn io_error(path: &Path, source: io::Error) -> Error {
+    Error::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Opens `path` for reading if it is a regular file. Its type is checked before it is opened
+/// (opening a FIFO would wait for a writer) and again on the open file.
+fn open_regular(path: &Path) -> Result<File> {
+    let kind = fs::metadata(path)
+        .map_err(|e| io_error(path, e))?
+        .file_type();
+    ensure_regular(path, kind)?;
+    let file = File::open(path).map_err(|e| io_error(path, e))?;
+    ensure_regular(
+        path,
+        file.metadata().map_err(|e| io_error(path, e))?.file_type(),
+    )?;
+    Ok(file)
+}
+
+/// `Ok` for a regular file, `EISDIR` for a directory, [`Error::Corrupt`] for anything else.
+fn ensure_regular(path: &Path, kind: FileType) -> Result<()> {
+    if kind.is_file() {
+        return Ok(());
+    }
+    if kind.is_dir() {
+        return Err(io_error(path, io::Error::from_raw_os_error(EISDIR)));
+    }
+    Err(corrupt(format!(
+        "{} is {}, not a memory file (only regular files are read)",
+        path.display(),
+        special_kind(kind)
+    )))
+}
+
+/// What a file that is neither regular nor a directory is, in words.
+#[cfg(unix)]
+fn special_kind(kind: FileType) -> &'static str {
+    use std::os::unix::fs::FileTypeExt;
+    match () {
+        () if kind.is_fifo() => "a FIFO",
+        () if kind.is_char_device() => "a character device",
+        () if kind.is_block_device() => "a block device",
+        () if kind.is_socket() => "a socket",
+        () => "not a regular file",
+    }
+}
+
+/// What a file that is neither regular nor a directory is, in words.
+#[cfg(not(unix))]
+fn special_kind(_kind: FileType) -> &'static str {
+    "not a regular file"
 }
 
 /// A fresh temporary name beside `path`.
@@ -189,26 +177,29 @@ fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.{}-{unique}.tmp", std::process::id()))
 }
 
-/// Creates `path` (never replacing a file), writes `bytes` and fsyncs.
-fn write_synced(path: &Path, bytes: &[u8]) -> Result<()> {
-    let mut f = File::options().write(true).create_new(true).open(path)?;
-    f.write_all(bytes)?;
-    f.sync_all()?;
-    Ok(())
+/// Creates `path` (never replacing a file), writes `memory` and fsyncs.
+fn write_synced(memory: &Memory, path: &Path) -> io::Result<()> {
+    let f = File::options().write(true).create_new(true).open(path)?;
+    let mut w = BufWriter::with_capacity(CHUNK, f);
+    write_to(memory, &mut w)?;
+    w.into_inner()
+        .map_err(io::IntoInnerError::into_error)?
+        .sync_all()
 }
 
 /// Moves `tmp` to `path`. Without `overwrite` a hard link does it, which fails atomically if
 /// `path` appeared meanwhile; on a file system without hard links it falls back to a rename.
 fn publish(tmp: &Path, path: &Path, overwrite: bool) -> Result<()> {
+    let at = |e| io_error(path, e);
     if overwrite {
-        return Ok(fs::rename(tmp, path)?);
+        return fs::rename(tmp, path).map_err(at);
     }
     match fs::hard_link(tmp, path) {
-        Ok(()) => Ok(fs::remove_file(tmp)?),
+        Ok(()) => fs::remove_file(tmp).map_err(at),
         Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {
             Err(Error::FileExists(path.to_path_buf()))
         }
-        Err(_) if !path.exists() => Ok(fs::rename(tmp, path)?),
+        Err(_) if !path.exists() => fs::rename(tmp, path).map_err(at),
         Err(_) => Err(Error::FileExists(path.to_path_buf())),
     }
 }
@@ -220,9 +211,185 @@ fn sync_dir(path: &Path) -> Result<()> {
             Some(p) if !p.as_os_str().is_empty() => p,
             _ => Path::new("."),
         };
-        File::open(dir)?.sync_all()?;
+        let synced = File::open(dir).and_then(|d| d.sync_all());
+        synced.map_err(|e| io_error(dir, e))?;
     }
     Ok(())
+}
+
+/// Writes `memory` to `w` in the format of the module docs, a chunk at a time.
+fn write_to<W: Write>(memory: &Memory, w: &mut W) -> io::Result<()> {
+    let (d, meta) = (memory.exemplars(), memory.metadata());
+    let json = Value::Object(meta.extra.clone()).to_string().into_bytes();
+    let flags = u32::from(d.ti_gains.is_some()) * FLAG_TI
+        + u32::from(meta.goal.is_some()) * FLAG_GOAL
+        + u32::from(d.ti_controls.is_some()) * FLAG_TI_CONTROLS;
+    let mut out = Checked::new(w);
+    let mut head = MAGIC.to_vec();
+    head.extend_from_slice(&VERSION.to_le_bytes());
+    head.extend_from_slice(&flags.to_le_bytes());
+    for v in [d.state_dim, d.control_dim, d.len(), json.len()] {
+        head.extend_from_slice(&(v as u64).to_le_bytes());
+    }
+    out.put(&head)?;
+    let body = [Some(&d.states), Some(&d.controls), Some(&d.gains)];
+    for values in body
+        .into_iter()
+        .chain([d.ti_gains.as_ref(), d.ti_controls.as_ref()])
+    {
+        values.map_or(Ok(()), |v| out.put_numbers(v))?;
+    }
+    out.put_numbers(&d.solution_ids)?;
+    out.put_numbers(&d.steps)?;
+    for values in [&meta.lower, &meta.upper, &meta.weights] {
+        out.put_numbers(values)?;
+    }
+    meta.goal.as_ref().map_or(Ok(()), |g| out.put_numbers(g))?;
+    out.put(&json)?;
+    let crc = out.crc.clone().finalize();
+    out.inner.write_all(&crc.to_le_bytes())?;
+    out.inner.flush()
+}
+
+/// Reads a memory of `len` bytes from `r` (a file at `path`, or bytes in memory).
+fn read_from<R: Read>(r: R, len: u64, path: Option<&Path>) -> Result<Memory> {
+    if len < (HEADER + 4) as u64 {
+        return Err(corrupt(format!(
+            "{len} bytes is shorter than any memory file"
+        )));
+    }
+    let mut src = Checked::new(r);
+    let mut head = [0u8; HEADER];
+    src.take(&mut head).map_err(|e| read_error(e, path))?;
+    let shape = Shape::from_header(&head)?;
+    let expected = shape
+        .file_len()
+        .ok_or_else(|| corrupt("header counts overflow".into()))?;
+    if expected != len {
+        return Err(corrupt(format!(
+            "the header implies {expected} bytes, the file has {len}"
+        )));
+    }
+    let (data, meta, json) = shape.read_body(&mut src).map_err(|e| read_error(e, path))?;
+    let mut crc = [0u8; 4];
+    src.inner
+        .read_exact(&mut crc)
+        .map_err(|e| read_error(e, path))?;
+    if src.crc.finalize().to_le_bytes() != crc {
+        return Err(corrupt("checksum mismatch".into()));
+    }
+    build(data, meta, &json)
+}
+
+/// An I/O error while reading: a file that ends early is [`Error::Corrupt`], anything else
+/// [`Error::Io`] with `path`.
+fn read_error(e: io::Error, path: Option<&Path>) -> Error {
+    match path {
+        Some(p) if e.kind() != io::ErrorKind::UnexpectedEof => io_error(p, e),
+        _ => corrupt(format!("the file ends early: {e}")),
+    }
+}
+
+/// The memory of checked arrays and the metadata JSON text `json`.
+fn build(data: Exemplars, mut meta: Metadata, json: &[u8]) -> Result<Memory> {
+    meta.extra = match serde_json::from_slice(json) {
+        Ok(Value::Object(map)) => map,
+        Ok(_) => return Err(corrupt("the metadata is not a JSON object".into())),
+        Err(e) => return Err(corrupt(format!("the metadata is not JSON: {e}"))),
+    };
+    Memory::new(data, meta).map_err(|e| match e {
+        Error::Corrupt(_) => e,
+        other => corrupt(format!("invalid contents: {other}")),
+    })
+}
+
+/// A reader or writer that keeps the CRC-32 of every byte through it.
+struct Checked<S> {
+    inner: S,
+    crc: crc32fast::Hasher,
+}
+
+impl<S> Checked<S> {
+    /// `inner`, with the CRC of no bytes.
+    fn new(inner: S) -> Self {
+        Checked {
+            inner,
+            crc: crc32fast::Hasher::new(),
+        }
+    }
+}
+
+impl<W: Write> Checked<W> {
+    /// Writes `bytes`.
+    fn put(&mut self, bytes: &[u8]) -> io::Result<()> {
+        self.crc.update(bytes);
+        self.inner.write_all(bytes)
+    }
+
+    /// Writes `values` little-endian, a chunk at a time.
+    fn put_numbers<T: Number>(&mut self, values: &[T]) -> io::Result<()> {
+        let mut buf = Vec::with_capacity(CHUNK);
+        for chunk in values.chunks(CHUNK / T::SIZE) {
+            buf.clear();
+            chunk.iter().for_each(|v| v.put_le(&mut buf));
+            self.put(&buf)?;
+        }
+        Ok(())
+    }
+}
+
+impl<R: Read> Checked<R> {
+    /// Fills `buf`.
+    fn take(&mut self, buf: &mut [u8]) -> io::Result<()> {
+        self.inner.read_exact(buf)?;
+        self.crc.update(buf);
+        Ok(())
+    }
+
+    /// Reads `count` little-endian numbers, a chunk at a time, into one new vector.
+    fn numbers<T: Number>(&mut self, count: usize) -> io::Result<Vec<T>> {
+        let mut out = pages::huge_with_capacity(count);
+        let mut buf = vec![0u8; CHUNK.min(count * T::SIZE)];
+        let mut left = count;
+        while left > 0 {
+            let now = left.min(CHUNK / T::SIZE);
+            let raw = &mut buf[..now * T::SIZE];
+            self.take(raw)?;
+            out.extend(raw.chunks_exact(T::SIZE).map(T::from_le));
+            left -= now;
+        }
+        Ok(out)
+    }
+}
+
+/// The numbers of the format: `f64` and `u32`, stored little-endian.
+trait Number: Copy {
+    /// The bytes of one number.
+    const SIZE: usize;
+    /// Appends the little-endian bytes of `self` to `out`.
+    fn put_le(&self, out: &mut Vec<u8>);
+    /// The number of the `SIZE` little-endian `bytes`.
+    fn from_le(bytes: &[u8]) -> Self;
+}
+
+impl Number for f64 {
+    const SIZE: usize = 8;
+    fn put_le(&self, out: &mut Vec<u8>) {
+        out.extend_from_slice(&self.to_le_bytes());
+    }
+    fn from_le(bytes: &[u8]) -> Self {
+        f64::from_le_bytes(bytes.try_into().expect("8 bytes"))
+    }
+}
+
+impl Number for u32 {
+    const SIZE: usize = 4;
+    fn put_le(&self, out: &mut Vec<u8>) {
+        out.extend_from_slice(&self.to_le_bytes());
+    }
+    fn from_le(bytes: &[u8]) -> Self {
+        u32::from_le_bytes(bytes.try_into().expect("4 bytes"))
+    }
 }
 
 /// The counts of a file, from its header.
@@ -237,6 +404,41 @@ struct Shape {
 }
 
 impl Shape {
+    /// Checks the magic, the version and the flags of `head` and reads its counts.
+    fn from_header(head: &[u8; HEADER]) -> Result<Self> {
+        if head[..8] != MAGIC {
+            return Err(corrupt("not a memory file (bad magic)".into()));
+        }
+        let u32_at = |at: usize| u32::from_le_bytes(head[at..at + 4].try_into().expect("4"));
+        let u64_at = |at: usize| u64::from_le_bytes(head[at..at + 8].try_into().expect("8"));
+        let (version, flags) = (u32_at(8), u32_at(12));
+        if version == 0 {
+            return Err(corrupt("format version 0".into()));
+        }
+        if version > VERSION {
+            return Err(Error::UnsupportedVersion {
+                found: version,
+                supported: VERSION,
+            });
+        }
+        let known = match version {
+            1 => FLAG_TI | FLAG_GOAL,
+            _ => FLAG_TI | FLAG_GOAL | FLAG_TI_CONTROLS,
+        };
+        if flags & !known != 0 {
+            return Err(corrupt(format!("unknown flags {flags:#x}")));
+        }
+        Ok(Shape {
+            n: u64_at(16),
+            m: u64_at(24),
+            len: u64_at(32),
+            json: u64_at(40),
+            ti: flags & FLAG_TI != 0,
+            ti_controls: flags & FLAG_TI_CONTROLS != 0,
+            goal: flags & FLAG_GOAL != 0,
+        })
+    }
+
     /// The file length these counts imply, `None` on overflow.
     fn file_len(&self) -> Option<u64> {
         let (n, m, len) = (self.n, self.m, self.len);
@@ -260,76 +462,31 @@ impl Shape {
         body.checked_add(self.json)?.checked_add(HEADER as u64 + 4)
     }
 
-    /// Reads the body after the header (the length is already checked) into a memory.
-    fn parse(&self, r: &mut Reader<'_>) -> Result<Memory> {
+    /// Reads the body after the header (its length is already checked against the file's)
+    /// into unchecked arrays, metadata without its free-form fields, and the JSON text.
+    fn read_body<R: Read>(&self, r: &mut Checked<R>) -> io::Result<(Exemplars, Metadata, Vec<u8>)> {
         let (n, m, len) = (self.n as usize, self.m as usize, self.len as usize);
-        let states = r.f64s(len * n);
-        let controls = r.f64s(len * m);
-        let gains = r.f64s(len * m * n);
-        let ti_gains = self.ti.then(|| r.f64s(len * m * n));
-        let ti_controls = self.ti_controls.then(|| r.f64s(len * m));
-        let solution_ids = r.u32s(len);
-        let steps = r.u32s(len);
-        let (lower, upper, weights) = (r.f64s(m), r.f64s(m), r.f64s(n));
-        let goal = self.goal.then(|| r.f64s(n));
-        let extra = match serde_json::from_slice(r.take(self.json as usize)) {
-            Ok(Value::Object(map)) => map,
-            Ok(_) => return Err(corrupt("the metadata is not a JSON object".into())),
-            Err(e) => return Err(corrupt(format!("the metadata is not JSON: {e}"))),
-        };
         let data = Exemplars {
             state_dim: n,
             control_dim: m,
-            states,
-            controls,
-            gains,
-            ti_gains,
-            ti_controls,
-            solution_ids,
-            steps,
+            states: r.numbers(len * n)?,
+            controls: r.numbers(len * m)?,
+            gains: r.numbers(len * m * n)?,
+            ti_gains: self.ti.then(|| r.numbers(len * m * n)).transpose()?,
+            ti_controls: self.ti_controls.then(|| r.numbers(len * m)).transpose()?,
+            solution_ids: r.numbers(len)?,
+            steps: r.numbers(len)?,
         };
-        Memory::new(
-            data,
-            Metadata {
-                lower,
-                upper,
-                weights,
-                goal,
-                extra,
-            },
-        )
-    }
-}
-
-/// A cursor over a buffer whose length has been checked against the header.
-struct Reader<'a> {
-    bytes: &'a [u8],
-    at: usize,
-}
-
-impl<'a> Reader<'a> {
-    fn take(&mut self, len: usize) -> &'a [u8] {
-        let out = &self.bytes[self.at..self.at + len];
-        self.at += len;
-        out
-    }
-    fn u32(&mut self) -> u32 {
-        u32::from_le_bytes(self.take(4).try_into().expect("4 bytes"))
-    }
-    fn u64(&mut self) -> u64 {
-        u64::from_le_bytes(self.take(8).try_into().expect("8 bytes"))
-    }
-    fn f64s(&mut self, count: usize) -> Vec<f64> {
-        let raw = self.take(count * 8);
-        raw.chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
-            .collect()
-    }
-    fn u32s(&mut self, count: usize) -> Vec<u32> {
-        let raw = self.take(count * 4);
-        raw.chunks_exact(4)
-            .map(|c| u32::from_le_bytes(c.try_into().expect("4 bytes")))
-            .collect()
+        let meta = Metadata {
+            lower: r.numbers(m)?,
+            upper: r.numbers(m)?,
+            weights: r.numbers(n)?,
+            goal: self.goal.then(|| r.numbers(n)).transpose()?,
+            extra: serde_json::Map::new(),
+        };
+        let mut json = vec![0u8; self.json as usize];
+        r.take(&mut json)?;
+        Ok((data, meta, json))
     }
 }
 
@@ -428,6 +585,59 @@ mod tests {
         ));
         save(&memory(), &path, true).unwrap();
         assert_eq!(load(&path).unwrap().len(), 2);
+        assert_eq!(
+            fs::read_dir(&dir).unwrap().count(),
+            1,
+            "no temporary file left"
+        );
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The errno of an [`Error::Io`] about `path`.
+    fn errno_at(err: Error, path: &Path) -> Option<i32> {
+        match err {
+            Error::Io { path: p, source } if p == path => source.raw_os_error(),
+            other => panic!("not an I/O error about {}: {other:?}", path.display()),
+        }
+    }
+
+    #[test]
+    fn load_reads_only_regular_files_of_their_declared_length() {
+        let dir = std::env::temp_dir().join(format!("mbilqr-load-{}", std::process::id()));
+        fs::create_dir_all(&dir).unwrap();
+        assert_eq!(errno_at(load(&dir).unwrap_err(), &dir), Some(EISDIR));
+        let missing = dir.join("missing.mbq");
+        assert_eq!(errno_at(load(&missing).unwrap_err(), &missing), Some(2));
+        if cfg!(unix) {
+            let zero = Path::new("/dev/zero");
+            assert!(
+                matches!(load(zero), Err(Error::Corrupt(why)) if why.contains("character device"))
+            );
+        }
+        let path = dir.join("m.mbq");
+        let bytes = to_bytes(&memory());
+        for bad in [&bytes[..bytes.len() - 1], &[&bytes[..], b"x"].concat()[..]] {
+            fs::write(&path, bad).unwrap();
+            assert!(matches!(load(&path), Err(Error::Corrupt(why)) if why.contains("implies")));
+        }
+        fs::write(&path, &bytes).unwrap();
+        assert_eq!(to_bytes(&load(&path).unwrap()), bytes);
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn save_errors_name_the_path() {
+        let dir = std::env::temp_dir().join(format!("mbilqr-save-{}", std::process::id()));
+        fs::create_dir_all(&dir).unwrap();
+        let missing = dir.join("no/such/folder/m.mbq");
+        assert_eq!(
+            errno_at(save(&memory(), &missing, false).unwrap_err(), &missing),
+            Some(2)
+        );
+        for overwrite in [false, true] {
+            let err = save(&memory(), &dir, overwrite).unwrap_err();
+            assert_eq!(errno_at(err, &dir), Some(EISDIR));
+        }
         assert_eq!(
             fs::read_dir(&dir).unwrap().count(),
             1,

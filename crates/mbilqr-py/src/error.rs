@@ -3,8 +3,11 @@
 //! classes such as `ShapeError` can also derive from `ValueError`). The classes are looked up
 //! once, when `mbilqr._core` is imported ([`init`]).
 
+use std::io;
+use std::path::Path;
+
 use mbilqr_core::Error;
-use pyo3::exceptions::PyRuntimeError;
+use pyo3::exceptions::{PyOSError, PyRuntimeError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::PyType;
@@ -55,21 +58,41 @@ fn slot(err: &Error) -> Option<usize> {
         Error::Corrupt(_) => 8,
         Error::UnsupportedVersion { .. } => 9,
         Error::FileExists(_) => 10,
-        Error::Io(_) => return None,
+        Error::Io { .. } => return None,
     })
 }
 
 /// Converts a core error into the matching Python exception. I/O errors become the builtin
-/// `OSError` subclass for their kind (`FileNotFoundError`, `PermissionError`, ...).
+/// `OSError` subclass of their errno (`FileNotFoundError`, `PermissionError`, ...), with
+/// `errno`, `strerror` and `filename` set ([`os_error`]).
 pub(crate) fn to_py(err: Error) -> PyErr {
     match (slot(&err), err) {
-        (_, Error::Io(io)) => io.into(),
+        (_, Error::Io { path, source }) => os_error(&path, &source),
         (Some(i), err) => Python::attach(|py| match CLASSES.get(py) {
             Some(classes) => PyErr::from_type(classes[i].bind(py).clone(), err.to_string()),
             None => PyRuntimeError::new_err(format!("mbilqr._core is not initialized: {err}")),
         }),
         (None, err) => PyRuntimeError::new_err(err.to_string()),
     }
+}
+
+/// `OSError(errno, strerror, filename)`, which Python turns into the subclass of the errno,
+/// as `open` raises it: `FileNotFoundError(2, 'No such file or directory', '/x.mbq')`. An
+/// error with no errno (none of the core's) gets `EIO` and its own message.
+fn os_error(path: &Path, source: &io::Error) -> PyErr {
+    const EIO: i32 = 5;
+    Python::attach(|py| {
+        let errno = source.raw_os_error().unwrap_or(EIO);
+        let strerror = match source.raw_os_error() {
+            Some(e) => py
+                .import("os")
+                .and_then(|os| os.call_method1("strerror", (e,)))
+                .and_then(|s| s.extract::<String>())
+                .unwrap_or_else(|_| source.to_string()),
+            None => source.to_string(),
+        };
+        PyOSError::new_err((errno, strerror, path.as_os_str().to_os_string()))
+    })
 }
 
 /// `.py()` turns a core `Result` into a `PyResult` through [`to_py`].

@@ -1,6 +1,7 @@
 //! `mbilqr._core`: the PyO3 binding of `mbilqr-core`, one file per family of the Python
 //! package: the dynamics ([`dynamics`]), iLQR ([`ilqr`]), the small numerical kernels
-//! ([`kernels`]), the memory ([`memory`]) and its controllers ([`controller`]). Each wraps pure
+//! ([`kernels`]), the memory ([`memory`]) and its controllers ([`controller`]); [`signals`] lets Ctrl-C
+//! stop their long calls. Each wraps pure
 //! core functions in thin `#[pyfunction]`s and `#[pyclass]`es: it converts arrays, fills
 //! omitted options from the core's defaults, and maps errors onto `mbilqr.errors`.
 
@@ -16,6 +17,7 @@ mod error;
 mod ilqr;
 mod kernels;
 mod memory;
+mod signals;
 
 /// The extension module `mbilqr._core`.
 #[pymodule]

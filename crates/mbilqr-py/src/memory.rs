@@ -19,6 +19,7 @@ use pyo3::types::PyBytes;
 use crate::controller::PyController;
 use crate::convert::{read, read_opt};
 use crate::error::{CoreResultExt, to_py};
+use crate::signals;
 
 /// Registers `Memory`.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -155,7 +156,7 @@ impl PyMemory {
         if let Some(json) = meta {
             meta_data = meta_data.with_extra_json(json).py()?;
         }
-        let memory = py.detach(|| Memory::new(data, meta_data)).py()?;
+        let memory = signals::detached(py, move || Memory::new(data, meta_data))?.py()?;
         Ok(PyMemory {
             inner: Arc::new(memory),
         })
@@ -178,7 +179,7 @@ impl PyMemory {
     /// Reads a memory file.
     #[staticmethod]
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
-        let memory = py.detach(|| format::load(&path)).py()?;
+        let memory = signals::detached(py, move || format::load(&path))?.py()?;
         Ok(PyMemory {
             inner: Arc::new(memory),
         })
@@ -196,8 +197,11 @@ impl PyMemory {
     #[staticmethod]
     fn concat(py: Python<'_>, memories: Vec<Bound<'_, PyMemory>>) -> PyResult<Self> {
         let parts: Vec<Arc<Memory>> = memories.iter().map(|m| m.get().inner.clone()).collect();
-        let refs: Vec<&Memory> = parts.iter().map(|m| &**m).collect();
-        let memory = py.detach(|| Memory::concat(&refs)).py()?;
+        let memory = signals::detached(py, move || {
+            let refs: Vec<&Memory> = parts.iter().map(|m| &**m).collect();
+            Memory::concat(&refs)
+        })?
+        .py()?;
         Ok(PyMemory {
             inner: Arc::new(memory),
         })
@@ -215,7 +219,8 @@ impl PyMemory {
             .iter()
             .map(|&i| usize::try_from(i).map_err(|_| invalid(format!("index {i} is negative"))))
             .collect::<PyResult<Vec<usize>>>()?;
-        let memory = py.detach(|| self.inner.select(&idx)).py()?;
+        let inner = self.inner.clone();
+        let memory = signals::detached(py, move || inner.select(&idx))?.py()?;
         Ok(PyMemory {
             inner: Arc::new(memory),
         })
@@ -233,10 +238,15 @@ impl PyMemory {
         k: i64,
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
         let k = usize::try_from(k).map_err(|_| invalid(format!("k = {k} must be >= 1")))?;
-        let (xs, rows, one) = read_states(X, self.inner.state_dim())?;
+        let xs_n = self.inner.state_dim();
+        let (xs, rows, one) = read_states(X, xs_n)?;
         let (mut ix, mut dx) = (vec![0u32; rows * k], vec![0.0; rows * k]);
-        py.detach(|| self.inner.tree().knn_batch(&xs, k, &mut ix, &mut dx))
-            .py()?;
+        let tree = self.inner.tree();
+        signals::chunked(py, rows, |r| {
+            let (at, to) = (r.start * k, r.end * k);
+            let queries = &xs[r.start * xs_n..r.end * xs_n];
+            tree.knn_batch(queries, k, &mut ix[at..to], &mut dx[at..to])
+        })?;
         let ix: Vec<i64> = ix.into_iter().map(i64::from).collect();
         let shape = if one { vec![k] } else { vec![rows, k] };
         let ix = PyArray1::from_vec(py, ix).reshape(shape.clone())?;
