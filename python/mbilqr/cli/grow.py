@@ -48,6 +48,7 @@ def _grow(args: argparse.Namespace) -> int:
             max_solutions=args.max_solutions,
             initial=args.initial,
             variant=args.variant,
+            criterion=args.criterion,
         )
     last = summary["growth"][-1]
     low, high = last["success_ci95"]
@@ -83,6 +84,12 @@ def add_grow(sub: Subparsers) -> None:
     p.add_argument("--max-solutions", type=count, default=200, help="budget (default 200)")
     p.add_argument("--initial", type=count, default=10, help="random solutions to start from")
     p.add_argument("--variant", default="C-TI-FF", choices=list(VARIANTS))
+    p.add_argument(
+        "--criterion",
+        default="held",
+        choices=["held", "success"],
+        help="what a probe must achieve (default held: inside eps for the last second)",
+    )
     p.add_argument("--weights", default="q", choices=["q", "none"], help="metric weights")
     p.add_argument("--seed", type=seed, default=0, help="random seed (default 0)")
     p.add_argument("--tests", type=count, default=2000, help="held-out starts (default 2000)")

@@ -6,7 +6,9 @@ and runs the memory's controller on them in lockstep (:func:`mbilqr.evaluate`). 
 failures it runs iLQR again, from the failed start and from the state halfway along the failed
 run, each warm-started from the controls the memory applied there and, as in the paper, from
 random controls; the solutions that end within eps are added. With the acceptance rule a round's
-solutions stay only if they do not lower success on that round's probes.
+solutions stay only if they do not lower success on that round's probes. A probe succeeds when
+its run is *held* (inside eps for the whole last second, which implies the paper's criterion of
+ending within eps), or with ``criterion="success"`` when it ends within eps.
 
 **Stopping rule.** Growth stops when every one of a round's ``N`` probes succeeds, with ``N`` the
 smallest integer with ``target^N <= 1 - confidence``: were the failing share of the region above
@@ -78,7 +80,8 @@ class GrowthSettings:
     ``max_rounds`` are the budgets; ``initial`` random solutions start a growth from nothing;
     ``failures_per_round`` failed probes are planned from per round (from the start and, with
     ``mid_run``, from halfway along the run); ``accept`` turns the acceptance rule on;
-    ``variant`` is the controller grown for; ``steps`` the closed-loop length (2H by default).
+    ``variant`` is the controller grown for; ``steps`` the closed-loop length (2H by default);
+    ``criterion`` is what a probe must achieve, ``"held"`` or ``"success"``.
     """
 
     target: float = 0.99
@@ -91,6 +94,7 @@ class GrowthSettings:
     accept: bool = True
     variant: str = "C-TI-FF"
     steps: int | None = None
+    criterion: str = "held"
 
     def check(self) -> None:
         """InvalidArgumentError for a target or confidence outside (0, 1), a budget below 1
@@ -106,6 +110,10 @@ class GrowthSettings:
         if self.initial > self.max_solutions:
             raise InvalidArgumentError(
                 f"initial ({self.initial}) must not exceed max_solutions ({self.max_solutions})"
+            )
+        if self.criterion not in ("held", "success"):
+            raise InvalidArgumentError(
+                f"criterion must be 'held' or 'success', got {self.criterion!r}"
             )
         if self.variant not in VARIANTS:
             raise InvalidArgumentError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
@@ -153,7 +161,7 @@ def _plan(
     """The tasks from the first ``failures_per_round`` failed probes of ``result``."""
     plan = _Plan()
     assert result.trajectories is not None
-    failed = np.flatnonzero(~result.success)[: settings.failures_per_round]
+    failed = np.flatnonzero(~_passed(result, settings))[: settings.failures_per_round]
     for i in failed:
         run = result.trajectories[i]
         x0 = run[0]
@@ -164,6 +172,11 @@ def _plan(
             middle = system.horizon // 2
             plan.add(run[middle], _applied_controls(system, controller, run, middle), "warm-mid")
     return plan
+
+
+def _passed(result: Evaluation, settings: GrowthSettings) -> npt.NDArray[np.bool_]:
+    """Which runs of ``result`` meet the growth's criterion."""
+    return result.held if settings.criterion == "held" else result.success
 
 
 def _evaluate(
@@ -261,11 +274,11 @@ def _round(
     entry: dict[str, Any] = {
         "round": round_index,
         "probes": len(probes),
-        "failures": int(np.count_nonzero(~before.success)),
+        "failures": int(np.count_nonzero(~_passed(before, settings))),
         "unstable": int(np.count_nonzero(before.unstable_step >= 0)),
-        "success_before": before.success_rate,
+        "success_before": float(np.mean(_passed(before, settings))),
     }
-    if before.success.all():
+    if _passed(before, settings).all():
         return memory, entry, True
     controller = memory.controller(settings.variant)
     plan = _plan(system, controller, before, settings, seed, round_index)
@@ -302,8 +315,8 @@ def _accepted(
     first_id = int(memory.solution_ids.max()) + 1 if len(memory) else 0
     candidate = assemble(type(memory), system, memory, trajectories, memory.meta, memory.weights)
     after = _evaluate(system, candidate, settings, probes) if settings.accept else None
-    log["success_after"] = None if after is None else after.success_rate
-    if after is not None and after.success.sum() < before.success.sum():
+    log["success_after"] = None if after is None else float(np.mean(_passed(after, settings)))
+    if after is not None and _passed(after, settings).sum() < _passed(before, settings).sum():
         return memory, log
     origins = [{"id": first_id + j, "kind": kind} for j, (_, kind) in enumerate(kept)]
     log.update(accepted=True, added=len(trajectories), solutions=origins)

@@ -1,0 +1,51 @@
+"""LQR at the goal against scipy's DARE, and the basin switch against its two controllers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+import mbilqr
+from mbilqr.controllers import BasinSwitch, GoalLqr, goal_linearization
+from tests.pendulum import solved_memory
+
+
+@pytest.mark.parametrize("name", ["pendulum", "cartpole", "acrobot"])
+def test_the_goal_gain_is_scipys(name: str) -> None:
+    system = mbilqr.systems.BUILTIN[name]()
+    A, B, P, K = goal_linearization(system)
+    expected = scipy.linalg.solve_discrete_are(A, B, system.Q, system.R)
+    scale = np.abs(expected).max()
+    np.testing.assert_allclose(P, expected, rtol=1e-7, atol=1e-9 * scale)
+    gain = np.linalg.solve(system.R + B.T @ expected @ B, B.T @ expected @ A)
+    np.testing.assert_allclose(K, gain, rtol=1e-7, atol=1e-9 * np.abs(gain).max())
+
+
+def test_the_law_is_the_clipped_linear_feedback() -> None:
+    system = mbilqr.systems.cartpole()
+    lqr = GoalLqr(system)
+    X = system.goal + np.random.default_rng(0).normal(0, 0.3, (50, system.state_dim))
+    expected = np.clip(-(X - system.goal) @ lqr.K.T, system.lower, system.upper)
+    np.testing.assert_array_equal(lqr.batch(X), expected)
+    np.testing.assert_array_equal(lqr(X[3]), expected[3])
+    np.testing.assert_allclose(lqr.value(X[3]), (X[3] - system.goal) @ lqr.P @ (X[3] - system.goal))
+
+
+def test_the_switch_uses_lqr_inside_and_the_memory_outside() -> None:
+    system = mbilqr.systems.pendulum()
+    memory = solved_memory(system, 2, seed=0)
+    lqr, outer = GoalLqr(system), memory.controller("C-TI")
+    X = np.vstack([system.goal + np.array([0.01, 0.0, 0.05]), system.sample_starts(20, 1)])
+    rho = float(lqr.value(X[0])) * 1.01
+    switch = BasinSwitch(lqr, rho, outer)
+    inside = lqr.value(X) <= rho
+    assert inside[0] and not inside[1:].all()
+    U = switch.batch(X)
+    for i, x in enumerate(X):
+        expected = lqr(x) if inside[i] else outer(x)
+        np.testing.assert_array_equal(U[i], expected)
+        np.testing.assert_array_equal(switch(x), expected)
+    assert not switch.stateful
+    single = BasinSwitch(lqr, rho, memory.controller("C-TI", single_use=True))
+    assert single.stateful and single.fresh().outer is not single.outer
