@@ -14,11 +14,12 @@ from typing import Any
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 import mbilqr
 from mbilqr.errors import InvalidArgumentError, SystemMismatchError
 from mbilqr.memory import WorkerPool, strip_runtime
-from mbilqr.memory.growth import probes_needed, q_weights
+from mbilqr.memory.growth import p_weights, probes_needed, q_weights
 
 TINY: dict[str, Any] = {
     "target": 0.98,
@@ -167,9 +168,12 @@ def test_add_solutions_appends_exemplars_with_new_ids() -> None:
         memory.add_solutions(mbilqr.systems.cartpole(), solutions)
 
 
-def test_q_weights_scale_the_metric() -> None:
+def test_q_and_p_weights_scale_the_metric() -> None:
     cartpole = mbilqr.systems.cartpole()
     np.testing.assert_array_equal(q_weights(cartpole), [0.1, 0.1, 1.0, 0.01, 0.01])
+    A, B = cartpole.linearize(np.array([cartpole.goal] * 2), np.zeros((1, 1)))
+    P = scipy.linalg.solve_discrete_are(A[0], B[0], cartpole.Q, cartpole.R)
+    np.testing.assert_allclose(p_weights(cartpole), np.diag(P) / np.diag(P).max(), rtol=1e-7)
 
 
 @pytest.mark.parametrize(

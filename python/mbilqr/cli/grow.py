@@ -40,7 +40,7 @@ def _grow(args: argparse.Namespace) -> int:
             seed=args.seed,
             tests=args.tests,
             baseline=not args.no_baseline,
-            weights=None if args.weights == "none" else "q",
+            weights=args.weights,
             executor=executor,
             progress=not args.no_progress,
             target=args.target,
@@ -90,7 +90,12 @@ def add_grow(sub: Subparsers) -> None:
         choices=["held", "success"],
         help="what a probe must achieve (default held: inside eps for the last second)",
     )
-    p.add_argument("--weights", default="q", choices=["q", "none"], help="metric weights")
+    p.add_argument(
+        "--weights",
+        default="q",
+        choices=["q", "p", "ones"],
+        help="metric weights: diag(Q), the goal DARE's diag(P), or ones (default q)",
+    )
     p.add_argument("--seed", type=seed, default=0, help="random seed (default 0)")
     p.add_argument("--tests", type=count, default=2000, help="held-out starts (default 2000)")
     p.add_argument("--no-baseline", action="store_true", help="skip the random-sampling curve")

@@ -39,7 +39,7 @@ import numpy.typing as npt
 
 from mbilqr.checks import count
 from mbilqr.checks import seed as check_seed
-from mbilqr.controllers import VARIANTS
+from mbilqr.controllers import VARIANTS, goal_linearization
 from mbilqr.errors import BuildMismatchError, FormatError, InvalidArgumentError
 from mbilqr.evaluation import Evaluation, evaluate
 from mbilqr.memory.assemble import assemble
@@ -50,7 +50,15 @@ from mbilqr.memory.runner import AttemptRunner
 from mbilqr.memory.store import MemoryStore
 from mbilqr.systems import System
 
-__all__ = ["GROWTH_FORMAT", "GrowthSettings", "grow", "probes_needed", "q_weights"]
+__all__ = [
+    "GROWTH_FORMAT",
+    "GrowthSettings",
+    "grow",
+    "metric_weights",
+    "p_weights",
+    "probes_needed",
+    "q_weights",
+]
 
 _M = TypeVar("_M", bound=MemoryStore)
 FloatArray = npt.NDArray[np.float64]
@@ -70,6 +78,41 @@ def q_weights(system: System) -> FloatArray:
     """The metric weights ``diag(Q) / max(diag(Q))``: the state cost's own scaling."""
     diagonal: FloatArray = np.diag(system.Q).astype(np.float64)
     return diagonal / float(diagonal.max())
+
+
+def p_weights(system: System) -> FloatArray:
+    """The metric weights ``diag(P) / max(diag(P))`` of the goal DARE's ``P``: the scaling of
+    the LQR cost-to-go at the goal."""
+    _, _, P, _ = goal_linearization(system)
+    diagonal: FloatArray = np.diag(P).astype(np.float64)
+    return diagonal / float(diagonal.max())
+
+
+def _ones(system: System) -> FloatArray:
+    """The plain Euclidean metric's weights."""
+    return np.ones(system.state_dim)
+
+
+def metric_weights(
+    system: System, weights: npt.ArrayLike | str | None, default: npt.ArrayLike | None = None
+) -> FloatArray:
+    """Metric weights from a name (``"q"``: :func:`q_weights`, ``"p"``: :func:`p_weights`,
+    ``"ones"``), an array (n,), or None (``default``, ones when None)."""
+    if isinstance(weights, str):
+        named = {"q": q_weights, "p": p_weights, "ones": _ones}
+        if weights not in named:
+            raise InvalidArgumentError(
+                f"weights must be one of {sorted(named)}, an array or None, got {weights!r}"
+            )
+        return np.asarray(named[weights](system), dtype=np.float64)
+    if weights is None:
+        return np.ones(system.state_dim) if default is None else np.asarray(default, float)
+    array = np.asarray(weights, dtype=np.float64)
+    if array.shape != (system.state_dim,):
+        raise InvalidArgumentError(
+            f"weights must have shape ({system.state_dim},), got {array.shape}"
+        )
+    return array
 
 
 @dataclass(frozen=True)
@@ -346,7 +389,7 @@ def grow(
     settings.check()
     options.check()
     path = Path(options.path) if options.path is not None else None
-    metric = _weights(system, start, weights)
+    metric = metric_weights(system, weights, None if start is None else start.weights)
     header = _log_header(system, settings, seed, metric)
     resumed = _resume(memory_class, path, header)
     if resumed is not None and resumed[3]:
@@ -359,25 +402,6 @@ def grow(
         )
         rounds, seconds = [], []
     return _loop(system, memory, (rounds, seconds), header, settings, seed, options, path)
-
-
-def _weights(
-    system: System, start: MemoryStore | None, weights: npt.ArrayLike | str | None
-) -> FloatArray:
-    """The metric weights: ``"q"`` for :func:`q_weights`, an array, or (None) the start
-    memory's own (ones for a new one)."""
-    if isinstance(weights, str):
-        if weights != "q":
-            raise InvalidArgumentError(f"weights must be 'q', an array or None, got {weights!r}")
-        return q_weights(system)
-    if weights is None:
-        return np.ones(system.state_dim) if start is None else np.asarray(start.weights)
-    array = np.asarray(weights, dtype=np.float64)
-    if array.shape != (system.state_dim,):
-        raise InvalidArgumentError(
-            f"weights must have shape ({system.state_dim},), got {array.shape}"
-        )
-    return array
 
 
 def _loop(

@@ -122,8 +122,9 @@ class Memory(MemoryStore):
             target, confidence: the coverage to show, each in (0, 1).
             max_solutions: the budget of solutions, the start's included.
             seed: an integer >= 0; the whole growth is the same bit for bit given it.
-            weights: the metric weights: ``"q"`` for ``diag(Q) / max(diag(Q))``, an array
-                (n,), or None (the start's own; ones for a new memory).
+            weights: the metric weights: ``"q"`` for ``diag(Q) / max(diag(Q))``, ``"p"`` for
+                the goal DARE's ``diag(P) / max(diag(P))``, ``"ones"``, an array (n,), or None
+                (the start's own; ones for a new memory).
             executor, progress, batch: as for :meth:`build` (the iLQR solves run there).
             path: save the memory there after every round, so that rerunning the same call
                 after a kill continues; a finished growth there is returned as it is.
