@@ -638,11 +638,7 @@ mod tests {
             let err = save(&memory(), &dir, overwrite).unwrap_err();
             assert_eq!(errno_at(err, &dir), Some(EISDIR));
         }
-        assert_eq!(
-            fs::read_dir(&dir).unwrap().count(),
-            1,
-            "no temporary file left"
-        );
+        assert_eq!(fs::read_dir(&dir).unwrap().count(), 0, "no file left");
         fs::remove_dir_all(&dir).unwrap();
     }
 }
