@@ -19,13 +19,13 @@
 //! nominal (the memory's C-TI): `clip(ū + k̃ + K̃ δx)` minimizes the step's model over the
 //! box exactly when m = 1, where the clamped-row gains answer no deviation at all.
 
-use crate::boxqp::{BoxQp, BoxQpOptions};
+use crate::boxqp::{BoxQp, BoxQpOptions, check_box};
 use crate::cost::StageDerivatives;
 use crate::dense::{
     Dim, Dynamic, Fixed, chol_solve, cholesky_in_place, dot, gemm, gemm_acc, gemm_tn_acc, gemv_acc,
     gemv_t_acc,
 };
-use crate::error::{Error, Result, buffer_len, ensure_bounds, ensure_finite, ensure_len};
+use crate::error::{Error, Result, buffer_len, ensure_finite, ensure_len};
 
 /// The output of a backward pass: feed-forward `k` (H x m), gains `K` (H x m x n), and the
 /// expected-reduction coefficients `ΔV = [Σ k'Q_u, Σ 1/2 k'Q_uu k]`.
@@ -217,7 +217,8 @@ impl BackwardPass {
     ///
     /// Errors on bad input: lengths that do not fit `n`, `m` and `H = len(us) / m`
     /// ([`Error::Shape`]), a non-finite input or warm start ([`Error::NonFinite`]), and a `mu`
-    /// that is not finite and `>= 0` or `lower > upper` ([`Error::InvalidArgument`]).
+    /// that is not finite and `>= 0` or bounds rejected by [`check_box`]
+    /// ([`Error::InvalidArgument`]).
     pub fn run(&mut self, p: &PassInputs<'_>, mu: f64, out: &mut Gains) -> Result<()> {
         self.run_opt(p, mu, out, None)
     }
@@ -352,7 +353,7 @@ impl BackwardPass {
                 "mu = {mu} must be finite and >= 0"
             )));
         }
-        ensure_bounds("the control bounds", p.lower, p.upper)?;
+        check_box("the control bounds", p.lower, p.upper)?;
         Ok(h)
     }
 

@@ -14,19 +14,22 @@
 //! Matrices are flat, row-major `m x m` slices.
 
 use crate::dense::{chol_solve, cholesky_in_place};
-use crate::error::{Error, Result, buffer_len, ensure_bounds, ensure_finite, ensure_len};
+use crate::error::{Error, Result, buffer_len, ensure_finite, ensure_len};
 
 /// Tolerances of [`BoxQp::solve`].
 ///
-/// Without iterations the solver only projects its start onto the box; options under which
-/// the line search may not end are refused:
+/// Without iterations the solver only projects its start onto the box, which is an answer
+/// only if that point already solves the QP; options under which the line search may not
+/// end are refused:
 ///
 /// ```
-/// use mbilqr_core::{BoxQp, BoxQpOptions, BoxQpStatus};
+/// use mbilqr_core::{BoxQp, BoxQpOptions, BoxQpStatus, Error};
 /// let mut qp = BoxQp::new(2, BoxQpOptions { max_iter: 0, ..Default::default() }).unwrap();
-/// let (h, g, mut x) = ([1.0, 0.0, 0.0, 1.0], [0.0; 2], [0.0; 2]);
-/// let status = qp.solve(&h, &g, &[-1.0; 2], &[1.0; 2], Some(&[3.0, -0.5]), &mut x).unwrap();
-/// assert_eq!((status, x), (BoxQpStatus::MaxIterations, [1.0, -0.5]));
+/// let (h, g, mut x) = ([1.0, 0.0, 0.0, 1.0], [-3.0, 0.0], [0.0; 2]);
+/// let status = qp.solve(&h, &g, &[-1.0; 2], &[1.0; 2], Some(&[3.0, 0.0]), &mut x).unwrap();
+/// assert_eq!((status, x), (BoxQpStatus::MaxIterations, [1.0, 0.0]));
+/// let gave_up = qp.solve(&h, &g, &[-1.0; 2], &[1.0; 2], Some(&[-1.0, 0.5]), &mut x);
+/// assert!(matches!(gave_up, Err(Error::NoConvergence(_))));
 /// assert!(BoxQp::new(2, BoxQpOptions { step_dec: 1.0, ..Default::default() }).is_err());
 /// ```
 #[derive(Debug, Clone, Copy)]
@@ -164,10 +167,18 @@ impl BoxQp {
     /// Minimises `1/2 x'Hx + g'x` over `lower <= x <= upper`, starting from `start` (zeros
     /// when `None`) clamped to the box, and writes the solution into `x`.
     ///
+    /// It returns only a solution: whatever the status, `x` satisfies the optimality test of
+    /// [`kkt_residual`], `max_i |x_i - clip(x_i - ∇_i, l_i, u_i)| <= KKT_TOL · s` with
+    /// `∇ = g + Hx` and the scale `s = max(1, |g|_∞, |H|_∞ |x|_∞)`; when the iteration gives
+    /// up before that (too many iterations, a step that underflows, an objective that
+    /// overflows for huge gradients, a near-singular `H`), the call fails with
+    /// [`Error::NoConvergence`] rather than return its start point as if it were the answer.
+    ///
     /// Errors: lengths other than `m x m` and `m` ([`Error::Shape`]), a non-finite `H`, `g`
-    /// or `start` ([`Error::NonFinite`]), `lower > upper` or a NaN bound
-    /// ([`Error::InvalidArgument`]), and [`Error::NotPositiveDefinite`] when the free block
-    /// `H_ff` has no Cholesky factor.
+    /// or `start` ([`Error::NonFinite`]), bounds rejected by [`check_box`]
+    /// ([`Error::InvalidArgument`]), an `H` that is not symmetric up to `1e-10 |H|_max` or
+    /// whose free block `H_ff` has no Cholesky factor ([`Error::NotPositiveDefinite`]), and
+    /// [`Error::NoConvergence`] as above.
     pub fn solve(
         &mut self,
         h: &[f64],
@@ -189,12 +200,22 @@ impl BoxQp {
         for (what, v) in [("H", h), ("g", g)] {
             ensure_finite(what, v)?;
         }
-        ensure_bounds("the box-QP bounds", lower, upper)?;
+        check_box("the box-QP bounds", lower, upper)?;
+        check_symmetric(h, m)?;
         match start {
             Some(start) => x.copy_from_slice(start),
             None => x.fill(0.0),
         }
-        self.solve_checked(h, g, lower, upper, x)
+        let status = self.solve_checked(h, g, lower, upper, x)?;
+        let residual = kkt_residual(h, g, lower, upper, x);
+        if residual <= KKT_TOL {
+            Ok(status)
+        } else {
+            Err(Error::NoConvergence(format!(
+                "the box QP stopped ({status:?}) at a point that is not a solution \
+                 (relative KKT residual {residual:e} > {KKT_TOL:e})"
+            )))
+        }
     }
 
     /// [`BoxQp::solve`] on inputs of the right lengths with `lower <= upper` (the backward
@@ -384,6 +405,76 @@ impl BoxQp {
                 return None;
             }
         }
+    }
+}
+
+/// The largest relative KKT residual [`BoxQp::solve`] accepts.
+pub const KKT_TOL: f64 = 1e-6;
+
+/// The relative optimality residual of `x` for the box QP:
+/// `max_i |x_i - clip(x_i - ∇_i, l_i, u_i)| / max(1, |g|_∞, |H|_∞ |x|_∞)` with `∇ = g + Hx`,
+/// zero exactly at a KKT point (a zero gradient on free variables, an outward one at a
+/// bound); NaN or `inf` when the gradient overflows.
+///
+/// ```
+/// use mbilqr_core::boxqp::kkt_residual;
+/// let (h, g) = ([1.0, 0.0, 0.0, 1.0], [-5.0, 0.5]);
+/// assert_eq!(kkt_residual(&h, &g, &[-1.0; 2], &[1.0; 2], &[1.0, -0.5]), 0.0);
+/// assert_eq!(kkt_residual(&h, &g, &[-1.0; 2], &[1.0; 2], &[0.0, 0.0]), 1.0 / 5.0);
+/// ```
+pub fn kkt_residual(h: &[f64], g: &[f64], lower: &[f64], upper: &[f64], x: &[f64]) -> f64 {
+    let mut grad = vec![0.0; x.len()];
+    gradient(h, g, x, &mut grad);
+    let amax = |v: &[f64]| v.iter().fold(0.0, |a: f64, b| a.max(b.abs()));
+    let scale = amax(g).max(amax(h) * amax(x) * x.len() as f64).max(1.0);
+    let worst = (0..x.len())
+        .map(|i| (x[i] - (x[i] - grad[i]).clamp(lower[i], upper[i])).abs())
+        .fold(0.0, |a: f64, b| if b.is_nan() { b } else { a.max(b) });
+    worst / scale
+}
+
+/// Checks box bounds: `lower_i <= upper_i` with no NaN, no `lower_i = +inf` and no
+/// `upper_i = -inf` (such a box holds no real number, `lower = upper = inf` included);
+/// `lower_i = -inf` and `upper_i = +inf` mean unbounded ([`Error::InvalidArgument`] naming
+/// `what` and the first bad index).
+///
+/// ```
+/// use mbilqr_core::boxqp::check_box;
+/// let inf = f64::INFINITY;
+/// assert!(check_box("u", &[-inf, 0.0], &[inf, 0.0]).is_ok());
+/// for (lo, hi) in [(1.0, 0.0), (f64::NAN, 1.0), (inf, inf), (-inf, -inf)] {
+///     assert!(check_box("u", &[lo], &[hi]).is_err());
+/// }
+/// ```
+pub fn check_box(what: &str, lower: &[f64], upper: &[f64]) -> Result<()> {
+    let bad = lower
+        .iter()
+        .zip(upper)
+        .position(|(&l, &u)| !(l <= u && l < f64::INFINITY && u > f64::NEG_INFINITY));
+    match bad {
+        None => Ok(()),
+        Some(i) => Err(Error::InvalidArgument(format!(
+            "{what} need lower <= upper, without NaN, lower < inf and upper > -inf \
+             (index {i}: lower = {}, upper = {})",
+            lower[i], upper[i]
+        ))),
+    }
+}
+
+/// Checks that the `m x m` Hessian `h` is symmetric up to `1e-10 max(1, |h|_max)`, the
+/// tolerance of the DARE's weights ([`Error::NotPositiveDefinite`] "must be symmetric").
+fn check_symmetric(h: &[f64], m: usize) -> Result<()> {
+    let scale = h.iter().fold(1.0, |a: f64, b| a.max(b.abs()));
+    let asym = (0..m)
+        .flat_map(|i| (0..i).map(move |j| (i, j)))
+        .map(|(i, j)| (h[i * m + j] - h[j * m + i]).abs())
+        .fold(0.0, f64::max);
+    if asym <= 1e-10 * scale {
+        Ok(())
+    } else {
+        Err(Error::NotPositiveDefinite(format!(
+            "the box-QP Hessian must be symmetric (|H - H'|_max = {asym:e})"
+        )))
     }
 }
 

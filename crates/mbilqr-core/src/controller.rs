@@ -252,21 +252,17 @@ const BATCH_CHUNK: usize = 512;
 impl Controller {
     /// A controller over `memory`.
     ///
-    /// Errors: an empty memory ([`Error::EmptyMemory`]), `k == 0`, a bandwidth that is not
-    /// finite and `> 0`, or C-TI on a memory without TI gains ([`Error::InvalidArgument`]).
+    /// Errors: an empty memory ([`Error::EmptyMemory`]); `k == 0` or `k` larger than the
+    /// memory's `N` exemplars, a bandwidth `h` for which `2 h²` is not a normal positive
+    /// number (zero, subnormal, infinite or NaN, so that the weights `exp(-Δ / 2h²)` would be
+    /// NaN), or C-TI on a memory without TI gains ([`Error::InvalidArgument`]).
     pub fn new(memory: Arc<Memory>, options: ControllerOptions) -> Result<Self> {
         if memory.is_empty() {
             return Err(Error::EmptyMemory);
         }
-        if options.k == 0 {
-            return Err(Error::InvalidArgument("k must be at least 1".into()));
-        }
-        if let Averaging::Gaussian { bandwidth } = options.averaging
-            && !(bandwidth > 0.0 && bandwidth.is_finite())
-        {
-            return Err(Error::InvalidArgument(format!(
-                "bandwidth {bandwidth} must be finite and > 0"
-            )));
+        memory.tree().check_k(options.k)?;
+        if let Averaging::Gaussian { bandwidth } = options.averaging {
+            check_bandwidth(bandwidth)?;
         }
         if options.variant == Variant::CTi && memory.exemplars().ti_gains.is_none() {
             return Err(Error::InvalidArgument(
@@ -300,7 +296,10 @@ impl Controller {
 
     /// Writes the control for state `x` (`n`) into `u` (`m`).
     ///
-    /// Errors: a wrong length ([`Error::Shape`]) or a non-finite state ([`Error::NonFinite`]).
+    /// Errors: a wrong length ([`Error::Shape`]), a non-finite state, a state whose distance
+    /// to its nearest exemplar overflows, or a control that comes out non-finite (gains so
+    /// large that `inf - inf` appears) ([`Error::NonFinite`]): a NaN is never clipped into a
+    /// bound and returned as a control.
     pub fn control(&self, x: &[f64], u: &mut [f64], scratch: &mut Scratch) -> Result<()> {
         ensure_len("u", u, self.memory.control_dim())?;
         ensure_len("query", x, self.memory.state_dim())?;
@@ -317,11 +316,24 @@ impl Controller {
             && self.options.k == 1
             && let Some(nb) = self.memory.tree().nearest_checked(x)
         {
+            check_distance(nb.dist2)?;
             self.propose(x, nb.index as usize, 1.0, u, true);
-            self.clip(u);
-            return Ok(());
+            return self.finish(u);
         }
         self.serve_general(x, u, scratch)
+    }
+
+    /// Clips the averaged control `u` to the bounds after checking that it is finite
+    /// ([`Error::NonFinite`] otherwise, leaving `u` unclipped): `clip(NaN)` would be a bound.
+    #[inline(always)]
+    fn finish(&self, u: &mut [f64]) -> Result<()> {
+        if !u.iter().all(|v| v.is_finite()) {
+            return Err(Error::NonFinite(
+                "the control (the exemplars' gains or controls overflow at this state)".into(),
+            ));
+        }
+        self.clip(u);
+        Ok(())
     }
 
     /// The k-NN (or single-use) path of [`Controller::serve`].
@@ -330,7 +342,7 @@ impl Controller {
         match &self.used {
             None => {
                 let found = tree.knn(x, self.options.k, scratch)?;
-                self.combine(x, found, u);
+                self.combine(x, found, u)?;
             }
             Some(mask) => {
                 let mut mask = lock(mask);
@@ -343,7 +355,7 @@ impl Controller {
                     mask.reset(tree);
                 }
                 let found = tree.knn_unused(x, self.options.k, &mask, scratch)?;
-                self.combine(x, found, u);
+                self.combine(x, found, u)?;
                 for nb in found {
                     mask.mark(tree, nb.index)?;
                 }
@@ -380,10 +392,20 @@ impl Controller {
         if self.options.k == 1
             && self.memory.tree().nearest_each(xs, m, us, |x, nb, u| {
                 self.propose(x, nb.index as usize, 1.0, u, true);
-                self.clip(u);
+                if check_distance(nb.dist2).is_err() || self.finish(u).is_err() {
+                    u.fill(f64::NAN);
+                }
             })
         {
-            return Ok(());
+            // A row that failed holds NaN: report it as `control` would.
+            return match us.chunks_exact(m).position(|u| u[0].is_nan()) {
+                Some(row) => self.control(
+                    &xs[row * n..row * n + n],
+                    &mut vec![0.0; m],
+                    &mut Scratch::default(),
+                ),
+                None => Ok(()),
+            };
         }
         xs.par_chunks(BATCH_CHUNK * n)
             .zip(us.par_chunks_mut(BATCH_CHUNK * m))
@@ -454,8 +476,9 @@ impl Controller {
             .try_for_each(|&i| mask.mark(self.memory.tree(), i))
     }
 
-    /// `u = clip(Σ c_j y_j / Σ c_j)` over the neighbours `found` (non-empty).
-    fn combine(&self, x: &[f64], found: &[Neighbor], u: &mut [f64]) {
+    /// `u = clip(Σ c_j y_j / Σ c_j)` over the neighbours `found` (non-empty), after checking
+    /// that it is finite ([`Controller::finish`]).
+    fn combine(&self, x: &[f64], found: &[Neighbor], u: &mut [f64]) -> Result<()> {
         if let [only] = found {
             self.propose(x, only.index as usize, 1.0, u, true);
         } else {
@@ -474,7 +497,7 @@ impl Controller {
             }
             u.iter_mut().for_each(|v| *v /= total);
         }
-        self.clip(u);
+        self.finish(u)
     }
 
     /// `u <- min(max(u, lower), upper)`.
@@ -514,6 +537,31 @@ impl Controller {
             }
             *v = if overwrite { c * y } else { *v + c * y };
         }
+    }
+}
+
+/// Checks a Gaussian bandwidth `h`: `h > 0` with `2 h²` a normal floating-point number, so
+/// that `c_j = exp(-(d_j² - d_1²) / 2h²)` is never `0 / 0` ([`Error::InvalidArgument`]).
+fn check_bandwidth(h: f64) -> Result<()> {
+    if h > 0.0 && (2.0 * h * h).is_normal() {
+        Ok(())
+    } else {
+        Err(Error::InvalidArgument(format!(
+            "bandwidth {h:e} must be > 0 with 2 h^2 a finite, normal number (not 0, subnormal or inf)"
+        )))
+    }
+}
+
+/// Checks the squared distance `d²` of a query to its nearest exemplar: an overflow to `inf`
+/// would make every exemplar tie and the lowest index win ([`Error::NonFinite`]).
+#[inline(always)]
+fn check_distance(dist2: f64) -> Result<()> {
+    if dist2.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::NonFinite(
+            "the distance from the state to its nearest exemplar (it overflows)".into(),
+        ))
     }
 }
 

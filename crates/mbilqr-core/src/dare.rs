@@ -181,7 +181,8 @@ pub fn solve_dare_matrices(
         .cholesky()
         .ok_or_else(|| Error::NotPositiveDefinite("R".into()))?;
     let g = b * r_chol.solve(&b.transpose());
-    let (mut p, iterations) = doubling(a, g, q.clone(), options).ok_or_else(|| diagnose(a, b))?;
+    let (mut p, iterations) =
+        doubling(a, g, q.clone(), options).ok_or_else(|| diagnose(a, b, &q))?;
     for _ in 0..MAX_REFINEMENTS {
         if relative_residual(a, b, &q, &r, &p) <= REFINE_BELOW {
             break;
@@ -319,7 +320,8 @@ fn doubling(
     let (y, rest) = rest.split_at_mut(nn);
     let (tmp, next) = rest.split_at_mut(nn);
     let mut piv = vec![0; n];
-    let blow_up = 1e14 * frobenius(&h).max(1.0);
+    let tol = options.tol.max(rounding_floor(n));
+    let mut last_step = f64::INFINITY;
     for iter in 1..=options.max_iter {
         gemm(&g, n, n, &h, n, w);
         (0..n).for_each(|i| w[i * n + i] += 1.0);
@@ -340,15 +342,30 @@ fn doubling(
         let step = frobenius_diff(next, &h);
         symmetrize_into(next, n, &mut h);
         symmetrize_in_place(&mut g, n);
-        let size = frobenius(&h);
-        if !size.is_finite() || size > blow_up {
+        let size = frobenius(&h).max(1.0);
+        if !size.is_finite() {
             return None;
         }
-        if step <= options.tol * size.max(1.0) {
+        // Converged, or stalled at the rounding level after the quadratic phase: the
+        // refinement and `verify` then decide.
+        let stalled = step >= last_step && step <= STALL_BELOW * size;
+        if step <= tol * size || stalled {
             return Some((DMatrix::from_row_slice(n, n, &h), iter));
         }
+        last_step = step;
     }
     None
+}
+
+/// A doubling step that no longer shrinks and is below this share of `||H||_F` has reached
+/// the rounding level (the iteration converges quadratically before that).
+const STALL_BELOW: f64 = 1e-8;
+
+/// The smallest relative step `||H_{j+1} - H_j||_F / ||H_j||_F` that rounding lets the
+/// doubling reach for `n` states, `8 n ε`: each of the `n²` entries of the step carries an
+/// error of about `n ε |H|`, so a fixed `1e-14` cannot be met from `n ≈ 50` on.
+fn rounding_floor(n: usize) -> f64 {
+    8.0 * n as f64 * f64::EPSILON
 }
 
 /// `K = (R + B'PB)^-1 B'PA` by a Cholesky solve.
@@ -425,17 +442,22 @@ fn spectral_radius(m: &DMatrix<f64>) -> f64 {
 
 /// Explains a failed doubling iteration: [`Error::Unstabilizable`] when some eigenvalue
 /// `|lambda| >= 1` of `A` fails the PBH rank test `rank [A - lambda I, B] = n`, otherwise
-/// [`Error::NoConvergence`].
-fn diagnose(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Error {
-    match uncontrollable_unstable_mode(a, b) {
-        Some(lambda) => Error::Unstabilizable(format!(
+/// [`Error::NoConvergence`], blaming an unobservable unit-circle mode of `(A, Q)` only when
+/// the PBH test `rank [A' - lambda I, Q] = n` on `|lambda| = 1` finds one.
+fn diagnose(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>) -> Error {
+    if let Some(lambda) = uncontrollable_unstable_mode(a, b) {
+        return Error::Unstabilizable(format!(
             "(A, B) is not stabilizable: the mode lambda = {lambda} (|lambda| >= 1) is uncontrollable"
-        )),
-        None => Error::NoConvergence(
-            "the doubling iteration did not converge; (A, Q) may have unobservable modes on the unit circle"
-                .into(),
-        ),
+        ));
     }
+    let on_circle = uncontrollable_unstable_mode(&a.transpose(), q)
+        .filter(|lambda| (lambda.norm() - 1.0).abs() <= 1e-6);
+    Error::NoConvergence(match on_circle {
+        Some(lambda) => format!(
+            "the doubling iteration did not converge: (A, Q) has the unobservable mode lambda = {lambda} on the unit circle"
+        ),
+        None => "the doubling iteration did not converge (the DARE is too ill-conditioned)".into(),
+    })
 }
 
 /// An eigenvalue `lambda` of `A` with `|lambda| >= 1` for which `[A - lambda I, B]` loses rank.

@@ -17,6 +17,7 @@ use std::fmt;
 use std::str::FromStr;
 
 use crate::backward::{BackwardPass, Gains, PassInputs};
+use crate::boxqp::check_box;
 use crate::cost::{QuadraticCost, StageDerivatives, value_derivatives};
 use crate::dare::solve_dare;
 use crate::dynamics::{AffinePolicy, Dynamics};
@@ -230,8 +231,9 @@ impl Ilqr {
     /// A solver for `cost` with `lower <= u <= upper` (m values each, infinite ones allowed);
     /// a bound left `None` is `-inf` (lower) or `+inf` (upper) for every control.
     ///
-    /// Errors: bounds of other lengths than m ([`Error::Shape`]), `lower > upper`, a NaN
-    /// bound or invalid options ([`Error::InvalidArgument`]).
+    /// Errors: bounds of other lengths than m ([`Error::Shape`]), bounds rejected by
+    /// [`check_box`] (`lower > upper`, NaN, `lower = +inf`, `upper = -inf`) or invalid options
+    /// (finite `mu_init >= 0` and `mu_factor > 1` among them) ([`Error::InvalidArgument`]).
     pub fn new(
         cost: QuadraticCost,
         lower: Option<Vec<f64>>,
@@ -243,23 +245,17 @@ impl Ilqr {
         let upper = upper.unwrap_or_else(|| vec![f64::INFINITY; m]);
         ensure_len("lower", &lower, m)?;
         ensure_len("upper", &upper, m)?;
-        if lower.iter().chain(&upper).any(|v| v.is_nan())
-            || lower.iter().zip(&upper).any(|(l, u)| l > u)
-        {
-            return Err(Error::InvalidArgument(
-                "control bounds need lower <= upper, without NaN".into(),
-            ));
-        }
+        check_box("the control bounds", &lower, &upper)?;
         let bad_options = options.max_iter == 0
             || options.alphas.is_empty()
             || options.alphas.iter().any(|a| !(*a > 0.0 && *a <= 1.0))
-            || !(options.mu_factor > 1.0)
+            || !(options.mu_factor > 1.0 && options.mu_factor.is_finite())
             || !(options.mu_min > 0.0 && options.mu_min <= options.mu_max)
-            || !(options.mu_init >= 0.0)
+            || !(options.mu_init >= 0.0 && options.mu_init.is_finite())
             || !(options.tol >= 0.0 && options.grad_tol >= 0.0);
         if bad_options {
             return Err(Error::InvalidArgument(
-                "iLQR options need max_iter >= 1, step sizes in (0, 1], mu_factor > 1, 0 < mu_min <= mu_max, mu_init >= 0 and tolerances >= 0".into(),
+                "iLQR options need max_iter >= 1, step sizes in (0, 1], a finite mu_factor > 1, 0 < mu_min <= mu_max, a finite mu_init >= 0 and tolerances >= 0".into(),
             ));
         }
         Ok(Self {

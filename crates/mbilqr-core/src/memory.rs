@@ -11,6 +11,7 @@
 
 use serde_json::{Map, Value};
 
+use crate::boxqp::check_box;
 use crate::error::{Error, Result, buffer_len, ensure_finite, ensure_len};
 use crate::kdtree::KdTree;
 use crate::pages;
@@ -182,8 +183,8 @@ impl Metadata {
         Value::Object(self.extra.clone()).to_string()
     }
 
-    /// Checks the lengths, that no value is NaN, `lower <= upper`, finite weights `>= 0` and
-    /// a finite goal.
+    /// Checks the lengths, that no value is NaN, the bounds by [`check_box`] (`lower <= upper`,
+    /// no `lower = +inf` or `upper = -inf`), finite weights `>= 0` and a finite goal.
     fn validate(&self, n: usize, m: usize) -> Result<()> {
         ensure_len("lower", &self.lower, m)?;
         ensure_len("upper", &self.upper, m)?;
@@ -191,11 +192,7 @@ impl Metadata {
         if self.lower.iter().chain(&self.upper).any(|v| v.is_nan()) {
             return Err(Error::NonFinite("control bounds (NaN)".into()));
         }
-        if self.lower.iter().zip(&self.upper).any(|(l, u)| l > u) {
-            return Err(Error::InvalidArgument(
-                "lower > upper in the control bounds".into(),
-            ));
-        }
+        check_box("the control bounds", &self.lower, &self.upper)?;
         ensure_finite("weights", &self.weights)?;
         if self.weights.iter().any(|&w| w < 0.0) {
             return Err(Error::InvalidArgument("weights must be >= 0".into()));
@@ -231,7 +228,10 @@ impl Memory {
     ///
     /// Errors: [`Error::Shape`] for a zero dimension or a length that does not match `N`,
     /// [`Error::NonFinite`] for NaN/Inf in states, controls, gains, weights or goal (or NaN
-    /// in the bounds), [`Error::InvalidArgument`] for `lower > upper` or a negative weight.
+    /// in the bounds), [`Error::InvalidArgument`] for bounds that hold no control (`lower >
+    /// upper`, `lower = +inf`, `upper = -inf`), a negative weight, or weighted states whose
+    /// squared distances could overflow (`n · max_j w_j (max_i x_ij - min_i x_ij)²` not
+    /// finite, see [`KdTree::new`]).
     /// An empty memory (`N = 0`) is valid; queries on it fail with [`Error::EmptyMemory`].
     pub fn new(data: Exemplars, meta: Metadata) -> Result<Self> {
         data.validate()?;

@@ -9,11 +9,12 @@ use mbilqr_core::controller::{Averaging, Controller, ControllerOptions};
 use mbilqr_core::kdtree::Scratch;
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArrayMethods};
+use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 
-use crate::convert::read;
+use crate::convert::{Int, Real, is_canonical, read, read_indices, type_name};
 use crate::error::{CoreResultExt, to_py};
-use crate::memory::{PyMemory, invalid};
+use crate::memory::PyMemory;
 
 /// Registers `Controller`.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -34,10 +35,26 @@ pub(crate) struct PyController {
     pub(crate) inner: Controller,
 }
 
-#[pymethods]
+/// The `mbilqr._core.Memory` of `memory`: the object itself, or the `.core` of an
+/// `mbilqr.Memory`; a `TypeError` naming both accepted types otherwise.
+fn core_memory<'py>(memory: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyMemory>> {
+    if let Ok(core) = memory.cast::<PyMemory>() {
+        return Ok(core.clone());
+    }
+    let inner = memory.getattr_opt("core")?;
+    inner
+        .and_then(|c| c.cast_into::<PyMemory>().ok())
+        .ok_or_else(|| {
+            PyTypeError::new_err(format!(
+                "memory must be an mbilqr.Memory or mbilqr._core.Memory, got {}",
+                type_name(&memory.as_borrowed())
+            ))
+        })
+}
+
 impl PyController {
-    #[new]
-    #[pyo3(signature = (memory, variant = None, k = None, kernel = None, bandwidth = None, single_use = None, used = None))]
+    /// The controller over `memory` with the given options (the core's defaults where
+    /// `None`), its single-use marks restored from `used`.
     pub(crate) fn new(
         memory: &Bound<'_, PyMemory>,
         variant: Option<&str>,
@@ -56,9 +73,7 @@ impl PyController {
                 .py()?
                 .unwrap_or(d.variant),
             k: match k {
-                Some(k) => {
-                    usize::try_from(k).map_err(|_| invalid(format!("k = {k} must be >= 1")))?
-                }
+                Some(k) => Int(k).at_least("k", 1)?,
                 None => d.k,
             },
             averaging: Averaging::new(kernel.unwrap_or(d.averaging.kernel()), bandwidth).py()?,
@@ -70,6 +85,31 @@ impl PyController {
         }
         Ok(PyController { inner })
     }
+}
+
+#[pymethods]
+impl PyController {
+    #[new]
+    #[pyo3(signature = (memory, variant = None, k = None, kernel = None, bandwidth = None, single_use = None, used = None))]
+    fn py_new(
+        memory: &Bound<'_, PyAny>,
+        variant: Option<&str>,
+        k: Option<Int>,
+        kernel: Option<&str>,
+        bandwidth: Option<Real>,
+        single_use: Option<bool>,
+        used: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let memory = core_memory(memory)?;
+        let len = memory.get().inner.len();
+        let used = used
+            .filter(|u| !u.is_none())
+            .map(|u| read_indices(u, "used", len))
+            .transpose()?
+            .map(|ix| ix.into_iter().map(|i| i as u32).collect());
+        let (k, bandwidth) = (k.map(|k| k.0), bandwidth.map(|b| b.0));
+        Self::new(&memory, variant, k, kernel, bandwidth, single_use, used)
+    }
 
     /// The control u (m,) for one state x (n,): a 1-D float array or a sequence of floats.
     fn __call__<'py>(
@@ -78,9 +118,10 @@ impl PyController {
         x: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let m = self.inner.memory().control_dim();
-        let fast = x.cast::<PyArray1<f64>>().ok();
+        let fast = x.cast::<PyArray1<f64>>().ok().filter(|a| is_canonical(a));
         // SAFETY: the GIL is held and no Python code runs until the state has been read, so
-        // nothing can write to the array meanwhile.
+        // nothing can write to the array meanwhile; `is_canonical` makes it C-contiguous,
+        // aligned and native.
         let slice = fast.and_then(|a| unsafe { a.as_slice() }.ok());
         let owned;
         let state = match slice {

@@ -7,7 +7,7 @@ use mbilqr_core::pendulum::{Pendulum, TORQUE_LIMIT, torque_bounds};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use crate::convert::{Array, NdArray, NdPair, read, to_numpy};
+use crate::convert::{Array, NdArray, NdPair, Real, read, to_numpy};
 use crate::error::{CoreResultExt, to_py};
 
 /// The constructor arguments of `AnalyticPendulum`, for pickling.
@@ -27,23 +27,24 @@ impl PyPendulum {
     #[new]
     #[pyo3(signature = (dt = None, mass = None, length = None, damping = None, gravity = None, torque_limit = None))]
     fn new(
-        dt: Option<f64>,
-        mass: Option<f64>,
-        length: Option<f64>,
-        damping: Option<f64>,
-        gravity: Option<f64>,
-        torque_limit: Option<f64>,
+        dt: Option<Real>,
+        mass: Option<Real>,
+        length: Option<Real>,
+        damping: Option<Real>,
+        gravity: Option<Real>,
+        torque_limit: Option<Real>,
     ) -> PyResult<Self> {
         let d = Pendulum::default();
+        let real = |v: Option<Real>, default: f64| v.map_or(default, |r| r.0);
         let inner = Pendulum::new(
-            dt.unwrap_or(d.dt),
-            mass.unwrap_or(d.mass),
-            length.unwrap_or(d.length),
-            damping.unwrap_or(d.damping),
-            gravity.unwrap_or(d.gravity),
+            real(dt, d.dt),
+            real(mass, d.mass),
+            real(length, d.length),
+            real(damping, d.damping),
+            real(gravity, d.gravity),
         )
         .py()?;
-        let torque_limit = torque_limit.unwrap_or(TORQUE_LIMIT);
+        let torque_limit = real(torque_limit, TORQUE_LIMIT);
         torque_bounds(torque_limit).py()?;
         Ok(Self {
             inner,

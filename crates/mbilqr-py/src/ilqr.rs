@@ -10,7 +10,7 @@ use numpy::{PyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use crate::convert::{NdArray, read, read_opt, to_numpy};
+use crate::convert::{Int, NdArray, Real, read, read_opt, to_numpy};
 use crate::dynamics::{PyDynamics, PyPendulum};
 use crate::error::{CoreResultExt, to_py};
 
@@ -93,14 +93,14 @@ impl PyIlqr {
         lower: Option<&Bound<'_, PyAny>>,
         upper: Option<&Bound<'_, PyAny>>,
         u_goal: Option<&Bound<'_, PyAny>>,
-        max_iter: Option<usize>,
-        tol: Option<f64>,
-        grad_tol: Option<f64>,
-        mu_init: Option<f64>,
-        mu_min: Option<f64>,
-        mu_max: Option<f64>,
-        mu_factor: Option<f64>,
-        alphas: Option<Vec<f64>>,
+        max_iter: Option<Int>,
+        tol: Option<Real>,
+        grad_tol: Option<Real>,
+        mu_init: Option<Real>,
+        mu_min: Option<Real>,
+        mu_max: Option<Real>,
+        mu_factor: Option<Real>,
+        alphas: Option<&Bound<'_, PyAny>>,
         forward: Option<&str>,
     ) -> PyResult<Self> {
         let goal = read(goal, "goal", &[None])?.data;
@@ -113,15 +113,19 @@ impl PyIlqr {
         let (q, r, qf) = (square(Q, "Q", n)?, square(R, "R", m)?, square(Qf, "Qf", n)?);
         let cost = QuadraticCost::new(&q, &r, &qf, goal, u_goal).py()?;
         let d = IlqrOptions::default();
+        let real = |v: Option<Real>, default: f64| v.map_or(default, |r| r.0);
         let options = IlqrOptions {
-            max_iter: max_iter.unwrap_or(d.max_iter),
-            tol: tol.unwrap_or(d.tol),
-            grad_tol: grad_tol.unwrap_or(d.grad_tol),
-            mu_init: mu_init.unwrap_or(d.mu_init),
-            mu_min: mu_min.unwrap_or(d.mu_min),
-            mu_max: mu_max.unwrap_or(d.mu_max),
-            mu_factor: mu_factor.unwrap_or(d.mu_factor),
-            alphas: alphas.unwrap_or(d.alphas),
+            max_iter: max_iter
+                .map(|v| v.at_least("max_iter", 0))
+                .transpose()?
+                .unwrap_or(d.max_iter),
+            tol: real(tol, d.tol),
+            grad_tol: real(grad_tol, d.grad_tol),
+            mu_init: real(mu_init, d.mu_init),
+            mu_min: real(mu_min, d.mu_min),
+            mu_max: real(mu_max, d.mu_max),
+            mu_factor: real(mu_factor, d.mu_factor),
+            alphas: read_opt(alphas, "alphas", &[None])?.unwrap_or(d.alphas),
             forward: forward
                 .map(str::parse)
                 .transpose()
@@ -410,12 +414,12 @@ fn backward_pass<'py>(
     U: &Bound<'py, PyAny>,
     lower: &Bound<'py, PyAny>,
     upper: &Bound<'py, PyAny>,
-    mu: Option<f64>,
+    mu: Option<Real>,
     unclamped: Option<bool>,
 ) -> PyResult<Bound<'py, PyTuple>> {
     let defaults = PassOptions::default();
     let options = PassOptions {
-        mu: mu.unwrap_or(defaults.mu),
+        mu: mu.map_or(defaults.mu, |r| r.0),
         unclamped: unclamped.unwrap_or(defaults.unclamped),
     };
     let b = read(B, "B", &[None, None, None])?;

@@ -12,9 +12,8 @@ impl KdTree {
     /// current rayon pool: row `b` of `index` and `dist` (`B x k`) holds the original indices
     /// and the distances `d = sqrt(d²)` in the order of [`KdTree::knn`].
     ///
-    /// Errors: as [`KdTree::knn`] (every row is checked before any is searched), plus
-    /// `k > len` ([`Error::InvalidArgument`]) and output lengths other than `B k`
-    /// ([`Error::Shape`]).
+    /// Errors: as [`KdTree::knn`] (every row is checked before any is searched, `k > len`
+    /// included), and output lengths other than `B k` ([`Error::Shape`]).
     pub fn knn_batch(
         &self,
         queries: &[f64],
@@ -23,12 +22,6 @@ impl KdTree {
         dist: &mut [f64],
     ) -> Result<()> {
         self.check_query(&vec![0.0; self.dim], k)?;
-        if k > self.len() {
-            return Err(Error::InvalidArgument(format!(
-                "k = {k} exceeds the {} points",
-                self.len()
-            )));
-        }
         let rows = queries.len() / self.dim;
         if !queries.len().is_multiple_of(self.dim)
             || index.len() != rows * k
@@ -53,7 +46,7 @@ impl KdTree {
                     .zip(dist.par_iter_mut())
                     .zip(&found)
                     .for_each(|((i, d), f)| (*i, *d) = *f);
-                return Ok(());
+                return check_distances(dist);
             }
         }
         queries
@@ -65,7 +58,7 @@ impl KdTree {
                     (*i, *d) = (nb.index, nb.dist2.sqrt());
                 }
             });
-        Ok(())
+        check_distances(dist)
     }
 
     /// Calls `f(q, nearest, out_row)` for every row `q` (row `b`) of the checked `queries`
@@ -213,4 +206,15 @@ fn leaf_order(leaves: &[u32], depth: u32) -> (Vec<(u32, u32)>, Vec<u32>) {
         *at += 1;
     }
     (order, position)
+}
+
+/// Checks the distances of a batch: one that overflowed to `inf` would be a tie won by the
+/// lowest index ([`Error::NonFinite`]).
+fn check_distances(dist: &[f64]) -> Result<()> {
+    match dist.iter().position(|d| !d.is_finite()) {
+        Some(i) => Err(Error::NonFinite(format!(
+            "the distance of query neighbour {i} (it overflows)"
+        ))),
+        None => Ok(()),
+    }
 }

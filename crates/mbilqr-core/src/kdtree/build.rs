@@ -10,7 +10,8 @@ impl KdTree {
     ///
     /// Errors: `dim == 0` or a length mismatch ([`Error::Shape`]), non-finite points or
     /// weights ([`Error::NonFinite`]), a negative weight ([`Error::InvalidArgument`]), more
-    /// than `u32::MAX` points ([`Error::InvalidArgument`]).
+    /// than `u32::MAX` points ([`Error::InvalidArgument`]), and points whose distances could
+    /// overflow ([`Error::InvalidArgument`], see [`check_extent`]).
     pub fn new(points: &[f64], dim: usize, weights: Option<&[f64]>) -> Result<Self> {
         if dim == 0 || !points.len().is_multiple_of(dim) {
             return Err(Error::Shape(format!(
@@ -32,6 +33,7 @@ impl KdTree {
                 .chunks_exact_mut(dim)
                 .for_each(|row| scale_row(row, s));
         }
+        check_extent(&scaled, dim)?;
         Ok(Self::from_scaled(scaled, dim, scale))
     }
 
@@ -81,6 +83,29 @@ impl KdTree {
             index,
             position,
         }
+    }
+}
+
+/// Checks that every squared distance between the scaled points `p` (`len x dim`) is finite:
+/// with `r_j = max_i p_ij - min_i p_ij`, `dim · max_j r_j²` must be finite (it bounds every
+/// `d² = Σ_j (p_aj - p_bj)²`), so that no distance of the memory overflows to `inf` and ties
+/// at `inf` cannot hand the query to the lowest index ([`Error::InvalidArgument`]).
+fn check_extent(p: &[f64], dim: usize) -> Result<()> {
+    let mut lo = vec![f64::INFINITY; dim];
+    let mut hi = vec![f64::NEG_INFINITY; dim];
+    for row in p.chunks_exact(dim) {
+        for ((l, h), &v) in lo.iter_mut().zip(hi.iter_mut()).zip(row) {
+            (*l, *h) = (l.min(v), h.max(v));
+        }
+    }
+    let widest = lo.iter().zip(&hi).map(|(l, h)| h - l).fold(0.0, f64::max);
+    if p.iter().all(|v| v.is_finite()) && (widest * widest * dim as f64).is_finite() {
+        Ok(())
+    } else {
+        Err(Error::InvalidArgument(format!(
+            "the weighted states span {widest:e} in one dimension: their squared distances \
+             (sqrt(w_j) x_j up to {dim} terms) overflow; scale the states or the weights"
+        )))
     }
 }
 

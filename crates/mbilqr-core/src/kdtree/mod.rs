@@ -250,13 +250,43 @@ impl KdTree {
     fn check_query(&self, q: &[f64], k: usize) -> Result<()> {
         crate::error::ensure_len("query", q, self.dim)?;
         ensure_finite("query", q)?;
+        self.check_k(k)
+    }
+
+    /// Checks a neighbour count: `1 <= k <= len`, the one rule of every k-NN query and
+    /// controller ([`Error::InvalidArgument`] naming `k` and `len`; [`Error::EmptyMemory`] for
+    /// an empty tree).
+    ///
+    /// ```
+    /// let tree = mbilqr_core::KdTree::new(&[0.0, 1.0], 1, None).unwrap();
+    /// assert!(tree.check_k(2).is_ok() && tree.check_k(0).is_err());
+    /// assert!(tree.check_k(3).unwrap_err().to_string().contains("k = 3 exceeds the 2"));
+    /// ```
+    pub fn check_k(&self, k: usize) -> Result<()> {
         if k == 0 {
             return Err(Error::InvalidArgument("k must be at least 1".into()));
         }
         if self.is_empty() {
             return Err(Error::EmptyMemory);
         }
+        if k > self.len() {
+            return Err(Error::InvalidArgument(format!(
+                "k = {k} exceeds the {} exemplars of the memory",
+                self.len()
+            )));
+        }
         Ok(())
+    }
+
+    /// Checks the nearest squared distance `d²` of a query: an overflow to `inf` would make
+    /// every point tie and the lowest index win ([`Error::NonFinite`]).
+    fn check_found(found: &[Neighbor]) -> Result<()> {
+        match found.first() {
+            Some(nb) if !nb.dist2.is_finite() => Err(Error::NonFinite(
+                "the distance from the query to its nearest exemplar (it overflows)".into(),
+            )),
+            _ => Ok(()),
+        }
     }
 
     /// Calls `f(leaf, lo, hi)` for every leaf below `node` (covering rows `lo..hi`).

@@ -269,15 +269,17 @@ fn lane_mask(v: &[f64; LEAF_SIZE], x: f64) -> u32 {
 }
 
 impl KdTree {
-    /// The `min(k, len)` nearest points to `q` in the order of the module docs, written to
-    /// (and borrowed from) `scratch`.
+    /// The `k` nearest points to `q` in the order of the module docs, written to (and
+    /// borrowed from) `scratch`.
     ///
     /// Errors: a wrong query length ([`Error::Shape`](crate::Error::Shape)), a non-finite query
-    /// ([`Error::NonFinite`](crate::Error::NonFinite)), `k == 0` ([`Error::InvalidArgument`](crate::Error::InvalidArgument)), an empty tree
-    /// ([`Error::EmptyMemory`](crate::Error::EmptyMemory)).
+    /// or one whose nearest `d²` overflows ([`Error::NonFinite`](crate::Error::NonFinite)),
+    /// `k == 0` or `k > len` ([`Error::InvalidArgument`](crate::Error::InvalidArgument), see
+    /// [`KdTree::check_k`]), an empty tree ([`Error::EmptyMemory`](crate::Error::EmptyMemory)).
     pub fn knn<'s>(&self, q: &[f64], k: usize, scratch: &'s mut Scratch) -> Result<&'s [Neighbor]> {
         self.check_query(q, k)?;
         self.dispatch_unmasked(q, k, scratch);
+        Self::check_found(&scratch.found)?;
         Ok(&scratch.found)
     }
 
@@ -300,6 +302,7 @@ impl KdTree {
         } else {
             self.dispatch(q, k, mask, scratch);
         }
+        Self::check_found(&scratch.found)?;
         Ok(&scratch.found)
     }
 
