@@ -1,0 +1,72 @@
+"""Ctrl-C (SIGINT) stops long Rust work within a second: each test starts a subprocess that
+prepares its work, says ``ready``, and starts it; the test interrupts it 0.3 s later and times
+the process until it exits, with ``KeyboardInterrupt`` on its stderr and the work unfinished.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(sys.platform == "win32", reason="SIGINT is a POSIX signal"),
+]
+
+WORK = """
+import sys, time
+import numpy as np
+from mbilqr import _core
+
+what, path = sys.argv[1], sys.argv[2]
+rng = np.random.default_rng(0)
+rows = {rows}
+memory = _core.Memory.from_arrays(
+    rng.normal(size=(rows, 6)), rng.normal(size=(rows, 1)), rng.normal(size=(rows, 1, 6)),
+    ti_gains=rng.normal(size=(rows, 1, 6)),
+)
+X = rng.normal(size=(3_000_000, 6))
+controller = memory.controller("C-TD", 8)
+work = {{
+    "batch": lambda: controller.batch(X),
+    "nearest": lambda: memory.nearest(X, 8),
+    "load": lambda: _core.Memory.load(path),
+    "from_arrays": lambda: _core.Memory.from_arrays(
+        memory.states, memory.controls, memory.gains, ti_gains=memory.ti_gains
+    ),
+}}[what]
+if what == "load":
+    memory.save(path)
+print("ready", flush=True)
+started = time.perf_counter()
+work()
+print(f"done in {{time.perf_counter() - started:.2f}} s", flush=True)
+"""
+
+#: The exemplars of the memory: enough for its load and build to take a few seconds.
+ROWS = 3_000_000
+
+
+@pytest.mark.parametrize("what", ["batch", "nearest", "load", "from_arrays"])
+def test_ctrl_c_stops_long_work_within_a_second(tmp_path: Path, what: str) -> None:
+    script = WORK.format(rows=ROWS)
+    args = [sys.executable, "-c", script, what, str(tmp_path / "m.mbq")]
+    with subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as proc:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGINT)
+        sent = time.perf_counter()
+        try:
+            out, err = proc.communicate(timeout=30)
+        finally:
+            proc.kill()
+        took = time.perf_counter() - sent
+    assert "done" not in out, f"the work ended before the signal ({out.strip()}): make it longer"
+    assert "KeyboardInterrupt" in err, err
+    assert took < 1.0, f"the process took {took:.2f} s to stop"
