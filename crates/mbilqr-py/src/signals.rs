@@ -7,7 +7,7 @@
 //!
 //! - [`chunked`] runs work over the rows of a batch in consecutive chunks, each without the
 //!   GIL, and checks for signals between chunks; the chunks grow or shrink so that each takes
-//!   about [`TARGET`] (the first has [`FIRST_ROWS`] rows, so a small batch is one call);
+//!   about [`TARGET`] (the first has [`FIRST_ROWS`] rows);
 //! - [`detached`] runs work that cannot be split (a k-d tree build) on its own thread while the
 //!   calling thread checks for signals every [`POLL`]; on a signal it returns the exception at
 //!   once and the thread finishes on its own, its result dropped.
@@ -22,11 +22,12 @@ use pyo3::prelude::*;
 
 use crate::error::CoreResultExt;
 
-/// The rows of the first chunk of [`by_rows`] (the core's own batch block).
-const FIRST_ROWS: usize = 1 << 16;
-/// The fewest rows of a chunk of [`by_rows`].
-const MIN_ROWS: usize = 1 << 12;
-/// The time a chunk of [`by_rows`] aims at.
+/// The rows of the first chunk of [`chunked`]: few enough to take well under a second at
+/// the slowest query rates (many neighbours in a large memory, a busy machine).
+const FIRST_ROWS: usize = 1 << 12;
+/// The fewest rows of a chunk of [`chunked`].
+const MIN_ROWS: usize = 1 << 10;
+/// The time a chunk of [`chunked`] aims at.
 const TARGET: Duration = Duration::from_millis(150);
 /// How often [`detached`] checks for signals.
 const POLL: Duration = Duration::from_millis(50);
@@ -52,16 +53,12 @@ where
     }
 }
 
-/// The rows of the chunk after one of `size` rows that took `took`: twice as many below half
-/// of [`TARGET`], half as many (at least [`MIN_ROWS`]) above twice it.
+/// The rows of the chunk after one of `size` rows that took `took`: as many as would take
+/// [`TARGET`] at the same rate, but at most 8 times `size` and at least [`MIN_ROWS`].
 fn next_size(size: usize, took: Duration) -> usize {
-    if took < TARGET / 2 {
-        size.saturating_mul(2)
-    } else if took > TARGET * 2 {
-        (size / 2).max(MIN_ROWS)
-    } else {
-        size
-    }
+    let rate = size as f64 / took.as_secs_f64().max(1e-6);
+    let rows = (rate * TARGET.as_secs_f64()) as usize;
+    rows.clamp(MIN_ROWS, size.saturating_mul(8).max(MIN_ROWS))
 }
 
 /// Runs `work` on a new thread and waits for its result without the GIL, checking for signals
@@ -102,9 +99,9 @@ mod tests {
 
     #[test]
     fn chunks_track_the_target_time() {
-        assert_eq!(next_size(1000, Duration::ZERO), 2000);
-        assert_eq!(next_size(1000, TARGET), 1000);
-        assert_eq!(next_size(10_000, TARGET * 3), 5000);
+        assert_eq!(next_size(10_000, Duration::ZERO), 80_000);
+        assert_eq!(next_size(10_000, TARGET / 2), 20_000);
+        assert_eq!(next_size(10_000, TARGET * 4), 2_500);
         assert_eq!(next_size(MIN_ROWS, TARGET * 3), MIN_ROWS);
     }
 }
