@@ -1,4 +1,18 @@
-"""Type stubs of the compiled extension ``mbilqr._core`` (checked with mypy.stubtest)."""
+"""Type stubs of the compiled extension ``mbilqr._core`` (checked with mypy.stubtest).
+
+Arrays: every ``ArrayLike`` argument is read as ``numpy.ascontiguousarray(a, dtype=float64)``
+would lay it out, so any layout (C or Fortran order, transposed or strided views, negative
+strides, non-native byte order, read-only) and any integer or floating dtype gives the answer
+of the C-order float64 array; a C-contiguous native float64 array is read in place. Complex
+and boolean arrays raise ``InvalidArgumentError``, object and string arrays ``ShapeError``,
+each naming the dtype. Numbers: a Python ``int``/``float`` or a NumPy integer/floating scalar
+(``np.int64``, ``np.float32``) is accepted wherever a number is; a bool is not a number
+(``TypeError``). Neighbour counts: ``k`` must satisfy ``1 <= k <= len(memory)`` everywhere
+(``Controller``, ``Memory.nearest``), else ``InvalidArgumentError`` naming both numbers.
+Controls: a non-finite control (NaN or inf from overflowing gains) raises ``NonFiniteError``
+and is never clipped into a bound, and so does a state whose weighted distance to the memory
+overflows.
+"""
 
 from collections.abc import Sequence
 from typing import Any, Literal, Protocol, final, overload
@@ -19,6 +33,14 @@ FORWARD_PASSES: tuple[str, ...]
 
 FloatArray = npt.NDArray[np.float64]
 ArrayLike = npt.ArrayLike
+_Int = int | np.integer[Any]
+_Real = float | np.floating[Any] | np.integer[Any]
+
+class _WrapsMemory(Protocol):
+    """An object that wraps a core memory, as ``mbilqr.Memory`` does."""
+
+    @property
+    def core(self) -> Memory: ...
 
 class BatchedDynamics(Protocol):
     """What ``ILQR`` needs of a Python dynamics model (float64 arrays, H steps)."""
@@ -49,7 +71,7 @@ def backward_pass(
     lower: ArrayLike,
     upper: ArrayLike,
     *,
-    mu: float | None = None,
+    mu: _Real | None = None,
     unclamped: Literal[False] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """One control-limited backward pass; returns (k (H, m), K (H, m, n), dV (2,)). mu and
@@ -70,7 +92,7 @@ def backward_pass(
     lower: ArrayLike,
     upper: ArrayLike,
     *,
-    mu: float | None = None,
+    mu: _Real | None = None,
     unclamped: Literal[True],
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Also each step's unconstrained minimizer k~ (H, m), K~ (H, m, n)."""
@@ -82,7 +104,16 @@ def box_qp(
     upper: ArrayLike,
     x0: ArrayLike | None = None,
 ) -> tuple[FloatArray, list[bool]]:
-    """min 1/2 x'Hx + g'x s.t. lower <= x <= upper; returns (x, free)."""
+    """min 1/2 x'Hx + g'x s.t. lower <= x <= upper; returns (x, free), free[i] False where x_i
+    is clamped at a bound.
+
+    Only a solution is returned: with grad = g + Hx, the KKT violation (|grad_i| on free
+    variables, the inward part of grad_i at a bound) is at most 1e-6 max(1, |g|, m |H| |x|)
+    (max norms). When the solver gives up short of that (iteration
+    limit, a step that underflows, huge gradients, a near-singular H) it raises
+    ``ConvergenceError``. H must be symmetric up to 1e-10 max|H| (``NotPositiveDefiniteError``
+    "must be symmetric") and positive definite on the free set; the bounds need lower <= upper,
+    no NaN, lower < inf and upper > -inf (``InvalidArgumentError``)."""
 
 @final
 class AnalyticPendulum:
@@ -90,12 +121,12 @@ class AnalyticPendulum:
 
     def __new__(
         cls,
-        dt: float | None = None,
-        mass: float | None = None,
-        length: float | None = None,
-        damping: float | None = None,
-        gravity: float | None = None,
-        torque_limit: float | None = None,
+        dt: _Real | None = None,
+        mass: _Real | None = None,
+        length: _Real | None = None,
+        damping: _Real | None = None,
+        gravity: _Real | None = None,
+        torque_limit: _Real | None = None,
     ) -> AnalyticPendulum:
         """Table I of the paper by default: dt 0.02, mass 0.15, length 0.61, damping 0.05,
         gravity 9.81, torque_limit 0.4."""
@@ -183,14 +214,14 @@ class ILQR:
         lower: ArrayLike | None = None,
         upper: ArrayLike | None = None,
         u_goal: ArrayLike | None = None,
-        max_iter: int | None = None,
-        tol: float | None = None,
-        grad_tol: float | None = None,
-        mu_init: float | None = None,
-        mu_min: float | None = None,
-        mu_max: float | None = None,
-        mu_factor: float | None = None,
-        alphas: Sequence[float] | None = None,
+        max_iter: _Int | None = None,
+        tol: _Real | None = None,
+        grad_tol: _Real | None = None,
+        mu_init: _Real | None = None,
+        mu_min: _Real | None = None,
+        mu_max: _Real | None = None,
+        mu_factor: _Real | None = None,
+        alphas: ArrayLike | None = None,
         forward: Literal["auto", "linear"] | None = None,
     ) -> ILQR:
         """Omitted options take the core's defaults (max_iter 100, tol 1e-9, grad_tol 1e-6,
@@ -263,7 +294,8 @@ class Memory:
     def select(self, indices: ArrayLike) -> Memory:
         """The memory of the exemplars ``indices``."""
     def nearest(self, X: ArrayLike, k: int = 1) -> tuple[_IntArray, FloatArray]:
-        """Indices and weighted distances of the k nearest exemplars."""
+        """Indices and weighted distances of the k nearest exemplars (1 <= k <= len, else
+        ``InvalidArgumentError``; a distance that overflows raises ``NonFiniteError``)."""
     def controller(
         self,
         variant: str | None = None,
@@ -325,15 +357,21 @@ class Controller:
 
     def __new__(
         cls,
-        memory: Memory,
+        memory: Memory | _WrapsMemory,
         variant: str | None = None,
-        k: int | None = None,
+        k: _Int | None = None,
         kernel: str | None = None,
-        bandwidth: float | None = None,
+        bandwidth: _Real | None = None,
         single_use: bool | None = None,
-        used: Sequence[int] | None = None,
+        used: ArrayLike | None = None,
     ) -> Controller:
-        """Defaults: variant "C-TI", k 1, kernel "mean" (no bandwidth), reusable exemplars."""
+        """Defaults: variant "C-TI", k 1, kernel "mean" (no bandwidth), reusable exemplars.
+
+        ``memory`` is an ``mbilqr._core.Memory`` or an ``mbilqr.Memory`` (its ``.core``);
+        anything else is a ``TypeError``. ``1 <= k <= len(memory)``; a Gaussian bandwidth h
+        needs 2 h^2 to be a normal positive float (not 0, subnormal or inf); ``used`` are
+        indices or a boolean mask of length len(memory) (``InvalidArgumentError`` for floats,
+        negative or out-of-range indices)."""
     def __call__(self, x: ArrayLike) -> FloatArray:
         """The control u (m,) for one state x (n,)."""
     def batch(self, X: ArrayLike) -> FloatArray:

@@ -167,9 +167,10 @@ impl BoxQp {
     /// Minimises `1/2 x'Hx + g'x` over `lower <= x <= upper`, starting from `start` (zeros
     /// when `None`) clamped to the box, and writes the solution into `x`.
     ///
-    /// It returns only a solution: whatever the status, `x` satisfies the optimality test of
-    /// [`kkt_residual`], `max_i |x_i - clip(x_i - ∇_i, l_i, u_i)| <= KKT_TOL · s` with
-    /// `∇ = g + Hx` and the scale `s = max(1, |g|_∞, |H|_∞ |x|_∞)`; when the iteration gives
+    /// It returns only a solution: whatever the status, `x` passes the optimality test
+    /// [`kkt_residual`]` <= KKT_TOL` (the gradient `∇ = g + Hx` vanishes on the free
+    /// variables and points outwards at the bounds, relative to `max(1, |g|_∞, n |H|_∞ |x|_∞)`);
+    /// when the iteration gives
     /// up before that (too many iterations, a step that underflows, an objective that
     /// overflows for huge gradients, a near-singular `H`), the call fails with
     /// [`Error::NoConvergence`] rather than return its start point as if it were the answer.
@@ -411,25 +412,42 @@ impl BoxQp {
 /// The largest relative KKT residual [`BoxQp::solve`] accepts.
 pub const KKT_TOL: f64 = 1e-6;
 
-/// The relative optimality residual of `x` for the box QP:
-/// `max_i |x_i - clip(x_i - ∇_i, l_i, u_i)| / max(1, |g|_∞, |H|_∞ |x|_∞)` with `∇ = g + Hx`,
-/// zero exactly at a KKT point (a zero gradient on free variables, an outward one at a
-/// bound); NaN or `inf` when the gradient overflows.
+/// The relative optimality residual of `x` for the box QP, in units of the gradient
+/// `∇ = g + Hx`: `max_i r_i / max(1, |g|_∞, n |H|_∞ |x|_∞)` with `r_i = |∇_i|` where
+/// `l_i < x_i < u_i`, `max(-∇_i, 0)` at `x_i = l_i` and `max(∇_i, 0)` at `x_i = u_i`; zero
+/// exactly at a KKT point (a zero gradient on free variables, an outward one at a bound),
+/// NaN when the gradient is.
 ///
 /// ```
 /// use mbilqr_core::boxqp::kkt_residual;
 /// let (h, g) = ([1.0, 0.0, 0.0, 1.0], [-5.0, 0.5]);
 /// assert_eq!(kkt_residual(&h, &g, &[-1.0; 2], &[1.0; 2], &[1.0, -0.5]), 0.0);
-/// assert_eq!(kkt_residual(&h, &g, &[-1.0; 2], &[1.0; 2], &[0.0, 0.0]), 1.0 / 5.0);
+/// assert_eq!(kkt_residual(&h, &g, &[-1.0; 2], &[1.0; 2], &[0.0, 0.0]), 1.0);
 /// ```
 pub fn kkt_residual(h: &[f64], g: &[f64], lower: &[f64], upper: &[f64], x: &[f64]) -> f64 {
     let mut grad = vec![0.0; x.len()];
     gradient(h, g, x, &mut grad);
     let amax = |v: &[f64]| v.iter().fold(0.0, |a: f64, b| a.max(b.abs()));
     let scale = amax(g).max(amax(h) * amax(x) * x.len() as f64).max(1.0);
-    let worst = (0..x.len())
-        .map(|i| (x[i] - (x[i] - grad[i]).clamp(lower[i], upper[i])).abs())
-        .fold(0.0, |a: f64, b| if b.is_nan() { b } else { a.max(b) });
+    let violation = |i: usize| {
+        let d = grad[i];
+        if d.is_nan() {
+            f64::NAN
+        } else if x[i] <= lower[i] {
+            (-d).max(0.0)
+        } else if x[i] >= upper[i] {
+            d.max(0.0)
+        } else {
+            d.abs()
+        }
+    };
+    let worst = (0..x.len()).map(violation).fold(0.0, |a: f64, b| {
+        if a.is_nan() || b.is_nan() {
+            f64::NAN
+        } else {
+            a.max(b)
+        }
+    });
     worst / scale
 }
 

@@ -35,11 +35,11 @@ pub(crate) struct Array {
     pub data: Vec<f64>,
 }
 
-/// `numpy.asarray`, `numpy.ascontiguousarray`, `numpy.float64`, `numbers.Real` and
+/// `numpy.asarray`, `numpy.require`, `numpy.float64`, `numbers.Real` and
 /// `numbers.Integral`, looked up once.
 struct Lookups {
     asarray: Py<PyAny>,
-    contiguous: Py<PyAny>,
+    require: Py<PyAny>,
     float64: Py<PyAny>,
     real: Py<PyAny>,
     integral: Py<PyAny>,
@@ -54,7 +54,7 @@ fn lookups(py: Python<'_>) -> PyResult<&Lookups> {
         let (np, numbers) = (py.import("numpy")?, py.import("numbers")?);
         Ok(Lookups {
             asarray: np.getattr("asarray")?.unbind(),
-            contiguous: np.getattr("ascontiguousarray")?.unbind(),
+            require: np.getattr("require")?.unbind(),
             float64: np.getattr("float64")?.unbind(),
             real: numbers.getattr("Real")?.unbind(),
             integral: numbers.getattr("Integral")?.unbind(),
@@ -106,8 +106,8 @@ pub(crate) fn is_canonical<D: Dimension>(arr: &Bound<'_, PyArray<f64, D>>) -> bo
 }
 
 /// `obj` as a C-contiguous, aligned, native float64 array: `obj` itself when it already is
-/// one, otherwise `numpy.ascontiguousarray(obj, dtype=float64)` of a real (integer or
-/// floating) array; complex and boolean arrays are an [`Error::InvalidArgument`], any other
+/// one, otherwise `numpy.require(obj, float64, "CA")` (a C-contiguous, aligned copy) of a
+/// real (integer or floating) array; complex and boolean arrays are an [`Error::InvalidArgument`], any other
 /// dtype an [`Error::Shape`], each naming the dtype.
 pub(crate) fn canonical<'py>(
     obj: &Bound<'py, PyAny>,
@@ -137,7 +137,7 @@ pub(crate) fn canonical<'py>(
     }
     let py = obj.py();
     let l = lookups(py)?;
-    let copy = l.contiguous.bind(py).call1((arr, l.float64.bind(py)))?;
+    let copy = l.require.bind(py).call1((arr, l.float64.bind(py), "CA"))?;
     Ok(copy.cast_into::<PyArrayDyn<f64>>()?)
 }
 

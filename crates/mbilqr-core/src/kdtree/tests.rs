@@ -48,10 +48,17 @@ fn trajectories(dim: usize, curves: usize, steps: usize, seed: &[f64]) -> Vec<f6
     out
 }
 
+/// Checks `knn` against brute force; a `k` beyond the points must be refused, and is then
+/// checked as `k = len`.
 fn check(points: &[f64], dim: usize, w: Option<&[f64]>, queries: &[f64], k: usize) {
     let tree = KdTree::new(points, dim, w).unwrap();
     let mut scratch = Scratch::default();
     let none = vec![false; tree.len()];
+    if k > tree.len() {
+        let refused = tree.knn(&queries[..dim], k, &mut scratch);
+        assert!(matches!(refused, Err(Error::InvalidArgument(_))));
+    }
+    let k = k.min(tree.len());
     for q in queries.chunks_exact(dim) {
         let got = tree.knn(q, k, &mut scratch).unwrap().to_vec();
         assert_eq!(got, brute(points, dim, w, q, k, &none));
@@ -120,6 +127,7 @@ proptest! {
     ) {
         let pts = trajectories(dim, curves, steps, &seed);
         let tree = KdTree::new(&pts, dim, None).unwrap();
+        let k = k.min(tree.len());
         let mut mask = UsedMask::new(&tree);
         let mut spent = vec![false; tree.len()];
         let mut scratch = Scratch::default();
