@@ -58,8 +58,14 @@ def test_a_tiny_but_normal_bandwidth_gives_the_nearest() -> None:
     assert ctrl(np.array([1.1, 0.0]))[0] == -0.25
 
 
-BAD_BOUNDS = [([1.0], [0.0]), ([np.nan], [1.0]), ([0.0], [np.nan]), ([INF], [INF]),
-              ([-INF], [-INF]), ([INF], [1.0])]
+BAD_BOUNDS = [
+    ([1.0], [0.0]),
+    ([np.nan], [1.0]),
+    ([0.0], [np.nan]),
+    ([INF], [INF]),
+    ([-INF], [-INF]),
+    ([INF], [1.0]),
+]
 
 
 @pytest.mark.parametrize(("lower", "upper"), BAD_BOUNDS)
@@ -68,8 +74,15 @@ def test_bounds_that_hold_no_control_are_refused_everywhere(lower: list, upper: 
     with pytest.raises(errors.MbilqrError):
         line_memory(lower=lo, upper=hi)
     with pytest.raises(errors.InvalidArgumentError):
-        _core.ILQR(_core.AnalyticPendulum(), np.eye(3), np.eye(1), np.eye(3), np.zeros(3),
-                   lower=lo, upper=hi)
+        _core.ILQR(
+            _core.AnalyticPendulum(),
+            np.eye(3),
+            np.eye(1),
+            np.eye(3),
+            np.zeros(3),
+            lower=lo,
+            upper=hi,
+        )
     with pytest.raises(errors.InvalidArgumentError):
         _core.box_qp(np.eye(1), [0.0], lo, hi)
 
@@ -99,7 +112,9 @@ def test_k_beyond_the_memory_is_one_error_everywhere(k: int) -> None:
 # -- 4. Masks, indices and the box-QP ------------------------------------------------------
 
 
-@pytest.mark.xfail(strict=True, reason="Memory.select (memory.rs) must read via convert::read_indices")
+@pytest.mark.xfail(
+    strict=True, reason="Memory.select (memory.rs) must read via convert::read_indices"
+)
 def test_select_with_a_boolean_mask_selects_where_true() -> None:
     memory = line_memory(rows=5)
     mask = np.array([True, False, True, False, False])
@@ -117,9 +132,14 @@ def test_used_indices_and_masks_mean_what_they_say() -> None:
     assert ctrl.used.tolist() == [1, 2]
     ctrl = _core.Controller(memory, "A", single_use=True, used=np.array([4, 0], np.uint8))
     assert ctrl.used.tolist() == [0, 4]
-    for bad, exc in [(np.array([1.5]), errors.InvalidArgumentError), ([1.0], errors.InvalidArgumentError),
-                     ([-1], errors.InvalidArgumentError), ([5], errors.InvalidArgumentError),
-                     (mask[:3], errors.ShapeError), (np.zeros((1, 1), int), errors.ShapeError)]:
+    for bad, exc in [
+        (np.array([1.5]), errors.InvalidArgumentError),
+        ([1.0], errors.InvalidArgumentError),
+        ([-1], errors.InvalidArgumentError),
+        ([5], errors.InvalidArgumentError),
+        (mask[:3], errors.ShapeError),
+        (np.zeros((1, 1), int), errors.ShapeError),
+    ]:
         with pytest.raises(exc):
             _core.Controller(memory, "A", single_use=True, used=bad)
 
@@ -160,8 +180,9 @@ def test_the_python_memory_makes_a_controller() -> None:
     wrapped = mbilqr.Memory(core)
     x = np.array([1.2, 0.3])
     np.testing.assert_array_equal(_core.Controller(wrapped, "A")(x), _core.Controller(core, "A")(x))
-    np.testing.assert_array_equal(mbilqr.Controller(wrapped, "C-TD")(x),
-                                  mbilqr.Controller(core, "C-TD")(x))
+    np.testing.assert_array_equal(
+        mbilqr.Controller(wrapped, "C-TD")(x), mbilqr.Controller(core, "C-TD")(x)
+    )
 
 
 @pytest.mark.parametrize("bad", [[1, 2], "memory", None, 3.0, np.zeros(3)])
@@ -172,17 +193,34 @@ def test_a_wrong_memory_names_the_expected_type(bad: Any) -> None:
 
 def test_numpy_scalars_are_numbers_and_bools_are_not() -> None:
     memory = line_memory()
-    ctrl = _core.Controller(memory, "A", k=np.int64(2), kernel="gaussian", bandwidth=np.float32(0.5))
+    ctrl = _core.Controller(
+        memory, "A", k=np.int64(2), kernel="gaussian", bandwidth=np.float32(0.5)
+    )
     assert (ctrl.k, ctrl.bandwidth) == (2, 0.5)
     assert _core.Controller(memory, "A", k=np.uint8(3)).k == 3
     pend = _core.AnalyticPendulum(dt=np.float32(0.02), mass=np.int64(1))
     assert pend.dt == pytest.approx(0.02) and pend.mass == 1.0
-    ilqr = _core.ILQR(pend, np.eye(3), np.eye(1), np.eye(3), np.zeros(3),
-                      max_iter=np.int32(3), tol=np.float32(1e-3), mu_init=np.float16(1))
+    ilqr = _core.ILQR(
+        pend,
+        np.eye(3),
+        np.eye(1),
+        np.eye(3),
+        np.zeros(3),
+        max_iter=np.int32(3),
+        tol=np.float32(1e-3),
+        mu_init=np.float16(1),
+    )
     assert ilqr.state_dim == 3
-    for kw in [{"k": True}, {"k": 2.0}, {"k": np.float64(2)}, {"k": "2"},
-               {"kernel": "gaussian", "bandwidth": True}, {"kernel": "gaussian", "bandwidth": "1"},
-               {"kernel": "gaussian", "bandwidth": 1 + 0j}, {"kernel": "gaussian", "bandwidth": np.bool_(1)}]:
+    for kw in [
+        {"k": True},
+        {"k": 2.0},
+        {"k": np.float64(2)},
+        {"k": "2"},
+        {"kernel": "gaussian", "bandwidth": True},
+        {"kernel": "gaussian", "bandwidth": "1"},
+        {"kernel": "gaussian", "bandwidth": 1 + 0j},
+        {"kernel": "gaussian", "bandwidth": np.bool_(1)},
+    ]:
         with pytest.raises(TypeError, match="must be"):
             _core.Controller(memory, "A", **kw)
     with pytest.raises(TypeError):
@@ -206,7 +244,9 @@ def _strings(shape: tuple[int, ...]) -> np.ndarray:
 COMPLEX_CALLS = {
     "solve_dare": lambda f: _core.solve_dare(f((2, 2)), np.eye(2), np.eye(2), np.eye(2)),
     "box_qp": lambda f: _core.box_qp(np.eye(2), f((2,)), -np.ones(2), np.ones(2)),
-    "from_arrays": lambda f: _core.Memory.from_arrays(f((3, 2)), np.ones((3, 1)), np.ones((3, 1, 2))),
+    "from_arrays": lambda f: _core.Memory.from_arrays(
+        f((3, 2)), np.ones((3, 1)), np.ones((3, 1, 2))
+    ),
     "call": lambda f: _core.Controller(line_memory(), "A")(f((2,))),
     "batch": lambda f: _core.Controller(line_memory(), "A").batch(f((4, 2))),
     "nearest": lambda f: line_memory().nearest(f((2,))),
@@ -239,10 +279,14 @@ def test_queries_whose_distance_overflows_are_refused() -> None:
     memory = line_memory()
     far = np.array([1e160, 1e160])
     ctrl = _core.Controller(memory, "A")
-    for call in (lambda: ctrl(far), lambda: ctrl.batch(np.tile(far, (700, 1))),
-                 lambda: ctrl.batch(far[None]), lambda: memory.nearest(far),
-                 lambda: memory.nearest(np.tile(far, (700, 1)), 2),
-                 lambda: _core.Controller(memory, "A", k=2)(far)):
+    for call in (
+        lambda: ctrl(far),
+        lambda: ctrl.batch(np.tile(far, (700, 1))),
+        lambda: ctrl.batch(far[None]),
+        lambda: memory.nearest(far),
+        lambda: memory.nearest(np.tile(far, (700, 1)), 2),
+        lambda: _core.Controller(memory, "A", k=2)(far),
+    ):
         with pytest.raises(errors.NonFiniteError, match="overflow"):
             call()
 
@@ -256,7 +300,7 @@ def test_nearest_matches_brute_force_with_ties_to_the_lower_index() -> None:
     ix, dx = memory.nearest(X, 4)
     s = np.sqrt(w)
     for b in range(0, 700, 7):
-        d2 = (((s * X[b] - s * states) ** 2)).sum(axis=1)
+        d2 = ((s * X[b] - s * states) ** 2).sum(axis=1)
         order = np.lexsort((np.arange(300), d2))[:4]
         assert ix[b].tolist() == order.tolist()
         np.testing.assert_allclose(dx[b], np.sqrt(d2[order]), rtol=1e-15)

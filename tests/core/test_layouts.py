@@ -82,8 +82,17 @@ def flatten(result: Any) -> list[Any]:
     if isinstance(result, tuple | list):
         return [v for r in result for v in flatten(r)]
     if isinstance(result, _core.Memory):
-        parts = (result.states, result.controls, result.gains, result.ti_gains,
-                 result.ti_controls, result.lower, result.upper, result.weights, result.goal)
+        parts = (
+            result.states,
+            result.controls,
+            result.gains,
+            result.ti_gains,
+            result.ti_controls,
+            result.lower,
+            result.upper,
+            result.weights,
+            result.goal,
+        )
         return [v for p in parts for v in flatten(p)]
     if isinstance(result, _core.Solution):
         return flatten((result.X, result.U, result.K, result.K_ti, result.cost))
@@ -144,30 +153,54 @@ def _single_use(used: Any) -> Any:
 ENTRY_POINTS: dict[str, tuple[Callable[..., Any], dict[str, Any]]] = {
     "solve_dare": (
         _core.solve_dare,
-        {"a": RNG.normal(size=(4, 4)) * 0.6, "b": RNG.normal(size=(4, 2)),
-         "q": _spd(4), "r": _spd(2)},
+        {
+            "a": RNG.normal(size=(4, 4)) * 0.6,
+            "b": RNG.normal(size=(4, 2)),
+            "q": _spd(4),
+            "r": _spd(2),
+        },
     ),
     "box_qp": (
         _core.box_qp,
-        {"H": _spd(3), "g": RNG.normal(size=3) * 3, "lower": np.array([-1.0, -0.5, -2.0]),
-         "upper": np.array([1.0, 0.25, 0.5]), "x0": np.array([0.5, 0.0, -1.0])},
+        {
+            "H": _spd(3),
+            "g": RNG.normal(size=3) * 3,
+            "lower": np.array([-1.0, -0.5, -2.0]),
+            "upper": np.array([1.0, 0.25, 0.5]),
+            "x0": np.array([0.5, 0.0, -1.0]),
+        },
     ),
     "backward_pass": (
         _core.backward_pass,
-        {"A": RNG.normal(size=(3, 3, 3)) / 2, "B": RNG.normal(size=(3, 3, 2)),
-         "lx": RNG.normal(size=(3, 3)), "lu": RNG.normal(size=(3, 2)),
-         "lxx": np.stack([_spd(3) for _ in range(3)]), "luu": np.stack([_spd(2) for _ in range(3)]),
-         "lux": RNG.normal(size=(3, 2, 3)) * 0.1, "Vx": RNG.normal(size=3), "Vxx": _spd(3),
-         "U": RNG.normal(size=(3, 2)) * 0.1, "lower": np.array([-0.3, -1.0]),
-         "upper": np.array([0.3, 1.0])},
+        {
+            "A": RNG.normal(size=(3, 3, 3)) / 2,
+            "B": RNG.normal(size=(3, 3, 2)),
+            "lx": RNG.normal(size=(3, 3)),
+            "lu": RNG.normal(size=(3, 2)),
+            "lxx": np.stack([_spd(3) for _ in range(3)]),
+            "luu": np.stack([_spd(2) for _ in range(3)]),
+            "lux": RNG.normal(size=(3, 2, 3)) * 0.1,
+            "Vx": RNG.normal(size=3),
+            "Vxx": _spd(3),
+            "U": RNG.normal(size=(3, 2)) * 0.1,
+            "lower": np.array([-0.3, -1.0]),
+            "upper": np.array([0.3, 1.0]),
+        },
     ),
     "ilqr": (
         _ilqr,
-        {"x0": np.array([0.0, -1.0, 0.5]), "U0": RNG.normal(size=(12, 1)) * 0.1,
-         "Q": np.diag([1.0, 2.0, 0.1]) + 0.05, "R": np.array([[0.5]]),
-         "Qf": np.diag([10.0, 10.0, 1.0]) + 0.5, "goal": np.array([0.0, 1.0, 0.0]),
-         "lower": np.array([-0.3]), "upper": np.array([0.4]), "u_goal": np.array([0.1]),
-         "alphas": np.array([1.0, 0.5, 0.25])},
+        {
+            "x0": np.array([0.0, -1.0, 0.5]),
+            "U0": RNG.normal(size=(12, 1)) * 0.1,
+            "Q": np.diag([1.0, 2.0, 0.1]) + 0.05,
+            "R": np.array([[0.5]]),
+            "Qf": np.diag([10.0, 10.0, 1.0]) + 0.5,
+            "goal": np.array([0.0, 1.0, 0.0]),
+            "lower": np.array([-0.3]),
+            "upper": np.array([0.4]),
+            "u_goal": np.array([0.1]),
+            "alphas": np.array([1.0, 0.5, 0.25]),
+        },
     ),
     "pendulum_rollout": (
         _core.AnalyticPendulum().rollout,

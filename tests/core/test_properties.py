@@ -103,8 +103,12 @@ def spd(rng: np.random.Generator, d: int) -> np.ndarray:
 @given(st.data(), st.integers(1, 5), st.integers(1, 3))
 def test_solve_dare(data: st.DataObject, n: int, m: int) -> None:
     rng = rng_of(data)
-    base = {"a": rng.normal(size=(n, n)), "b": rng.normal(size=(n, m)),
-            "q": spd(rng, n), "r": spd(rng, m)}
+    base = {
+        "a": rng.normal(size=(n, n)),
+        "b": rng.normal(size=(n, m)),
+        "q": spd(rng, n),
+        "r": spd(rng, m),
+    }
     check(_core.solve_dare, draw_args(data, base))
 
 
@@ -112,8 +116,13 @@ def test_solve_dare(data: st.DataObject, n: int, m: int) -> None:
 @given(st.data(), st.integers(1, 5))
 def test_box_qp(data: st.DataObject, m: int) -> None:
     rng = rng_of(data)
-    base = {"H": spd(rng, m), "g": rng.normal(size=m) * 5, "lower": -rng.uniform(0, 2, m),
-            "upper": rng.uniform(0, 2, m), "x0": rng.normal(size=m)}
+    base = {
+        "H": spd(rng, m),
+        "g": rng.normal(size=m) * 5,
+        "lower": -rng.uniform(0, 2, m),
+        "upper": rng.uniform(0, 2, m),
+        "x0": rng.normal(size=m),
+    }
     check(_core.box_qp, draw_args(data, base))
 
 
@@ -122,12 +131,18 @@ def test_box_qp(data: st.DataObject, m: int) -> None:
 def test_backward_pass(data: st.DataObject, h: int, n: int, m: int) -> None:
     rng = rng_of(data)
     base = {
-        "A": rng.normal(size=(h, n, n)) / 2, "B": rng.normal(size=(h, n, m)),
-        "lx": rng.normal(size=(h, n)), "lu": rng.normal(size=(h, m)),
+        "A": rng.normal(size=(h, n, n)) / 2,
+        "B": rng.normal(size=(h, n, m)),
+        "lx": rng.normal(size=(h, n)),
+        "lu": rng.normal(size=(h, m)),
         "lxx": np.stack([spd(rng, n) for _ in range(h)]),
         "luu": np.stack([spd(rng, m) for _ in range(h)]),
-        "lux": np.zeros((h, m, n)), "Vx": rng.normal(size=n), "Vxx": spd(rng, n),
-        "U": rng.normal(size=(h, m)) * 0.1, "lower": -np.ones(m), "upper": np.ones(m),
+        "lux": np.zeros((h, m, n)),
+        "Vx": rng.normal(size=n),
+        "Vxx": spd(rng, n),
+        "U": rng.normal(size=(h, m)) * 0.1,
+        "lower": -np.ones(m),
+        "upper": np.ones(m),
     }
     check(_core.backward_pass, draw_args(data, base))
 
@@ -142,19 +157,29 @@ def _ilqr_solve(x0: Any, U0: Any, Q: Any, R: Any, Qf: Any, goal: Any, lower: Any
 def test_ilqr_solve(data: st.DataObject, horizon: int) -> None:
     rng = rng_of(data)
     theta = rng.uniform(-3, 3)
-    base = {"x0": np.array([np.sin(theta), np.cos(theta), rng.normal()]),
-            "U0": rng.normal(size=(horizon, 1)) * 0.1, "Q": np.diag(rng.uniform(0.1, 2, 3)),
-            "R": np.array([[rng.uniform(0.1, 1)]]), "Qf": np.diag(rng.uniform(1, 10, 3)),
-            "goal": np.array([0.0, 1.0, 0.0]), "lower": np.array([-0.3])}
+    base = {
+        "x0": np.array([np.sin(theta), np.cos(theta), rng.normal()]),
+        "U0": rng.normal(size=(horizon, 1)) * 0.1,
+        "Q": np.diag(rng.uniform(0.1, 2, 3)),
+        "R": np.array([[rng.uniform(0.1, 1)]]),
+        "Qf": np.diag(rng.uniform(1, 10, 3)),
+        "goal": np.array([0.0, 1.0, 0.0]),
+        "lower": np.array([-0.3]),
+    }
     check(_ilqr_solve, draw_args(data, base))
 
 
 def memory_arrays(rng: np.random.Generator, rows: int, n: int, m: int) -> dict[str, Any]:
     return {
-        "states": rng.normal(size=(rows, n)), "controls": rng.normal(size=(rows, m)),
-        "gains": rng.normal(size=(rows, m, n)), "ti_gains": rng.normal(size=(rows, m, n)),
-        "ti_controls": rng.normal(size=(rows, m)), "lower": -np.ones(m), "upper": np.ones(m),
-        "weights": rng.uniform(0, 3, n), "goal": rng.normal(size=n),
+        "states": rng.normal(size=(rows, n)),
+        "controls": rng.normal(size=(rows, m)),
+        "gains": rng.normal(size=(rows, m, n)),
+        "ti_gains": rng.normal(size=(rows, m, n)),
+        "ti_controls": rng.normal(size=(rows, m)),
+        "lower": -np.ones(m),
+        "upper": np.ones(m),
+        "weights": rng.uniform(0, 3, n),
+        "goal": rng.normal(size=n),
     }
 
 
@@ -186,38 +211,67 @@ def test_select(data: st.DataObject, rows: int) -> None:
     indices = rng.integers(0, rows, size=data.draw(st.integers(0, 25)))
     kind = data.draw(st.sampled_from(["ints", "reversed", "int32", "fortran", "out of range"]))
     given_indices = {
-        "ints": indices, "reversed": np.ascontiguousarray(indices[::-1])[::-1],
-        "int32": indices.astype(np.int32), "fortran": np.asfortranarray(indices),
+        "ints": indices,
+        "reversed": np.ascontiguousarray(indices[::-1])[::-1],
+        "int32": indices.astype(np.int32),
+        "fortran": np.asfortranarray(indices),
         "out of range": np.append(indices, data.draw(st.sampled_from([-1, rows, 2**40]))),
     }[kind]
     got = outcome(memory.select, {"indices": given_indices})
     want = outcome(memory.select, {"indices": np.array(given_indices, dtype=np.int64)})
     assert (got[0], flatten(got[1]) if got[0] == "ok" else got[1]) == (
-        want[0], flatten(want[1]) if want[0] == "ok" else want[1])
+        want[0],
+        flatten(want[1]) if want[0] == "ok" else want[1],
+    )
 
 
-def _control(memory: _core.Memory, variant: str, k: int, kernel: str | None,
-             bandwidth: float | None, x: Any, X: Any) -> Any:
+def _control(
+    memory: _core.Memory,
+    variant: str,
+    k: int,
+    kernel: str | None,
+    bandwidth: float | None,
+    x: Any,
+    X: Any,
+) -> Any:
     ctrl = _core.Controller(memory, variant, k=k, kernel=kernel, bandwidth=bandwidth)
     return ctrl(x), ctrl.batch(X)
 
 
 @SETTINGS
 @given(
-    st.data(), st.integers(1, 40), st.integers(1, 9), st.integers(1, 2),
-    st.sampled_from(_core.VARIANTS), st.integers(1, 4),
+    st.data(),
+    st.integers(1, 40),
+    st.integers(1, 9),
+    st.integers(1, 2),
+    st.sampled_from(_core.VARIANTS),
+    st.integers(1, 4),
     st.sampled_from([(None, None), ("gaussian", 0.5), ("gaussian", 1e-3)]),
     st.sampled_from([1.0, 1e150, 1e300]),
 )
-def test_controller(data: st.DataObject, rows: int, n: int, m: int, variant: str, k: int,
-                    averaging: tuple[str | None, float | None], gain_scale: float) -> None:
+def test_controller(
+    data: st.DataObject,
+    rows: int,
+    n: int,
+    m: int,
+    variant: str,
+    k: int,
+    averaging: tuple[str | None, float | None],
+    gain_scale: float,
+) -> None:
     rng = rng_of(data)
     arrays = memory_arrays(rng, rows, n, m)
     arrays["gains"] = arrays["gains"] * gain_scale
     arrays["ti_gains"] = arrays["ti_gains"] * gain_scale
     memory = _core.Memory.from_arrays(**arrays)
     X = rng.normal(size=(data.draw(st.sampled_from([0, 5, 700])), n)) * 3
-    args = {"memory": memory, "variant": variant, "k": k, "kernel": averaging[0],
-            "bandwidth": averaging[1], "x": data.draw(mutated(rng.normal(size=n))),
-            "X": data.draw(mutated(X))}
+    args = {
+        "memory": memory,
+        "variant": variant,
+        "k": k,
+        "kernel": averaging[0],
+        "bandwidth": averaging[1],
+        "x": data.draw(mutated(rng.normal(size=n))),
+        "X": data.draw(mutated(X)),
+    }
     check(_control, args, controls=True)
