@@ -151,8 +151,8 @@ def growth_study(
         path=output,
         **grow,
     )
-    grow_s = time.perf_counter() - began
     log = grown.meta["growth"]
+    grow_s = _grow_seconds(grown.meta, time.perf_counter() - began)
     variant = log["settings"]["variant"]
     steps = log["settings"]["steps"]
     held_out = system.sample_starts(tests, np.random.default_rng([seed, _HELD_OUT, 0]))
@@ -194,6 +194,17 @@ def growth_study(
     _figures(folder, summary)
     write_growth_report(folder / "report.md", summary)
     return summary
+
+
+def _grow_seconds(meta: dict[str, Any], fallback: float) -> float:
+    """The growth's own wall time from its logs (its rounds, and the build it started from),
+    which stays right when the growth was resumed or returned finished; ``fallback`` when the
+    logs have no runtime."""
+    rounds = meta["growth"].get("runtime", {}).get("seconds")
+    if rounds is None:
+        return fallback
+    build = meta.get("build", {}).get("runtime", {}).get("seconds", 0.0)
+    return float(sum(rounds)) + float(build)
 
 
 def _start_size(log: dict[str, Any], total: int) -> int:
