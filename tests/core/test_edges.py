@@ -112,9 +112,6 @@ def test_k_beyond_the_memory_is_one_error_everywhere(k: int) -> None:
 # -- 4. Masks, indices and the box-QP ------------------------------------------------------
 
 
-@pytest.mark.xfail(
-    strict=True, reason="Memory.select (memory.rs) must read via convert::read_indices"
-)
 def test_select_with_a_boolean_mask_selects_where_true() -> None:
     memory = line_memory(rows=5)
     mask = np.array([True, False, True, False, False])

@@ -11,7 +11,6 @@ from __future__ import annotations
 import errno
 import json
 import os
-import stat
 import subprocess
 import sys
 import time
@@ -127,18 +126,14 @@ def test_save_errors_name_the_path(tmp_path: Path, package: bool, overwrite: boo
     assert list(tmp_path.iterdir()) == [], "no file left behind"
 
 
-@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root writes anywhere")
-def test_save_into_a_read_only_folder_is_a_permission_error(tmp_path: Path) -> None:
-    folder = tmp_path / "ro"
-    folder.mkdir()
-    folder.chmod(stat.S_IRUSR | stat.S_IXUSR)
-    try:
-        with pytest.raises(PermissionError) as info:
-            small_memory().save(folder / "m.mbq")
-        check_os_error(info.value, PermissionError, errno.EACCES, folder / "m.mbq")
-        assert list(folder.iterdir()) == []
-    finally:
-        folder.chmod(stat.S_IRWXU)
+def test_save_under_a_file_is_a_not_a_directory_error(tmp_path: Path) -> None:
+    # (a read-only folder would not stop root, who runs CI; a file as a folder stops anyone)
+    blocker = tmp_path / "plain"
+    blocker.write_text("not a folder")
+    with pytest.raises(NotADirectoryError) as info:
+        small_memory().save(blocker / "m.mbq")
+    check_os_error(info.value, NotADirectoryError, errno.ENOTDIR, blocker / "m.mbq")
+    assert blocker.read_text() == "not a folder"
 
 
 def test_save_and_load_round_trip_through_the_streams(tmp_path: Path) -> None:

@@ -156,7 +156,14 @@ impl PyController {
         let x = read(X, "X", &[None, Some(n)])?;
         let rows = x.shape[0];
         let mut us = vec![0.0; rows * m];
-        py.detach(|| self.inner.batch(&x.data, &mut us)).py()?;
+        py.detach(|| mbilqr_core::error::ensure_finite("states", &x.data))
+            .py()?;
+        crate::signals::chunked(py, rows, |r| {
+            self.inner.batch(
+                &x.data[r.start * n..r.end * n],
+                &mut us[r.start * m..r.end * m],
+            )
+        })?;
         let arr = Array2::from_shape_vec((rows, m), us)
             .map_err(|e| to_py(Error::Shape(format!("internal array: {e}"))))?;
         Ok(arr.into_pyarray(py).into_any())

@@ -200,25 +200,11 @@ pub(crate) fn read_opt(
 /// Errors: a mask of another length or an array that is not 1-D ([`Error::Shape`]), a float
 /// or other non-integer dtype, or an index `< 0` or `>= len` ([`Error::InvalidArgument`]).
 pub(crate) fn read_indices(obj: &Bound<'_, PyAny>, name: &str, len: usize) -> PyResult<Vec<usize>> {
-    let arr = as_numpy(obj, name, "a 1-D array of integers or a boolean mask")?;
-    if arr.ndim() != 1 {
-        return Err(shape_error(format!(
-            "{name} must be 1-D, got shape {:?}",
-            arr.shape()
-        )));
+    let arr = one_d(obj, name, "a 1-D array of integers or a boolean mask")?;
+    if arr.dtype().kind() == b'b' {
+        return mask_positions(&arr, name, len);
     }
-    let values: Vec<i128> = match arr.dtype().kind() {
-        b'b' => return mask_positions(&arr, name, len),
-        b'i' | b'u' => arr.call_method0("tolist")?.extract()?,
-        _ if arr.len() == 0 => Vec::new(),
-        _ => {
-            return Err(invalid(format!(
-                "{name} must be integers or a boolean mask, got dtype {}",
-                dtype_name(&arr)
-            )));
-        }
-    };
-    values
+    integers(&arr, name)?
         .into_iter()
         .map(|i| {
             usize::try_from(i)
@@ -227,6 +213,42 @@ pub(crate) fn read_indices(obj: &Bound<'_, PyAny>, name: &str, len: usize) -> Py
                 .ok_or_else(|| invalid(format!("{name}: index {i} is out of range 0..{len}")))
         })
         .collect()
+}
+
+/// Reads `obj` as a 1-D array of integers of any integer dtype (an empty sequence is none).
+///
+/// Errors: not 1-D ([`Error::Shape`]); a float, boolean or other dtype
+/// ([`Error::InvalidArgument`]).
+pub(crate) fn read_integers(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<i128>> {
+    integers(&one_d(obj, name, "a 1-D array of integers")?, name)
+}
+
+/// `obj` as a 1-D NumPy array (ShapeError otherwise).
+fn one_d<'py>(
+    obj: &Bound<'py, PyAny>,
+    name: &str,
+    expected: &str,
+) -> PyResult<Bound<'py, PyUntypedArray>> {
+    let arr = as_numpy(obj, name, expected)?;
+    if arr.ndim() != 1 {
+        return Err(shape_error(format!(
+            "{name} must be 1-D, got shape {:?}",
+            arr.shape()
+        )));
+    }
+    Ok(arr)
+}
+
+/// The values of the 1-D array `arr` when its dtype is an integer one (or it is empty).
+fn integers(arr: &Bound<'_, PyUntypedArray>, name: &str) -> PyResult<Vec<i128>> {
+    match arr.dtype().kind() {
+        b'i' | b'u' => arr.call_method0("tolist")?.extract(),
+        _ if arr.len() == 0 => Ok(Vec::new()),
+        _ => Err(invalid(format!(
+            "{name} must be integers, got dtype {}",
+            dtype_name(arr)
+        ))),
+    }
 }
 
 /// The positions where the boolean mask `arr` (1-D) is True; its length must be `len`.

@@ -36,25 +36,22 @@ pub(crate) fn invalid(why: String) -> PyErr {
     err(Error::InvalidArgument(why))
 }
 
-/// Reads an optional integer vector of `len` values in `0..=u32::MAX` (`None` when absent).
+/// Reads an optional integer vector of `len` values in `0..=u32::MAX` (`None` when absent);
+/// floats and booleans are refused, not truncated.
 fn read_u32s(obj: Option<&Bound<'_, PyAny>>, name: &str, len: usize) -> PyResult<Option<Vec<u32>>> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else {
         return Ok(None);
     };
-    let arr: PyArrayLike1<'_, i64, AllowTypeChange> = obj.extract().map_err(|_| {
-        err(Error::Shape(format!(
-            "{name} must be a 1-D array of integers"
-        )))
-    })?;
-    if arr.len() != len {
+    let values = crate::convert::read_integers(obj, name)?;
+    if values.len() != len {
         return Err(err(Error::Shape(format!(
             "{name} has {} values, expected {len}",
-            arr.len()
+            values.len()
         ))));
     }
-    arr.as_array()
-        .iter()
-        .map(|&v| {
+    values
+        .into_iter()
+        .map(|v| {
             u32::try_from(v).map_err(|_| invalid(format!("{name} value {v} is not in 0..2^32")))
         })
         .collect::<PyResult<Vec<u32>>>()
@@ -64,11 +61,7 @@ fn read_u32s(obj: Option<&Bound<'_, PyAny>>, name: &str, len: usize) -> PyResult
 /// Reads one state (`n`) or a batch (`B x n`); returns the values, `B` and whether `obj` was
 /// a single state.
 pub(crate) fn read_states(obj: &Bound<'_, PyAny>, n: usize) -> PyResult<(Vec<f64>, usize, bool)> {
-    let ndim = obj
-        .extract::<PyArrayLikeDyn<'_, f64, AllowTypeChange>>()
-        .map(|a| a.ndim())
-        .unwrap_or(0);
-    if ndim == 1 {
+    if crate::convert::canonical(obj, "X")?.ndim() == 1 {
         Ok((read(obj, "X", &[Some(n)])?.data, 1, true))
     } else {
         let a = read(obj, "X", &[None, Some(n)])?;
@@ -209,16 +202,7 @@ impl PyMemory {
 
     /// The memory of the exemplars `indices`, in that order.
     fn select(&self, py: Python<'_>, indices: &Bound<'_, PyAny>) -> PyResult<Self> {
-        let arr: PyArrayLike1<'_, i64, AllowTypeChange> = indices.extract().map_err(|_| {
-            err(Error::Shape(
-                "indices must be a 1-D array of integers".into(),
-            ))
-        })?;
-        let idx = arr
-            .as_array()
-            .iter()
-            .map(|&i| usize::try_from(i).map_err(|_| invalid(format!("index {i} is negative"))))
-            .collect::<PyResult<Vec<usize>>>()?;
+        let idx = crate::convert::read_indices(indices, "indices", self.inner.len())?;
         let inner = self.inner.clone();
         let memory = signals::detached(py, move || inner.select(&idx))?.py()?;
         Ok(PyMemory {
@@ -229,15 +213,15 @@ impl PyMemory {
     /// The `k` nearest exemplars of one state (n) or of each row of X (B, n): indices and
     /// weighted Euclidean distances, shaped (k,) or (B, k), nearest first, ties to the
     /// lower index.
-    #[pyo3(signature = (X, k = 1))]
+    #[pyo3(signature = (X, k = crate::convert::Int(1)), text_signature = "(self, /, X, k=1)")]
     #[allow(non_snake_case)]
     fn nearest<'py>(
         &self,
         py: Python<'py>,
         X: &Bound<'py, PyAny>,
-        k: i64,
+        k: crate::convert::Int,
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
-        let k = usize::try_from(k).map_err(|_| invalid(format!("k = {k} must be >= 1")))?;
+        let k = usize::try_from(k.0).map_err(|_| invalid(format!("k = {} must be >= 1", k.0)))?;
         let xs_n = self.inner.state_dim();
         let (xs, rows, one) = read_states(X, xs_n)?;
         let (mut ix, mut dx) = (vec![0u32; rows * k], vec![0.0; rows * k]);
@@ -259,11 +243,12 @@ impl PyMemory {
     fn controller(
         slf: &Bound<'_, Self>,
         variant: Option<&str>,
-        k: Option<i64>,
+        k: Option<crate::convert::Int>,
         kernel: Option<&str>,
-        bandwidth: Option<f64>,
+        bandwidth: Option<crate::convert::Real>,
         single_use: Option<bool>,
     ) -> PyResult<PyController> {
+        let (k, bandwidth) = (k.map(|k| k.0), bandwidth.map(|b| b.0));
         PyController::new(slf, variant, k, kernel, bandwidth, single_use, None)
     }
 
