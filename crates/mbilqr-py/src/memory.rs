@@ -9,10 +9,7 @@ use mbilqr_core::Error;
 use mbilqr_core::format;
 use mbilqr_core::memory::{Exemplars, Memory, Metadata};
 use numpy::ndarray::{ArrayView, Dimension, Ix1, Ix2, Ix3};
-use numpy::{
-    AllowTypeChange, Element, PyArray, PyArray1, PyArrayLike1, PyArrayLikeDyn, PyArrayMethods,
-    PyUntypedArrayMethods,
-};
+use numpy::{Element, PyArray, PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
 
