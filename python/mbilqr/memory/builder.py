@@ -44,7 +44,15 @@ from mbilqr.memory.runner import MAX_RETRIES, AttemptRunner
 from mbilqr.memory.store import MemoryStore
 from mbilqr.systems import TI_LAW, System
 
-__all__ = ["MAX_RETRIES", "BuildOptions", "build", "extend", "log_of", "strip_runtime"]
+__all__ = [
+    "MAX_RETRIES",
+    "BuildOptions",
+    "build",
+    "extend",
+    "log_of",
+    "saved_memory",
+    "strip_runtime",
+]
 
 _M = TypeVar("_M", bound=MemoryStore)
 
@@ -180,6 +188,17 @@ def _check_arguments(system: object, count_name: str, number: object, seed: obje
     check_seed("seed", seed)
 
 
+def saved_memory(memory_class: type[_M], path: Path | None) -> _M | None:
+    """The memory at ``path``, None when there is no path or no file; BuildMismatchError
+    when the file there is not a memory file (it is then neither used nor overwritten)."""
+    if path is None or not path.exists():
+        return None
+    try:
+        return memory_class.load(path)
+    except FormatError as err:
+        raise BuildMismatchError(f"{path} exists and is not a memory file ({err})") from err
+
+
 def _finished(
     memory_class: type[_M],
     path: Path | None,
@@ -190,12 +209,9 @@ def _finished(
 ) -> _M | None:
     """The memory already saved at ``path`` by this very build, or None when there is none;
     raises BuildMismatchError when ``path`` holds something else."""
-    if path is None or not path.exists():
+    memory = saved_memory(memory_class, path)
+    if memory is None:
         return None
-    try:
-        memory = memory_class.load(path)
-    except FormatError as err:
-        raise BuildMismatchError(f"{path} exists and is not a memory file ({err})") from err
     if memory.ti_controls is None:
         raise BuildMismatchError(
             f"{path} was built by an older mbilqr, without TI controls; remove it to rebuild"

@@ -40,11 +40,11 @@ import numpy.typing as npt
 from mbilqr.checks import count
 from mbilqr.checks import seed as check_seed
 from mbilqr.controllers import VARIANTS, goal_linearization
-from mbilqr.errors import BuildMismatchError, FormatError, InvalidArgumentError
+from mbilqr.errors import BuildMismatchError, InvalidArgumentError
 from mbilqr.evaluation import Evaluation, evaluate
 from mbilqr.memory.assemble import assemble
 from mbilqr.memory.attempt import Attempt, Trajectory, solve_attempt
-from mbilqr.memory.builder import BuildOptions, build
+from mbilqr.memory.builder import BuildOptions, build, saved_memory
 from mbilqr.memory.identity import check_system
 from mbilqr.memory.runner import AttemptRunner
 from mbilqr.memory.store import MemoryStore
@@ -255,12 +255,9 @@ def _resume(
     """The memory saved at ``path`` by this very growth, its rounds, their wall times and
     whether it finished; None when there is none; BuildMismatchError when ``path`` holds
     something else."""
-    if path is None or not path.exists():
+    memory = saved_memory(memory_class, path)
+    if memory is None:
         return None
-    try:
-        memory = memory_class.load(path)
-    except FormatError as err:
-        raise BuildMismatchError(f"{path} exists and is not a memory file ({err})") from err
     log = memory.meta.get("growth")
     if not isinstance(log, dict) or {k: log.get(k) for k in header} != header:
         raise BuildMismatchError(
