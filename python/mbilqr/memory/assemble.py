@@ -17,10 +17,16 @@ from mbilqr.memory.attempt import Trajectory
 from mbilqr.memory.store import MemoryStore
 from mbilqr.systems import System
 
-__all__ = ["assemble"]
+__all__ = ["assemble", "next_solution_id"]
 
 _M = TypeVar("_M", bound=MemoryStore)
 _FIELDS = ("states", "controls", "gains", "ti_gains", "ti_controls")
+
+
+def next_solution_id(base: MemoryStore | None) -> int:
+    """The id the next added solution gets: one more than the largest in ``base`` (0 when
+    there is none)."""
+    return 0 if base is None or len(base) == 0 else int(base.solution_ids.max()) + 1
 
 
 def assemble(
@@ -34,7 +40,7 @@ def assemble(
     """A ``memory_class`` of ``base``'s exemplars (none when None) followed by those of
     ``trajectories``, bounded by ``system``'s controls, with ``meta`` and the metric
     ``weights`` (ones by default)."""
-    first_id = 0 if base is None or len(base) == 0 else int(base.solution_ids.max()) + 1
+    first_id = next_solution_id(base)
     parts: dict[str, list[npt.NDArray[Any]]] = {
         name: [getattr(t, name) for t in trajectories] for name in _FIELDS
     }

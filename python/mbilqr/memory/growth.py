@@ -42,7 +42,7 @@ from mbilqr.checks import seed as check_seed
 from mbilqr.controllers import VARIANTS, goal_linearization
 from mbilqr.errors import BuildMismatchError, InvalidArgumentError
 from mbilqr.evaluation import Evaluation, evaluate
-from mbilqr.memory.assemble import assemble
+from mbilqr.memory.assemble import assemble, next_solution_id
 from mbilqr.memory.attempt import Attempt, Trajectory, solve_attempt
 from mbilqr.memory.builder import BuildOptions, build, saved_memory
 from mbilqr.memory.identity import check_system
@@ -352,7 +352,7 @@ def _accepted(
     if not kept:
         return memory, log
     trajectories: list[Trajectory] = [t for t, _ in kept if t is not None]
-    first_id = int(memory.solution_ids.max()) + 1 if len(memory) else 0
+    first_id = next_solution_id(memory)
     candidate = assemble(type(memory), system, memory, trajectories, memory.meta, memory.weights)
     after = _evaluate(system, candidate, settings, probes) if settings.accept else None
     log["success_after"] = None if after is None else float(np.mean(_passed(after, settings)))
