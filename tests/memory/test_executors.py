@@ -63,6 +63,25 @@ def test_a_dead_worker_fails_its_task_only_and_is_replaced() -> None:
         assert pool.submit(pid).result() != first
 
 
+def open_descriptors() -> int:
+    """How many file descriptors this process holds open (Linux)."""
+    return len(os.listdir("/proc/self/fd"))
+
+
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="counts descriptors in /proc")
+def test_a_worker_killed_while_idle_is_replaced_and_its_pipes_closed() -> None:
+    before = open_descriptors()
+    pool = WorkerPool(1)
+    worker = pool.submit(pid).result()
+    os.kill(worker, signal.SIGKILL)
+    while os.waitid(os.P_PID, worker, os.WEXITED | os.WNOHANG | os.WNOWAIT) is None:
+        time.sleep(0.01)  # dead, and left for the pool to reap
+    assert pool.submit(square, 6).result() == 36
+    assert pool.submit(pid).result() != worker
+    pool.shutdown(wait=True)
+    assert open_descriptors() == before
+
+
 def test_shutdown_cancels_what_is_queued() -> None:
     pool = WorkerPool(1)
     futures = [pool.submit(square, i) for i in range(50)]

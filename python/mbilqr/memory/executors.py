@@ -135,7 +135,11 @@ class WorkerPool(Executor):
         with self._lock:
             self._processes.add(process)
         assert process.stdin is not None
-        _write(process.stdin, pickle.dumps(list(sys.path)))
+        try:
+            _write(process.stdin, pickle.dumps(list(sys.path)))
+        except OSError:
+            self._retire(process)
+            raise
         return process
 
     def _drive(self) -> None:
@@ -147,6 +151,8 @@ class WorkerPool(Executor):
                 continue
             try:
                 if process is None or process.poll() is not None:
+                    self._retire(process)  # a worker killed while idle (a cancelling shutdown)
+                    process = None
                     process = self._spawn()
                 assert process.stdin is not None and process.stdout is not None
                 _write(process.stdin, payload)
