@@ -100,6 +100,34 @@ def test_accepted_rounds_never_lower_success_on_their_probes() -> None:
             assert entry["success_after"] < entry["success_before"]
 
 
+def test_with_validation_starts_accepted_rounds_never_lower_their_pass_share() -> None:
+    with ThreadPoolExecutor(1) as pool:
+        memory = mbilqr.Memory.grow(system(), executor=pool, validation=40, **TINY)
+    pendulum = system()
+    starts = pendulum.sample_starts(40, np.random.default_rng([3, 4, 0]))
+
+    def held_share(ids: set[int]) -> float:
+        """The held share on the validation starts of the memory of solutions ``ids``."""
+        part = memory.select(np.flatnonzero(np.isin(memory.solution_ids, sorted(ids))))
+        return mbilqr.evaluate(pendulum, part.controller("C-TI"), starts=starts).held_rate
+
+    ids = {int(i) for i in np.unique(memory.solution_ids)}
+    for entry in memory.meta["growth"]["rounds"]:
+        ids -= {origin["id"] for origin in entry.get("solutions", [])}
+    checked = 0
+    for entry in memory.meta["growth"]["rounds"]:
+        if "validation_before" not in entry:
+            continue
+        assert entry["validation_before"] == held_share(ids)
+        if entry["accepted"]:
+            ids |= {origin["id"] for origin in entry["solutions"]}
+            assert entry["success_after"] == held_share(ids) >= entry["validation_before"]
+            checked += 1
+        else:
+            assert entry["success_after"] < entry["validation_before"]
+    assert checked, "no round was accepted on the validation starts"
+
+
 def test_without_the_rule_every_kept_solution_stays() -> None:
     with ThreadPoolExecutor(1) as pool:
         memory = mbilqr.Memory.grow(system(), executor=pool, accept=False, **TINY)
@@ -183,6 +211,7 @@ def test_q_and_p_weights_scale_the_metric() -> None:
         ({"target": 0.0}, "target must be in"),
         ({"confidence": 1.5}, "confidence must be in"),
         ({"max_solutions": 0}, "max_solutions must be"),
+        ({"validation": -1}, "validation must be"),
         ({"variant": "B"}, "variant must be one of"),
         ({"weights": "euclid"}, "weights must be"),
         ({"nonsense": 1}, "nonsense"),

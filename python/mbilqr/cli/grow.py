@@ -6,7 +6,7 @@ import argparse
 import contextlib
 from pathlib import Path
 
-from mbilqr.cli.types import Subparsers, count, seed
+from mbilqr.cli.types import Subparsers, count, natural, seed
 from mbilqr.controllers import VARIANTS
 from mbilqr.experiments.growth_study import growth_study
 from mbilqr.memory import Memory, local_pool
@@ -49,6 +49,7 @@ def _grow(args: argparse.Namespace) -> int:
             initial=args.initial,
             variant=args.variant,
             criterion=args.criterion,
+            validation=args.validation,
         )
     last = summary["growth"][-1]
     low, high = last["success_ci95"]
@@ -89,6 +90,13 @@ def add_grow(sub: Subparsers) -> None:
         default="held",
         choices=["held", "success"],
         help="what a probe must achieve (default held: inside eps for the last second)",
+    )
+    p.add_argument(
+        "--validation",
+        type=natural,
+        default=0,
+        help="judge each round's solutions on this many fixed validation starts instead of "
+        "the round's own probes (default 0: the probes)",
     )
     p.add_argument(
         "--weights",

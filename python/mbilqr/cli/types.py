@@ -7,7 +7,7 @@ import argparse
 import sys
 from typing import NoReturn, TypeAlias
 
-__all__ = ["Parser", "Subparsers", "count", "positive", "seed"]
+__all__ = ["Parser", "Subparsers", "count", "natural", "positive", "seed"]
 
 
 class Parser(argparse.ArgumentParser):
@@ -40,9 +40,14 @@ def count(text: str) -> int:
     return _integer(text, 1)
 
 
-def seed(text: str) -> int:
+def natural(text: str) -> int:
     """An argument type: an integer >= 0."""
     return _integer(text, 0)
+
+
+def seed(text: str) -> int:
+    """An argument type: a random seed, an integer >= 0."""
+    return natural(text)
 
 
 def positive(text: str) -> float:

@@ -6,7 +6,9 @@ and runs the memory's controller on them in lockstep (:func:`mbilqr.evaluate`). 
 failures it runs iLQR again, from the failed start and from the state halfway along the failed
 run, each warm-started from the controls the memory applied there and, as in the paper, from
 random controls; the solutions that end within eps are added. With the acceptance rule a round's
-solutions stay only if they do not lower success on that round's probes. A probe succeeds when
+solutions stay only if they do not lower success on that round's probes or, with
+``validation=V``, on a fixed set of ``V`` validation starts drawn once, which the planning never
+sees (a round's own probes favour the solutions planned from them). A probe succeeds when
 its run is *held* (inside eps for the whole last second, which implies the paper's criterion of
 ending within eps), or with ``criterion="success"`` when it ends within eps.
 
@@ -17,7 +19,8 @@ smallest integer with ``target^N <= 1 - confidence``: were the failing share of 
 ``max_solutions`` or ``max_rounds``.
 
 **Determinism.** Round ``r`` draws its probes from ``default_rng([seed, 1, r])`` and the random
-controls of its ``j``-th task from ``default_rng([seed, 2, r, j])``; the solves run on any
+controls of its ``j``-th task from ``default_rng([seed, 2, r, j])``, the validation starts from
+``default_rng([seed, 4, 0])``; the solves run on any
 executor and are used in task order. So the grown memory is the same bit for bit for any
 executor. With ``path``, the memory is saved after every round (its growth log included) and a
 rerun of the same call continues from the last saved round.
@@ -63,10 +66,10 @@ __all__ = [
 _M = TypeVar("_M", bound=MemoryStore)
 FloatArray = npt.NDArray[np.float64]
 
-GROWTH_FORMAT = 1
-"""The version of the growth log's layout (``meta["growth"]``)."""
+GROWTH_FORMAT = 2
+"""The version of the growth log's layout (``meta["growth"]``); 2 added ``validation``."""
 
-_PROBES, _CONTROLS = 1, 2
+_PROBES, _CONTROLS, _VALIDATION = 1, 2, 4
 
 
 def probes_needed(target: float, confidence: float) -> int:
@@ -122,7 +125,9 @@ class GrowthSettings:
     ``target`` is the success share to show at ``confidence``; ``max_solutions`` and
     ``max_rounds`` are the budgets; ``initial`` random solutions start a growth from nothing;
     ``failures_per_round`` failed probes are planned from per round (from the start and, with
-    ``mid_run``, from halfway along the run); ``accept`` turns the acceptance rule on;
+    ``mid_run``, from halfway along the run); ``accept`` turns the acceptance rule on, and
+    ``validation`` (> 0) makes it judge on that many fixed validation starts instead of the
+    round's probes;
     ``variant`` is the controller grown for; ``steps`` the closed-loop length (2H by default);
     ``criterion`` is what a probe must achieve, ``"held"`` or ``"success"``.
     """
@@ -135,6 +140,7 @@ class GrowthSettings:
     failures_per_round: int = 8
     mid_run: bool = True
     accept: bool = True
+    validation: int = 0
     variant: str = "C-TI-FF"
     steps: int | None = None
     criterion: str = "held"
@@ -148,6 +154,7 @@ class GrowthSettings:
                 raise InvalidArgumentError(f"{name} must be in (0, 1), got {value!r}")
         for name in ("max_solutions", "max_rounds", "initial", "failures_per_round"):
             count(name, getattr(self, name))
+        count("validation", self.validation, minimum=0)
         if self.steps is not None:
             count("steps", self.steps)
         if self.initial > self.max_solutions:
@@ -327,9 +334,23 @@ def _round(
     for j, (x0, U0) in enumerate(zip(plan.starts, plan.controls, strict=True)):
         tasks[first + j] = (blob, first + j, x0, U0)
     attempts = runner.run_all(range(first, first + len(plan.kinds)))
-    memory, added = _accepted(system, memory, attempts, plan.kinds, settings, probes, before)
+    judge, judged = probes, int(np.count_nonzero(_passed(before, settings)))
+    if settings.validation and settings.accept and any(a.kept for a in attempts):
+        judge, judged = _validation(system, memory, settings, seed)
+        entry["validation_before"] = judged / len(judge)
+    memory, added = _accepted(system, memory, attempts, plan.kinds, settings, judge, judged)
     entry.update(added)
     return memory, entry, False
+
+
+def _validation(
+    system: System, memory: MemoryStore, settings: GrowthSettings, seed: int
+) -> tuple[FloatArray, int]:
+    """The validation starts and how many of them ``memory`` passes."""
+    rng = np.random.default_rng([seed, _VALIDATION, 0])
+    starts = system.sample_starts(settings.validation, rng)
+    passed = _passed(_evaluate(system, memory, settings, starts), settings)
+    return starts, int(np.count_nonzero(passed))
 
 
 def _accepted(
@@ -338,11 +359,12 @@ def _accepted(
     attempts: Sequence[Attempt],
     kinds: Sequence[str],
     settings: GrowthSettings,
-    probes: FloatArray,
-    before: Evaluation,
+    judge: FloatArray,
+    judged: int,
 ) -> tuple[_M, dict[str, Any]]:
     """``memory`` with the kept solutions of ``attempts`` (within the budget) when the
-    acceptance rule lets them in, and what the round's log records of it."""
+    acceptance rule lets them in (the candidate passes at least the ``judged`` starts of
+    ``judge`` that ``memory`` passes), and what the round's log records of it."""
     room = settings.max_solutions - _solutions(memory)
     kept = [(a.trajectory, kind) for a, kind in zip(attempts, kinds, strict=True) if a.kept]
     kept = kept[: max(room, 0)]
@@ -354,9 +376,9 @@ def _accepted(
     trajectories: list[Trajectory] = [t for t, _ in kept if t is not None]
     first_id = next_solution_id(memory)
     candidate = assemble(type(memory), system, memory, trajectories, memory.meta, memory.weights)
-    after = _evaluate(system, candidate, settings, probes) if settings.accept else None
+    after = _evaluate(system, candidate, settings, judge) if settings.accept else None
     log["success_after"] = None if after is None else float(np.mean(_passed(after, settings)))
-    if after is not None and _passed(after, settings).sum() < _passed(before, settings).sum():
+    if after is not None and np.count_nonzero(_passed(after, settings)) < judged:
         return memory, log
     origins = [{"id": first_id + j, "kind": kind} for j, (_, kind) in enumerate(kept)]
     log.update(accepted=True, added=len(trajectories), solutions=origins)

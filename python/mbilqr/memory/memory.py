@@ -129,8 +129,8 @@ class Memory(MemoryStore):
             path: save the memory there after every round, so that rerunning the same call
                 after a kill continues; a finished growth there is returned as it is.
             settings: the other :class:`~mbilqr.memory.growth.GrowthSettings` (``initial``,
-                ``failures_per_round``, ``mid_run``, ``accept``, ``variant``, ``steps``,
-                ``max_rounds``).
+                ``failures_per_round``, ``mid_run``, ``accept``, ``validation``, ``variant``,
+                ``steps``, ``max_rounds``).
 
         ``meta["growth"]`` records every round: its probes, failures, the solves tried and
         kept by kind (warm or random, from the start or mid-run), whether the acceptance rule
