@@ -128,6 +128,35 @@ def test_with_validation_starts_accepted_rounds_never_lower_their_pass_share() -
     assert checked, "no round was accepted on the validation starts"
 
 
+def test_each_solution_is_accepted_only_when_it_does_not_lower_the_pass_share() -> None:
+    with ThreadPoolExecutor(1) as pool:
+        memory = mbilqr.Memory.grow(
+            system(), executor=pool, validation=40, accept_each=True, **TINY
+        )
+    pendulum = system()
+    starts = pendulum.sample_starts(40, np.random.default_rng([3, 4, 0]))
+    rounds = memory.meta["growth"]["rounds"]
+    ids = {int(i) for i in np.unique(memory.solution_ids)}
+    for entry in rounds:
+        ids -= {origin["id"] for origin in entry.get("solutions", [])}
+    checked = 0
+    for entry in (e for e in rounds if "judged_each" in e):
+        current, accepted = entry["validation_before"], []
+        for share in entry["judged_each"]:  # the rule, replayed on the logged shares
+            if share >= current:
+                current = share
+                accepted.append(share)
+        assert entry["added"] == len(accepted) and entry["success_after"] == current
+        for origin, share in zip(entry["solutions"], accepted, strict=True):
+            ids.add(origin["id"])
+            part = memory.select(np.flatnonzero(np.isin(memory.solution_ids, sorted(ids))))
+            assert (
+                mbilqr.evaluate(pendulum, part.controller("C-TI"), starts=starts).held_rate == share
+            )
+            checked += 1
+    assert checked, "no solution was accepted, so this test checks nothing"
+
+
 def test_without_the_rule_every_kept_solution_stays() -> None:
     with ThreadPoolExecutor(1) as pool:
         memory = mbilqr.Memory.grow(system(), executor=pool, accept=False, **TINY)

@@ -50,6 +50,7 @@ def _grow(args: argparse.Namespace) -> int:
             variant=args.variant,
             criterion=args.criterion,
             validation=args.validation,
+            accept_each=args.accept_each,
         )
     last = summary["growth"][-1]
     low, high = last["success_ci95"]
@@ -97,6 +98,11 @@ def add_grow(sub: Subparsers) -> None:
         default=0,
         help="judge each round's solutions on this many fixed validation starts instead of "
         "the round's own probes (default 0: the probes)",
+    )
+    p.add_argument(
+        "--accept-each",
+        action="store_true",
+        help="apply the acceptance rule to each new solution in turn, not to a round's together",
     )
     p.add_argument(
         "--weights",

@@ -6,7 +6,8 @@ and runs the memory's controller on them in lockstep (:func:`mbilqr.evaluate`). 
 failures it runs iLQR again, from the failed start and from the state halfway along the failed
 run, each warm-started from the controls the memory applied there and, as in the paper, from
 random controls; the solutions that end within eps are added. With the acceptance rule a round's
-solutions stay only if they do not lower success on that round's probes or, with
+solutions stay only if they do not lower success on that round's probes (with
+``accept_each``, each solution in turn stays only if it does not lower it) or, with
 ``validation=V``, on a fixed set of ``V`` validation starts drawn once, which the planning never
 sees (a round's own probes favour the solutions planned from them). A probe succeeds when
 its run is *held* (inside eps for the whole last second, which implies the paper's criterion of
@@ -67,7 +68,8 @@ _M = TypeVar("_M", bound=MemoryStore)
 FloatArray = npt.NDArray[np.float64]
 
 GROWTH_FORMAT = 2
-"""The version of the growth log's layout (``meta["growth"]``); 2 added ``validation``."""
+"""The version of the growth log's layout (``meta["growth"]``); 2 added ``validation`` and
+``accept_each``."""
 
 _PROBES, _CONTROLS, _VALIDATION = 1, 2, 4
 
@@ -125,9 +127,10 @@ class GrowthSettings:
     ``target`` is the success share to show at ``confidence``; ``max_solutions`` and
     ``max_rounds`` are the budgets; ``initial`` random solutions start a growth from nothing;
     ``failures_per_round`` failed probes are planned from per round (from the start and, with
-    ``mid_run``, from halfway along the run); ``accept`` turns the acceptance rule on, and
-    ``validation`` (> 0) makes it judge on that many fixed validation starts instead of the
-    round's probes;
+    ``mid_run``, from halfway along the run); ``accept`` turns the acceptance rule on,
+    ``accept_each`` applies it to each solution in turn instead of to the round's solutions
+    together, and ``validation`` (> 0) makes it judge on that many fixed validation starts
+    instead of the round's probes;
     ``variant`` is the controller grown for; ``steps`` the closed-loop length (2H by default);
     ``criterion`` is what a probe must achieve, ``"held"`` or ``"success"``.
     """
@@ -140,6 +143,7 @@ class GrowthSettings:
     failures_per_round: int = 8
     mid_run: bool = True
     accept: bool = True
+    accept_each: bool = False
     validation: int = 0
     variant: str = "C-TI-FF"
     steps: int | None = None
@@ -373,6 +377,8 @@ def _accepted(
     log: dict[str, Any] = {"tried": tried, "kept": kept_by, "accepted": False, "added": 0}
     if not kept:
         return memory, log
+    if settings.accept and settings.accept_each:
+        return _accepted_each(system, memory, kept, settings, judge, judged, log)
     trajectories: list[Trajectory] = [t for t, _ in kept if t is not None]
     first_id = next_solution_id(memory)
     candidate = assemble(type(memory), system, memory, trajectories, memory.meta, memory.weights)
@@ -383,6 +389,44 @@ def _accepted(
     origins = [{"id": first_id + j, "kind": kind} for j, (_, kind) in enumerate(kept)]
     log.update(accepted=True, added=len(trajectories), solutions=origins)
     return candidate, log
+
+
+def _accepted_each(
+    system: System,
+    memory: _M,
+    kept: Sequence[tuple[Trajectory | None, str]],
+    settings: GrowthSettings,
+    judge: FloatArray,
+    judged: int,
+    log: dict[str, Any],
+) -> tuple[_M, dict[str, Any]]:
+    """The acceptance rule per solution: in task order, each kept solution is added to the
+    memory so far when that passes at least as many starts of ``judge`` as it did without it
+    (``judged`` at first); ``log["judged_each"]`` holds each candidate's pass share."""
+    origins: list[dict[str, Any]] = []
+    shares: list[float] = []
+    for trajectory, kind in kept:
+        if trajectory is None:
+            continue
+        first_id = next_solution_id(memory)
+        candidate = assemble(
+            type(memory), system, memory, [trajectory], memory.meta, memory.weights
+        )
+        passes = int(
+            np.count_nonzero(_passed(_evaluate(system, candidate, settings, judge), settings))
+        )
+        shares.append(passes / len(judge))
+        if passes >= judged:
+            memory, judged = candidate, passes
+            origins.append({"id": first_id, "kind": kind})
+    log.update(
+        judged_each=shares,
+        success_after=judged / len(judge),
+        accepted=bool(origins),
+        added=len(origins),
+        solutions=origins,
+    )
+    return memory, log
 
 
 def _solutions(memory: MemoryStore) -> int:
