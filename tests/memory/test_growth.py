@@ -19,7 +19,7 @@ import scipy.linalg
 import mbilqr
 from mbilqr.errors import InvalidArgumentError, SystemMismatchError
 from mbilqr.memory import WorkerPool, strip_runtime
-from mbilqr.memory.growth import p_weights, probes_needed, q_weights
+from mbilqr.memory.growth import GrowthSettings, p_weights, probes_needed, q_weights
 
 TINY: dict[str, Any] = {
     "target": 0.98,
@@ -90,7 +90,11 @@ def test_growth_is_the_same_on_any_executor() -> None:
 
 
 def test_accepted_rounds_never_lower_success_on_their_probes() -> None:
-    rounds = reference().meta["growth"]["rounds"]
+    with ThreadPoolExecutor(1) as pool:
+        memory = mbilqr.Memory.grow(
+            system(), executor=pool, validation=0, accept_each=False, **TINY
+        )
+    rounds = memory.meta["growth"]["rounds"]
     accepted = [entry for entry in rounds if entry.get("accepted")]
     assert accepted, "no round was accepted"
     for entry in accepted:
@@ -102,7 +106,9 @@ def test_accepted_rounds_never_lower_success_on_their_probes() -> None:
 
 def test_with_validation_starts_accepted_rounds_never_lower_their_pass_share() -> None:
     with ThreadPoolExecutor(1) as pool:
-        memory = mbilqr.Memory.grow(system(), executor=pool, validation=40, **TINY)
+        memory = mbilqr.Memory.grow(
+            system(), executor=pool, validation=40, accept_each=False, **TINY
+        )
     pendulum = system()
     starts = pendulum.sample_starts(40, np.random.default_rng([3, 4, 0]))
 
@@ -130,9 +136,7 @@ def test_with_validation_starts_accepted_rounds_never_lower_their_pass_share() -
 
 def test_each_solution_is_accepted_only_when_it_does_not_lower_the_pass_share() -> None:
     with ThreadPoolExecutor(1) as pool:
-        memory = mbilqr.Memory.grow(
-            system(), executor=pool, validation=40, accept_each=True, **TINY
-        )
+        memory = mbilqr.Memory.grow(system(), executor=pool, validation=40, **TINY)
     pendulum = system()
     starts = pendulum.sample_starts(40, np.random.default_rng([3, 4, 0]))
     rounds = memory.meta["growth"]["rounds"]
@@ -258,3 +262,10 @@ def test_a_start_memory_of_another_system_is_refused() -> None:
 
 def test_probes_and_budget_arithmetic() -> None:
     assert probes_needed(0.995, 0.95) == math.ceil(math.log(0.05) / math.log(0.995))
+
+
+def test_the_default_validation_set_is_at_least_a_round_of_probes() -> None:
+    for target in (0.9, 0.95, 0.99, 0.995):
+        n = probes_needed(target, 0.95)
+        assert GrowthSettings(target=target).validation_starts == max(300, n)
+    assert GrowthSettings(validation=0).validation_starts == 0

@@ -95,14 +95,15 @@ def add_grow(sub: Subparsers) -> None:
     p.add_argument(
         "--validation",
         type=natural,
-        default=0,
-        help="judge each round's solutions on this many fixed validation starts instead of "
-        "the round's own probes (default 0: the probes)",
+        help="judge new solutions on this many fixed validation starts (default max(300, N) "
+        "for N probes a round; 0: on the round's own probes)",
     )
     p.add_argument(
         "--accept-each",
-        action="store_true",
-        help="apply the acceptance rule to each new solution in turn, not to a round's together",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="apply the acceptance rule to each new solution in turn (default), or to a "
+        "round's solutions together",
     )
     p.add_argument(
         "--weights",

@@ -6,10 +6,10 @@ and runs the memory's controller on them in lockstep (:func:`mbilqr.evaluate`). 
 failures it runs iLQR again, from the failed start and from the state halfway along the failed
 run, each warm-started from the controls the memory applied there and, as in the paper, from
 random controls; the solutions that end within eps are added. With the acceptance rule a round's
-solutions stay only if they do not lower success on that round's probes (with
-``accept_each``, each solution in turn stays only if it does not lower it) or, with
-``validation=V``, on a fixed set of ``V`` validation starts drawn once, which the planning never
-sees (a round's own probes favour the solutions planned from them). A probe succeeds when
+solutions stay only if they do not lower success on a fixed set of validation starts, drawn
+once, which the planning never sees (with ``validation=0``, on the round's own probes, which
+favour the solutions planned from them); with ``accept_each`` (the default) each solution in
+turn stays only if it does not lower it. A probe succeeds when
 its run is *held* (inside eps for the whole last second, which implies the paper's criterion of
 ending within eps), or with ``criterion="success"`` when it ends within eps.
 
@@ -129,8 +129,8 @@ class GrowthSettings:
     ``failures_per_round`` failed probes are planned from per round (from the start and, with
     ``mid_run``, from halfway along the run); ``accept`` turns the acceptance rule on,
     ``accept_each`` applies it to each solution in turn instead of to the round's solutions
-    together, and ``validation`` (> 0) makes it judge on that many fixed validation starts
-    instead of the round's probes;
+    together, and it judges on ``validation`` fixed validation starts (None:
+    ``max(300, N)`` with ``N`` the probes per round; 0: on the round's probes instead);
     ``variant`` is the controller grown for; ``steps`` the closed-loop length (2H by default);
     ``criterion`` is what a probe must achieve, ``"held"`` or ``"success"``.
     """
@@ -143,8 +143,8 @@ class GrowthSettings:
     failures_per_round: int = 8
     mid_run: bool = True
     accept: bool = True
-    accept_each: bool = False
-    validation: int = 0
+    accept_each: bool = True
+    validation: int | None = None
     variant: str = "C-TI-FF"
     steps: int | None = None
     criterion: str = "held"
@@ -158,7 +158,8 @@ class GrowthSettings:
                 raise InvalidArgumentError(f"{name} must be in (0, 1), got {value!r}")
         for name in ("max_solutions", "max_rounds", "initial", "failures_per_round"):
             count(name, getattr(self, name))
-        count("validation", self.validation, minimum=0)
+        if self.validation is not None:
+            count("validation", self.validation, minimum=0)
         if self.steps is not None:
             count("steps", self.steps)
         if self.initial > self.max_solutions:
@@ -176,6 +177,11 @@ class GrowthSettings:
     def probes(self) -> int:
         """``N``, the probes per round (:func:`probes_needed`)."""
         return probes_needed(self.target, self.confidence)
+
+    @property
+    def validation_starts(self) -> int:
+        """How many validation starts the acceptance rule judges on (0: the probes)."""
+        return max(300, self.probes) if self.validation is None else self.validation
 
 
 @dataclass
@@ -339,7 +345,7 @@ def _round(
         tasks[first + j] = (blob, first + j, x0, U0)
     attempts = runner.run_all(range(first, first + len(plan.kinds)))
     judge, judged = probes, int(np.count_nonzero(_passed(before, settings)))
-    if settings.validation and settings.accept and any(a.kept for a in attempts):
+    if settings.validation_starts and settings.accept and any(a.kept for a in attempts):
         judge, judged = _validation(system, memory, settings, seed)
         entry["validation_before"] = judged / len(judge)
     memory, added = _accepted(system, memory, attempts, plan.kinds, settings, judge, judged)
@@ -352,7 +358,7 @@ def _validation(
 ) -> tuple[FloatArray, int]:
     """The validation starts and how many of them ``memory`` passes."""
     rng = np.random.default_rng([seed, _VALIDATION, 0])
-    starts = system.sample_starts(settings.validation, rng)
+    starts = system.sample_starts(settings.validation_starts, rng)
     passed = _passed(_evaluate(system, memory, settings, starts), settings)
     return starts, int(np.count_nonzero(passed))
 
