@@ -28,6 +28,9 @@ VARIANTS: tuple[str, ...]
 KERNELS: tuple[str, ...]
 """The averaging kernels' names, ``("mean", "gaussian")``."""
 
+SELECTIONS: tuple[str, ...]
+"""The neighbour selections' names, ``("nearest", "value")``."""
+
 FORWARD_PASSES: tuple[str, ...]
 """The iLQR forward-pass modes' names, ``("auto", "linear")``."""
 
@@ -159,7 +162,9 @@ class Solution:
     """An iLQR solution: X (H+1, n), U (H, m), K (H, m, n), K_ti (H, m, n) or None.
 
     K is the final backward pass's box-QP gain (rows of clamped controls zero). K_ti and k_ti
-    (H, m) are the unclamped law ``-(Q_uu)^-1 [Q_ux, Q_u]`` of one more pass with V_H = P_G.
+    (H, m) are the unclamped law ``-(Q_uu)^-1 [Q_ux, Q_u]`` of one more pass with V_H = P_G;
+    V_ti (H,), Vx_ti (H, n) and Vxx_ti (H, n, n) are that pass's value terms:
+    ``V_i = sum_{i<=k<H} l(x_k, u_k) + (x_H - x_G)' P_G (x_H - x_G)`` and its V_x, V_xx.
     """
 
     def __new__(
@@ -174,6 +179,9 @@ class Solution:
         converged: bool,
         terminal_distance: float,
         k_ti: ArrayLike | None = None,
+        V_ti: ArrayLike | None = None,
+        Vx_ti: ArrayLike | None = None,
+        Vxx_ti: ArrayLike | None = None,
     ) -> Solution: ...
     @property
     def X(self) -> FloatArray: ...
@@ -185,6 +193,12 @@ class Solution:
     def K_ti(self) -> FloatArray | None: ...
     @property
     def k_ti(self) -> FloatArray | None: ...
+    @property
+    def V_ti(self) -> FloatArray | None: ...
+    @property
+    def Vx_ti(self) -> FloatArray | None: ...
+    @property
+    def Vxx_ti(self) -> FloatArray | None: ...
     @property
     def cost(self) -> float: ...
     @property
@@ -269,6 +283,9 @@ class Memory:
         *,
         ti_gains: ArrayLike | None = None,
         ti_controls: ArrayLike | None = None,
+        values: ArrayLike | None = None,
+        value_gradients: ArrayLike | None = None,
+        value_hessians: ArrayLike | None = None,
         solution_ids: ArrayLike | None = None,
         steps: ArrayLike | None = None,
         lower: ArrayLike | None = None,
@@ -277,7 +294,8 @@ class Memory:
         goal: ArrayLike | None = None,
         meta: str | None = None,
     ) -> Memory:
-        """Builds a memory; ``meta`` is a JSON object as text."""
+        """Builds a memory; ``meta`` is a JSON object as text; the value terms V_i (N),
+        V_x,i (N, n) and V_xx,i (N, n, n) come all three or none."""
     @staticmethod
     def from_bytes(data: bytes) -> Memory:
         """Parses the bytes of a memory file."""
@@ -304,8 +322,10 @@ class Memory:
         kernel: str | None = None,
         bandwidth: float | None = None,
         single_use: bool | None = None,
+        selection: str | None = None,
     ) -> Controller:
-        """A controller over this memory (defaults: "C-TI", k 1, "mean", reusable)."""
+        """A controller over this memory (defaults: "C-TI", k 1, "mean", reusable,
+        "nearest")."""
     def __len__(self) -> int: ...
     @property
     def dim(self) -> int:
@@ -328,6 +348,15 @@ class Memory:
     @property
     def ti_controls(self) -> FloatArray | None:
         """The TI controls u_i + k^TI_i, (N, m), read-only, or None."""
+    @property
+    def values(self) -> FloatArray | None:
+        """The costs-to-go V_i, (N,), read-only, or None."""
+    @property
+    def value_gradients(self) -> FloatArray | None:
+        """The value gradients V_x,i, (N, n), read-only, or None."""
+    @property
+    def value_hessians(self) -> FloatArray | None:
+        """The value Hessians V_xx,i, (N, n, n), read-only, or None."""
     @property
     def solution_ids(self) -> _UIntArray:
         """The solution id of each exemplar, (N,)."""
@@ -353,7 +382,8 @@ class Memory:
 
 @final
 class Controller:
-    """A memory-based controller x -> u (variants A, C-TD, C-TI; k-NN or Gaussian LWL)."""
+    """A memory-based controller x -> u (variants A, C-TD, C-TI, C-TI-FF; k-NN or Gaussian
+    LWL average, or the value-based choice of one of the k nearest)."""
 
     def __new__(
         cls,
@@ -364,8 +394,12 @@ class Controller:
         bandwidth: _Real | None = None,
         single_use: bool | None = None,
         used: ArrayLike | None = None,
+        selection: str | None = None,
     ) -> Controller:
-        """Defaults: variant "C-TI", k 1, kernel "mean" (no bandwidth), reusable exemplars.
+        """Defaults: variant "C-TI", k 1, kernel "mean" (no bandwidth), reusable exemplars,
+        selection "nearest" (the average of the k nearest; "value" takes the one of them of
+        lowest c_i(x) = V_i + V_x,i'dx + dx'V_xx,i dx / 2 and needs a memory with value terms
+        and kernel "mean", else ``InvalidArgumentError``).
 
         ``memory`` is an ``mbilqr._core.Memory`` or an ``mbilqr.Memory`` (its ``.core``);
         anything else is a ``TypeError``. ``1 <= k <= len(memory)``; a Gaussian bandwidth h
@@ -404,4 +438,7 @@ class Controller:
     @property
     def single_use(self) -> bool:
         """Whether each exemplar serves once until reset()."""
+    @property
+    def selection(self) -> Literal["nearest", "value"]:
+        """The neighbour selection."""
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]: ...

@@ -67,6 +67,45 @@ impl Gains {
     }
 }
 
+/// The value derivatives of a backward pass at every step (flat, row-major): `V_x,k` (H x n)
+/// and `V_xx,k` (H x n x n), the gradient and Hessian of the pass's quadratic model of the
+/// cost-to-go from step k, `V_k(x̄_k + δx) ≈ V_k + V_x,k'δx + 1/2 δx'V_xx,k δx`, i.e. the
+/// `V_x`, `V_xx` of the module docs after the update at step k (`V_x,H`, `V_xx,H` are the
+/// terminal inputs and are not stored).
+///
+/// One step of `x' = x + u` with `l_xx = 2`, `l_uu = 2`, `V_xx,1 = 2` has `Q_xx = 4`,
+/// `Q_uu = 4`, `Q_ux = 2`, `K = -1/2`, so `V_xx,0 = Q_xx - Q_ux²/Q_uu = 3`:
+///
+/// ```
+/// use mbilqr_core::{BackwardPass, Gains, PassInputs, StageDerivatives, ValueDerivatives};
+/// let mut d = StageDerivatives::zeros(1, 1, 1).unwrap();
+/// (d.lxx[0], d.luu[0]) = (2.0, 2.0);
+/// let p = PassInputs { a: &[1.0], b: &[1.0], derivs: &d, vx_final: &[0.0], vxx_final: &[2.0],
+///     us: &[0.0], lower: &[f64::NEG_INFINITY], upper: &[f64::INFINITY] };
+/// let (mut out, mut values) = (Gains::zeros(1, 1, 1).unwrap(), ValueDerivatives::zeros(1, 1).unwrap());
+/// BackwardPass::new(1, 1).unwrap().run_with_values(&p, 0.0, &mut out, None, &mut values).unwrap();
+/// assert_eq!((values.vx, values.vxx), (vec![0.0], vec![3.0]));
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValueDerivatives {
+    /// `V_x,k`, H x n.
+    pub vx: Vec<f64>,
+    /// `V_xx,k`, H x n x n (symmetric).
+    pub vxx: Vec<f64>,
+}
+
+impl ValueDerivatives {
+    /// Zeroed value derivatives for `h` steps of `n` states.
+    ///
+    /// Errors: sizes whose product overflows ([`Error::InvalidArgument`]).
+    pub fn zeros(h: usize, n: usize) -> Result<Self> {
+        Ok(Self {
+            vx: vec![0.0; buffer_len("V_x", &[h, n])?],
+            vxx: vec![0.0; buffer_len("V_xx", &[h, n, n])?],
+        })
+    }
+}
+
 /// The options of [`BackwardPass::run_fresh`] (the binding's `backward_pass`).
 ///
 /// With `Q_uu = 2` and `Q_u = -1` (one step of `x' = x + u`, `l_uu = 2`, `l_u = -1`, `V = 0`),
@@ -135,6 +174,14 @@ pub struct BackwardPass {
     du_upper: Vec<f64>,
     rhs: Vec<f64>,
     chol: Vec<f64>,
+}
+
+/// The outputs of one pass: the box-QP law, and optionally the unclamped law and the value
+/// derivatives.
+struct Outputs<'o> {
+    out: &'o mut Gains,
+    unclamped: Option<&'o mut Gains>,
+    values: Option<&'o mut ValueDerivatives>,
 }
 
 /// The per-trajectory inputs of a backward pass (flat, row-major, H steps).
@@ -220,7 +267,7 @@ impl BackwardPass {
     /// that is not finite and `>= 0` or bounds rejected by [`check_box`]
     /// ([`Error::InvalidArgument`]).
     pub fn run(&mut self, p: &PassInputs<'_>, mu: f64, out: &mut Gains) -> Result<()> {
-        self.run_opt(p, mu, out, None)
+        self.run_opt(p, mu, out, None, None)
     }
 
     /// [`BackwardPass::run`], and also each step's unconstrained minimizer of
@@ -236,7 +283,34 @@ impl BackwardPass {
     ) -> Result<()> {
         self.check_lengths(p, unclamped)?;
         unclamped.dv = [0.0; 2];
-        self.run_opt(p, mu, out, Some(unclamped))
+        self.run_opt(p, mu, out, Some(unclamped), None)
+    }
+
+    /// [`BackwardPass::run`] (with the unclamped law of [`BackwardPass::run_with_unclamped`]
+    /// when `unclamped` is given), and also each step's value derivatives into `values`.
+    ///
+    /// Errors: as [`BackwardPass::run`], and `values` not of `H x n` and `H x n x n` values
+    /// ([`Error::Shape`]).
+    pub fn run_with_values(
+        &mut self,
+        p: &PassInputs<'_>,
+        mu: f64,
+        out: &mut Gains,
+        unclamped: Option<&mut Gains>,
+        values: &mut ValueDerivatives,
+    ) -> Result<()> {
+        let h = self.check_lengths(p, out)?;
+        let n = self.n;
+        ensure_len("V_x (output)", &values.vx, h * n)?;
+        ensure_len("V_xx (output)", &values.vxx, h * n * n)?;
+        if let Some(free) = unclamped.as_deref() {
+            self.check_lengths(p, free)?;
+        }
+        let unclamped = unclamped.map(|free| {
+            free.dv = [0.0; 2];
+            free
+        });
+        self.run_opt(p, mu, out, unclamped, Some(values))
     }
 
     /// One pass under `options` from zero warm starts, into new [`Gains`]: the box-QP law,
@@ -261,33 +335,38 @@ impl BackwardPass {
         }
     }
 
-    /// [`BackwardPass::run`] with an optional unclamped output.
+    /// [`BackwardPass::run`] with optional unclamped and value outputs.
     fn run_opt(
         &mut self,
         p: &PassInputs<'_>,
         mu: f64,
         out: &mut Gains,
         unclamped: Option<&mut Gains>,
+        values: Option<&mut ValueDerivatives>,
     ) -> Result<()> {
         let h = self.check(p, mu, out)?;
+        let o = Outputs {
+            out,
+            unclamped,
+            values,
+        };
         // Monomorphized for single-control systems with up to 8 states, so that the small
         // kernels unroll; any other size takes the same code with run-time dimensions.
         match (self.n, self.m) {
-            (1, 1) => self.run_dims(Fixed::<1>, Fixed::<1>, h, p, mu, out, unclamped),
-            (2, 1) => self.run_dims(Fixed::<2>, Fixed::<1>, h, p, mu, out, unclamped),
-            (3, 1) => self.run_dims(Fixed::<3>, Fixed::<1>, h, p, mu, out, unclamped),
-            (4, 1) => self.run_dims(Fixed::<4>, Fixed::<1>, h, p, mu, out, unclamped),
-            (5, 1) => self.run_dims(Fixed::<5>, Fixed::<1>, h, p, mu, out, unclamped),
-            (6, 1) => self.run_dims(Fixed::<6>, Fixed::<1>, h, p, mu, out, unclamped),
-            (7, 1) => self.run_dims(Fixed::<7>, Fixed::<1>, h, p, mu, out, unclamped),
-            (8, 1) => self.run_dims(Fixed::<8>, Fixed::<1>, h, p, mu, out, unclamped),
-            (n, m) => self.run_dims(Dynamic(n), Dynamic(m), h, p, mu, out, unclamped),
+            (1, 1) => self.run_dims(Fixed::<1>, Fixed::<1>, h, p, mu, o),
+            (2, 1) => self.run_dims(Fixed::<2>, Fixed::<1>, h, p, mu, o),
+            (3, 1) => self.run_dims(Fixed::<3>, Fixed::<1>, h, p, mu, o),
+            (4, 1) => self.run_dims(Fixed::<4>, Fixed::<1>, h, p, mu, o),
+            (5, 1) => self.run_dims(Fixed::<5>, Fixed::<1>, h, p, mu, o),
+            (6, 1) => self.run_dims(Fixed::<6>, Fixed::<1>, h, p, mu, o),
+            (7, 1) => self.run_dims(Fixed::<7>, Fixed::<1>, h, p, mu, o),
+            (8, 1) => self.run_dims(Fixed::<8>, Fixed::<1>, h, p, mu, o),
+            (n, m) => self.run_dims(Dynamic(n), Dynamic(m), h, p, mu, o),
         }
     }
 
     /// The recursion of [`BackwardPass::run`] with the dimensions as `Dim`s.
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
     fn run_dims(
         &mut self,
         nd: impl Dim,
@@ -295,10 +374,14 @@ impl BackwardPass {
         h: usize,
         p: &PassInputs<'_>,
         mu: f64,
-        out: &mut Gains,
-        mut unclamped: Option<&mut Gains>,
+        o: Outputs<'_>,
     ) -> Result<()> {
         let (n, m) = (nd.get(), md.get());
+        let Outputs {
+            out,
+            mut unclamped,
+            mut values,
+        } = o;
         self.vx.copy_from_slice(p.vx_final);
         self.vxx.copy_from_slice(p.vxx_final);
         out.dv = [0.0; 2];
@@ -324,6 +407,10 @@ impl BackwardPass {
             out.dv[0] += dot(kff, &self.qu);
             out.dv[1] += 0.5 * dot(kff, &self.work_m);
             self.update_value(n, m, kff, gain);
+            if let Some(v) = values.as_deref_mut() {
+                v.vx[k * n..(k + 1) * n].copy_from_slice(&self.vx);
+                v.vxx[k * n * n..(k + 1) * n * n].copy_from_slice(&self.vxx);
+            }
         }
         Ok(())
     }

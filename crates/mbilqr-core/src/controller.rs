@@ -14,9 +14,20 @@
 //! `c_j = exp(-(d_j² - d_1²) / (2 h²))`, the LWL kernel `C(d) = exp(-d² / 2h²)` restricted to
 //! the `k` nearest (the shift by `d_1²` cancels in the ratio and keeps `c_1 = 1`).
 //!
+//! With [`Selection::Value`] the `k` nearest are candidates, not an average: the control is
+//! the proposal of the one exemplar of lowest predicted cost-to-go (see [`crate::value`]),
+//!
+//! ```text
+//! j* = argmin_j c_{i_j}(x),   c_i(x) = V_i + V_x,i'(x - x_i) + 1/2 (x - x_i)' V_xx,i (x - x_i),
+//! u  = clip(y_{j*}, lower, upper),
+//! ```
+//!
+//! ties broken by the lower exemplar index. [`Selection::Nearest`] is the average above.
+//!
 //! With `single_use`, the controller keeps the paper's remedy for switching ("each reference
 //! point is chosen only a single time during a single control run"): the neighbours are the
-//! `k` nearest *unused* exemplars, which are then marked used until [`Controller::reset`];
+//! `k` nearest *unused* exemplars, which are then marked used until [`Controller::reset`]
+//! (with [`Selection::Value`], only the chosen one is marked);
 //! once every exemplar is spent, the marks clear by themselves and a new pass begins.
 
 use std::fmt;
@@ -28,6 +39,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result, ensure_finite, ensure_len, parse_name};
 use crate::kdtree::{Neighbor, Scratch, UsedMask};
 use crate::memory::Memory;
+use crate::value::ValueTerms;
 
 /// Which output the exemplars propose (see the module docs).
 ///
@@ -133,6 +145,55 @@ impl FromStr for Kernel {
     }
 }
 
+/// How the control is made of the `k` nearest exemplars (see the module docs): their
+/// average, or the one proposal of lowest predicted cost-to-go `c_i(x)`.
+///
+/// ```
+/// use mbilqr_core::Selection;
+/// assert_eq!("value".parse::<Selection>().unwrap(), Selection::Value);
+/// assert_eq!(Selection::default().to_string(), "nearest");
+/// assert!("best".parse::<Selection>().is_err());
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Selection {
+    /// `u = clip(Σ_j c_j y_j / Σ_j c_j)` over the `k` nearest, with the [`Averaging`] weights.
+    #[default]
+    Nearest,
+    /// `u = clip(y_{j*})`, `j* = argmin_j c_{i_j}(x)` over the `k` nearest (lower index on ties).
+    Value,
+}
+
+impl Selection {
+    /// Every selection, in the order of [`Selection::NAMES`].
+    pub const ALL: [Selection; 2] = [Selection::Nearest, Selection::Value];
+
+    /// The names of the selections, as [`FromStr`] reads and [`fmt::Display`] writes them.
+    pub const NAMES: [&'static str; 2] = ["nearest", "value"];
+
+    /// The name of the selection: `"nearest"` or `"value"`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Selection::Nearest => Self::NAMES[0],
+            Selection::Value => Self::NAMES[1],
+        }
+    }
+}
+
+impl fmt::Display for Selection {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Selection {
+    type Err = Error;
+
+    /// Parses one of [`Selection::NAMES`] ([`Error::InvalidArgument`] otherwise).
+    fn from_str(name: &str) -> Result<Self> {
+        parse_name("selection", name, &Self::ALL, Self::name)
+    }
+}
+
 /// How the `k` proposals are averaged (see the module docs): `u = Σ c_j y_j / Σ c_j`.
 ///
 /// ```
@@ -191,8 +252,10 @@ impl Averaging {
 ///
 /// ```
 /// use mbilqr_core::{Averaging, ControllerOptions, Variant};
+/// use mbilqr_core::Selection;
 /// let o = ControllerOptions::default();
 /// assert_eq!((o.variant, o.k, o.averaging, o.single_use), (Variant::CTi, 1, Averaging::Mean, false));
+/// assert_eq!(o.selection, Selection::Nearest);
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControllerOptions {
@@ -200,19 +263,22 @@ pub struct ControllerOptions {
     pub variant: Variant,
     /// The number of neighbours `k >= 1`.
     pub k: usize,
-    /// The average over the neighbours.
+    /// The average over the neighbours ([`Averaging::Mean`] with [`Selection::Value`]).
     pub averaging: Averaging,
+    /// The average of the neighbours, or the choice of one by its predicted cost-to-go.
+    pub selection: Selection,
     /// Whether each exemplar may be used only once until [`Controller::reset`].
     pub single_use: bool,
 }
 
 impl Default for ControllerOptions {
-    /// The paper's best variant: C-TI, `k = 1`, reusable exemplars.
+    /// The paper's best variant: C-TI, `k = 1`, the nearest, reusable exemplars.
     fn default() -> Self {
         ControllerOptions {
             variant: Variant::CTi,
             k: 1,
             averaging: Averaging::Mean,
+            selection: Selection::Nearest,
             single_use: false,
         }
     }
@@ -255,7 +321,8 @@ impl Controller {
     /// Errors: an empty memory ([`Error::EmptyMemory`]); `k == 0` or `k` larger than the
     /// memory's `N` exemplars, a bandwidth `h` for which `2 h²` is not a normal positive
     /// number (zero, subnormal, infinite or NaN, so that the weights `exp(-Δ / 2h²)` would be
-    /// NaN), or C-TI on a memory without TI gains ([`Error::InvalidArgument`]).
+    /// NaN), C-TI on a memory without TI gains, or [`Selection::Value`] with a Gaussian
+    /// averaging or on a memory without value terms ([`Error::InvalidArgument`]).
     pub fn new(memory: Arc<Memory>, options: ControllerOptions) -> Result<Self> {
         if memory.is_empty() {
             return Err(Error::EmptyMemory);
@@ -274,6 +341,7 @@ impl Controller {
                 "variant C-TI-FF needs a memory with TI controls (u_i + k^TI_i)".into(),
             ));
         }
+        check_selection(&memory, &options)?;
         let used = options
             .single_use
             .then(|| Mutex::new(UsedMask::new(memory.tree())));
@@ -342,7 +410,7 @@ impl Controller {
         match &self.used {
             None => {
                 let found = tree.knn(x, self.options.k, scratch)?;
-                self.combine(x, found, u)?;
+                self.combine(x, self.chosen(x, found)?, u)?;
             }
             Some(mask) => {
                 let mut mask = lock(mask);
@@ -355,6 +423,7 @@ impl Controller {
                     mask.reset(tree);
                 }
                 let found = tree.knn_unused(x, self.options.k, &mask, scratch)?;
+                let found = self.chosen(x, found)?;
                 self.combine(x, found, u)?;
                 for nb in found {
                     mask.mark(tree, nb.index)?;
@@ -476,6 +545,22 @@ impl Controller {
             .try_for_each(|&i| mask.mark(self.memory.tree(), i))
     }
 
+    /// The neighbours among `found` (non-empty) whose proposals make the control: all of them
+    /// ([`Selection::Nearest`]), or the one of lowest `c_i(x)` ([`Selection::Value`]).
+    fn chosen<'f>(&self, x: &[f64], found: &'f [Neighbor]) -> Result<&'f [Neighbor]> {
+        let terms = match (self.options.selection, &self.memory.exemplars().values) {
+            (Selection::Nearest, _) => return Ok(found),
+            (Selection::Value, Some(terms)) => terms,
+            (Selection::Value, None) => {
+                return Err(Error::InvalidArgument(
+                    "selection \"value\" needs a memory with value terms".into(),
+                ));
+            }
+        };
+        let j = cheapest(terms, &self.memory.exemplars().states, x, found)?;
+        Ok(&found[j..=j])
+    }
+
     /// `u = clip(Σ c_j y_j / Σ c_j)` over the neighbours `found` (non-empty), after checking
     /// that it is finite ([`Controller::finish`]).
     fn combine(&self, x: &[f64], found: &[Neighbor], u: &mut [f64]) -> Result<()> {
@@ -540,6 +625,49 @@ impl Controller {
     }
 }
 
+/// The position in `found` (non-empty) of the neighbour of lowest predicted cost-to-go
+/// `c_i(x) = V_i + V_x,i'(x - x_i) + 1/2 (x - x_i)' V_xx,i (x - x_i)`, the lower exemplar
+/// index on ties.
+///
+/// Errors: a `c_i(x)` that is NaN (the terms overflow at this state) ([`Error::NonFinite`]).
+#[inline]
+fn cheapest(terms: &ValueTerms, states: &[f64], x: &[f64], found: &[Neighbor]) -> Result<usize> {
+    let n = x.len();
+    let mut best = (f64::INFINITY, u32::MAX, 0);
+    for (j, nb) in found.iter().enumerate() {
+        let i = nb.index as usize;
+        let c = terms.predicted(i, x, &states[i * n..i * n + n]);
+        if c.is_nan() {
+            return Err(Error::NonFinite(
+                "the predicted cost-to-go (the value terms overflow at this state)".into(),
+            ));
+        }
+        if c < best.0 || (c == best.0 && nb.index < best.1) {
+            best = (c, nb.index, j);
+        }
+    }
+    Ok(best.2)
+}
+
+/// Checks that [`Selection::Value`] comes with the mean (it averages nothing) and a memory
+/// with value terms ([`Error::InvalidArgument`] otherwise).
+fn check_selection(memory: &Memory, options: &ControllerOptions) -> Result<()> {
+    if options.selection != Selection::Value {
+        return Ok(());
+    }
+    if options.averaging != Averaging::Mean {
+        return Err(Error::InvalidArgument(
+            "selection \"value\" picks one exemplar and takes no kernel average".into(),
+        ));
+    }
+    if memory.exemplars().values.is_none() {
+        return Err(Error::InvalidArgument(
+            "selection \"value\" needs a memory with value terms (V, V_x, V_xx)".into(),
+        ));
+    }
+    Ok(())
+}
+
 /// Checks a Gaussian bandwidth `h`: `h > 0` with `2 h²` a normal floating-point number, so
 /// that `c_j = exp(-(d_j² - d_1²) / 2h²)` is never `0 / 0` ([`Error::InvalidArgument`]).
 fn check_bandwidth(h: f64) -> Result<()> {
@@ -586,6 +714,7 @@ mod tests {
             gains: vec![1.0, 0.0, 2.0, 0.0, 3.0, 0.0],
             ti_gains: Some(vec![-1.0, 1.0, -2.0, 1.0, -3.0, 1.0]),
             ti_controls: Some(vec![0.15, 0.25, 0.35]),
+            values: None,
             solution_ids: vec![0, 0, 1],
             steps: vec![0, 1, 0],
         };
@@ -675,6 +804,11 @@ mod tests {
             gains: (0..len * m * n).map(|i| wave(i, 3)).collect(),
             ti_gains: Some((0..len * m * n).map(|i| wave(i, 4)).collect()),
             ti_controls: Some((0..len * m).map(|i| wave(i, 6) * 0.3).collect()),
+            values: Some(ValueTerms {
+                values: (0..len).map(|i| wave(i, 7) + 3.0).collect(),
+                gradients: (0..len * n).map(|i| wave(i, 8)).collect(),
+                hessians: (0..len * n * n).map(|i| wave(i, 9).abs()).collect(),
+            }),
             solution_ids: (0..len as u32).map(|i| i / 200).collect(),
             steps: (0..len as u32).map(|i| i % 200).collect(),
         };
@@ -687,11 +821,23 @@ mod tests {
         let xs: Vec<f64> = (0..rows * n)
             .map(|i| ((i * 31) as f64 * 0.37).sin() * 2.5)
             .collect();
-        for variant in [Variant::A, Variant::CTd, Variant::CTi, Variant::CTiFf] {
-            let opts = ControllerOptions {
-                variant,
-                ..Default::default()
-            };
+        let value = |variant| ControllerOptions {
+            variant,
+            k: 4,
+            selection: Selection::Value,
+            ..Default::default()
+        };
+        let options = Variant::ALL.into_iter().flat_map(|variant| {
+            [
+                ControllerOptions {
+                    variant,
+                    ..Default::default()
+                },
+                value(variant),
+            ]
+        });
+        for opts in options {
+            let variant = opts.variant;
             let c = Controller::new(memory.clone(), opts).unwrap();
             let mut us = vec![0.0; rows * m];
             c.batch(&xs, &mut us).unwrap();

@@ -138,6 +138,36 @@ impl QuadraticCost {
         Ok(running + quad(self.qf(), &xs[h * n..], self.goal()))
     }
 
+    /// The costs-to-go along a trajectory with the terminal weight `P` (n x n, symmetric,
+    /// row-major; `Qf` gives the tails of [`QuadraticCost::total`]), for `i = 0..H-1`:
+    ///
+    /// ```text
+    /// V_i = sum_{i<=k<H} (x_k - x_G)' Q (x_k - x_G) + (u_k - u_G)' R (u_k - u_G)  +  (x_H - x_G)' P (x_H - x_G)
+    /// ```
+    ///
+    /// ```
+    /// let cost = mbilqr_core::QuadraticCost::new(&[2.0], &[3.0], &[5.0], vec![1.0], None).unwrap();
+    /// // x = (0, 2, 1), u = (1, 0), P = 7: V_1 = 2 + 0 + 0 = 2, V_0 = 2 + 3 + V_1 = 7.
+    /// assert_eq!(cost.costs_to_go(&[0.0, 2.0, 1.0], &[1.0, 0.0], &[7.0]).unwrap(), vec![7.0, 2.0]);
+    /// ```
+    ///
+    /// Errors: `us` not `H x m`, `xs` not `(H+1) x n` or `P` not `n x n` ([`Error::Shape`]).
+    pub fn costs_to_go(&self, xs: &[f64], us: &[f64], p: &[f64]) -> Result<Vec<f64>> {
+        let (n, m) = (self.state_dim(), self.control_dim());
+        let h = us.len() / m;
+        ensure_len("U", us, h * m)?;
+        ensure_len("X", xs, buffer_len("X", &[h + 1, n])?)?;
+        ensure_len("P", p, n * n)?;
+        let mut tail = quad(p, &xs[h * n..], self.goal());
+        let mut out = vec![0.0; h];
+        for k in (0..h).rev() {
+            tail += quad(self.q(), &xs[k * n..(k + 1) * n], self.goal())
+                + quad(self.r(), &us[k * m..(k + 1) * m], self.u_goal());
+            out[k] = tail;
+        }
+        Ok(out)
+    }
+
     /// The terminal value derivatives `V_x = 2 Qf (x_H - x_G)` and `V_xx = 2 Qf` (row-major).
     ///
     /// Errors: `x_h` not of length `n` ([`Error::Shape`]).

@@ -1,18 +1,19 @@
-//! The memory file format, version 2, and atomic saving.
+//! The memory file format, version 3, and atomic saving.
 //!
 //! All numbers are little-endian. With `N` exemplars, `n` states and `m` controls:
 //!
 //! | offset | size | field |
 //! |---|---|---|
 //! | 0 | 8 | magic `\x89MBILQR\n` |
-//! | 8 | 4 | format version (`u32`, = 2; version 1 files, which never set bit 2, still read) |
-//! | 12 | 4 | flags (`u32`): bit 0 TI gains present, bit 1 goal present, bit 2 TI controls present; other bits 0 |
+//! | 8 | 4 | format version (`u32`, = 3; version 1 files, which never set bits 2 and 3, and version 2 files, which never set bit 3, still read) |
+//! | 12 | 4 | flags (`u32`): bit 0 TI gains present, bit 1 goal present, bit 2 TI controls present, bit 3 value terms present; other bits 0 |
 //! | 16 | 8 | `n` (`u64`) |
 //! | 24 | 8 | `m` (`u64`) |
 //! | 32 | 8 | `N` (`u64`) |
 //! | 40 | 8 | `J`, the length of the metadata JSON (`u64`) |
 //! | 48 | | states `N n`, controls `N m`, gains `N m n` (`f64`) |
 //! | | | TI gains `N m n` (`f64`, if flagged), TI controls `N m` (`f64`, if flagged) |
+//! | | | values `V_i` `N`, value gradients `V_x,i` `N n`, value Hessians `V_xx,i` `N n n` (`f64`, if flagged) |
 //! | | | solution ids `N`, steps `N` (`u32`) |
 //! | | | lower `m`, upper `m`, weights `n` (`f64`), goal `n` (`f64`, if flagged) |
 //! | | `J` | metadata: a UTF-8 JSON object |
@@ -41,16 +42,18 @@ use serde_json::Value;
 use crate::error::{Error, Result};
 use crate::memory::{Exemplars, Memory, Metadata};
 use crate::pages;
+use crate::value::ValueTerms;
 
 /// The first eight bytes of a memory file.
 pub const MAGIC: [u8; 8] = *b"\x89MBILQR\n";
 /// The format version written, and the newest one read.
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
 /// The size of the fixed header.
 const HEADER: usize = 48;
 const FLAG_TI: u32 = 1;
 const FLAG_GOAL: u32 = 2;
 const FLAG_TI_CONTROLS: u32 = 4;
+const FLAG_VALUES: u32 = 8;
 /// The bytes read or written at a time: small enough to stay in the caches between the
 /// system call, the CRC and the conversion of the numbers.
 const CHUNK: usize = 1 << 20;
@@ -223,7 +226,8 @@ fn write_to<W: Write>(memory: &Memory, w: &mut W) -> io::Result<()> {
     let json = Value::Object(meta.extra.clone()).to_string().into_bytes();
     let flags = u32::from(d.ti_gains.is_some()) * FLAG_TI
         + u32::from(meta.goal.is_some()) * FLAG_GOAL
-        + u32::from(d.ti_controls.is_some()) * FLAG_TI_CONTROLS;
+        + u32::from(d.ti_controls.is_some()) * FLAG_TI_CONTROLS
+        + u32::from(d.values.is_some()) * FLAG_VALUES;
     let mut out = Checked::new(w);
     let mut head = MAGIC.to_vec();
     head.extend_from_slice(&VERSION.to_le_bytes());
@@ -238,6 +242,11 @@ fn write_to<W: Write>(memory: &Memory, w: &mut W) -> io::Result<()> {
         .chain([d.ti_gains.as_ref(), d.ti_controls.as_ref()])
     {
         values.map_or(Ok(()), |v| out.put_numbers(v))?;
+    }
+    if let Some(v) = &d.values {
+        for values in [&v.values, &v.gradients, &v.hessians] {
+            out.put_numbers(values)?;
+        }
     }
     out.put_numbers(&d.solution_ids)?;
     out.put_numbers(&d.steps)?;
@@ -392,6 +401,15 @@ impl Number for u32 {
     }
 }
 
+/// Reads the value terms of `len` rows of `n` states.
+fn read_values<R: Read>(r: &mut Checked<R>, len: usize, n: usize) -> io::Result<ValueTerms> {
+    Ok(ValueTerms {
+        values: r.numbers(len)?,
+        gradients: r.numbers(len * n)?,
+        hessians: r.numbers(len * n * n)?,
+    })
+}
+
 /// The counts of a file, from its header.
 struct Shape {
     n: u64,
@@ -400,6 +418,7 @@ struct Shape {
     json: u64,
     ti: bool,
     ti_controls: bool,
+    values: bool,
     goal: bool,
 }
 
@@ -423,7 +442,8 @@ impl Shape {
         }
         let known = match version {
             1 => FLAG_TI | FLAG_GOAL,
-            _ => FLAG_TI | FLAG_GOAL | FLAG_TI_CONTROLS,
+            2 => FLAG_TI | FLAG_GOAL | FLAG_TI_CONTROLS,
+            _ => FLAG_TI | FLAG_GOAL | FLAG_TI_CONTROLS | FLAG_VALUES,
         };
         if flags & !known != 0 {
             return Err(corrupt(format!("unknown flags {flags:#x}")));
@@ -435,6 +455,7 @@ impl Shape {
             json: u64_at(40),
             ti: flags & FLAG_TI != 0,
             ti_controls: flags & FLAG_TI_CONTROLS != 0,
+            values: flags & FLAG_VALUES != 0,
             goal: flags & FLAG_GOAL != 0,
         })
     }
@@ -450,6 +471,12 @@ impl Shape {
             if self.ti { gain } else { 0 },
             if self.ti_controls {
                 len.checked_mul(m)?
+            } else {
+                0
+            },
+            if self.values {
+                // V (1), V_x (n) and V_xx (n²) per row.
+                len.checked_mul(n.checked_mul(n)?.checked_add(n)?.checked_add(1)?)?
             } else {
                 0
             },
@@ -474,6 +501,7 @@ impl Shape {
             gains: r.numbers(len * m * n)?,
             ti_gains: self.ti.then(|| r.numbers(len * m * n)).transpose()?,
             ti_controls: self.ti_controls.then(|| r.numbers(len * m)).transpose()?,
+            values: self.values.then(|| read_values(r, len, n)).transpose()?,
             solution_ids: r.numbers(len)?,
             steps: r.numbers(len)?,
         };
@@ -503,6 +531,11 @@ mod tests {
             gains: vec![1.0, 2.0, 3.0, 4.0],
             ti_gains: Some(vec![5.0, 6.0, 7.0, 8.0]),
             ti_controls: Some(vec![0.25, -0.25]),
+            values: Some(ValueTerms {
+                values: vec![3.0, 1.5],
+                gradients: vec![0.5, -1.0, 0.25, 2.0],
+                hessians: vec![2.0, 0.5, 0.5, 1.0, 4.0, -1.0, -1.0, 3.0],
+            }),
             solution_ids: vec![7, 8],
             steps: vec![0, 1],
         };
@@ -558,14 +591,65 @@ mod tests {
         bytes
     }
 
+    /// The bytes of `memory` (without value terms) in the layout of format version 2, written
+    /// here field by field as that version's code wrote them, independently of [`write_to`].
+    fn v2_bytes(memory: &Memory) -> Vec<u8> {
+        let (d, meta) = (memory.exemplars(), memory.metadata());
+        let json = Value::Object(meta.extra.clone()).to_string().into_bytes();
+        let flags = u32::from(d.ti_gains.is_some())
+            | u32::from(meta.goal.is_some()) << 1
+            | u32::from(d.ti_controls.is_some()) << 2;
+        let mut out = MAGIC.to_vec();
+        out.extend(2u32.to_le_bytes());
+        out.extend(flags.to_le_bytes());
+        for v in [d.state_dim, d.control_dim, d.len(), json.len()] {
+            out.extend((v as u64).to_le_bytes());
+        }
+        let f64s = [&d.states, &d.controls, &d.gains].into_iter().chain(d.ti_gains.iter());
+        for v in f64s.chain(d.ti_controls.iter()).flatten() {
+            out.extend(v.to_le_bytes());
+        }
+        for v in d.solution_ids.iter().chain(&d.steps) {
+            out.extend(v.to_le_bytes());
+        }
+        let tail = [&meta.lower, &meta.upper, &meta.weights].into_iter();
+        for v in tail.chain(meta.goal.iter()).flatten() {
+            out.extend(v.to_le_bytes());
+        }
+        out.extend(&json);
+        let crc = crc32fast::hash(&out);
+        out.extend(crc.to_le_bytes());
+        out
+    }
+
+    #[test]
+    fn version_2_files_still_read_without_value_terms() {
+        let mut data = memory().exemplars().clone();
+        data.values = None;
+        let old = Memory::new(data, memory().metadata().clone()).unwrap();
+        let back = from_bytes(&v2_bytes(&old)).unwrap();
+        assert_eq!(back.exemplars(), old.exemplars());
+        assert_eq!(back.metadata(), old.metadata());
+        assert_eq!(
+            to_bytes(&back)[8..12],
+            VERSION.to_le_bytes(),
+            "rewritten as the current version"
+        );
+        let v2_with_values = with_version(to_bytes(&memory()), 2);
+        assert!(matches!(from_bytes(&v2_with_values), Err(Error::Corrupt(_))));
+    }
+
     #[test]
     fn version_1_files_still_read_but_cannot_hold_ti_controls() {
         let mut data = memory().exemplars().clone();
-        data.ti_controls = None;
+        (data.ti_controls, data.values) = (None, None);
         let old = Memory::new(data, memory().metadata().clone()).unwrap();
         let back = from_bytes(&with_version(to_bytes(&old), 1)).unwrap();
         assert_eq!(to_bytes(&back), to_bytes(&old));
-        let v1_with_controls = with_version(to_bytes(&memory()), 1);
+        let mut data = memory().exemplars().clone();
+        data.values = None;
+        let with_controls = Memory::new(data, memory().metadata().clone()).unwrap();
+        let v1_with_controls = with_version(to_bytes(&with_controls), 1);
         assert!(matches!(
             from_bytes(&v1_with_controls),
             Err(Error::Corrupt(_))

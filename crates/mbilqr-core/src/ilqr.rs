@@ -16,12 +16,13 @@
 use std::fmt;
 use std::str::FromStr;
 
-use crate::backward::{BackwardPass, Gains, PassInputs};
+use crate::backward::{BackwardPass, Gains, PassInputs, ValueDerivatives};
 use crate::boxqp::check_box;
 use crate::cost::{QuadraticCost, StageDerivatives, value_derivatives};
 use crate::dare::solve_dare;
 use crate::dynamics::{AffinePolicy, Dynamics};
 use crate::error::{Error, Result, ensure_finite, ensure_len};
+use crate::value::ValueTerms;
 
 /// How candidate trajectories are produced in the line search.
 ///
@@ -184,6 +185,10 @@ pub struct Solution {
     /// pass's own law is `u = clip(u_k + k̃_k + K̃^TI_k (x - x_k))`, its model's box minimizer
     /// when m = 1.
     pub ti_feedforward: Option<Vec<f64>>,
+    /// The value terms of that same pass at each step `i = 0..H-1` (H rows, see
+    /// [`crate::value`]): `V_i`, the cost of the solution from step `i` with the final state
+    /// priced by `P_G`, and the pass's `V_x,i`, `V_xx,i`.
+    pub ti_value: Option<ValueTerms>,
     /// The final cost J.
     pub cost: f64,
     /// The cost after each accepted step, starting with the initial cost (never increasing).
@@ -308,14 +313,12 @@ impl Ilqr {
             }
         }
         run.linearize()?;
-        let gains = run.final_pass(None, None)?.gains;
-        let (ti_gains, ti_feedforward) = if time_independent {
-            let p_goal = self.goal_riccati(run.dynamics)?;
-            let mut ti = Gains::zeros(run.h, n, m)?;
-            run.final_pass(Some(&p_goal), Some(&mut ti))?;
-            (Some(ti.gains), Some(ti.kff))
+        let gains = run.final_pass(None, None, None)?.gains;
+        let (ti_gains, ti_feedforward, ti_value) = if time_independent {
+            let (ti, value) = run.ti_pass()?;
+            (Some(ti.gains), Some(ti.kff), Some(value))
         } else {
-            (None, None)
+            (None, None, None)
         };
         let terminal_distance = distance(&run.xs[run.h * n..], self.cost.goal());
         debug_assert_eq!(run.us.len(), run.h * m);
@@ -330,6 +333,7 @@ impl Ilqr {
             gains,
             ti_gains,
             ti_feedforward,
+            ti_value,
             iterations,
             converged,
         })
@@ -471,7 +475,7 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
     /// One iLQR iteration: linearize, backward pass (raising `μ` until it succeeds), line search.
     fn iterate(&mut self) -> Result<Step> {
         self.linearize()?;
-        if !self.backward(None, None)? {
+        if !self.backward(None, None, None)? {
             return Ok(Step::Stalled);
         }
         let opts = &self.problem.options;
@@ -514,11 +518,13 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
 
     /// Runs the backward pass with terminal value `2 Qf (x_H - x_G)` (or `2 P (x_H - x_G)`
     /// when `p_terminal` is given), raising `μ` on failure, also writing the unclamped law
-    /// into `unclamped` when given. False once `μ > μ_max`.
+    /// into `unclamped` and the value derivatives into `values` when given. False once
+    /// `μ > μ_max`.
     fn backward(
         &mut self,
         p_terminal: Option<&[f64]>,
         mut unclamped: Option<&mut Gains>,
+        mut values: Option<&mut ValueDerivatives>,
     ) -> Result<bool> {
         let n = self.problem.cost.state_dim();
         let weight = p_terminal.unwrap_or(self.problem.cost.qf());
@@ -534,11 +540,16 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
                 lower: &self.problem.lower,
                 upper: &self.problem.upper,
             };
-            let result = match unclamped.as_deref_mut() {
-                Some(free) => self
-                    .pass
-                    .run_with_unclamped(&inputs, self.mu, &mut self.gains, free),
-                None => self.pass.run(&inputs, self.mu, &mut self.gains),
+            let result = match (unclamped.as_deref_mut(), values.as_deref_mut()) {
+                (free, Some(v)) => {
+                    self.pass
+                        .run_with_values(&inputs, self.mu, &mut self.gains, free, v)
+                }
+                (Some(free), None) => {
+                    self.pass
+                        .run_with_unclamped(&inputs, self.mu, &mut self.gains, free)
+                }
+                (None, None) => self.pass.run(&inputs, self.mu, &mut self.gains),
             };
             match result {
                 Ok(()) => return Ok(true),
@@ -623,16 +634,34 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
         &mut self,
         p_terminal: Option<&[f64]>,
         unclamped: Option<&mut Gains>,
+        values: Option<&mut ValueDerivatives>,
     ) -> Result<Gains> {
         self.gains.kff.fill(0.0);
         self.mu = 0.0;
         self.dmu = 1.0;
-        if !self.backward(p_terminal, unclamped)? {
+        if !self.backward(p_terminal, unclamped, values)? {
             return Err(Error::NotPositiveDefinite(
                 "Q_uu stays indefinite at the final trajectory even with mu = mu_max".into(),
             ));
         }
         Ok(self.gains.clone())
+    }
+
+    /// The time-independent pass (terminal value `V_H = P_G`) at the final trajectory: its
+    /// unclamped law and the value terms of [`crate::value`].
+    fn ti_pass(&mut self) -> Result<(Gains, ValueTerms)> {
+        let n = self.problem.cost.state_dim();
+        let p_goal = self.problem.goal_riccati(self.dynamics)?;
+        let mut ti = Gains::zeros(self.h, n, self.problem.cost.control_dim())?;
+        let mut derivs = ValueDerivatives::zeros(self.h, n)?;
+        self.final_pass(Some(&p_goal), Some(&mut ti), Some(&mut derivs))?;
+        let values = self.problem.cost.costs_to_go(&self.xs, &self.us, &p_goal)?;
+        let terms = ValueTerms {
+            values,
+            gradients: derivs.vx,
+            hessians: derivs.vxx,
+        };
+        Ok((ti, terms))
     }
 
     /// `δ ← max(f, δf)`, `μ ← max(μ_min, μδ)`; false once `μ > μ_max`.

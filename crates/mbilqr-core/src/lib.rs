@@ -15,7 +15,10 @@
 //! - [`memory`]: the memory of exemplars (state, control, TD and TI gains, provenance) with
 //!   its metadata, of the paper's section II-C;
 //! - [`controller`]: the A / C-TD / C-TI memory-based controllers, k-NN or kernel (LWL)
-//!   averaging, clipping and the single-use remedy;
+//!   averaging or the value-based choice among the k nearest, clipping and the single-use
+//!   remedy;
+//! - [`value`]: the exemplars' value terms `V_i`, `V_x,i`, `V_xx,i` and the cost-to-go they
+//!   predict;
 //! - [`format`](mod@format): the versioned, checksummed memory file format and atomic saving.
 //!
 //! All matrices that cross the public API as slices are dense and **row-major**, the layout of
@@ -39,10 +42,11 @@ pub mod kdtree;
 pub mod memory;
 mod pages;
 pub mod pendulum;
+pub mod value;
 
-pub use backward::{BackwardPass, Gains, PassInputs, PassOptions};
+pub use backward::{BackwardPass, Gains, PassInputs, PassOptions, ValueDerivatives};
 pub use boxqp::{BoxQp, BoxQpOptions, BoxQpStatus};
-pub use controller::{Averaging, Controller, ControllerOptions, Kernel, Variant};
+pub use controller::{Averaging, Controller, ControllerOptions, Kernel, Selection, Variant};
 pub use cost::{QuadraticCost, StageDerivatives};
 pub use dare::{Dare, DareOptions, solve_dare, solve_dare_with};
 pub use dynamics::{AffinePolicy, Dynamics};
@@ -51,3 +55,4 @@ pub use ilqr::{ForwardPass, Ilqr, IlqrOptions, Solution};
 pub use kdtree::{KdTree, Neighbor, Scratch, UsedMask};
 pub use memory::{Exemplars, Memory, Metadata};
 pub use pendulum::Pendulum;
+pub use value::ValueTerms;

@@ -2,7 +2,7 @@
 //!
 //! Exemplar `i` holds the state `x_i` (`n`), the control `u_i` (`m`), the time-dependent
 //! gain `K_i` (`m x n`), optionally the time-independent gain `K^TI_i` (`m x n`, section
-//! II-D), and its provenance: the solution id and the time index within that solution. The
+//! II-D) and the value terms `V_i`, `V_x,i`, `V_xx,i` of [`crate::value`], and its provenance: the solution id and the time index within that solution. The
 //! memory also holds the control bounds, the state weights of the metric, an optional goal
 //! and a free-form JSON object (system name, `dt`, costs, ...), and a [`KdTree`] over the
 //! states built with the weights.
@@ -15,6 +15,7 @@ use crate::boxqp::check_box;
 use crate::error::{Error, Result, buffer_len, ensure_finite, ensure_len};
 use crate::kdtree::KdTree;
 use crate::pages;
+use crate::value::ValueTerms;
 
 /// The per-exemplar arrays of a memory (row-major, `N` rows each).
 ///
@@ -40,6 +41,9 @@ pub struct Exemplars {
     /// backward pass's own law `u = clip(u_i + k^TI_i + K^TI_i (x - x_i))`, used by `C-TI-FF`;
     /// it may lie beyond the bounds (the feed-forward is unclamped, see [`crate::ilqr::Solution`]).
     pub ti_controls: Option<Vec<f64>>,
+    /// The value terms `V_i` (`N`), `V_x,i` (`N x n`), `V_xx,i` (`N x n x n`) of
+    /// [`crate::value`], if known: what [`crate::controller::Selection::Value`] needs.
+    pub values: Option<ValueTerms>,
     /// The id of the solution each exemplar came from (`N`).
     pub solution_ids: Vec<u32>,
     /// The time index of each exemplar within its solution (`N`).
@@ -64,6 +68,7 @@ impl Exemplars {
             gains,
             ti_gains: None,
             ti_controls: None,
+            values: None,
             solution_ids: vec![0; len],
             steps: (0..len).map(|i| i as u32).collect(),
         }
@@ -115,6 +120,9 @@ impl Exemplars {
             }
             ensure_len("ti_controls", tc, per_u)?;
             ensure_finite("ti_controls", tc)?;
+        }
+        if let Some(values) = &self.values {
+            values.validate(len, n)?;
         }
         for (what, v) in [("solution_ids", &self.solution_ids), ("steps", &self.steps)] {
             if v.len() != len {
@@ -227,7 +235,7 @@ impl Memory {
     /// Validates the arrays and metadata and builds the tree.
     ///
     /// Errors: [`Error::Shape`] for a zero dimension or a length that does not match `N`,
-    /// [`Error::NonFinite`] for NaN/Inf in states, controls, gains, weights or goal (or NaN
+    /// [`Error::NonFinite`] for NaN/Inf in states, controls, gains, value terms, weights or goal (or NaN
     /// in the bounds), [`Error::InvalidArgument`] for bounds that hold no control (`lower >
     /// upper`, `lower = +inf`, `upper = -inf`), a negative weight, or weighted states whose
     /// squared distances could overflow (`n · max_j w_j (max_i x_ij - min_i x_ij)²` not
@@ -254,8 +262,8 @@ impl Memory {
     /// parts before it), with the metadata of the first part.
     ///
     /// Errors: no parts ([`Error::InvalidArgument`]), different dimensions
-    /// ([`Error::Shape`]), different bounds, weights or goal, or TI gains in some parts only
-    /// ([`Error::InvalidArgument`]).
+    /// ([`Error::Shape`]), different bounds, weights or goal, or TI gains (TI controls, value
+    /// terms) in some parts only ([`Error::InvalidArgument`]).
     pub fn concat(parts: &[&Memory]) -> Result<Self> {
         let first = parts
             .first()
@@ -294,6 +302,11 @@ impl Memory {
                     .flat_map(|p| p.data.ti_controls.iter().flatten().copied())
                     .collect()
             }),
+            values: first
+                .data
+                .values
+                .is_some()
+                .then(|| ValueTerms::concat(parts.iter().flat_map(|p| p.data.values.as_ref()))),
             solution_ids: cat_u32(|d| &d.solution_ids),
             steps: cat_u32(|d| &d.steps),
         };
@@ -325,6 +338,7 @@ impl Memory {
             gains: rows(&self.data.gains, m * n),
             ti_gains: self.data.ti_gains.as_deref().map(|t| rows(t, m * n)),
             ti_controls: self.data.ti_controls.as_deref().map(|t| rows(t, m)),
+            values: self.data.values.as_ref().map(|v| v.rows(indices, n)),
             solution_ids: indices.iter().map(|&i| self.data.solution_ids[i]).collect(),
             steps: indices.iter().map(|&i| self.data.steps[i]).collect(),
         };
@@ -391,9 +405,11 @@ fn check_compatible(first: &Memory, p: &Memory, with_ti: bool) -> Result<()> {
     }
     if p.data.ti_gains.is_some() != with_ti
         || p.data.ti_controls.is_some() != first.data.ti_controls.is_some()
+        || p.data.values.is_some() != first.data.values.is_some()
     {
         return Err(Error::InvalidArgument(
-            "either every memory or none must hold time-independent gains (and TI controls)".into(),
+            "either every memory or none must hold time-independent gains (TI controls, value terms)"
+                .into(),
         ));
     }
     Ok(())
@@ -412,6 +428,7 @@ mod tests {
             gains: vec![1.0, 2.0, 3.0, 4.0],
             ti_gains: None,
             ti_controls: None,
+            values: None,
             solution_ids: vec![ids; 2],
             steps: vec![0, 1],
         };

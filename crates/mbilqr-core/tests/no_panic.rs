@@ -6,15 +6,18 @@
 
 use std::sync::Arc;
 
-use mbilqr_core::backward::{BackwardPass, Gains, PassInputs, PassOptions};
+use mbilqr_core::backward::{BackwardPass, Gains, PassInputs, PassOptions, ValueDerivatives};
 use mbilqr_core::boxqp::{BoxQp, BoxQpOptions};
-use mbilqr_core::controller::{Averaging, Controller, ControllerOptions, Kernel, Variant};
+use mbilqr_core::controller::{
+    Averaging, Controller, ControllerOptions, Kernel, Selection, Variant,
+};
 use mbilqr_core::cost::{QuadraticCost, StageDerivatives};
 use mbilqr_core::dynamics::{AffinePolicy, Dynamics};
 use mbilqr_core::ilqr::{ForwardPass, Ilqr, IlqrOptions};
 use mbilqr_core::kdtree::{KdTree, Scratch, UsedMask, squared_distance};
 use mbilqr_core::memory::{Exemplars, Memory, Metadata};
 use mbilqr_core::pendulum::Pendulum;
+use mbilqr_core::value::ValueTerms;
 use mbilqr_core::{format, solve_dare};
 use proptest::prelude::*;
 
@@ -98,12 +101,15 @@ fn mu() -> impl Strategy<Value = f64> {
     prop_oneof![8 => 0.0f64..2.0, 1 => Just(f64::NAN), 1 => Just(-1.0), 1 => Just(f64::INFINITY)]
 }
 
-/// A small memory (n = 2, m = 1) over `len` exemplars with TI gains, or an error.
-fn memory(states: Vec<f64>, bounds: (f64, f64)) -> Option<Arc<Memory>> {
+/// A small memory (n = 2, m = 1) over `len` exemplars with TI gains and value terms (cycled
+/// from `v`, which may hold huge values), or an error.
+fn memory(states: Vec<f64>, bounds: (f64, f64), v: &[f64]) -> Option<Arc<Memory>> {
     let len = states.len() / 2;
     let mut data = Exemplars::new(2, 1, states, vec![0.1; len], vec![0.5; 2 * len]);
     data.ti_gains = Some(vec![-0.5; 2 * len]);
     data.ti_controls = Some(vec![0.2; len]);
+    let cycled = |skip: usize, count: usize| v.iter().copied().cycle().skip(skip).take(count).collect();
+    data.values = (!v.is_empty()).then(|| ValueTerms { values: cycled(0, len), gradients: cycled(1, 2 * len), hessians: cycled(2, 4 * len) });
     let mut meta = Metadata::unbounded(2, 1).unwrap();
     (meta.lower, meta.upper) = (vec![bounds.0], vec![bounds.1]);
     Memory::new(data, meta).ok().map(Arc::new)
@@ -130,7 +136,8 @@ proptest! {
 
     #[test]
     fn backward_pass(n in dim(), m in dim(), h in 1usize..4, mu in mu(), v in prop::collection::vec(-3.0f64..3.0, 1..40),
-                     bad in one_bad(16), poison in poison(16), mode in 0u8..6, unclamped in any::<bool>()) {
+                     bad in one_bad(18), poison in poison(18), mode in 0u8..6, unclamped in any::<bool>(), values in any::<bool>()) {
+        let _ = ValueDerivatives::zeros(h, n);
         let _ = Gains::zeros(h, n, m);
         let _ = StageDerivatives::zeros(h, n, m);
         let Ok(mut pass) = BackwardPass::new(n, m) else { return Ok(()) };
@@ -142,8 +149,11 @@ proptest! {
         let (lo, hi) = bounds(mode, input(10, m), &input(11, m));
         let p = PassInputs { a: &a, b: &b, derivs: &d, vx_final: &vx, vxx_final: &vxx, us: &us, lower: &lo, upper: &hi };
         let mut out = Gains { kff: input(12, h * m), gains: input(13, h * m * n), dv: [0.0; 2] };
-        if unclamped {
-            let mut free = Gains { kff: input(14, h * m), gains: input(15, h * m * n), dv: [0.0; 2] };
+        let mut free = Gains { kff: input(14, h * m), gains: input(15, h * m * n), dv: [0.0; 2] };
+        if values {
+            let mut v = ValueDerivatives { vx: input(16, h * n), vxx: input(17, h * n * n) };
+            let _ = pass.run_with_values(&p, mu, &mut out, unclamped.then_some(&mut free), &mut v);
+        } else if unclamped {
             let _ = pass.run_with_unclamped(&p, mu, &mut out, &mut free);
         } else {
             let _ = pass.run(&p, mu, &mut out);
@@ -165,6 +175,7 @@ proptest! {
         let cost = cost.unwrap();
         let _ = cost.total(&xs, &us);
         let _ = cost.terminal(&xs);
+        let _ = cost.costs_to_go(&xs, &us, &weights);
         if let Ok(mut d) = StageDerivatives::zeros(us.len(), goal.len(), 1) {
             let _ = cost.stage_derivatives(&xs, &us, &mut d);
         }
@@ -220,22 +231,28 @@ proptest! {
     fn memory_and_controller(states in prop::collection::vec(val(), 0..40), lo in val(), hi in val(), k in 0usize..4,
                              variant in 0usize..4, bandwidth in prop::option::of(val()), kernel in 0usize..2, single_use in prop::bool::ANY,
                              x in prop::collection::vec(val(), 0..4), ulen in 0usize..3, indices in prop::collection::vec(0usize..30, 0..5),
-                             rows in 0usize..700) {
+                             rows in 0usize..700, terms in prop::collection::vec(prop_oneof![4 => val(), 1 => Just(1e300)], 0..6),
+                             selection in 0usize..2, bad_terms in 0usize..4) {
         let mut data = Exemplars::new(2, 1, states.clone(), vec![0.0; states.len() / 2], vec![0.0; states.len()]);
         data.ti_controls = Some(vec![0.0; 1]);
+        let _ = Memory::new(data.clone(), Metadata::unbounded(2, 1).unwrap());
+        let len = data.len();
+        let wrong = |i: usize, count: usize| -> Vec<f64> { terms.iter().copied().cycle().take(count + usize::from(i == bad_terms)).collect() };
+        (data.ti_controls, data.values) = (None, Some(ValueTerms { values: wrong(0, len), gradients: wrong(1, 2 * len), hessians: wrong(2, 4 * len) }));
         let _ = Memory::new(data, Metadata::unbounded(2, 1).unwrap());
         let _ = Metadata::unbounded(usize::MAX / 2, usize::MAX);
         let _ = Exemplars::new(usize::MAX, usize::MAX, states.clone(), Vec::new(), Vec::new());
         let _ = Exemplars::new(0, 0, states.clone(), Vec::new(), Vec::new());
         let _ = Metadata::unbounded(2, 1).unwrap().with_extra_json("[1, 2");
         let finite: Vec<f64> = states.iter().map(|v| if v.is_finite() { *v } else { 1.0 }).collect();
-        let Some(mem) = memory(finite[..finite.len() & !1].to_vec(), (lo, hi)).or_else(|| memory(finite[..finite.len() & !1].to_vec(), (-1.0, 1.0))) else { return Ok(()) };
+        let terms: Vec<f64> = terms.iter().map(|v| if v.is_finite() { *v } else { -1e300 }).collect();
+        let Some(mem) = memory(finite[..finite.len() & !1].to_vec(), (lo, hi), &terms).or_else(|| memory(finite[..finite.len() & !1].to_vec(), (-1.0, 1.0), &terms)) else { return Ok(()) };
         let _ = mem.select(&indices);
         let _ = Memory::concat(&[]);
-        let other = memory(vec![0.0, 1.0], (-2.0, 2.0)).unwrap();
+        let other = memory(vec![0.0, 1.0], (-2.0, 2.0), &[]).unwrap();
         let _ = Memory::concat(&[&mem, &other]);
         let averaging = Averaging::new(Kernel::ALL[kernel], bandwidth).unwrap_or(Averaging::Gaussian { bandwidth: bandwidth.unwrap_or(f64::NAN) });
-        let options = ControllerOptions { variant: Variant::ALL[variant], k, averaging, single_use };
+        let options = ControllerOptions { variant: Variant::ALL[variant], k, averaging, selection: Selection::ALL[selection], single_use };
         let Ok(c) = Controller::new(mem.clone(), options) else { return Ok(()) };
         let mut u = vec![0.0; ulen];
         let _ = c.control(&x, &mut u, &mut Scratch::default());
@@ -252,7 +269,7 @@ proptest! {
     #[test]
     fn files(bytes in prop::collection::vec(any::<u8>(), 0..200), at in 0usize..64, value in any::<u64>()) {
         let _ = format::from_bytes(&bytes);
-        let mem = memory(vec![0.0, 1.0, 2.0, 3.0], (-1.0, 1.0)).unwrap();
+        let mem = memory(vec![0.0, 1.0, 2.0, 3.0], (-1.0, 1.0), &[0.5, 1.0]).unwrap();
         let mut file = format::to_bytes(&mem);
         let at = 16 + at % 32;
         file[at..at + 8].copy_from_slice(&value.to_le_bytes());
@@ -267,6 +284,7 @@ proptest! {
                                    v in prop::collection::vec(val(), 0..30), lens in prop::collection::vec(0usize..8, 8)) {
         let _ = text.parse::<Variant>();
         let _ = text.parse::<Kernel>();
+        let _ = text.parse::<Selection>();
         let _ = text.parse::<ForwardPass>();
         let _ = Pendulum::new(params[0], params[1], params[2], params[3], params[4]);
         let part = |i: usize| -> Vec<f64> { v.iter().copied().cycle().skip(i).take(lens[i]).collect() };

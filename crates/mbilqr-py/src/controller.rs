@@ -27,9 +27,11 @@ thread_local! {
 }
 
 /// A memory-based controller x -> u: variant "A" (u_i), "C-TD" (u_i + K_i (x - x_i)),
-/// "C-TI" (TI gains) or "C-TI-FF" (u_i + k^TI_i + K^TI_i (x - x_i)), averaged over the k nearest exemplars ("mean", or "gaussian" with
-/// weights exp(-(d_j² - d_1²) / 2h²)), clipped to the bounds; with single_use, each
-/// exemplar serves once until reset().
+/// "C-TI" (TI gains) or "C-TI-FF" (u_i + k^TI_i + K^TI_i (x - x_i)), averaged over the k
+/// nearest exemplars (selection "nearest": kernel "mean", or "gaussian" with weights
+/// exp(-(d_j² - d_1²) / 2h²)) or taken from the one of them of lowest predicted cost-to-go
+/// c_i(x) = V_i + V_x,i'dx + dx'V_xx,i dx / 2 (selection "value"), clipped to the bounds; with
+/// single_use, each exemplar serves once until reset().
 #[pyclass(name = "Controller", module = "mbilqr._core", frozen)]
 pub(crate) struct PyController {
     pub(crate) inner: Controller,
@@ -52,33 +54,54 @@ fn core_memory<'py>(memory: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyMemory>
         })
 }
 
-impl PyController {
-    /// The controller over `memory` with the given options (the core's defaults where
-    /// `None`), its single-use marks restored from `used`.
-    pub(crate) fn new(
-        memory: &Bound<'_, PyMemory>,
-        variant: Option<&str>,
-        k: Option<i64>,
-        kernel: Option<&str>,
-        bandwidth: Option<f64>,
-        single_use: Option<bool>,
-        used: Option<Vec<u32>>,
-    ) -> PyResult<Self> {
+/// The settings of a controller as Python passes them: `None` leaves the core's default.
+pub(crate) struct Settings<'s> {
+    pub(crate) variant: Option<&'s str>,
+    pub(crate) k: Option<i64>,
+    pub(crate) kernel: Option<&'s str>,
+    pub(crate) bandwidth: Option<f64>,
+    pub(crate) single_use: Option<bool>,
+    pub(crate) selection: Option<&'s str>,
+}
+
+impl Settings<'_> {
+    /// The core's options: each name parsed by the core, `None` its default.
+    fn options(&self) -> PyResult<ControllerOptions> {
         let d = ControllerOptions::default();
-        let kernel = kernel.map(str::parse).transpose().py()?;
-        let options = ControllerOptions {
-            variant: variant
+        let kernel = self.kernel.map(str::parse).transpose().py()?;
+        Ok(ControllerOptions {
+            variant: self
+                .variant
                 .map(str::parse)
                 .transpose()
                 .py()?
                 .unwrap_or(d.variant),
-            k: match k {
+            k: match self.k {
                 Some(k) => Int(k).at_least("k", 1)?,
                 None => d.k,
             },
-            averaging: Averaging::new(kernel.unwrap_or(d.averaging.kernel()), bandwidth).py()?,
-            single_use: single_use.unwrap_or(d.single_use),
-        };
+            averaging: Averaging::new(kernel.unwrap_or(d.averaging.kernel()), self.bandwidth)
+                .py()?,
+            selection: self
+                .selection
+                .map(str::parse)
+                .transpose()
+                .py()?
+                .unwrap_or(d.selection),
+            single_use: self.single_use.unwrap_or(d.single_use),
+        })
+    }
+}
+
+impl PyController {
+    /// The controller over `memory` with `settings`, its single-use marks restored from
+    /// `used`.
+    pub(crate) fn new(
+        memory: &Bound<'_, PyMemory>,
+        settings: Settings<'_>,
+        used: Option<Vec<u32>>,
+    ) -> PyResult<Self> {
+        let options = settings.options()?;
         let inner = Controller::new(memory.get().inner.clone(), options).py()?;
         if let Some(used) = used.filter(|u| !u.is_empty()) {
             inner.mark_used(&used).py()?;
@@ -90,7 +113,8 @@ impl PyController {
 #[pymethods]
 impl PyController {
     #[new]
-    #[pyo3(signature = (memory, variant = None, k = None, kernel = None, bandwidth = None, single_use = None, used = None))]
+    #[pyo3(signature = (memory, variant = None, k = None, kernel = None, bandwidth = None, single_use = None, used = None, selection = None))]
+    #[allow(clippy::too_many_arguments)]
     fn py_new(
         memory: &Bound<'_, PyAny>,
         variant: Option<&str>,
@@ -99,6 +123,7 @@ impl PyController {
         bandwidth: Option<Real>,
         single_use: Option<bool>,
         used: Option<&Bound<'_, PyAny>>,
+        selection: Option<&str>,
     ) -> PyResult<Self> {
         let memory = core_memory(memory)?;
         let len = memory.get().inner.len();
@@ -107,8 +132,15 @@ impl PyController {
             .map(|u| read_indices(u, "used", len))
             .transpose()?
             .map(|ix| ix.into_iter().map(|i| i as u32).collect());
-        let (k, bandwidth) = (k.map(|k| k.0), bandwidth.map(|b| b.0));
-        Self::new(&memory, variant, k, kernel, bandwidth, single_use, used)
+        let settings = Settings {
+            variant,
+            k: k.map(|k| k.0),
+            kernel,
+            bandwidth: bandwidth.map(|b| b.0),
+            single_use,
+            selection,
+        };
+        Self::new(&memory, settings, used)
     }
 
     /// The control u (m,) for one state x (n,): a 1-D float array or a sequence of floats.
@@ -229,6 +261,12 @@ impl PyController {
         self.inner.options().averaging.bandwidth()
     }
 
+    /// "nearest" (the average of the k nearest) or "value" (the one of lowest c_i(x)).
+    #[getter]
+    fn selection(&self) -> &'static str {
+        self.inner.options().selection.name()
+    }
+
     /// Whether each exemplar serves only once until reset().
     #[getter]
     fn single_use(&self) -> bool {
@@ -248,6 +286,7 @@ impl PyController {
             Option<f64>,
             bool,
             Vec<u32>,
+            &'static str,
         ),
     )> {
         let c = slf.get();
@@ -259,18 +298,20 @@ impl PyController {
             c.bandwidth(),
             c.single_use(),
             c.inner.used(),
+            c.selection(),
         );
         Ok((slf.get_type().into_any(), args))
     }
 
     fn __repr__(&self) -> String {
         format!(
-            "Controller(variant={:?}, k={}, kernel={:?}, bandwidth={:?}, single_use={})",
+            "Controller(variant={:?}, k={}, kernel={:?}, bandwidth={:?}, single_use={}, selection={:?})",
             self.variant(),
             self.k(),
             self.kernel(),
             self.bandwidth(),
-            self.single_use()
+            self.single_use(),
+            self.selection()
         )
     }
 }

@@ -239,7 +239,9 @@ impl PyIlqr {
 /// statistics. Picklable.
 ///
 /// K is the final backward pass's box-QP gain (rows of clamped controls zero). K_ti and k_ti
-/// (H, m) are the unclamped law `-(Q_uu)^-1 [Q_ux, Q_u]` of one more pass with V_H = P_G.
+/// (H, m) are the unclamped law `-(Q_uu)^-1 [Q_ux, Q_u]` of one more pass with V_H = P_G;
+/// V_ti (H,), Vx_ti (H, n) and Vxx_ti (H, n, n) are that pass's value terms (see
+/// `mbilqr_core::value`): V_i the cost from step i with x_H priced by P_G, and V_x, V_xx.
 #[pyclass(name = "Solution", module = "mbilqr._core", frozen)]
 pub(crate) struct PySolution {
     #[pyo3(get, name = "X")]
@@ -253,6 +255,15 @@ pub(crate) struct PySolution {
     /// The unclamped feed-forward (H, m) of the TI backward pass, or None.
     #[pyo3(get, name = "k_ti")]
     kff_ti: Option<Py<PyArrayDyn<f64>>>,
+    /// The TI pass's costs-to-go V_i (H,), or None.
+    #[pyo3(get, name = "V_ti")]
+    v_ti: Option<Py<PyArrayDyn<f64>>>,
+    /// The TI pass's value gradients V_x,i (H, n), or None.
+    #[pyo3(get, name = "Vx_ti")]
+    vx_ti: Option<Py<PyArrayDyn<f64>>>,
+    /// The TI pass's value Hessians V_xx,i (H, n, n), or None.
+    #[pyo3(get, name = "Vxx_ti")]
+    vxx_ti: Option<Py<PyArrayDyn<f64>>>,
     /// The final cost J.
     #[pyo3(get)]
     cost: f64,
@@ -281,12 +292,23 @@ impl PySolution {
             Some(k) => Some(to_numpy(py, k, &[h, m])?.unbind()),
             None => None,
         };
+        let (v_ti, vx_ti, vxx_ti) = match s.ti_value {
+            Some(v) => (
+                Some(to_numpy(py, v.values, &[h])?.unbind()),
+                Some(to_numpy(py, v.gradients, &[h, n])?.unbind()),
+                Some(to_numpy(py, v.hessians, &[h, n, n])?.unbind()),
+            ),
+            None => (None, None, None),
+        };
         Ok(Self {
             x: to_numpy(py, s.xs, &[h + 1, n])?.unbind(),
             u: to_numpy(py, s.us, &[h, m])?.unbind(),
             k: to_numpy(py, s.gains, &[h, m, n])?.unbind(),
             k_ti,
             kff_ti,
+            v_ti,
+            vx_ti,
+            vxx_ti,
             cost: s.cost,
             cost_history: s.cost_history,
             iterations: s.iterations,
@@ -299,7 +321,7 @@ impl PySolution {
 #[pymethods]
 impl PySolution {
     #[new]
-    #[pyo3(signature = (X, U, K, K_ti, cost, cost_history, iterations, converged, terminal_distance, k_ti = None))]
+    #[pyo3(signature = (X, U, K, K_ti, cost, cost_history, iterations, converged, terminal_distance, k_ti = None, V_ti = None, Vx_ti = None, Vxx_ti = None))]
     #[allow(non_snake_case, clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -313,6 +335,9 @@ impl PySolution {
         converged: bool,
         terminal_distance: f64,
         k_ti: Option<&Bound<'_, PyAny>>,
+        V_ti: Option<&Bound<'_, PyAny>>,
+        Vx_ti: Option<&Bound<'_, PyAny>>,
+        Vxx_ti: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let u = read(U, "U", &[None, None])?;
         let (h, m) = (u.shape[0], u.shape[1]);
@@ -336,7 +361,16 @@ impl PySolution {
             }
             _ => None,
         };
+        let optional = |obj: Option<&Bound<'_, PyAny>>, name: &str, dims: &[usize]| {
+            let shape: Vec<Option<usize>> = dims.iter().copied().map(Some).collect();
+            read_opt(obj, name, &shape)?
+                .map(|v| to_numpy(py, v, dims).map(Bound::unbind))
+                .transpose()
+        };
         Ok(Self {
+            v_ti: optional(V_ti, "V_ti", &[h])?,
+            vx_ti: optional(Vx_ti, "Vx_ti", &[h, n])?,
+            vxx_ti: optional(Vxx_ti, "Vxx_ti", &[h, n, n])?,
             x: to_numpy(py, x.data, &[h + 1, n])?.unbind(),
             u: to_numpy(py, u.data, &[h, m])?.unbind(),
             k: gains(K, "K")?,
@@ -361,7 +395,7 @@ impl PySolution {
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
         let py = slf.py();
         let s = slf.get();
-        let args = (
+        let first = (
             s.x.clone_ref(py),
             s.u.clone_ref(py),
             s.k.clone_ref(py),
@@ -371,10 +405,15 @@ impl PySolution {
             s.iterations,
             s.converged,
             s.terminal_distance,
-            s.kff_ti.as_ref().map(|k| k.clone_ref(py)),
         )
             .into_pyobject(py)?;
-        Ok((slf.get_type().into_any(), args))
+        // Beyond the 12 fields a Rust tuple converts: the optional TI arrays, in order.
+        let mut args: Vec<Bound<'py, PyAny>> = first.iter().collect();
+        for array in [&s.kff_ti, &s.v_ti, &s.vx_ti, &s.vxx_ti] {
+            let array = array.as_ref().map(|a| a.clone_ref(py));
+            args.push(array.into_pyobject(py)?.into_any());
+        }
+        Ok((slf.get_type().into_any(), PyTuple::new(py, args)?))
     }
 
     fn __repr__(&self, py: Python<'_>) -> String {

@@ -5,7 +5,7 @@
 //! core functions in thin `#[pyfunction]`s and `#[pyclass]`es: it converts arrays, fills
 //! omitted options from the core's defaults, and maps errors onto `mbilqr.errors`.
 
-use mbilqr_core::controller::{Kernel, Variant};
+use mbilqr_core::controller::{Kernel, Selection, Variant};
 use mbilqr_core::ilqr::ForwardPass;
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
@@ -27,6 +27,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     m.add("VARIANTS", PyTuple::new(py, Variant::NAMES)?)?;
     m.add("KERNELS", PyTuple::new(py, Kernel::NAMES)?)?;
+    m.add("SELECTIONS", PyTuple::new(py, Selection::NAMES)?)?;
     m.add("FORWARD_PASSES", PyTuple::new(py, ForwardPass::NAMES)?)?;
     m.add_class::<dynamics::PyPendulum>()?;
     ilqr::register(m)?;

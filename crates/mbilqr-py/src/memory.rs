@@ -8,6 +8,7 @@ use std::sync::Arc;
 use mbilqr_core::Error;
 use mbilqr_core::format;
 use mbilqr_core::memory::{Exemplars, Memory, Metadata};
+use mbilqr_core::value::ValueTerms;
 use numpy::ndarray::{ArrayView, Dimension, Ix1, Ix2, Ix3};
 use numpy::{Element, PyArray, PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -66,6 +67,32 @@ pub(crate) fn read_states(obj: &Bound<'_, PyAny>, n: usize) -> PyResult<(Vec<f64
     }
 }
 
+/// The value terms from `values` (N), `gradients` (N, n) and `hessians` (N, n, n): all three
+/// or none (`InvalidArgumentError` for some only; the core checks finiteness).
+fn read_value_terms(
+    values: Option<&Bound<'_, PyAny>>,
+    gradients: Option<&Bound<'_, PyAny>>,
+    hessians: Option<&Bound<'_, PyAny>>,
+    len: usize,
+    n: usize,
+) -> PyResult<Option<ValueTerms>> {
+    let v = read_opt(values, "values", &[Some(len)])?;
+    let g = read_opt(gradients, "value_gradients", &[Some(len), Some(n)])?;
+    let h = read_opt(hessians, "value_hessians", &[Some(len), Some(n), Some(n)])?;
+    match (v, g, h) {
+        (Some(values), Some(gradients), Some(hessians)) => Ok(Some(ValueTerms {
+            values,
+            gradients,
+            hessians,
+        })),
+        (None, None, None) => Ok(None),
+        _ => Err(invalid(
+            "values, value_gradients and value_hessians go together: give all three or none"
+                .into(),
+        )),
+    }
+}
+
 /// A read-only NumPy view of `values` with `shape`, kept alive by `owner`.
 fn view<'py, T: Element, D: Dimension>(
     owner: &Bound<'py, PyMemory>,
@@ -90,10 +117,11 @@ pub(crate) struct PyMemory {
 #[pymethods]
 impl PyMemory {
     /// Builds a memory from states (N, n), controls (N, m), TD gains (N, m, n) and optional
-    /// TI gains (N, m, n) and TI controls u_i + k^TI_i (N, m), provenance (N ints each), bounds (m), weights (n), goal (n) and a
-    /// metadata JSON object (text).
+    /// TI gains (N, m, n) and TI controls u_i + k^TI_i (N, m), value terms V_i (N), V_x,i
+    /// (N, n) and V_xx,i (N, n, n) (all three or none), provenance (N ints each), bounds (m),
+    /// weights (n), goal (n) and a metadata JSON object (text).
     #[staticmethod]
-    #[pyo3(signature = (states, controls, gains, *, ti_gains = None, ti_controls = None, solution_ids = None, steps = None, lower = None, upper = None, weights = None, goal = None, meta = None))]
+    #[pyo3(signature = (states, controls, gains, *, ti_gains = None, ti_controls = None, values = None, value_gradients = None, value_hessians = None, solution_ids = None, steps = None, lower = None, upper = None, weights = None, goal = None, meta = None))]
     #[allow(clippy::too_many_arguments)]
     fn from_arrays(
         py: Python<'_>,
@@ -102,6 +130,9 @@ impl PyMemory {
         gains: &Bound<'_, PyAny>,
         ti_gains: Option<&Bound<'_, PyAny>>,
         ti_controls: Option<&Bound<'_, PyAny>>,
+        values: Option<&Bound<'_, PyAny>>,
+        value_gradients: Option<&Bound<'_, PyAny>>,
+        value_hessians: Option<&Bound<'_, PyAny>>,
         solution_ids: Option<&Bound<'_, PyAny>>,
         steps: Option<&Bound<'_, PyAny>>,
         lower: Option<&Bound<'_, PyAny>>,
@@ -125,6 +156,7 @@ impl PyMemory {
         };
         let mut data = Exemplars::new(n, m, x.data, u.data, read(gains, "gains", &k_shape)?.data);
         (data.ti_gains, data.ti_controls) = (ti_gains, ti_controls);
+        data.values = read_value_terms(values, value_gradients, value_hessians, len, n)?;
         if let Some(ids) = read_u32s(solution_ids, "solution_ids", len)? {
             data.solution_ids = ids;
         }
@@ -236,7 +268,7 @@ impl PyMemory {
     }
 
     /// A controller over this memory (see `Controller`).
-    #[pyo3(signature = (variant = None, k = None, *, kernel = None, bandwidth = None, single_use = None))]
+    #[pyo3(signature = (variant = None, k = None, *, kernel = None, bandwidth = None, single_use = None, selection = None))]
     fn controller(
         slf: &Bound<'_, Self>,
         variant: Option<&str>,
@@ -244,9 +276,17 @@ impl PyMemory {
         kernel: Option<&str>,
         bandwidth: Option<crate::convert::Real>,
         single_use: Option<bool>,
+        selection: Option<&str>,
     ) -> PyResult<PyController> {
-        let (k, bandwidth) = (k.map(|k| k.0), bandwidth.map(|b| b.0));
-        PyController::new(slf, variant, k, kernel, bandwidth, single_use, None)
+        let settings = crate::controller::Settings {
+            variant,
+            k: k.map(|k| k.0),
+            kernel,
+            bandwidth: bandwidth.map(|b| b.0),
+            single_use,
+            selection,
+        };
+        PyController::new(slf, settings, None)
     }
 
     fn __len__(&self) -> usize {
@@ -308,6 +348,46 @@ impl PyMemory {
             .ti_controls
             .as_ref()
             .map(|t| view(slf, t, shape))
+            .transpose()
+    }
+
+    /// The costs-to-go V_i, (N,), read-only, or None.
+    #[getter]
+    fn values<'py>(slf: &Bound<'py, Self>) -> PyResult<Option<Bound<'py, PyArray<f64, Ix1>>>> {
+        let m = &slf.get().inner;
+        let shape = Ix1(m.len());
+        m.exemplars()
+            .values
+            .as_ref()
+            .map(|v| view(slf, &v.values, shape))
+            .transpose()
+    }
+
+    /// The value gradients V_x,i, (N, n), read-only, or None.
+    #[getter]
+    fn value_gradients<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<Option<Bound<'py, PyArray<f64, Ix2>>>> {
+        let m = &slf.get().inner;
+        let shape = Ix2(m.len(), m.state_dim());
+        m.exemplars()
+            .values
+            .as_ref()
+            .map(|v| view(slf, &v.gradients, shape))
+            .transpose()
+    }
+
+    /// The value Hessians V_xx,i, (N, n, n), read-only, or None.
+    #[getter]
+    fn value_hessians<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<Option<Bound<'py, PyArray<f64, Ix3>>>> {
+        let m = &slf.get().inner;
+        let shape = Ix3(m.len(), m.state_dim(), m.state_dim());
+        m.exemplars()
+            .values
+            .as_ref()
+            .map(|v| view(slf, &v.hessians, shape))
             .transpose()
     }
 
