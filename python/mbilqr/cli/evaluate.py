@@ -7,7 +7,7 @@ import json
 from typing import Any
 
 from mbilqr.cli.types import Subparsers, count, seed
-from mbilqr.controllers import VARIANTS
+from mbilqr.controllers import SELECTIONS, VARIANTS
 from mbilqr.evaluation import evaluate
 from mbilqr.memory import Memory, system_of
 
@@ -23,7 +23,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     """Evaluate one controller of a memory file on the memory's system; print a summary."""
     memory = Memory.load(args.memory)
     system = system_of(memory, args.system)
-    controller = memory.controller(args.variant, args.k, single_use=args.single_use)
+    controller = memory.controller(
+        args.variant, args.k, single_use=args.single_use, selection=args.selection
+    )
     result = evaluate(
         system,
         controller,
@@ -32,7 +34,13 @@ def _evaluate(args: argparse.Namespace) -> int:
         steps=args.steps,
         progress=not args.json,
     )
-    summary: dict[str, Any] = {"memory": args.memory, "variant": args.variant, **result.summary()}
+    summary: dict[str, Any] = {
+        "memory": args.memory,
+        "variant": args.variant,
+        "k": args.k,
+        "selection": args.selection,
+        **result.summary(),
+    }
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
@@ -64,6 +72,13 @@ def add_evaluate(sub: Subparsers) -> None:
     )
     p.add_argument("--variant", default="C-TI", choices=list(VARIANTS))
     p.add_argument("-k", type=count, default=1, help="neighbours (default 1)")
+    p.add_argument(
+        "--selection",
+        default="nearest",
+        choices=list(SELECTIONS),
+        help="the average of the k nearest, or the one of lowest predicted cost-to-go "
+        "(default nearest)",
+    )
     p.add_argument("--single-use", action="store_true", help="each exemplar once per run")
     p.add_argument("--tests", type=count, default=1000, help="test runs (default 1000)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the test starts (default 0)")

@@ -7,7 +7,7 @@ import contextlib
 from pathlib import Path
 
 from mbilqr.cli.types import Subparsers, count, seed
-from mbilqr.controllers import VARIANTS
+from mbilqr.controllers import SELECTIONS, VARIANTS
 from mbilqr.experiments.growth_study import growth_study
 from mbilqr.memory import Memory, local_pool
 from mbilqr.systems import BUILTIN, load_system
@@ -48,6 +48,8 @@ def _grow(args: argparse.Namespace) -> int:
             max_solutions=args.max_solutions,
             initial=args.initial,
             variant=args.variant,
+            k=args.k,
+            selection=args.selection,
             criterion=args.criterion,
         )
     last = summary["growth"][-1]
@@ -84,6 +86,14 @@ def add_grow(sub: Subparsers) -> None:
     p.add_argument("--max-solutions", type=count, default=200, help="budget (default 200)")
     p.add_argument("--initial", type=count, default=10, help="random solutions to start from")
     p.add_argument("--variant", default="C-TI-FF", choices=list(VARIANTS))
+    p.add_argument("-k", type=count, default=1, help="neighbours of the probes (default 1)")
+    p.add_argument(
+        "--selection",
+        default="nearest",
+        choices=list(SELECTIONS),
+        help="the average of the k nearest, or the one of lowest predicted cost-to-go "
+        "(default nearest)",
+    )
     p.add_argument(
         "--criterion",
         default="held",

@@ -7,10 +7,11 @@ from __future__ import annotations
 
 from mbilqr.controllers.base import BaseController, ControllerProtocol, lockstep
 from mbilqr.controllers.lqr import BasinSwitch, GoalLqr, goal_linearization
-from mbilqr.controllers.memory import KERNELS, VARIANTS, MemoryController
+from mbilqr.controllers.memory import KERNELS, SELECTIONS, VARIANTS, MemoryController
 
 __all__ = [
     "KERNELS",
+    "SELECTIONS",
     "VARIANTS",
     "BaseController",
     "BasinSwitch",

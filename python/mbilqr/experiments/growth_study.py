@@ -29,6 +29,7 @@ import numpy.typing as npt
 
 from mbilqr.evaluation import evaluate, wilson
 from mbilqr.memory import Memory, MemoryStore
+from mbilqr.memory.growth import GrowthSettings
 from mbilqr.systems import System
 
 __all__ = ["coverage_grid", "growth_study", "prefix"]
@@ -44,10 +45,15 @@ def prefix(memory: MemoryStore, solutions: int) -> MemoryStore:
 
 
 def _score(
-    system: System, memory: MemoryStore, variant: str, starts: FloatArray, steps: int | None
+    system: System,
+    memory: MemoryStore,
+    choice: GrowthSettings,
+    starts: FloatArray,
+    steps: int | None,
 ) -> dict[str, Any]:
-    """Success and held rate of ``memory``'s ``variant`` on ``starts``, with 95 % intervals."""
-    result = evaluate(system, memory.controller(variant), starts=starts, steps=steps)
+    """Success and held rate of ``memory``'s controller of ``choice`` on ``starts``, with 95 %
+    intervals."""
+    result = evaluate(system, choice.controller(memory), starts=starts, steps=steps)
     n = result.n_tests
     won, held = int(result.success.sum()), int(result.held.sum())
     return {
@@ -81,7 +87,7 @@ def coverage_grid(
 def _coverage(
     system: System,
     memories: dict[str, MemoryStore],
-    variant: str,
+    choice: GrowthSettings,
     axes: tuple[int, int],
     cells: int,
     steps: int | None,
@@ -89,7 +95,7 @@ def _coverage(
     """Success over the coverage grid for each memory."""
     first, second, starts = coverage_grid(system, axes, cells)
     maps = {
-        name: evaluate(system, memory.controller(variant), starts=starts, steps=steps)
+        name: evaluate(system, choice.controller(memory), starts=starts, steps=steps)
         .success.reshape(cells, cells)
         .astype(float)
         .tolist()
@@ -153,14 +159,14 @@ def growth_study(
     )
     log = grown.meta["growth"]
     grow_s = _grow_seconds(grown.meta, time.perf_counter() - began)
-    variant = log["settings"]["variant"]
+    choice = GrowthSettings(**log["settings"])
     steps = log["settings"]["steps"]
     held_out = system.sample_starts(tests, np.random.default_rng([seed, _HELD_OUT, 0]))
     total = int(np.unique(grown.solution_ids).size)
     sizes = sorted({_start_size(log, total), *(int(e["solutions_total"]) for e in log["rounds"])})
-    curve = [_score(system, prefix(grown, n), variant, held_out, steps) for n in sizes]
+    curve = [_score(system, prefix(grown, n), choice, held_out, steps) for n in sizes]
     random_curve = (
-        _random_curve(system, grown, sizes, seed, variant, held_out, steps, executor, progress)
+        _random_curve(system, grown, sizes, seed, choice, held_out, steps, executor, progress)
         if baseline and start is None
         else []
     )
@@ -168,7 +174,7 @@ def growth_study(
     coverage = _coverage(
         system,
         {"before": prefix(grown, sizes[0]), "after": grown},
-        variant,
+        choice,
         axes if axes is not None else (nq - 1, nq + system.model.nv - 1),
         cells,
         steps,
@@ -226,7 +232,7 @@ def _random_curve(
     grown: MemoryStore,
     sizes: list[int],
     seed: int,
-    variant: str,
+    choice: GrowthSettings,
     held_out: FloatArray,
     steps: int | None,
     executor: Executor | None,
@@ -235,7 +241,7 @@ def _random_curve(
     """Random sampling at the growth's sizes: one build of the largest, scored by prefix."""
     sampled = Memory.build(system, max(sizes), seed=seed, executor=executor, progress=progress)
     sampled = sampled.replace(weights=grown.weights)
-    return [_score(system, prefix(sampled, n), variant, held_out, steps) for n in sizes]
+    return [_score(system, prefix(sampled, n), choice, held_out, steps) for n in sizes]
 
 
 def _figures(folder: Path, summary: dict[str, Any]) -> None:

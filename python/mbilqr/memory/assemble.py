@@ -1,8 +1,9 @@
 """Assembling a memory from kept solutions: each solution's steps become exemplars.
 
 A kept solution ``(X, U, K, K^TI, U + k^TI)`` of horizon H gives the exemplars
-``(x_k, u_k, K_k, K^TI_k, u_k + k^TI_k)`` for ``k = 0..H-1``, with ``solution_id`` one more
-than the largest id so far (in order) and ``step = k``.
+``(x_k, u_k, K_k, K^TI_k, u_k + k^TI_k)`` and the TI pass's value terms ``(V_k, V_x,k, V_xx,k)``
+for ``k = 0..H-1``, with ``solution_id`` one more than the largest id so far (in order) and
+``step = k``.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from typing import Any, TypeVar
 import numpy as np
 import numpy.typing as npt
 
+from mbilqr.errors import BuildMismatchError
 from mbilqr.memory.attempt import Trajectory
 from mbilqr.memory.store import MemoryStore
 from mbilqr.systems import System
@@ -20,7 +22,7 @@ from mbilqr.systems import System
 __all__ = ["assemble", "next_solution_id"]
 
 _M = TypeVar("_M", bound=MemoryStore)
-_FIELDS = ("states", "controls", "gains", "ti_gains", "ti_controls")
+_FIELDS = Trajectory._fields
 
 
 def next_solution_id(base: MemoryStore | None) -> int:
@@ -39,7 +41,12 @@ def assemble(
 ) -> _M:
     """A ``memory_class`` of ``base``'s exemplars (none when None) followed by those of
     ``trajectories``, bounded by ``system``'s controls, with ``meta`` and the metric
-    ``weights`` (ones by default)."""
+    ``weights`` (ones by default). BuildMismatchError when ``base`` predates the TI controls
+    or the value terms (an older mbilqr's memory: build it anew to extend it)."""
+    if base is not None and (base.ti_controls is None or base.values is None):
+        raise BuildMismatchError(
+            "the memory predates TI controls or value terms; build it anew to extend it"
+        )
     first_id = next_solution_id(base)
     parts: dict[str, list[npt.NDArray[Any]]] = {
         name: [getattr(t, name) for t in trajectories] for name in _FIELDS
@@ -58,6 +65,8 @@ def assemble(
         "gains": (0, m, n),
         "ti_gains": (0, m, n),
         "ti_controls": (0, m),
+        "value_gradients": (0, n),
+        "value_hessians": (0, n, n),
     }
     arrays = {
         name: np.concatenate(part) if part else np.empty(empty.get(name, (0,)))
@@ -69,6 +78,9 @@ def assemble(
         arrays["gains"],
         ti_gains=arrays["ti_gains"],
         ti_controls=arrays["ti_controls"],
+        values=arrays["values"],
+        value_gradients=arrays["value_gradients"],
+        value_hessians=arrays["value_hessians"],
         solution_ids=arrays["solution_ids"].astype(np.uint32),
         steps=arrays["steps"].astype(np.uint32),
         lower=system.lower,

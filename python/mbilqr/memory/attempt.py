@@ -3,7 +3,8 @@
 Attempt ``i`` of a build with seed ``s`` draws its start state and its random initial controls
 from its own generator ``numpy.random.default_rng([s, i])`` and runs ``system.solve`` from them;
 it is *kept* when ``||x_H - x_G||_2 <= system.eps``. A kept solution ``(X, U, K, K^TI)`` gives the
-exemplars ``(x_k, u_k, K_k, K^TI_k)`` for ``k = 0..H-1``.
+exemplars ``(x_k, u_k, K_k, K^TI_k)`` for ``k = 0..H-1``, with the TI pass's value terms
+``(V_k, V_x,k, V_xx,k)``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from mbilqr._core import Solution
 from mbilqr.errors import BuildMismatchError, MbilqrError
 from mbilqr.systems import System
 
@@ -30,13 +32,27 @@ FloatArray = npt.NDArray[np.float64]
 
 class Trajectory(NamedTuple):
     """A kept solution's exemplar arrays: ``X[:H]`` (H, n), ``U`` (H, m), ``K`` and ``K_ti``
-    (H, m, n), and ``U + k_ti`` (H, m), the TI pass's (unclamped) nominal controls."""
+    (H, m, n), ``U + k_ti`` (H, m), the TI pass's (unclamped) nominal controls, and that
+    pass's value terms ``V_ti`` (H,), ``Vx_ti`` (H, n) and ``Vxx_ti`` (H, n, n)."""
 
     states: FloatArray
     controls: FloatArray
     gains: FloatArray
     ti_gains: FloatArray
     ti_controls: FloatArray
+    values: FloatArray
+    value_gradients: FloatArray
+    value_hessians: FloatArray
+
+    @classmethod
+    def of(cls, sol: Solution) -> Trajectory | None:
+        """The exemplar arrays of ``sol`` (copies), or None when it lacks the TI pass's law or
+        value terms (not solved with ``time_independent=True``)."""
+        ti = (sol.K_ti, sol.k_ti, sol.V_ti, sol.Vx_ti, sol.Vxx_ti)
+        if any(a is None for a in ti):
+            return None
+        K_ti, k_ti, V, Vx, Vxx = (np.array(a, dtype=np.float64) for a in ti)
+        return cls(sol.X[:-1].copy(), sol.U.copy(), sol.K.copy(), K_ti, sol.U + k_ti, V, Vx, Vxx)
 
 
 @dataclass(frozen=True)
@@ -85,10 +101,10 @@ class Attempt:
         """Parses :meth:`to_bytes` (never unpickles)."""
         with np.load(io.BytesIO(data), allow_pickle=False) as archive:
             scalars = json.loads(archive["scalars"].tobytes())
-            if "states" in archive and "ti_controls" not in archive:
+            if "states" in archive and "values" not in archive:
                 raise BuildMismatchError(
-                    "the journal was written by an older mbilqr (no TI controls); delete the "
-                    ".partial file to rebuild"
+                    "the journal was written by an older mbilqr (no TI controls or value "
+                    "terms); delete the .partial file to rebuild"
                 )
             trajectory = (
                 Trajectory(*(archive[name] for name in Trajectory._fields))
@@ -163,12 +179,9 @@ def solve_attempt(
         message = f"{type(err).__name__}: {err}"
         return Attempt(index, start, False, math.nan, math.nan, 0, False, seconds, message)
     seconds = time.perf_counter() - began
-    kept = bool(sol.terminal_distance <= model.eps) and sol.K_ti is not None
-    trajectory = None
-    if kept and sol.K_ti is not None and sol.k_ti is not None:
-        trajectory = Trajectory(
-            sol.X[:-1].copy(), sol.U.copy(), sol.K.copy(), sol.K_ti.copy(), sol.U + sol.k_ti
-        )
+    trajectory = Trajectory.of(sol)
+    kept = bool(sol.terminal_distance <= model.eps) and trajectory is not None
+    trajectory = trajectory if kept else None
     return Attempt(
         index,
         start,

@@ -114,8 +114,6 @@ def _memory(
     attempts: list[Attempt],
 ) -> _M:
     """``base``'s exemplars followed by those of the kept ``attempts``, with ``log``."""
-    if base is not None and base.ti_controls is None:
-        raise BuildMismatchError("the memory predates TI controls; build it anew to extend it")
     trajectories = [a.trajectory for a in attempts if a.trajectory is not None]
     meta = _meta(system, log) if base is None else {**base.meta, "build": log.to_json()}
     weights = None if base is None else base.weights
@@ -212,9 +210,10 @@ def _finished(
     memory = saved_memory(memory_class, path)
     if memory is None:
         return None
-    if memory.ti_controls is None:
+    if memory.ti_controls is None or memory.values is None:
         raise BuildMismatchError(
-            f"{path} was built by an older mbilqr, without TI controls; remove it to rebuild"
+            f"{path} was built by an older mbilqr, without TI controls or value terms; remove "
+            "it to rebuild"
         )
     try:
         found = log_of(memory)

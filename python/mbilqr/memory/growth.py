@@ -39,7 +39,7 @@ import numpy.typing as npt
 
 from mbilqr.checks import count
 from mbilqr.checks import seed as check_seed
-from mbilqr.controllers import VARIANTS, goal_linearization
+from mbilqr.controllers import SELECTIONS, VARIANTS, MemoryController, goal_linearization
 from mbilqr.errors import BuildMismatchError, InvalidArgumentError
 from mbilqr.evaluation import Evaluation, evaluate
 from mbilqr.memory.assemble import assemble, next_solution_id
@@ -123,7 +123,9 @@ class GrowthSettings:
     ``max_rounds`` are the budgets; ``initial`` random solutions start a growth from nothing;
     ``failures_per_round`` failed probes are planned from per round (from the start and, with
     ``mid_run``, from halfway along the run); ``accept`` turns the acceptance rule on;
-    ``variant`` is the controller grown for; ``steps`` the closed-loop length (2H by default);
+    ``variant``, ``k`` and ``selection`` (``"nearest"``, or ``"value"``: the one of the ``k``
+    nearest of lowest predicted cost-to-go) are the controller grown for, the one its probes
+    run; ``steps`` the closed-loop length (2H by default);
     ``criterion`` is what a probe must achieve, ``"held"`` or ``"success"``.
     """
 
@@ -136,17 +138,19 @@ class GrowthSettings:
     mid_run: bool = True
     accept: bool = True
     variant: str = "C-TI-FF"
+    k: int = 1
+    selection: str = "nearest"
     steps: int | None = None
     criterion: str = "held"
 
     def check(self) -> None:
         """InvalidArgumentError for a target or confidence outside (0, 1), a budget below 1
-        or an unknown variant."""
+        or an unknown variant or selection."""
         for name in ("target", "confidence"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, float | int) or not 0 < value < 1:
                 raise InvalidArgumentError(f"{name} must be in (0, 1), got {value!r}")
-        for name in ("max_solutions", "max_rounds", "initial", "failures_per_round"):
+        for name in ("max_solutions", "max_rounds", "initial", "failures_per_round", "k"):
             count(name, getattr(self, name))
         if self.steps is not None:
             count("steps", self.steps)
@@ -160,6 +164,14 @@ class GrowthSettings:
             )
         if self.variant not in VARIANTS:
             raise InvalidArgumentError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        if self.selection not in SELECTIONS:
+            raise InvalidArgumentError(
+                f"selection must be one of {SELECTIONS}, got {self.selection!r}"
+            )
+
+    def controller(self, memory: MemoryStore) -> MemoryController:
+        """The controller grown for, over ``memory``."""
+        return memory.controller(self.variant, self.k, selection=self.selection)
 
     @property
     def probes(self) -> int:
@@ -228,7 +240,7 @@ def _evaluate(
     """The grown-for controller of ``memory`` on ``probes``, with the runs kept."""
     return evaluate(
         system,
-        memory.controller(settings.variant),
+        settings.controller(memory),
         starts=probes,
         steps=settings.steps,
         latency_calls=1,
@@ -320,7 +332,7 @@ def _round(
     }
     if _passed(before, settings).all():
         return memory, entry, True
-    controller = memory.controller(settings.variant)
+    controller = settings.controller(memory)
     plan = _plan(system, controller, before, settings, seed, round_index)
     first = max(tasks, default=-1) + 1
     blob = pickle.dumps(system)

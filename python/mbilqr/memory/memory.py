@@ -129,8 +129,8 @@ class Memory(MemoryStore):
             path: save the memory there after every round, so that rerunning the same call
                 after a kill continues; a finished growth there is returned as it is.
             settings: the other :class:`~mbilqr.memory.growth.GrowthSettings` (``initial``,
-                ``failures_per_round``, ``mid_run``, ``accept``, ``variant``, ``steps``,
-                ``max_rounds``).
+                ``failures_per_round``, ``mid_run``, ``accept``, ``variant``, ``k``,
+                ``selection``, ``steps``, ``max_rounds``).
 
         ``meta["growth"]`` records every round: its probes, failures, the solves tried and
         kept by kind (warm or random, from the start or mid-run), whether the acceptance rule
@@ -161,11 +161,12 @@ class Memory(MemoryStore):
         check_system(self, system)
         trajectories = []
         for i, sol in enumerate(solutions):
-            if sol.K_ti is None or sol.k_ti is None:
+            trajectory = Trajectory.of(sol)
+            if trajectory is None:
                 raise InvalidArgumentError(
                     f"solution {i} has no TI law; solve it with time_independent=True"
                 )
-            trajectories.append(Trajectory(sol.X[:-1], sol.U, sol.K, sol.K_ti, sol.U + sol.k_ti))
+            trajectories.append(trajectory)
         meta = {**self.meta, "added": int(self.meta.get("added", 0)) + len(trajectories)}
         return assemble(type(self), system, self, trajectories, meta, self.weights)
 

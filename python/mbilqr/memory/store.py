@@ -49,6 +49,9 @@ class MemoryStore:
         *,
         ti_gains: ArrayLike | None = None,
         ti_controls: ArrayLike | None = None,
+        values: ArrayLike | None = None,
+        value_gradients: ArrayLike | None = None,
+        value_hessians: ArrayLike | None = None,
         solution_ids: ArrayLike | None = None,
         steps: ArrayLike | None = None,
         lower: ArrayLike | None = None,
@@ -60,7 +63,9 @@ class MemoryStore:
         """Builds a memory from states (N, n), controls (N, m), TD gains (N, m, n).
 
         ``ti_gains`` (N, m, n) serve the C-TI variant, and with ``ti_controls`` (N, m), the TI
-        backward pass's unclamped ``u_i + k^TI_i``, the C-TI-FF variant; ``solution_ids``
+        backward pass's unclamped ``u_i + k^TI_i``, the C-TI-FF variant; the value terms
+        ``values`` V_i (N), ``value_gradients`` V_x,i (N, n) and ``value_hessians`` V_xx,i
+        (N, n, n), all three or none, the ``selection="value"`` controllers; ``solution_ids``
         (default 0) and ``steps`` (default 0..N-1) are integers in [0, 2^32); ``lower``/``upper``
         (m) bound the controls (default unbounded); ``weights`` (n, >= 0, default ones) weight
         the metric; ``meta`` is a JSON-serializable dict (system name, dt, costs, ...). Raises
@@ -73,6 +78,9 @@ class MemoryStore:
             gains,
             ti_gains=ti_gains,
             ti_controls=ti_controls,
+            values=values,
+            value_gradients=value_gradients,
+            value_hessians=value_hessians,
             solution_ids=solution_ids,
             steps=steps,
             lower=lower,
@@ -114,6 +122,9 @@ class MemoryStore:
             "gains": self.gains,
             "ti_gains": self.ti_gains,
             "ti_controls": self.ti_controls,
+            "values": self.values,
+            "value_gradients": self.value_gradients,
+            "value_hessians": self.value_hessians,
             "solution_ids": self.solution_ids,
             "steps": self.steps,
             "lower": self.lower,
@@ -144,6 +155,7 @@ class MemoryStore:
         kernel: str = "mean",
         bandwidth: float | None = None,
         single_use: bool = False,
+        selection: str = "nearest",
     ) -> Controller:
         """A controller ``ctrl(x) -> u``; see :class:`mbilqr._core.Controller`.
 
@@ -151,10 +163,18 @@ class MemoryStore:
         (the TI gains) or ``"C-TI-FF"`` (u = u_i + k^TI_i + K^TI_i (x - x_i), the TI pass's
         whole law, not in the paper); ``k`` neighbours are averaged with ``kernel="mean"`` or
         ``"gaussian"`` (weights exp(-(d_j^2 - d_1^2) / (2 bandwidth^2))); the result is clipped
-        to the bounds. ``single_use`` serves each exemplar once per run, until ``reset()``.
+        to the bounds. ``selection="value"`` instead takes the law of the one of the ``k``
+        nearest of lowest predicted cost-to-go ``c_i(x) = V_i + V_x,i'dx + dx'V_xx,i dx / 2``
+        (ties to the lower index; it needs the value terms and ``kernel="mean"``).
+        ``single_use`` serves each exemplar once per run, until ``reset()``.
         """
         return self._core.controller(
-            variant, k, kernel=kernel, bandwidth=bandwidth, single_use=single_use
+            variant,
+            k,
+            kernel=kernel,
+            bandwidth=bandwidth,
+            single_use=single_use,
+            selection=selection,
         )
 
     def nearest(self, X: ArrayLike, k: int = 1) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
@@ -207,6 +227,21 @@ class MemoryStore:
     def ti_controls(self) -> NDArray[np.float64] | None:
         """The TI pass's nominal controls ``u_i + k^TI_i``, (N, m), a read-only view, or None."""
         return self._core.ti_controls
+
+    @property
+    def values(self) -> NDArray[np.float64] | None:
+        """The TI pass's costs-to-go ``V_i``, (N,), a read-only view, or None."""
+        return self._core.values
+
+    @property
+    def value_gradients(self) -> NDArray[np.float64] | None:
+        """The TI pass's value gradients ``V_x,i``, (N, n), a read-only view, or None."""
+        return self._core.value_gradients
+
+    @property
+    def value_hessians(self) -> NDArray[np.float64] | None:
+        """The TI pass's value Hessians ``V_xx,i``, (N, n, n), a read-only view, or None."""
+        return self._core.value_hessians
 
     @property
     def solution_ids(self) -> NDArray[np.uint32]:
