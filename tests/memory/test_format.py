@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import struct
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -12,18 +14,25 @@ import mbilqr
 from mbilqr.errors import (
     CorruptFileError,
     FormatError,
+    InvalidArgumentError,
     MemoryFileExistsError,
     UnsupportedVersionError,
 )
 
 
-def small_memory(count: int = 3, seed: int = 0) -> mbilqr.Memory:
+def small_memory(count: int = 3, seed: int = 0, values: bool = True) -> mbilqr.Memory:
     rng = np.random.default_rng(seed)
+    terms = {
+        "values": rng.normal(size=count),
+        "value_gradients": rng.normal(size=(count, 2)),
+        "value_hessians": rng.normal(size=(count, 2, 2)),
+    }
     return mbilqr.Memory.from_arrays(
         rng.normal(size=(count, 2)),
         rng.normal(size=(count, 1)),
         rng.normal(size=(count, 1, 2)),
         ti_gains=rng.normal(size=(count, 1, 2)),
+        **(terms if values else {}),
         solution_ids=np.arange(count) * 7,
         steps=np.arange(count),
         lower=[-0.4],
@@ -35,7 +44,8 @@ def small_memory(count: int = 3, seed: int = 0) -> mbilqr.Memory:
 
 
 def assert_same(a: mbilqr.Memory, b: mbilqr.Memory) -> None:
-    for name in ("states", "controls", "gains", "ti_gains", "solution_ids", "steps"):
+    arrays = ("states", "controls", "gains", "ti_gains", "solution_ids", "steps")
+    for name in (*arrays, "values", "value_gradients", "value_hessians"):
         x, y = getattr(a, name), getattr(b, name)
         if x is None or y is None:
             assert x is None and y is None, name
@@ -125,3 +135,36 @@ def test_missing_file_and_directory(tmp_path: Path) -> None:
         mbilqr.Memory.load(tmp_path / "absent.mbm")
     with pytest.raises(FileNotFoundError):
         small_memory().save(tmp_path / "no" / "dir.mbm")
+
+
+def version_2_bytes(memory: mbilqr.Memory) -> bytes:
+    """``memory`` (TI gains and a goal, no TI controls or value terms) in the layout of format
+    version 2, written field by field here as that version wrote it."""
+    meta = json.dumps(memory.meta, separators=(",", ":")).encode()
+    assert memory.goal is not None and memory.ti_gains is not None
+    n, m, count = memory.dim, memory.control_dim, len(memory)
+    head = (
+        b"\x89MBILQR\n" + struct.pack("<II", 2, 0b011) + struct.pack("<4Q", n, m, count, len(meta))
+    )
+    body = [memory.states, memory.controls, memory.gains, memory.ti_gains]
+    tail = [memory.lower, memory.upper, memory.weights, memory.goal]
+    data = (
+        head
+        + b"".join(np.ascontiguousarray(a, dtype="<f8").tobytes() for a in body)
+        + b"".join(
+            np.asarray(a, dtype="<u4").tobytes() for a in (memory.solution_ids, memory.steps)
+        )
+        + b"".join(np.asarray(a, dtype="<f8").tobytes() for a in tail)
+        + meta
+    )
+    return data + struct.pack("<I", zlib.crc32(data))
+
+
+def test_version_2_files_still_read() -> None:
+    old = small_memory(4, seed=9, values=False)
+    back = mbilqr.Memory.from_bytes(version_2_bytes(old))
+    assert_same(old, back)
+    assert back.values is None
+    assert struct.unpack("<I", back.to_bytes()[8:12]) == (3,), "rewritten as version 3"
+    with pytest.raises(InvalidArgumentError, match="value terms"):
+        back.controller("C-TI", 2, selection="value")
