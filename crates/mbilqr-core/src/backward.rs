@@ -671,6 +671,54 @@ mod tests {
         }
     }
 
+    proptest! {
+        /// Without bounds the value derivatives are the Riccati recursion's, written here in
+        /// closed form with nalgebra: `V_xx ← Q_xx - Q_ux'Q_uu^-1 Q_ux`,
+        /// `V_x ← Q_x - Q_ux'Q_uu^-1 Q_u`; the law is that of `run`.
+        #[test]
+        fn value_derivatives_follow_the_riccati_recursion(
+            n in 1usize..5, m in 1usize..3, v in proptest::collection::vec(-1.0f64..1.0, 37)
+        ) {
+            use nalgebra::{DMatrix, DVector};
+            let h = 5;
+            let Problem { a, b, d, vx, vxx, us } = problem(n, m, h, &v);
+            let (lower, upper) = (vec![f64::NEG_INFINITY; m], vec![f64::INFINITY; m]);
+            let p = PassInputs {
+                a: &a, b: &b, derivs: &d, vx_final: &vx, vxx_final: &vxx, us: &us,
+                lower: &lower, upper: &upper,
+            };
+            let mut pass = BackwardPass::new(n, m).unwrap();
+            let mut plain = Gains::zeros(h, n, m).unwrap();
+            pass.run(&p, 0.0, &mut plain).unwrap();
+            let (mut out, mut values) = (Gains::zeros(h, n, m).unwrap(), ValueDerivatives::zeros(h, n).unwrap());
+            pass.run_with_values(&p, 0.0, &mut out, None, &mut values).unwrap();
+            prop_assert_eq!(&out.gains, &plain.gains);
+            let mat = |s: &[f64], r: usize, c: usize| DMatrix::from_row_slice(r, c, s);
+            let (mut big_v, mut small_v) = (mat(&vxx, n, n), DVector::from_column_slice(&vx));
+            for k in (0..h).rev() {
+                let ak = mat(&a[k * n * n..(k + 1) * n * n], n, n);
+                let bk = mat(&b[k * n * m..(k + 1) * n * m], n, m);
+                let quu = mat(&d.luu[k * m * m..(k + 1) * m * m], m, m) + bk.transpose() * &big_v * &bk;
+                let qux = bk.transpose() * &big_v * &ak;
+                let qu = DVector::from_column_slice(&d.lu[k * m..(k + 1) * m]) + bk.transpose() * &small_v;
+                let qx = DVector::from_column_slice(&d.lx[k * n..(k + 1) * n]) + ak.transpose() * &small_v;
+                let inv = quu.try_inverse().unwrap();
+                big_v = mat(&d.lxx[k * n * n..(k + 1) * n * n], n, n) + ak.transpose() * &big_v * &ak
+                    - qux.transpose() * &inv * &qux;
+                small_v = qx - qux.transpose() * &inv * qu;
+                for i in 0..n {
+                    prop_assert!((values.vx[k * n + i] - small_v[i]).abs() < 1e-9 * (1.0 + small_v[i].abs()));
+                    for j in 0..n {
+                        let want = big_v[(i, j)];
+                        prop_assert!((values.vxx[(k * n + i) * n + j] - want).abs() < 1e-9 * (1.0 + want.abs()));
+                    }
+                }
+            }
+            let mut short = ValueDerivatives::zeros(h - 1, n).unwrap();
+            prop_assert!(matches!(pass.run_with_values(&p, 0.0, &mut out, None, &mut short), Err(Error::Shape(_))));
+        }
+    }
+
     #[test]
     fn unclamped_law_answers_deviations_where_the_box_qp_gain_is_zero() {
         let (n, m, h) = (2, 1, 1);

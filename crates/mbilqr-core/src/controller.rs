@@ -868,6 +868,146 @@ mod tests {
         ));
     }
 
+    /// A memory of `len` exemplars in the plane (weighted metric) with value terms, distinct
+    /// controls `u_i = i` and zero gains, so that variant A's control names the exemplar used.
+    fn valued(len: usize, seed: u64) -> Arc<Memory> {
+        let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 4.0 - 2.0
+        };
+        let (n, m) = (2, 1);
+        let mut data = Exemplars::new(
+            n,
+            m,
+            (0..len * n).map(|_| next()).collect(),
+            (0..len).map(|i| i as f64).collect(),
+            vec![0.0; len * n],
+        );
+        data.values = Some(ValueTerms {
+            values: (0..len).map(|_| next() + 2.0).collect(),
+            gradients: (0..len * n).map(|_| next()).collect(),
+            hessians: (0..len)
+                .flat_map(|_| {
+                    let (a, b) = (next().abs() + 0.1, next() * 0.1);
+                    [a, b, b, a]
+                })
+                .collect(),
+        });
+        let mut meta = Metadata::unbounded(n, m).unwrap();
+        meta.weights = vec![1.0, 0.25];
+        Arc::new(Memory::new(data, meta).unwrap())
+    }
+
+    /// The exemplar the value choice must take at `x`: the `k` nearest by brute force (ties
+    /// to the lower index), among `allowed`, then the lowest `c_i(x)` (ties to the lower index).
+    fn oracle(memory: &Memory, x: &[f64], k: usize, allowed: &[bool]) -> usize {
+        let data = memory.exemplars();
+        let w = &memory.metadata().weights;
+        let d2 = |i: usize| -> f64 {
+            (0..2)
+                .map(|j| w[j] * (x[j] - data.states[2 * i + j]).powi(2))
+                .sum()
+        };
+        let mut pool: Vec<usize> = (0..memory.len()).filter(|&i| allowed[i]).collect();
+        pool.sort_by(|&a, &b| d2(a).total_cmp(&d2(b)).then(a.cmp(&b)));
+        let terms = data.values.as_ref().unwrap();
+        let c = |i: usize| -> f64 {
+            let (g, h) = (&terms.gradients[2 * i..], &terms.hessians[4 * i..]);
+            let dx = [x[0] - data.states[2 * i], x[1] - data.states[2 * i + 1]];
+            let quad =
+                dx[0] * (h[0] * dx[0] + h[1] * dx[1]) + dx[1] * (h[2] * dx[0] + h[3] * dx[1]);
+            terms.values[i] + g[0] * dx[0] + g[1] * dx[1] + quad / 2.0
+        };
+        let near = &pool[..k.min(pool.len())];
+        *near
+            .iter()
+            .min_by(|&&a, &&b| c(a).total_cmp(&c(b)).then(a.cmp(&b)))
+            .unwrap()
+    }
+
+    #[test]
+    fn value_selection_takes_the_cheapest_of_the_k_nearest() {
+        for (seed, k) in [(1, 1), (2, 3), (3, 8), (4, 20)] {
+            let memory = valued(60, seed);
+            let opts = ControllerOptions {
+                variant: Variant::A,
+                k,
+                selection: Selection::Value,
+                ..Default::default()
+            };
+            let c = Controller::new(memory.clone(), opts).unwrap();
+            let xs: Vec<f64> = (0..600)
+                .map(|i| ((i * 37) as f64 * 0.113).sin() * 2.5)
+                .collect();
+            let mut us = vec![0.0; 300];
+            c.batch(&xs, &mut us).unwrap();
+            let all = vec![true; memory.len()];
+            for (x, u) in xs.chunks(2).zip(&us) {
+                assert_eq!(*u, oracle(&memory, x, k, &all) as f64, "k = {k} at {x:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn single_use_value_selection_marks_only_the_chosen() {
+        let memory = valued(12, 9);
+        let opts = ControllerOptions {
+            variant: Variant::A,
+            k: 4,
+            selection: Selection::Value,
+            single_use: true,
+            ..Default::default()
+        };
+        let c = Controller::new(memory.clone(), opts).unwrap();
+        let (mut u, mut s) = ([0.0], Scratch::default());
+        let mut allowed = vec![true; memory.len()];
+        for step in 0..30 {
+            if !allowed.contains(&true) {
+                allowed.fill(true);
+            }
+            let x = [(step as f64 * 0.7).sin() * 2.0, (step as f64 * 0.3).cos()];
+            c.control(&x, &mut u, &mut s).unwrap();
+            let i = oracle(&memory, &x, 4, &allowed);
+            assert_eq!(u[0], i as f64, "step {step}");
+            allowed[i] = false;
+            let spent: Vec<u32> = (0..memory.len() as u32)
+                .filter(|&j| !allowed[j as usize])
+                .collect();
+            assert_eq!(c.used(), spent);
+        }
+    }
+
+    #[test]
+    fn value_selection_needs_value_terms_and_the_mean() {
+        let value = ControllerOptions {
+            k: 2,
+            selection: Selection::Value,
+            ..Default::default()
+        };
+        assert!(matches!(
+            Controller::new(memory(), value),
+            Err(Error::InvalidArgument(why)) if why.contains("value terms")
+        ));
+        let lwl = ControllerOptions {
+            variant: Variant::A,
+            averaging: Averaging::Gaussian { bandwidth: 1.0 },
+            ..value
+        };
+        assert!(matches!(
+            Controller::new(valued(5, 1), lwl),
+            Err(Error::InvalidArgument(_))
+        ));
+        for (sel, name) in Selection::ALL.iter().zip(Selection::NAMES) {
+            assert_eq!(
+                (name.parse::<Selection>().unwrap(), sel.to_string()),
+                (*sel, name.into())
+            );
+        }
+    }
+
     #[test]
     fn bad_options_are_typed() {
         let bad_k = ControllerOptions {

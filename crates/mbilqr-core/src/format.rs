@@ -605,7 +605,9 @@ mod tests {
         for v in [d.state_dim, d.control_dim, d.len(), json.len()] {
             out.extend((v as u64).to_le_bytes());
         }
-        let f64s = [&d.states, &d.controls, &d.gains].into_iter().chain(d.ti_gains.iter());
+        let f64s = [&d.states, &d.controls, &d.gains]
+            .into_iter()
+            .chain(d.ti_gains.iter());
         for v in f64s.chain(d.ti_controls.iter()).flatten() {
             out.extend(v.to_le_bytes());
         }
@@ -636,7 +638,10 @@ mod tests {
             "rewritten as the current version"
         );
         let v2_with_values = with_version(to_bytes(&memory()), 2);
-        assert!(matches!(from_bytes(&v2_with_values), Err(Error::Corrupt(_))));
+        assert!(matches!(
+            from_bytes(&v2_with_values),
+            Err(Error::Corrupt(_))
+        ));
     }
 
     #[test]

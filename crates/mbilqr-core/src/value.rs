@@ -83,8 +83,16 @@ impl ValueTerms {
                 self.values.len()
             )));
         }
-        ensure_len("value_gradients", &self.gradients, buffer_len("V_x", &[len, n])?)?;
-        ensure_len("value_hessians", &self.hessians, buffer_len("V_xx", &[len, n, n])?)?;
+        ensure_len(
+            "value_gradients",
+            &self.gradients,
+            buffer_len("V_x", &[len, n])?,
+        )?;
+        ensure_len(
+            "value_hessians",
+            &self.hessians,
+            buffer_len("V_xx", &[len, n, n])?,
+        )?;
         ensure_finite("values", &self.values)?;
         ensure_finite("value_gradients", &self.gradients)?;
         ensure_finite("value_hessians", &self.hessians)

@@ -108,8 +108,13 @@ fn memory(states: Vec<f64>, bounds: (f64, f64), v: &[f64]) -> Option<Arc<Memory>
     let mut data = Exemplars::new(2, 1, states, vec![0.1; len], vec![0.5; 2 * len]);
     data.ti_gains = Some(vec![-0.5; 2 * len]);
     data.ti_controls = Some(vec![0.2; len]);
-    let cycled = |skip: usize, count: usize| v.iter().copied().cycle().skip(skip).take(count).collect();
-    data.values = (!v.is_empty()).then(|| ValueTerms { values: cycled(0, len), gradients: cycled(1, 2 * len), hessians: cycled(2, 4 * len) });
+    let cycled =
+        |skip: usize, count: usize| v.iter().copied().cycle().skip(skip).take(count).collect();
+    data.values = (!v.is_empty()).then(|| ValueTerms {
+        values: cycled(0, len),
+        gradients: cycled(1, 2 * len),
+        hessians: cycled(2, 4 * len),
+    });
     let mut meta = Metadata::unbounded(2, 1).unwrap();
     (meta.lower, meta.upper) = (vec![bounds.0], vec![bounds.1]);
     Memory::new(data, meta).ok().map(Arc::new)

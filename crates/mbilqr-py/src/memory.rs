@@ -87,8 +87,7 @@ fn read_value_terms(
         })),
         (None, None, None) => Ok(None),
         _ => Err(invalid(
-            "values, value_gradients and value_hessians go together: give all three or none"
-                .into(),
+            "values, value_gradients and value_hessians go together: give all three or none".into(),
         )),
     }
 }
