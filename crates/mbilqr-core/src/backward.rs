@@ -303,14 +303,12 @@ impl BackwardPass {
         let n = self.n;
         ensure_len("V_x (output)", &values.vx, h * n)?;
         ensure_len("V_xx (output)", &values.vxx, h * n * n)?;
-        if let Some(free) = unclamped.as_deref() {
+        if let Some(free) = unclamped {
             self.check_lengths(p, free)?;
-        }
-        let unclamped = unclamped.map(|free| {
             free.dv = [0.0; 2];
-            free
-        });
-        self.run_opt(p, mu, out, unclamped, Some(values))
+            return self.run_opt(p, mu, out, Some(free), Some(values));
+        }
+        self.run_opt(p, mu, out, None, Some(values))
     }
 
     /// One pass under `options` from zero warm starts, into new [`Gains`]: the box-QP law,
