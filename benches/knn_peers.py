@@ -1,10 +1,13 @@
 """mbilqr's control step from Python against scipy cKDTree and pykdtree, in one run.
 
 The peers only answer the 1-NN query; mbilqr does the whole C-TI step (query, gain apply, clip)
-and still has to be faster. Data are trajectory-shaped, as in benches/memory.rs: S solutions of
-H steps on random smooth curves, d = 3; queries are exemplars moved by up to +-0.05. Every figure
-is the median of several rounds, in each of which mbilqr and the peers take turns; a ratio is the
-median over rounds of the peer's time over mbilqr's in the same round.
+and still has to be faster. The value-based choice (``selection="value"``: the one of the k
+nearest of lowest predicted cost-to-go) and the k-NN mean it replaces are timed in the same
+rounds at k = 4 and 8, as ratios to the default step. Data are trajectory-shaped, as in
+benches/memory.rs: S solutions of H steps on random smooth curves, d = 3; queries are exemplars
+moved by up to +-0.05. Every figure is the median of several rounds, in each of which mbilqr and
+the peers take turns; a ratio is the median over rounds of the peer's time over mbilqr's in the
+same round.
 
     .venv/bin/python benches/knn_peers.py [--rounds 7] [--calls 20000]
 """
@@ -76,10 +79,18 @@ def run(solutions: int, steps: int, rounds: int, calls: int) -> None:
         rng.uniform(-1, 1, (count, 1)),
         rng.uniform(-1, 1, (count, 1, n)),
         ti_gains=rng.uniform(-1, 1, (count, 1, n)),
+        values=rng.uniform(0, 10, count),
+        value_gradients=rng.normal(size=(count, n)),
+        value_hessians=np.repeat(np.eye(n)[None], count, axis=0) * rng.uniform(1, 5, (count, 1, 1)),
         lower=[-0.4],
         upper=[0.4],
     )
     ctrl = memory.controller("C-TI")
+    others = {
+        f"{selection} k={k}": memory.controller("C-TI", k, selection=selection)
+        for k in (4, 8)
+        for selection in ("value", "nearest")
+    }
     ckd, pyk = cKDTree(states), PyKDTree(states)
     picks = rng.integers(0, count, max(calls, 200_000))
     Q = states[picks] + rng.uniform(-0.05, 0.05, (len(picks), n))
@@ -91,6 +102,7 @@ def run(solutions: int, steps: int, rounds: int, calls: int) -> None:
             "ours": each(ctrl, xs),
             "ck": each(ckd.query, xs),
             "pk": each(lambda r: pyk.query(r, k=1), rows),
+            **{name: each(c, xs) for name, c in others.items()},
         },
         rounds,
     )
@@ -100,6 +112,10 @@ def run(solutions: int, steps: int, rounds: int, calls: int) -> None:
     pk, ck = ratio(single, "pk", "ours"), ratio(single, "ck", "ours")
     print(f"  pykdtree query (1-NN)        {us['pk']:7.3f} us   ratio {pk:5.2f}x")
     print(f"  cKDTree.query (1-NN)         {us['ck']:7.3f} us   ratio {ck:5.2f}x")
+    for name in others:
+        label = name.replace("value", "value choice,").replace("nearest", "k-NN mean,")
+        slower = ratio(single, name, "ours")
+        print(f"  ctrl(x) {label:<22}{us[name]:7.3f} us   {slower:5.2f}x the default")
 
     batch = interleaved(
         {
