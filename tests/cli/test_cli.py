@@ -164,6 +164,22 @@ def test_evaluate_a_spec_built_memory_on_its_spec(
     assert main([*evaluate, "--system", str(spec)]) == 0
 
 
+def test_evaluate_with_the_value_choice(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "p.mbq"
+    build = ["build", "--system", "pendulum", "--solutions", "2", "-o", str(out), "--workers", "1"]
+    assert main([*build, "--no-progress"]) == 0
+    capsys.readouterr()
+    argv = ["evaluate", str(out), "--tests", "6", "--steps", "30", "--json", "-k", "3"]
+    assert main([*argv, "--selection", "value"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert (summary["selection"], summary["k"]) == ("value", 3)
+    memory = mbilqr.Memory.load(out)
+    controller = memory.controller("C-TI", 3, selection="value")
+    direct = mbilqr.evaluate(mbilqr.systems.pendulum(), controller, n_tests=6, steps=30)
+    assert summary["success_rate"] == direct.success_rate
+    assert summary["held_rate"] == direct.held_rate
+
+
 def test_errors_go_to_stderr(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["info", str(tmp_path / "missing.mbq")]) == 2
     captured = capsys.readouterr()

@@ -19,7 +19,7 @@ import scipy.linalg
 import mbilqr
 from mbilqr.errors import InvalidArgumentError, SystemMismatchError
 from mbilqr.memory import WorkerPool, strip_runtime
-from mbilqr.memory.growth import p_weights, probes_needed, q_weights
+from mbilqr.memory.growth import GrowthSettings, p_weights, probes_needed, q_weights
 
 TINY: dict[str, Any] = {
     "target": 0.98,
@@ -163,9 +163,25 @@ def test_add_solutions_appends_exemplars_with_new_ids() -> None:
     np.testing.assert_array_equal(grown.states[len(memory) : len(memory) + H], solutions[0].X[:H])
     np.testing.assert_array_equal(grown.ti_controls[-H:], solutions[1].U + solutions[1].k_ti)
     np.testing.assert_array_equal(grown.steps[-H:], np.arange(H))
+    np.testing.assert_array_equal(grown.values[-H:], solutions[1].V_ti)
+    np.testing.assert_array_equal(grown.value_hessians[-H:], solutions[1].Vxx_ti)
     assert grown.meta["added"] == 2
     with pytest.raises(SystemMismatchError):
         memory.add_solutions(mbilqr.systems.cartpole(), solutions)
+
+
+def test_a_value_growth_probes_with_the_value_choice() -> None:
+    settings = GrowthSettings(variant="C-TI", k=3, selection="value")
+    memory = reference()
+    controller = settings.controller(memory)
+    assert (controller.variant, controller.k, controller.selection) == ("C-TI", 3, "value")
+    X = system().sample_starts(50, np.random.default_rng(1))
+    np.testing.assert_array_equal(
+        controller.batch(X), memory.controller("C-TI", 3, selection="value").batch(X)
+    )
+    grown = mbilqr.Memory.grow(system(), **{**TINY, "k": 3, "selection": "value"})
+    assert grown.meta["growth"]["settings"]["selection"] == "value"
+    assert grown.values is not None and len(grown.values) == len(grown)
 
 
 def test_q_and_p_weights_scale_the_metric() -> None:
@@ -184,6 +200,8 @@ def test_q_and_p_weights_scale_the_metric() -> None:
         ({"confidence": 1.5}, "confidence must be in"),
         ({"max_solutions": 0}, "max_solutions must be"),
         ({"variant": "B"}, "variant must be one of"),
+        ({"selection": "best"}, "selection must be one of"),
+        ({"k": 0}, "k must be"),
         ({"weights": "euclid"}, "weights must be"),
         ({"nonsense": 1}, "nonsense"),
     ],
