@@ -58,6 +58,7 @@ def test_build_then_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     tried = memory.meta["build"]["tried"]
     assert info["exemplars"] == 200 and info["solutions"] == 1 and info["format_version"] == version
     assert info["state_dim"] == 3 and info["control_dim"] == 1 and info["ti_gains"] is True
+    assert info["value_terms"] is True
     assert info["build"]["kept"] == 1 and info["build"]["tried"] == tried
     assert info["build"]["share_kept"] == pytest.approx(1 / tried)
 

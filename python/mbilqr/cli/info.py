@@ -60,6 +60,7 @@ def describe(memory: Memory, path: str) -> dict[str, Any]:
         "lower": memory.lower.tolist(),
         "upper": memory.upper.tolist(),
         "ti_gains": memory.ti_gains is not None,
+        "value_terms": memory.values is not None,
         "build": _build_summary(meta),
     }
 
@@ -73,7 +74,8 @@ def _text(info: dict[str, Any]) -> str:
         f"dimensions  n = {info['state_dim']} {info['features'] or ''}, "
         f"m = {info['control_dim']}, from {info['lower']} to {info['upper']}",
         f"exemplars   {info['exemplars']} from {info['solutions']} solutions "
-        f"(TI gains: {'yes' if info['ti_gains'] else 'no'})",
+        f"(TI gains: {'yes' if info['ti_gains'] else 'no'}, "
+        f"value terms: {'yes' if info['value_terms'] else 'no'})",
     ]
     build = info["build"]
     if build is None:
