@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import io
 import logging
 import multiprocessing
 import os
@@ -402,10 +403,24 @@ def test_extend_needs_a_built_memory_of_the_same_system() -> None:
     del meta["build"]["settings"]["ti_law"]
     with pytest.raises(BuildMismatchError, match="older mbilqr"):
         old.replace(meta=meta).extend(system(), 1)
+    bare = reference(2).replace(values=None, value_gradients=None, value_hessians=None)
+    with pytest.raises(BuildMismatchError, match="value terms"):
+        bare.extend(system(), 1)
     with pytest.raises(InvalidArgumentError, match="n_more"):
         reference(2).extend(system(), 0)
     with pytest.raises(InvalidArgumentError, match=r"mbilqr\.System"):
         reference(2).extend("pendulum", 1)  # type: ignore[arg-type]
+
+
+def test_a_journal_entry_without_value_terms_is_refused() -> None:
+    kept = memory_family.run_attempt(system(), SEED, reference(1).meta["build"]["tried"] - 1)
+    assert kept.trajectory is not None
+    with np.load(io.BytesIO(kept.to_bytes())) as archive:
+        old = {name: archive[name] for name in archive.files if not name.startswith("value")}
+    buffer = io.BytesIO()
+    np.savez(buffer, allow_pickle=False, **old)
+    with pytest.raises(BuildMismatchError, match="older mbilqr"):
+        memory_family.Attempt.from_bytes(buffer.getvalue())
 
 
 def test_attempts_round_trip_through_bytes() -> None:
