@@ -251,8 +251,7 @@ impl Averaging {
 /// The configuration of a [`Controller`].
 ///
 /// ```
-/// use mbilqr_core::{Averaging, ControllerOptions, Variant};
-/// use mbilqr_core::Selection;
+/// use mbilqr_core::{Averaging, ControllerOptions, Selection, Variant};
 /// let o = ControllerOptions::default();
 /// assert_eq!((o.variant, o.k, o.averaging, o.single_use), (Variant::CTi, 1, Averaging::Mean, false));
 /// assert_eq!(o.selection, Selection::Nearest);
@@ -548,17 +547,16 @@ impl Controller {
     /// The neighbours among `found` (non-empty) whose proposals make the control: all of them
     /// ([`Selection::Nearest`]), or the one of lowest `c_i(x)` ([`Selection::Value`]).
     fn chosen<'f>(&self, x: &[f64], found: &'f [Neighbor]) -> Result<&'f [Neighbor]> {
-        let terms = match (self.options.selection, &self.memory.exemplars().values) {
-            (Selection::Nearest, _) => return Ok(found),
-            (Selection::Value, Some(terms)) => terms,
-            (Selection::Value, None) => {
-                return Err(Error::InvalidArgument(
-                    "selection \"value\" needs a memory with value terms".into(),
-                ));
+        let data = self.memory.exemplars();
+        match (self.options.selection, &data.values) {
+            (Selection::Value, Some(terms)) => {
+                let j = cheapest(terms, &data.states, x, found)?;
+                Ok(&found[j..=j])
             }
-        };
-        let j = cheapest(terms, &self.memory.exemplars().states, x, found)?;
-        Ok(&found[j..=j])
+            // Selection::Nearest; a Selection::Value controller always has its terms
+            // (checked by `check_selection` in `Controller::new`).
+            _ => Ok(found),
+        }
     }
 
     /// `u = clip(Σ c_j y_j / Σ c_j)` over the neighbours `found` (non-empty), after checking

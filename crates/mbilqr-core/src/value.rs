@@ -28,13 +28,15 @@ use crate::error::{Error, Result, buffer_len, ensure_finite, ensure_len};
 
 /// Per-row value terms (row-major, `N` rows): `V_i`, `V_x,i` and `V_xx,i` of the module docs.
 ///
-/// With `V = 1`, `V_x = (1, 0)` and `V_xx = 2 I` at `x_i = 0`, the prediction at `x = (1, 1)`
-/// is `1 + 1 + (1 + 1) = 4`:
+/// One row of two states: `V = 1`, `V_x = (1, 0)`, `V_xx = 2 I` (a NaN or a missing value is
+/// an error of [`ValueTerms::validate`], which [`crate::Memory::new`] runs):
 ///
 /// ```
-/// let terms = mbilqr_core::ValueTerms { values: vec![1.0], gradients: vec![1.0, 0.0],
+/// let mut terms = mbilqr_core::ValueTerms { values: vec![1.0], gradients: vec![1.0, 0.0],
 ///     hessians: vec![2.0, 0.0, 0.0, 2.0] };
-/// assert_eq!(terms.predicted(0, &[1.0, 1.0], &[0.0, 0.0]), 4.0);
+/// assert!(terms.validate(1, 2).is_ok() && terms.validate(1, 3).is_err());
+/// terms.hessians[1] = f64::NAN;
+/// assert!(terms.validate(1, 2).is_err());
 /// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct ValueTerms {
@@ -58,9 +60,11 @@ impl ValueTerms {
     }
 
     /// `c_i(x) = V_i + V_x,i'(x - x_i) + 1/2 (x - x_i)' V_xx,i (x - x_i)` for row `i` at
-    /// `x_i` (`n = len(x)`; the caller passes a row `i < N` and `x`, `x_i` of length `n`).
+    /// `x_i` (`n = len(x)`; the caller passes a row `i < N` of validated terms and `x`, `x_i`
+    /// of length `n`). With `V = 1`, `V_x = (1, 0)` and `V_xx = 2 I` at `x_i = 0`, the
+    /// prediction at `x = (1, 1)` is `1 + 1 + (1 + 1) = 4` (see the tests).
     #[inline]
-    pub fn predicted(&self, i: usize, x: &[f64], xi: &[f64]) -> f64 {
+    pub(crate) fn predicted(&self, i: usize, x: &[f64], xi: &[f64]) -> f64 {
         let n = x.len();
         let g = &self.gradients[i * n..(i + 1) * n];
         let h = &self.hessians[i * n * n..(i + 1) * n * n];
@@ -123,5 +127,28 @@ impl ValueTerms {
             gradients: cat(|p| &p.gradients),
             hessians: cat(|p| &p.hessians),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn predicted_is_the_quadratic_model() {
+        let terms = ValueTerms {
+            values: vec![1.0, 0.0],
+            gradients: vec![1.0, 0.0, 0.5, -1.0],
+            hessians: vec![2.0, 0.0, 0.0, 2.0, 1.0, 3.0, 3.0, 4.0],
+        };
+        assert_eq!(terms.predicted(0, &[1.0, 1.0], &[0.0, 0.0]), 4.0);
+        // Row 1 at x_1 = (1, 2), x = (2, 0): dx = (1, -2), V_x'dx = 2.5,
+        // dx'V_xx dx = 1 - 12 + 16 = 5.
+        assert_eq!(terms.predicted(1, &[2.0, 0.0], &[1.0, 2.0]), 2.5 + 2.5);
+        let picked = terms.rows(&[1, 1, 0], 2);
+        assert_eq!(picked.values, vec![0.0, 0.0, 1.0]);
+        assert_eq!(picked.hessians[8..], terms.hessians[..4]);
+        let both = ValueTerms::concat([&terms, &picked].into_iter());
+        assert_eq!((both.len(), both.gradients.len()), (5, 10));
     }
 }
