@@ -45,8 +45,9 @@ def _evaluate(args: argparse.Namespace) -> int:
         print(json.dumps(summary, indent=2))
         return 0
     latency = result.latency
+    rule = f", the value choice among {args.k}" if args.selection == "value" else ""
     print(
-        f"{args.variant} on {system.name} ({len(memory)} exemplars): "
+        f"{args.variant}{rule} on {system.name} ({len(memory)} exemplars): "
         f"success {100 * result.success_rate:.1f} %, held {100 * result.held_rate:.1f} % "
         f"of {result.n_tests} runs of {result.steps} steps\n"
         f"median time to goal {_seconds(summary['median_time_to_goal_s'])}; control step median "
