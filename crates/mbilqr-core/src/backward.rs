@@ -67,6 +67,45 @@ impl Gains {
     }
 }
 
+/// The value derivatives of a backward pass at every step (flat, row-major): `V_x,k` (H x n)
+/// and `V_xx,k` (H x n x n), the gradient and Hessian of the pass's quadratic model of the
+/// cost-to-go from step k, `V_k(x̄_k + δx) ≈ V_k + V_x,k'δx + 1/2 δx'V_xx,k δx`, i.e. the
+/// `V_x`, `V_xx` of the module docs after the update at step k (`V_x,H`, `V_xx,H` are the
+/// terminal inputs and are not stored).
+///
+/// One step of `x' = x + u` with `l_xx = 2`, `l_uu = 2`, `V_xx,1 = 2` has `Q_xx = 4`,
+/// `Q_uu = 4`, `Q_ux = 2`, `K = -1/2`, so `V_xx,0 = Q_xx - Q_ux²/Q_uu = 3`:
+///
+/// ```
+/// use mbilqr_core::{BackwardPass, Gains, PassInputs, StageDerivatives, ValueDerivatives};
+/// let mut d = StageDerivatives::zeros(1, 1, 1).unwrap();
+/// (d.lxx[0], d.luu[0]) = (2.0, 2.0);
+/// let p = PassInputs { a: &[1.0], b: &[1.0], derivs: &d, vx_final: &[0.0], vxx_final: &[2.0],
+///     us: &[0.0], lower: &[f64::NEG_INFINITY], upper: &[f64::INFINITY] };
+/// let (mut out, mut values) = (Gains::zeros(1, 1, 1).unwrap(), ValueDerivatives::zeros(1, 1).unwrap());
+/// BackwardPass::new(1, 1).unwrap().run_with_values(&p, 0.0, &mut out, None, &mut values).unwrap();
+/// assert_eq!((values.vx, values.vxx), (vec![0.0], vec![3.0]));
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValueDerivatives {
+    /// `V_x,k`, H x n.
+    pub vx: Vec<f64>,
+    /// `V_xx,k`, H x n x n (symmetric).
+    pub vxx: Vec<f64>,
+}
+
+impl ValueDerivatives {
+    /// Zeroed value derivatives for `h` steps of `n` states.
+    ///
+    /// Errors: sizes whose product overflows ([`Error::InvalidArgument`]).
+    pub fn zeros(h: usize, n: usize) -> Result<Self> {
+        Ok(Self {
+            vx: vec![0.0; buffer_len("V_x", &[h, n])?],
+            vxx: vec![0.0; buffer_len("V_xx", &[h, n, n])?],
+        })
+    }
+}
+
 /// The options of [`BackwardPass::run_fresh`] (the binding's `backward_pass`).
 ///
 /// With `Q_uu = 2` and `Q_u = -1` (one step of `x' = x + u`, `l_uu = 2`, `l_u = -1`, `V = 0`),
@@ -135,6 +174,14 @@ pub struct BackwardPass {
     du_upper: Vec<f64>,
     rhs: Vec<f64>,
     chol: Vec<f64>,
+}
+
+/// The outputs of one pass: the box-QP law, and optionally the unclamped law and the value
+/// derivatives.
+struct Outputs<'o> {
+    out: &'o mut Gains,
+    unclamped: Option<&'o mut Gains>,
+    values: Option<&'o mut ValueDerivatives>,
 }
 
 /// The per-trajectory inputs of a backward pass (flat, row-major, H steps).
@@ -220,7 +267,7 @@ impl BackwardPass {
     /// that is not finite and `>= 0` or bounds rejected by [`check_box`]
     /// ([`Error::InvalidArgument`]).
     pub fn run(&mut self, p: &PassInputs<'_>, mu: f64, out: &mut Gains) -> Result<()> {
-        self.run_opt(p, mu, out, None)
+        self.run_opt(p, mu, out, None, None)
     }
 
     /// [`BackwardPass::run`], and also each step's unconstrained minimizer of
@@ -236,7 +283,32 @@ impl BackwardPass {
     ) -> Result<()> {
         self.check_lengths(p, unclamped)?;
         unclamped.dv = [0.0; 2];
-        self.run_opt(p, mu, out, Some(unclamped))
+        self.run_opt(p, mu, out, Some(unclamped), None)
+    }
+
+    /// [`BackwardPass::run`] (with the unclamped law of [`BackwardPass::run_with_unclamped`]
+    /// when `unclamped` is given), and also each step's value derivatives into `values`.
+    ///
+    /// Errors: as [`BackwardPass::run`], and `values` not of `H x n` and `H x n x n` values
+    /// ([`Error::Shape`]).
+    pub fn run_with_values(
+        &mut self,
+        p: &PassInputs<'_>,
+        mu: f64,
+        out: &mut Gains,
+        unclamped: Option<&mut Gains>,
+        values: &mut ValueDerivatives,
+    ) -> Result<()> {
+        let h = self.check_lengths(p, out)?;
+        let n = self.n;
+        ensure_len("V_x (output)", &values.vx, h * n)?;
+        ensure_len("V_xx (output)", &values.vxx, h * n * n)?;
+        if let Some(free) = unclamped {
+            self.check_lengths(p, free)?;
+            free.dv = [0.0; 2];
+            return self.run_opt(p, mu, out, Some(free), Some(values));
+        }
+        self.run_opt(p, mu, out, None, Some(values))
     }
 
     /// One pass under `options` from zero warm starts, into new [`Gains`]: the box-QP law,
@@ -261,33 +333,38 @@ impl BackwardPass {
         }
     }
 
-    /// [`BackwardPass::run`] with an optional unclamped output.
+    /// [`BackwardPass::run`] with optional unclamped and value outputs.
     fn run_opt(
         &mut self,
         p: &PassInputs<'_>,
         mu: f64,
         out: &mut Gains,
         unclamped: Option<&mut Gains>,
+        values: Option<&mut ValueDerivatives>,
     ) -> Result<()> {
         let h = self.check(p, mu, out)?;
+        let o = Outputs {
+            out,
+            unclamped,
+            values,
+        };
         // Monomorphized for single-control systems with up to 8 states, so that the small
         // kernels unroll; any other size takes the same code with run-time dimensions.
         match (self.n, self.m) {
-            (1, 1) => self.run_dims(Fixed::<1>, Fixed::<1>, h, p, mu, out, unclamped),
-            (2, 1) => self.run_dims(Fixed::<2>, Fixed::<1>, h, p, mu, out, unclamped),
-            (3, 1) => self.run_dims(Fixed::<3>, Fixed::<1>, h, p, mu, out, unclamped),
-            (4, 1) => self.run_dims(Fixed::<4>, Fixed::<1>, h, p, mu, out, unclamped),
-            (5, 1) => self.run_dims(Fixed::<5>, Fixed::<1>, h, p, mu, out, unclamped),
-            (6, 1) => self.run_dims(Fixed::<6>, Fixed::<1>, h, p, mu, out, unclamped),
-            (7, 1) => self.run_dims(Fixed::<7>, Fixed::<1>, h, p, mu, out, unclamped),
-            (8, 1) => self.run_dims(Fixed::<8>, Fixed::<1>, h, p, mu, out, unclamped),
-            (n, m) => self.run_dims(Dynamic(n), Dynamic(m), h, p, mu, out, unclamped),
+            (1, 1) => self.run_dims(Fixed::<1>, Fixed::<1>, h, p, mu, o),
+            (2, 1) => self.run_dims(Fixed::<2>, Fixed::<1>, h, p, mu, o),
+            (3, 1) => self.run_dims(Fixed::<3>, Fixed::<1>, h, p, mu, o),
+            (4, 1) => self.run_dims(Fixed::<4>, Fixed::<1>, h, p, mu, o),
+            (5, 1) => self.run_dims(Fixed::<5>, Fixed::<1>, h, p, mu, o),
+            (6, 1) => self.run_dims(Fixed::<6>, Fixed::<1>, h, p, mu, o),
+            (7, 1) => self.run_dims(Fixed::<7>, Fixed::<1>, h, p, mu, o),
+            (8, 1) => self.run_dims(Fixed::<8>, Fixed::<1>, h, p, mu, o),
+            (n, m) => self.run_dims(Dynamic(n), Dynamic(m), h, p, mu, o),
         }
     }
 
     /// The recursion of [`BackwardPass::run`] with the dimensions as `Dim`s.
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
     fn run_dims(
         &mut self,
         nd: impl Dim,
@@ -295,10 +372,14 @@ impl BackwardPass {
         h: usize,
         p: &PassInputs<'_>,
         mu: f64,
-        out: &mut Gains,
-        mut unclamped: Option<&mut Gains>,
+        o: Outputs<'_>,
     ) -> Result<()> {
         let (n, m) = (nd.get(), md.get());
+        let Outputs {
+            out,
+            mut unclamped,
+            mut values,
+        } = o;
         self.vx.copy_from_slice(p.vx_final);
         self.vxx.copy_from_slice(p.vxx_final);
         out.dv = [0.0; 2];
@@ -324,6 +405,10 @@ impl BackwardPass {
             out.dv[0] += dot(kff, &self.qu);
             out.dv[1] += 0.5 * dot(kff, &self.work_m);
             self.update_value(n, m, kff, gain);
+            if let Some(v) = values.as_deref_mut() {
+                v.vx[k * n..(k + 1) * n].copy_from_slice(&self.vx);
+                v.vxx[k * n * n..(k + 1) * n * n].copy_from_slice(&self.vxx);
+            }
         }
         Ok(())
     }
@@ -581,6 +666,54 @@ mod tests {
                     prop_assert!((clipped - (us[k] + out.kff[k])).abs() < 1e-9);
                 }
             }
+        }
+    }
+
+    proptest! {
+        /// Without bounds the value derivatives are the Riccati recursion's, written here in
+        /// closed form with nalgebra: `V_xx ← Q_xx - Q_ux'Q_uu^-1 Q_ux`,
+        /// `V_x ← Q_x - Q_ux'Q_uu^-1 Q_u`; the law is that of `run`.
+        #[test]
+        fn value_derivatives_follow_the_riccati_recursion(
+            n in 1usize..5, m in 1usize..3, v in proptest::collection::vec(-1.0f64..1.0, 37)
+        ) {
+            use nalgebra::{DMatrix, DVector};
+            let h = 5;
+            let Problem { a, b, d, vx, vxx, us } = problem(n, m, h, &v);
+            let (lower, upper) = (vec![f64::NEG_INFINITY; m], vec![f64::INFINITY; m]);
+            let p = PassInputs {
+                a: &a, b: &b, derivs: &d, vx_final: &vx, vxx_final: &vxx, us: &us,
+                lower: &lower, upper: &upper,
+            };
+            let mut pass = BackwardPass::new(n, m).unwrap();
+            let mut plain = Gains::zeros(h, n, m).unwrap();
+            pass.run(&p, 0.0, &mut plain).unwrap();
+            let (mut out, mut values) = (Gains::zeros(h, n, m).unwrap(), ValueDerivatives::zeros(h, n).unwrap());
+            pass.run_with_values(&p, 0.0, &mut out, None, &mut values).unwrap();
+            prop_assert_eq!(&out.gains, &plain.gains);
+            let mat = |s: &[f64], r: usize, c: usize| DMatrix::from_row_slice(r, c, s);
+            let (mut big_v, mut small_v) = (mat(&vxx, n, n), DVector::from_column_slice(&vx));
+            for k in (0..h).rev() {
+                let ak = mat(&a[k * n * n..(k + 1) * n * n], n, n);
+                let bk = mat(&b[k * n * m..(k + 1) * n * m], n, m);
+                let quu = mat(&d.luu[k * m * m..(k + 1) * m * m], m, m) + bk.transpose() * &big_v * &bk;
+                let qux = bk.transpose() * &big_v * &ak;
+                let qu = DVector::from_column_slice(&d.lu[k * m..(k + 1) * m]) + bk.transpose() * &small_v;
+                let qx = DVector::from_column_slice(&d.lx[k * n..(k + 1) * n]) + ak.transpose() * &small_v;
+                let inv = quu.try_inverse().unwrap();
+                big_v = mat(&d.lxx[k * n * n..(k + 1) * n * n], n, n) + ak.transpose() * &big_v * &ak
+                    - qux.transpose() * &inv * &qux;
+                small_v = qx - qux.transpose() * &inv * qu;
+                for i in 0..n {
+                    prop_assert!((values.vx[k * n + i] - small_v[i]).abs() < 1e-9 * (1.0 + small_v[i].abs()));
+                    for j in 0..n {
+                        let want = big_v[(i, j)];
+                        prop_assert!((values.vxx[(k * n + i) * n + j] - want).abs() < 1e-9 * (1.0 + want.abs()));
+                    }
+                }
+            }
+            let mut short = ValueDerivatives::zeros(h - 1, n).unwrap();
+            prop_assert!(matches!(pass.run_with_values(&p, 0.0, &mut out, None, &mut short), Err(Error::Shape(_))));
         }
     }
 

@@ -14,9 +14,20 @@
 //! `c_j = exp(-(d_j² - d_1²) / (2 h²))`, the LWL kernel `C(d) = exp(-d² / 2h²)` restricted to
 //! the `k` nearest (the shift by `d_1²` cancels in the ratio and keeps `c_1 = 1`).
 //!
+//! With [`Selection::Value`] the `k` nearest are candidates, not an average: the control is
+//! the proposal of the one exemplar of lowest predicted cost-to-go (see [`crate::value`]),
+//!
+//! ```text
+//! j* = argmin_j c_{i_j}(x),   c_i(x) = V_i + V_x,i'(x - x_i) + 1/2 (x - x_i)' V_xx,i (x - x_i),
+//! u  = clip(y_{j*}, lower, upper),
+//! ```
+//!
+//! ties broken by the lower exemplar index. [`Selection::Nearest`] is the average above.
+//!
 //! With `single_use`, the controller keeps the paper's remedy for switching ("each reference
 //! point is chosen only a single time during a single control run"): the neighbours are the
-//! `k` nearest *unused* exemplars, which are then marked used until [`Controller::reset`];
+//! `k` nearest *unused* exemplars, which are then marked used until [`Controller::reset`]
+//! (with [`Selection::Value`], only the chosen one is marked);
 //! once every exemplar is spent, the marks clear by themselves and a new pass begins.
 
 use std::fmt;
@@ -28,6 +39,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result, ensure_finite, ensure_len, parse_name};
 use crate::kdtree::{Neighbor, Scratch, UsedMask};
 use crate::memory::Memory;
+use crate::value::ValueTerms;
 
 /// Which output the exemplars propose (see the module docs).
 ///
@@ -133,6 +145,55 @@ impl FromStr for Kernel {
     }
 }
 
+/// How the control is made of the `k` nearest exemplars (see the module docs): their
+/// average, or the one proposal of lowest predicted cost-to-go `c_i(x)`.
+///
+/// ```
+/// use mbilqr_core::Selection;
+/// assert_eq!("value".parse::<Selection>().unwrap(), Selection::Value);
+/// assert_eq!(Selection::default().to_string(), "nearest");
+/// assert!("best".parse::<Selection>().is_err());
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Selection {
+    /// `u = clip(Σ_j c_j y_j / Σ_j c_j)` over the `k` nearest, with the [`Averaging`] weights.
+    #[default]
+    Nearest,
+    /// `u = clip(y_{j*})`, `j* = argmin_j c_{i_j}(x)` over the `k` nearest (lower index on ties).
+    Value,
+}
+
+impl Selection {
+    /// Every selection, in the order of [`Selection::NAMES`].
+    pub const ALL: [Selection; 2] = [Selection::Nearest, Selection::Value];
+
+    /// The names of the selections, as [`FromStr`] reads and [`fmt::Display`] writes them.
+    pub const NAMES: [&'static str; 2] = ["nearest", "value"];
+
+    /// The name of the selection: `"nearest"` or `"value"`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Selection::Nearest => Self::NAMES[0],
+            Selection::Value => Self::NAMES[1],
+        }
+    }
+}
+
+impl fmt::Display for Selection {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Selection {
+    type Err = Error;
+
+    /// Parses one of [`Selection::NAMES`] ([`Error::InvalidArgument`] otherwise).
+    fn from_str(name: &str) -> Result<Self> {
+        parse_name("selection", name, &Self::ALL, Self::name)
+    }
+}
+
 /// How the `k` proposals are averaged (see the module docs): `u = Σ c_j y_j / Σ c_j`.
 ///
 /// ```
@@ -190,9 +251,10 @@ impl Averaging {
 /// The configuration of a [`Controller`].
 ///
 /// ```
-/// use mbilqr_core::{Averaging, ControllerOptions, Variant};
+/// use mbilqr_core::{Averaging, ControllerOptions, Selection, Variant};
 /// let o = ControllerOptions::default();
 /// assert_eq!((o.variant, o.k, o.averaging, o.single_use), (Variant::CTi, 1, Averaging::Mean, false));
+/// assert_eq!(o.selection, Selection::Nearest);
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControllerOptions {
@@ -200,19 +262,22 @@ pub struct ControllerOptions {
     pub variant: Variant,
     /// The number of neighbours `k >= 1`.
     pub k: usize,
-    /// The average over the neighbours.
+    /// The average over the neighbours ([`Averaging::Mean`] with [`Selection::Value`]).
     pub averaging: Averaging,
+    /// The average of the neighbours, or the choice of one by its predicted cost-to-go.
+    pub selection: Selection,
     /// Whether each exemplar may be used only once until [`Controller::reset`].
     pub single_use: bool,
 }
 
 impl Default for ControllerOptions {
-    /// The paper's best variant: C-TI, `k = 1`, reusable exemplars.
+    /// The paper's best variant: C-TI, `k = 1`, the nearest, reusable exemplars.
     fn default() -> Self {
         ControllerOptions {
             variant: Variant::CTi,
             k: 1,
             averaging: Averaging::Mean,
+            selection: Selection::Nearest,
             single_use: false,
         }
     }
@@ -255,7 +320,8 @@ impl Controller {
     /// Errors: an empty memory ([`Error::EmptyMemory`]); `k == 0` or `k` larger than the
     /// memory's `N` exemplars, a bandwidth `h` for which `2 h²` is not a normal positive
     /// number (zero, subnormal, infinite or NaN, so that the weights `exp(-Δ / 2h²)` would be
-    /// NaN), or C-TI on a memory without TI gains ([`Error::InvalidArgument`]).
+    /// NaN), C-TI on a memory without TI gains, or [`Selection::Value`] with a Gaussian
+    /// averaging or on a memory without value terms ([`Error::InvalidArgument`]).
     pub fn new(memory: Arc<Memory>, options: ControllerOptions) -> Result<Self> {
         if memory.is_empty() {
             return Err(Error::EmptyMemory);
@@ -274,6 +340,7 @@ impl Controller {
                 "variant C-TI-FF needs a memory with TI controls (u_i + k^TI_i)".into(),
             ));
         }
+        check_selection(&memory, &options)?;
         let used = options
             .single_use
             .then(|| Mutex::new(UsedMask::new(memory.tree())));
@@ -342,7 +409,7 @@ impl Controller {
         match &self.used {
             None => {
                 let found = tree.knn(x, self.options.k, scratch)?;
-                self.combine(x, found, u)?;
+                self.combine(x, self.chosen(x, found)?, u)?;
             }
             Some(mask) => {
                 let mut mask = lock(mask);
@@ -355,6 +422,7 @@ impl Controller {
                     mask.reset(tree);
                 }
                 let found = tree.knn_unused(x, self.options.k, &mask, scratch)?;
+                let found = self.chosen(x, found)?;
                 self.combine(x, found, u)?;
                 for nb in found {
                     mask.mark(tree, nb.index)?;
@@ -476,6 +544,21 @@ impl Controller {
             .try_for_each(|&i| mask.mark(self.memory.tree(), i))
     }
 
+    /// The neighbours among `found` (non-empty) whose proposals make the control: all of them
+    /// ([`Selection::Nearest`]), or the one of lowest `c_i(x)` ([`Selection::Value`]).
+    fn chosen<'f>(&self, x: &[f64], found: &'f [Neighbor]) -> Result<&'f [Neighbor]> {
+        let data = self.memory.exemplars();
+        match (self.options.selection, &data.values) {
+            (Selection::Value, Some(terms)) => {
+                let j = cheapest(terms, &data.states, x, found)?;
+                Ok(&found[j..=j])
+            }
+            // Selection::Nearest; a Selection::Value controller always has its terms
+            // (checked by `check_selection` in `Controller::new`).
+            _ => Ok(found),
+        }
+    }
+
     /// `u = clip(Σ c_j y_j / Σ c_j)` over the neighbours `found` (non-empty), after checking
     /// that it is finite ([`Controller::finish`]).
     fn combine(&self, x: &[f64], found: &[Neighbor], u: &mut [f64]) -> Result<()> {
@@ -540,6 +623,49 @@ impl Controller {
     }
 }
 
+/// The position in `found` (non-empty) of the neighbour of lowest predicted cost-to-go
+/// `c_i(x) = V_i + V_x,i'(x - x_i) + 1/2 (x - x_i)' V_xx,i (x - x_i)`, the lower exemplar
+/// index on ties.
+///
+/// Errors: a `c_i(x)` that is NaN (the terms overflow at this state) ([`Error::NonFinite`]).
+#[inline]
+fn cheapest(terms: &ValueTerms, states: &[f64], x: &[f64], found: &[Neighbor]) -> Result<usize> {
+    let n = x.len();
+    let mut best = (f64::INFINITY, u32::MAX, 0);
+    for (j, nb) in found.iter().enumerate() {
+        let i = nb.index as usize;
+        let c = terms.predicted(i, x, &states[i * n..i * n + n]);
+        if c.is_nan() {
+            return Err(Error::NonFinite(
+                "the predicted cost-to-go (the value terms overflow at this state)".into(),
+            ));
+        }
+        if c < best.0 || (c == best.0 && nb.index < best.1) {
+            best = (c, nb.index, j);
+        }
+    }
+    Ok(best.2)
+}
+
+/// Checks that [`Selection::Value`] comes with the mean (it averages nothing) and a memory
+/// with value terms ([`Error::InvalidArgument`] otherwise).
+fn check_selection(memory: &Memory, options: &ControllerOptions) -> Result<()> {
+    if options.selection != Selection::Value {
+        return Ok(());
+    }
+    if options.averaging != Averaging::Mean {
+        return Err(Error::InvalidArgument(
+            "selection \"value\" picks one exemplar and takes no kernel average".into(),
+        ));
+    }
+    if memory.exemplars().values.is_none() {
+        return Err(Error::InvalidArgument(
+            "selection \"value\" needs a memory with value terms (V, V_x, V_xx)".into(),
+        ));
+    }
+    Ok(())
+}
+
 /// Checks a Gaussian bandwidth `h`: `h > 0` with `2 h²` a normal floating-point number, so
 /// that `c_j = exp(-(d_j² - d_1²) / 2h²)` is never `0 / 0` ([`Error::InvalidArgument`]).
 fn check_bandwidth(h: f64) -> Result<()> {
@@ -586,6 +712,7 @@ mod tests {
             gains: vec![1.0, 0.0, 2.0, 0.0, 3.0, 0.0],
             ti_gains: Some(vec![-1.0, 1.0, -2.0, 1.0, -3.0, 1.0]),
             ti_controls: Some(vec![0.15, 0.25, 0.35]),
+            values: None,
             solution_ids: vec![0, 0, 1],
             steps: vec![0, 1, 0],
         };
@@ -675,6 +802,11 @@ mod tests {
             gains: (0..len * m * n).map(|i| wave(i, 3)).collect(),
             ti_gains: Some((0..len * m * n).map(|i| wave(i, 4)).collect()),
             ti_controls: Some((0..len * m).map(|i| wave(i, 6) * 0.3).collect()),
+            values: Some(ValueTerms {
+                values: (0..len).map(|i| wave(i, 7) + 3.0).collect(),
+                gradients: (0..len * n).map(|i| wave(i, 8)).collect(),
+                hessians: (0..len * n * n).map(|i| wave(i, 9).abs()).collect(),
+            }),
             solution_ids: (0..len as u32).map(|i| i / 200).collect(),
             steps: (0..len as u32).map(|i| i % 200).collect(),
         };
@@ -687,11 +819,23 @@ mod tests {
         let xs: Vec<f64> = (0..rows * n)
             .map(|i| ((i * 31) as f64 * 0.37).sin() * 2.5)
             .collect();
-        for variant in [Variant::A, Variant::CTd, Variant::CTi, Variant::CTiFf] {
-            let opts = ControllerOptions {
-                variant,
-                ..Default::default()
-            };
+        let value = |variant| ControllerOptions {
+            variant,
+            k: 4,
+            selection: Selection::Value,
+            ..Default::default()
+        };
+        let options = Variant::ALL.into_iter().flat_map(|variant| {
+            [
+                ControllerOptions {
+                    variant,
+                    ..Default::default()
+                },
+                value(variant),
+            ]
+        });
+        for opts in options {
+            let variant = opts.variant;
             let c = Controller::new(memory.clone(), opts).unwrap();
             let mut us = vec![0.0; rows * m];
             c.batch(&xs, &mut us).unwrap();
@@ -720,6 +864,146 @@ mod tests {
             c.batch(&xs[..3], &mut us[..1]),
             Err(Error::Shape(_))
         ));
+    }
+
+    /// A memory of `len` exemplars in the plane (weighted metric) with value terms, distinct
+    /// controls `u_i = i` and zero gains, so that variant A's control names the exemplar used.
+    fn valued(len: usize, seed: u64) -> Arc<Memory> {
+        let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 4.0 - 2.0
+        };
+        let (n, m) = (2, 1);
+        let mut data = Exemplars::new(
+            n,
+            m,
+            (0..len * n).map(|_| next()).collect(),
+            (0..len).map(|i| i as f64).collect(),
+            vec![0.0; len * n],
+        );
+        data.values = Some(ValueTerms {
+            values: (0..len).map(|_| next() + 2.0).collect(),
+            gradients: (0..len * n).map(|_| next()).collect(),
+            hessians: (0..len)
+                .flat_map(|_| {
+                    let (a, b) = (next().abs() + 0.1, next() * 0.1);
+                    [a, b, b, a]
+                })
+                .collect(),
+        });
+        let mut meta = Metadata::unbounded(n, m).unwrap();
+        meta.weights = vec![1.0, 0.25];
+        Arc::new(Memory::new(data, meta).unwrap())
+    }
+
+    /// The exemplar the value choice must take at `x`: the `k` nearest by brute force (ties
+    /// to the lower index), among `allowed`, then the lowest `c_i(x)` (ties to the lower index).
+    fn oracle(memory: &Memory, x: &[f64], k: usize, allowed: &[bool]) -> usize {
+        let data = memory.exemplars();
+        let w = &memory.metadata().weights;
+        let d2 = |i: usize| -> f64 {
+            (0..2)
+                .map(|j| w[j] * (x[j] - data.states[2 * i + j]).powi(2))
+                .sum()
+        };
+        let mut pool: Vec<usize> = (0..memory.len()).filter(|&i| allowed[i]).collect();
+        pool.sort_by(|&a, &b| d2(a).total_cmp(&d2(b)).then(a.cmp(&b)));
+        let terms = data.values.as_ref().unwrap();
+        let c = |i: usize| -> f64 {
+            let (g, h) = (&terms.gradients[2 * i..], &terms.hessians[4 * i..]);
+            let dx = [x[0] - data.states[2 * i], x[1] - data.states[2 * i + 1]];
+            let quad =
+                dx[0] * (h[0] * dx[0] + h[1] * dx[1]) + dx[1] * (h[2] * dx[0] + h[3] * dx[1]);
+            terms.values[i] + g[0] * dx[0] + g[1] * dx[1] + quad / 2.0
+        };
+        let near = &pool[..k.min(pool.len())];
+        *near
+            .iter()
+            .min_by(|&&a, &&b| c(a).total_cmp(&c(b)).then(a.cmp(&b)))
+            .unwrap()
+    }
+
+    #[test]
+    fn value_selection_takes_the_cheapest_of_the_k_nearest() {
+        for (seed, k) in [(1, 1), (2, 3), (3, 8), (4, 20)] {
+            let memory = valued(60, seed);
+            let opts = ControllerOptions {
+                variant: Variant::A,
+                k,
+                selection: Selection::Value,
+                ..Default::default()
+            };
+            let c = Controller::new(memory.clone(), opts).unwrap();
+            let xs: Vec<f64> = (0..600)
+                .map(|i| ((i * 37) as f64 * 0.113).sin() * 2.5)
+                .collect();
+            let mut us = vec![0.0; 300];
+            c.batch(&xs, &mut us).unwrap();
+            let all = vec![true; memory.len()];
+            for (x, u) in xs.chunks(2).zip(&us) {
+                assert_eq!(*u, oracle(&memory, x, k, &all) as f64, "k = {k} at {x:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn single_use_value_selection_marks_only_the_chosen() {
+        let memory = valued(12, 9);
+        let opts = ControllerOptions {
+            variant: Variant::A,
+            k: 4,
+            selection: Selection::Value,
+            single_use: true,
+            ..Default::default()
+        };
+        let c = Controller::new(memory.clone(), opts).unwrap();
+        let (mut u, mut s) = ([0.0], Scratch::default());
+        let mut allowed = vec![true; memory.len()];
+        for step in 0..30 {
+            if !allowed.contains(&true) {
+                allowed.fill(true);
+            }
+            let x = [(step as f64 * 0.7).sin() * 2.0, (step as f64 * 0.3).cos()];
+            c.control(&x, &mut u, &mut s).unwrap();
+            let i = oracle(&memory, &x, 4, &allowed);
+            assert_eq!(u[0], i as f64, "step {step}");
+            allowed[i] = false;
+            let spent: Vec<u32> = (0..memory.len() as u32)
+                .filter(|&j| !allowed[j as usize])
+                .collect();
+            assert_eq!(c.used(), spent);
+        }
+    }
+
+    #[test]
+    fn value_selection_needs_value_terms_and_the_mean() {
+        let value = ControllerOptions {
+            k: 2,
+            selection: Selection::Value,
+            ..Default::default()
+        };
+        assert!(matches!(
+            Controller::new(memory(), value),
+            Err(Error::InvalidArgument(why)) if why.contains("value terms")
+        ));
+        let lwl = ControllerOptions {
+            variant: Variant::A,
+            averaging: Averaging::Gaussian { bandwidth: 1.0 },
+            ..value
+        };
+        assert!(matches!(
+            Controller::new(valued(5, 1), lwl),
+            Err(Error::InvalidArgument(_))
+        ));
+        for (sel, name) in Selection::ALL.iter().zip(Selection::NAMES) {
+            assert_eq!(
+                (name.parse::<Selection>().unwrap(), sel.to_string()),
+                (*sel, name.into())
+            );
+        }
     }
 
     #[test]
