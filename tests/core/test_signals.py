@@ -44,7 +44,11 @@ if what == "load":
     memory.save(path)
 print("ready", flush=True)
 started = time.perf_counter()
-work()
+try:
+    work()
+except KeyboardInterrupt:
+    print(f"interrupted at {{time.time()!r}}", flush=True)
+    raise
 print(f"done in {{time.perf_counter() - started:.2f}} s", flush=True)
 """
 
@@ -60,13 +64,15 @@ def test_ctrl_c_stops_long_work_within_a_second(tmp_path: Path, what: str) -> No
         assert proc.stdout is not None
         assert proc.stdout.readline().strip() == "ready"
         time.sleep(0.3)
+        sent = time.time()  # the wall clock, shared with the child
         proc.send_signal(signal.SIGINT)
-        sent = time.perf_counter()
         try:
             out, err = proc.communicate(timeout=30)
         finally:
             proc.kill()
-        took = time.perf_counter() - sent
     assert "done" not in out, f"the work ended before the signal ({out.strip()}): make it longer"
     assert "KeyboardInterrupt" in err, err
-    assert took < 1.0, f"the process took {took:.2f} s to stop"
+    # From the signal to the KeyboardInterrupt in the child (not counting the interpreter's
+    # teardown of its arrays afterwards, which a loaded machine stretches).
+    took = float(out.split("interrupted at ")[1]) - sent
+    assert took < 1.0, f"the work took {took:.2f} s to stop"

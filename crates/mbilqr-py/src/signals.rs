@@ -27,8 +27,9 @@ use crate::error::CoreResultExt;
 const FIRST_ROWS: usize = 1 << 12;
 /// The fewest rows of a chunk of [`chunked`].
 const MIN_ROWS: usize = 1 << 10;
-/// The time a chunk of [`chunked`] aims at.
-const TARGET: Duration = Duration::from_millis(150);
+/// The time a chunk of [`chunked`] aims at: short enough that a chunk sized at a quiet moment
+/// still ends well within a second when a loaded machine runs it four times slower.
+const TARGET: Duration = Duration::from_millis(50);
 /// How often [`detached`] checks for signals.
 const POLL: Duration = Duration::from_millis(50);
 
