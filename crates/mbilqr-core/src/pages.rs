@@ -19,10 +19,12 @@ pub(crate) fn huge_with_capacity<T>(len: usize) -> Vec<T> {
     v
 }
 
-/// `len` copies of `value`, in memory advised for huge pages.
-pub(crate) fn huge_vec<T: Clone>(len: usize, value: T) -> Vec<T> {
-    let mut v = huge_with_capacity(len);
-    v.resize(len, value);
+/// `len` zeros in memory advised for huge pages and not yet touched (it comes zeroed from
+/// the allocator, as `calloc`), so that the pages are first touched, and mapped, where the
+/// caller writes them: by several threads, if it writes in parallel.
+pub(crate) fn huge_zeros(len: usize) -> Vec<f64> {
+    let mut v = vec![0.0; len];
+    advise(v.as_mut_ptr().cast(), len * size_of::<f64>());
     v
 }
 
@@ -114,8 +116,10 @@ mod tests {
 
     #[test]
     fn advised_vectors_hold_their_values() {
-        let v = huge_vec(3 << 20, 1.5f64);
-        assert!(v.len() == 3 << 20 && v.iter().all(|&x| x == 1.5));
+        let mut v = huge_zeros(3 << 20);
+        assert!(v.len() == 3 << 20 && v.iter().all(|&x| x == 0.0));
+        v.fill(1.5);
+        assert!(v.iter().all(|&x| x == 1.5));
         let data: Vec<u32> = (0..2_000_000).collect();
         assert_eq!(huge_copy(data.clone()), data);
         assert_eq!(huge_copy(vec![1u8, 2]), vec![1, 2]);

@@ -1,8 +1,35 @@
 //! Construction: median splits on the widest dimension, leaves ordered by index, and the
 //! cache-line layout of the nodes and the leaf blocks.
+//!
+//! The build works in place in the buffer that ends up holding the leaf blocks: the scaled
+//! rows are copied to its front (`len x dim`, row-major; the blocks need at least that much
+//! room, as a leaf holds at most [`LEAF_SIZE`] rows), each node's rows are split in place by
+//! a selection that swaps whole rows, the two children of a node of at least [`PAR_ROWS`]
+//! rows are built in parallel (`rayon::join`, on disjoint rows, so that the tree does not
+//! depend on the number of threads), and the leaves are finally turned into their blocks
+//! from the last to the first (block `j` starts at or after the rows of leaf `j`, and ends at
+//! or before the rows of leaf `j + 1`). Besides the tree itself, the build allocates nothing
+//! that grows with the number of points.
+
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering::Relaxed};
+
+use rayon::prelude::*;
 
 use super::{Error, KdTree, LEAF_SIZE, Line, Node, Result, boundary, ensure_finite, scale_row};
+use crate::dense::{Dim, Dynamic, Fixed};
 use crate::pages;
+
+/// The fewest rows of a node whose two children are built in parallel.
+const PAR_ROWS: usize = 1 << 15;
+
+/// The values of the leaf-block buffer that one task fills (2 MiB, a huge page).
+const FILL_CHUNK: usize = 1 << 18;
+
+/// The most keys sampled to choose the pivots of one selection step.
+const SAMPLE: usize = 512;
+
+/// The fewest sampled keys for which a selection step takes two pivots around the target.
+const SPREAD_MIN: usize = 16;
 
 impl KdTree {
     /// Builds the tree over `points` (`len x dim`, row-major) with optional weights `w`
@@ -27,63 +54,80 @@ impl KdTree {
         }
         ensure_finite("points", points)?;
         let scale = weights.map(|w| scales(w, dim)).transpose()?;
-        let mut scaled = points.to_vec();
-        if let Some(s) = &scale {
-            scaled
-                .chunks_exact_mut(dim)
-                .for_each(|row| scale_row(row, s));
-        }
-        check_extent(&scaled, dim)?;
-        Ok(Self::from_scaled(scaled, dim, scale))
+        let depth = tree_depth(len);
+        let buf = scaled_rows(
+            points,
+            dim,
+            scale.as_deref(),
+            (1 << depth) * LEAF_SIZE * dim,
+        );
+        check_extent(&buf[..points.len()], dim)?;
+        Ok(by_dim!(dim,
+            const D => Self::from_scaled(Fixed::<D>, buf, len, depth, scale),
+            _ => Self::from_scaled(Dynamic(dim), buf, len, depth, scale),
+        ))
     }
 
-    /// Builds the tree over already scaled, validated rows.
-    fn from_scaled(mut points: Vec<f64>, dim: usize, scale: Option<Vec<f64>>) -> Self {
-        let len = points.len() / dim;
-        let depth = tree_depth(len);
+    /// Builds the tree over the scaled, validated rows at the front of `buf`, whose length is
+    /// that of the leaf blocks of a tree of depth `depth` over `len` rows.
+    fn from_scaled<D: Dim + Send + Sync>(
+        dim: D,
+        mut buf: Vec<f64>,
+        len: usize,
+        depth: u32,
+        scale: Option<Vec<f64>>,
+    ) -> Self {
         let internal = (1usize << depth) - 1;
         let mut index: Vec<u32> = (0..len as u32).collect();
-        let mut flat = vec![Node::default(); internal];
-        let mut builder = Builder {
+        let splits: Vec<Split> = (0..internal).map(|_| Split::default()).collect();
+        let builder = Builder {
             dim,
-            points: &mut points,
-            index: &mut index,
-            nodes: &mut flat,
-            keys: Vec::new(),
-            rows: Vec::new(),
-            ids: Vec::new(),
+            len,
+            splits: &splits,
         };
-        builder.build(0, 0, len);
-        sort_leaves(&mut points, &mut index, dim, depth);
-        let mut position = vec![0u32; len];
-        for (pos, &i) in index.iter().enumerate() {
-            position[i as usize] = pos as u32;
-        }
-        let mut blocks = pages::huge_vec((internal + 1) * LEAF_SIZE * dim, f64::INFINITY);
-        for (leaf, block) in blocks.chunks_exact_mut(LEAF_SIZE * dim).enumerate() {
-            let lo = boundary(len, leaf, depth);
-            for (r, pos) in (lo..boundary(len, leaf + 1, depth)).enumerate() {
-                for (j, &v) in points[pos * dim..pos * dim + dim].iter().enumerate() {
-                    block[j * LEAF_SIZE + r] = v;
-                }
-            }
-        }
-        let points = blocks;
+        builder.build(0, &mut buf[..len * dim.get()], &mut index, 0);
+        let position = into_blocks(dim, &mut buf, &mut index, depth);
         let mut nodes = vec![Line::default(); (internal + 1).div_ceil(4)];
-        for (i, node) in flat.into_iter().enumerate() {
-            nodes[(i + 1) / 4].0[(i + 1) % 4] = node;
+        for (i, split) in splits.into_iter().enumerate() {
+            nodes[(i + 1) / 4].0[(i + 1) % 4] = Node {
+                val: f64::from_bits(split.val.into_inner()),
+                dim: split.dim.into_inner(),
+                mid: split_row(len, i) as u32,
+            };
         }
         KdTree {
-            dim,
+            dim: dim.get(),
             depth,
             scale,
             internal,
             nodes,
-            points,
+            points: buf,
             index,
             position,
         }
     }
+}
+
+/// The buffer of the leaf blocks (`blocks` values, in memory advised for huge pages), with
+/// the scaled rows `s_j p_ij` at its front and `+inf` after them, written by the threads of
+/// the current rayon pool in chunks of [`FILL_CHUNK`] values, so that they share its first
+/// touch (page faults and zeroing, which dominate a plain copy of fresh memory).
+fn scaled_rows(points: &[f64], dim: usize, scale: Option<&[f64]>, blocks: usize) -> Vec<f64> {
+    let mut buf = pages::huge_zeros(blocks);
+    let (front, back) = buf.split_at_mut(points.len());
+    let rows = FILL_CHUNK / dim * dim;
+    front
+        .par_chunks_mut(rows)
+        .zip(points.par_chunks(rows))
+        .for_each(|(to, from)| {
+            to.copy_from_slice(from);
+            if let Some(s) = scale {
+                to.chunks_exact_mut(dim).for_each(|row| scale_row(row, s));
+            }
+        });
+    back.par_chunks_mut(FILL_CHUNK)
+        .for_each(|to| to.fill(f64::INFINITY));
+    buf
 }
 
 /// Checks that every squared distance between the scaled points `p` (`len x dim`) is finite:
@@ -91,14 +135,7 @@ impl KdTree {
 /// `d² = Σ_j (p_aj - p_bj)²`), so that no distance of the memory overflows to `inf` and ties
 /// at `inf` cannot hand the query to the lowest index ([`Error::InvalidArgument`]).
 fn check_extent(p: &[f64], dim: usize) -> Result<()> {
-    let mut lo = vec![f64::INFINITY; dim];
-    let mut hi = vec![f64::NEG_INFINITY; dim];
-    for row in p.chunks_exact(dim) {
-        for ((l, h), &v) in lo.iter_mut().zip(hi.iter_mut()).zip(row) {
-            (*l, *h) = (l.min(v), h.max(v));
-        }
-    }
-    let widest = lo.iter().zip(&hi).map(|(l, h)| h - l).fold(0.0, f64::max);
+    let widest = widest(Dynamic(dim), p).1.max(0.0);
     if p.iter().all(|v| v.is_finite()) && (widest * widest * dim as f64).is_finite() {
         Ok(())
     } else {
@@ -119,28 +156,6 @@ fn scales(w: &[f64], dim: usize) -> Result<Vec<f64>> {
     Ok(w.iter().map(|v| v.sqrt()).collect())
 }
 
-/// Orders the rows of every leaf by original index, so that the first of a leaf's rows at
-/// a distance is also the one of lowest index.
-fn sort_leaves(points: &mut [f64], index: &mut [u32], dim: usize, depth: u32) {
-    let len = index.len();
-    let mut rows: Vec<(u32, usize)> = Vec::with_capacity(LEAF_SIZE);
-    let mut copy: Vec<f64> = Vec::with_capacity(LEAF_SIZE * dim);
-    for leaf in 0..1usize << depth {
-        let (lo, hi) = (boundary(len, leaf, depth), boundary(len, leaf + 1, depth));
-        rows.clear();
-        rows.extend((lo..hi).map(|pos| (index[pos], pos)));
-        rows.sort_unstable();
-        copy.clear();
-        for &(_, pos) in &rows {
-            copy.extend_from_slice(&points[pos * dim..pos * dim + dim]);
-        }
-        points[lo * dim..hi * dim].copy_from_slice(&copy);
-        for (pos, &(i, _)) in (lo..hi).zip(&rows) {
-            index[pos] = i;
-        }
-    }
-}
-
 /// The smallest depth whose leaves hold at most [`LEAF_SIZE`] of `len` points.
 fn tree_depth(len: usize) -> u32 {
     let mut depth = 0;
@@ -150,75 +165,320 @@ fn tree_depth(len: usize) -> u32 {
     depth
 }
 
-/// The state of a build: the rows being reordered and the split arrays being filled.
-struct Builder<'a> {
-    dim: usize,
-    points: &'a mut [f64],
-    index: &'a mut [u32],
-    nodes: &'a mut [Node],
-    keys: Vec<(f64, u32)>,
-    rows: Vec<f64>,
-    ids: Vec<u32>,
+/// `mid` of internal node `node` of a tree over `len` rows: the boundary between its
+/// children, `boundary(len, 2 p + 1, level + 1)` for the node `p` of its level.
+fn split_row(len: usize, node: usize) -> usize {
+    let level = (node + 1).ilog2();
+    boundary(len, 2 * (node + 1 - (1 << level)) + 1, level + 1)
 }
 
-impl Builder<'_> {
-    /// Splits rows `lo..hi` at their median on the widest dimension, then recurses.
-    fn build(&mut self, node: usize, lo: usize, hi: usize) {
-        if node >= self.nodes.len() {
+/// The dimension with the largest `max - min` over the rows `rows` (`len x dim`; the first
+/// on ties), and that largest `max - min` (`-inf` without rows); one pass per 8 dimensions.
+fn widest<D: Dim>(dim: D, rows: &[f64]) -> (usize, f64) {
+    let d = dim.get();
+    let mut best = (0, f64::NEG_INFINITY);
+    for j0 in (0..d).step_by(8) {
+        let w = (d - j0).min(8);
+        let (mut min, mut max) = ([f64::INFINITY; 8], [f64::NEG_INFINITY; 8]);
+        for row in rows.chunks_exact(d) {
+            for (t, &v) in row[j0..j0 + w].iter().enumerate() {
+                min[t] = if v < min[t] { v } else { min[t] };
+                max[t] = if v > max[t] { v } else { max[t] };
+            }
+        }
+        for t in 0..w {
+            if max[t] - min[t] > best.1 {
+                best = (j0 + t, max[t] - min[t]);
+            }
+        }
+    }
+    best
+}
+
+/// The split of one internal node as it is found (written by the thread that builds it):
+/// the bits of its value and its dimension.
+#[derive(Default)]
+struct Split {
+    val: AtomicU64,
+    dim: AtomicU32,
+}
+
+/// The state shared by the threads of a build: the dimension, the number of rows and the
+/// splits being filled.
+struct Builder<'a, D> {
+    dim: D,
+    len: usize,
+    splits: &'a [Split],
+}
+
+impl<D: Dim + Send + Sync> Builder<'_, D> {
+    /// Splits `rows` (the tree rows `lo..`, with their original indices `index`) of node
+    /// `node` at their median on the widest dimension, then builds its children, in parallel
+    /// for at least [`PAR_ROWS`] rows.
+    fn build(&self, node: usize, rows: &mut [f64], index: &mut [u32], lo: usize) {
+        if node >= self.splits.len() {
             return;
         }
-        let level = (node + 1).ilog2();
-        let mid = boundary(
-            self.index.len(),
-            2 * (node + 1 - (1 << level)) + 1,
-            level + 1,
-        );
-        let sd = self.widest(lo, hi);
-        self.partition(lo, hi, mid, sd);
-        self.nodes[node] = Node {
-            val: self.points[mid * self.dim + sd],
-            dim: sd as u32,
-            mid: mid as u32,
+        let (d, n) = (self.dim.get(), index.len());
+        let mid = split_row(self.len, node);
+        let sd = widest(self.dim, rows).0;
+        let mut part = Rows {
+            dim: self.dim,
+            v: rows,
+            ix: index,
         };
-        self.build(2 * node + 1, lo, mid);
-        self.build(2 * node + 2, mid, hi);
+        part.select(mid - lo, sd);
+        let val = part.key(mid - lo, sd);
+        self.splits[node].val.store(val.to_bits(), Relaxed);
+        self.splits[node].dim.store(sd as u32, Relaxed);
+        let (left, right) = part.v.split_at_mut((mid - lo) * d);
+        let (left_ix, right_ix) = part.ix.split_at_mut(mid - lo);
+        let (l, r) = (2 * node + 1, 2 * node + 2);
+        if n >= PAR_ROWS {
+            rayon::join(
+                || self.build(l, left, left_ix, lo),
+                || self.build(r, right, right_ix, mid),
+            );
+        } else {
+            self.build(l, left, left_ix, lo);
+            self.build(r, right, right_ix, mid);
+        }
+    }
+}
+
+/// Rows being reordered: their values (`len x dim`, row-major) and original indices, which
+/// move together.
+struct Rows<'a, D> {
+    dim: D,
+    v: &'a mut [f64],
+    ix: &'a mut [u32],
+}
+
+impl<D: Dim> Rows<'_, D> {
+    /// Coordinate `sd` of row `r`.
+    #[inline(always)]
+    fn key(&self, r: usize, sd: usize) -> f64 {
+        self.v[r * self.dim.get() + sd]
     }
 
-    /// The dimension with the largest `max - min` over rows `lo..hi` (the first on ties).
-    fn widest(&self, lo: usize, hi: usize) -> usize {
-        let d = self.dim;
-        let rows = &self.points[lo * d..hi * d];
-        let mut best = (0, f64::NEG_INFINITY);
-        for j in 0..d {
-            let (mut min, mut max) = (f64::INFINITY, f64::NEG_INFINITY);
-            for v in rows.iter().skip(j).step_by(d) {
-                min = min.min(*v);
-                max = max.max(*v);
-            }
-            if max - min > best.1 {
-                best = (j, max - min);
-            }
+    /// Swaps rows `a <= b`.
+    #[inline(always)]
+    fn swap(&mut self, a: usize, b: usize) {
+        let d = self.dim.get();
+        if a < b {
+            let (head, tail) = self.v.split_at_mut(b * d);
+            head[a * d..a * d + d].swap_with_slice(&mut tail[..d]);
+            self.ix.swap(a, b);
         }
-        best.0
     }
 
-    /// Reorders rows `lo..hi` so that coordinate `sd` of every row before `mid` is `<=` that
-    /// of row `mid`, which is `<=` that of every row after it.
-    fn partition(&mut self, lo: usize, hi: usize, mid: usize, sd: usize) {
-        let d = self.dim;
-        self.keys.clear();
-        self.keys
-            .extend((lo..hi).map(|r| (self.points[r * d + sd], r as u32)));
-        self.keys
-            .select_nth_unstable_by(mid - lo, |a, b| a.0.total_cmp(&b.0));
-        self.rows.clear();
-        self.ids.clear();
-        for &(_, r) in &self.keys {
-            let r = r as usize;
-            self.rows.extend_from_slice(&self.points[r * d..r * d + d]);
-            self.ids.push(self.index[r]);
+    /// Reorders the rows so that coordinate `sd` of every row before `k` is `<=` that of row
+    /// `k`, which is `<=` that of every row after it (`k < len`).
+    ///
+    /// Each step partitions the rows still in question into `< a`, `a..=b` and `> b` and
+    /// keeps the part that holds rank `k`: `a` and `b` are sampled keys around rank `k`
+    /// (Floyd-Rivest), or `a = b` once a step kept more than 3/4 of its rows, which removes
+    /// at least the pivot's rows; it ends when the kept part is one row or all equal. After
+    /// `2 log2(len) + 4` such poor steps it heap-sorts what is left, so that it takes
+    /// `O(len log len)` at worst and no memory beyond the sample.
+    fn select(&mut self, k: usize, sd: usize) {
+        let (mut lo, mut hi) = (0, self.ix.len());
+        let (mut spread, mut poor) = (true, 2 * hi.max(1).ilog2() + 4);
+        while hi - lo > 1 {
+            let (a, b) = self.pivots(lo, hi, k, sd, spread);
+            let (lt, gt) = self.partition(lo, hi, sd, a, b);
+            let before = hi - lo;
+            if k < lt {
+                hi = lt;
+            } else if k >= gt {
+                lo = gt;
+            } else if a == b {
+                return;
+            } else {
+                (lo, hi) = (lt, gt);
+            }
+            spread = 4 * (hi - lo) <= 3 * before;
+            if !spread {
+                poor -= 1;
+                if poor == 0 {
+                    return self.heap_sort(lo, hi, sd);
+                }
+            }
         }
-        self.points[lo * d..hi * d].copy_from_slice(&self.rows);
-        self.index[lo..hi].copy_from_slice(&self.ids);
+    }
+
+    /// Two keys `a <= b` of rows `lo..hi` around the one of rank `k`: from a sorted sample
+    /// of up to [`SAMPLE`] evenly spaced rows, the keys `δ = sqrt(s)` sampled ranks either
+    /// side of `k`'s (about two standard deviations), or `a = b` at `k`'s rank without
+    /// `spread` or with fewer than [`SPREAD_MIN`] samples.
+    fn pivots(&self, lo: usize, hi: usize, k: usize, sd: usize, spread: bool) -> (f64, f64) {
+        let n = (hi - lo) as u64;
+        let s = (n.isqrt() as usize).clamp(1, SAMPLE);
+        let mut sample = [0.0; SAMPLE];
+        for (t, x) in sample[..s].iter_mut().enumerate() {
+            *x = self.key(lo + ((2 * t as u64 + 1) * n / (2 * s as u64)) as usize, sd);
+        }
+        sample[..s].sort_unstable_by(f64::total_cmp);
+        let q = ((k - lo) as u64 * s as u64 / n) as usize;
+        let delta = if spread && s >= SPREAD_MIN {
+            s.isqrt()
+        } else {
+            0
+        };
+        (
+            sample[q.saturating_sub(delta)],
+            sample[(q + delta).min(s - 1)],
+        )
+    }
+
+    /// Partitions rows `lo..hi` by coordinate `sd` into `lo..lt` (`< a`), `lt..gt`
+    /// (`a..=b`) and `gt..hi` (`> b`), and returns `(lt, gt)`.
+    fn partition(&mut self, lo: usize, hi: usize, sd: usize, a: f64, b: f64) -> (usize, usize) {
+        let (mut lt, mut i, mut gt) = (lo, lo, hi);
+        while i < gt {
+            let x = self.key(i, sd);
+            if x < a {
+                self.swap(lt, i);
+                (lt, i) = (lt + 1, i + 1);
+            } else if x > b {
+                gt -= 1;
+                while gt > i && self.key(gt, sd) > b {
+                    gt -= 1;
+                }
+                self.swap(i, gt);
+            } else {
+                i += 1;
+            }
+        }
+        (lt, gt)
+    }
+
+    /// Sorts rows `lo..hi` by coordinate `sd` (heap sort: in place, `O(n log n)`).
+    fn heap_sort(&mut self, lo: usize, hi: usize, sd: usize) {
+        let n = hi - lo;
+        for root in (0..n / 2).rev() {
+            self.sift_down(lo, root, n, sd);
+        }
+        for end in (1..n).rev() {
+            self.swap(lo, lo + end);
+            self.sift_down(lo, 0, end, sd);
+        }
+    }
+
+    /// Restores the max-heap of the first `n` rows from `lo` below heap node `root`.
+    fn sift_down(&mut self, lo: usize, mut root: usize, n: usize, sd: usize) {
+        loop {
+            let mut child = 2 * root + 1;
+            if child >= n {
+                return;
+            }
+            if child + 1 < n && self.key(lo + child + 1, sd) > self.key(lo + child, sd) {
+                child += 1;
+            }
+            if self.key(lo + child, sd) <= self.key(lo + root, sd) {
+                return;
+            }
+            self.swap(lo + root, lo + child);
+            root = child;
+        }
+    }
+}
+
+/// Turns the leaf-ordered rows at the front of `buf` (`len x dim`, `len = index.len()`) into
+/// the leaf blocks of the module docs, in place, each leaf's rows ordered by original
+/// index (and `index` with them); returns `position`, the tree row of each original index.
+///
+/// Leaf `j` holds the rows `lo_j..lo_{j+1}` with `lo_j = floor(j len / 2^depth) <=
+/// LEAF_SIZE j`, so its block, from `LEAF_SIZE j` rows' worth of values, starts at or after its
+/// rows and ends at or before the rows of the next leaf: from the last leaf to the first,
+/// each block overwrites only rows already moved.
+fn into_blocks<D: Dim>(dim: D, buf: &mut [f64], index: &mut [u32], depth: u32) -> Vec<u32> {
+    let (d, len) = (dim.get(), index.len());
+    let mut position = vec![0u32; len];
+    let mut block = vec![f64::INFINITY; LEAF_SIZE * d];
+    let mut rows = [(0u32, 0usize); LEAF_SIZE];
+    for leaf in (0..1usize << depth).rev() {
+        let (lo, hi) = (boundary(len, leaf, depth), boundary(len, leaf + 1, depth));
+        let rows = &mut rows[..hi - lo];
+        for (slot, pos) in rows.iter_mut().zip(lo..hi) {
+            *slot = (index[pos], pos);
+        }
+        rows.sort_unstable();
+        block.fill(f64::INFINITY);
+        for (r, &(i, pos)) in rows.iter().enumerate() {
+            for (j, &v) in buf[pos * d..pos * d + d].iter().enumerate() {
+                block[j * LEAF_SIZE + r] = v;
+            }
+            index[lo + r] = i;
+            position[i as usize] = (lo + r) as u32;
+        }
+        buf[leaf * LEAF_SIZE * d..(leaf + 1) * LEAF_SIZE * d].copy_from_slice(&block);
+    }
+    position
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Checks `select(k)` on the rows `keys` (dimension 2: the key and its row): the order
+    /// around `k`, and that every row and its index survive.
+    fn check_select(keys: &[f64], k: usize, heap: bool) {
+        let mut v: Vec<f64> = keys
+            .iter()
+            .enumerate()
+            .flat_map(|(i, &x)| [x, i as f64])
+            .collect();
+        let mut ix: Vec<u32> = (0..keys.len() as u32).collect();
+        let mut rows = Rows {
+            dim: Dynamic(2),
+            v: &mut v,
+            ix: &mut ix,
+        };
+        match heap {
+            true => rows.heap_sort(0, keys.len(), 0),
+            false => rows.select(k, 0),
+        }
+        let kth = rows.key(k, 0);
+        assert!((0..k).all(|r| rows.key(r, 0) <= kth));
+        assert!((k..keys.len()).all(|r| rows.key(r, 0) >= kth));
+        if heap {
+            assert!((1..keys.len()).all(|r| rows.key(r - 1, 0) <= rows.key(r, 0)));
+        }
+        let mut seen = vec![false; keys.len()];
+        for r in 0..keys.len() {
+            let i = rows.ix[r] as usize;
+            assert!(!seen[i] && rows.key(r, 1) == i as f64 && rows.key(r, 0) == keys[i]);
+            seen[i] = true;
+        }
+    }
+
+    #[test]
+    fn select_orders_around_any_rank() {
+        let patterns: [fn(usize) -> f64; 6] = [
+            |i| ((i * 7919) % 1009) as f64,
+            |i| i as f64,
+            |i| -(i as f64),
+            |_| 1.5,
+            |i| (i % 2) as f64,
+            |i| (i.min(5000 - i.min(5000))) as f64,
+        ];
+        for len in [1, 2, 3, 17, 255, 256, 1000, 5001] {
+            for f in patterns {
+                let keys: Vec<f64> = (0..len).map(f).collect();
+                for k in [0, len / 3, len / 2, len - 1] {
+                    check_select(&keys, k, false);
+                }
+                check_select(&keys, len / 2, true);
+            }
+        }
+    }
+
+    #[test]
+    fn signed_zeros_count_as_equal() {
+        let keys: Vec<f64> = (0..600)
+            .map(|i| if i % 3 == 0 { -0.0 } else { 0.0 })
+            .collect();
+        check_select(&keys, 300, false);
     }
 }

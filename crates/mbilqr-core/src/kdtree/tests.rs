@@ -276,3 +276,112 @@ fn all_spent_returns_nothing() {
     );
     assert!(mask.is_used(&tree, 1).unwrap());
 }
+
+/// Whether two trees are the same bit for bit: dimension, depth, nodes, blocks, index and
+/// positions.
+fn same_tree(a: &KdTree, b: &KdTree) -> bool {
+    let bits = |t: &KdTree| -> Vec<u64> { t.points.iter().map(|v| v.to_bits()).collect() };
+    let nodes = |t: &KdTree| -> Vec<(u64, u32, u32)> {
+        (0..t.internal)
+            .map(|i| t.split(i))
+            .map(|n| (n.val.to_bits(), n.dim, n.mid))
+            .collect()
+    };
+    (a.dim, a.depth, &a.index, &a.position) == (b.dim, b.depth, &b.index, &b.position)
+        && bits(a) == bits(b)
+        && nodes(a) == nodes(b)
+}
+
+/// Every row of a node's left child is `<=` its split value on its split dimension, and
+/// every row of its right child `>=` it; every leaf's rows are in index order, padded by
+/// `+inf`, and `position` inverts `index`.
+fn check_layout(tree: &KdTree) {
+    let (dim, len) = (tree.dim, tree.len());
+    let row = |pos: usize, j: usize| {
+        let leaf = tree.leaf_of(pos);
+        tree.block(leaf)[j * LEAF_SIZE + pos - boundary(len, leaf, tree.depth)]
+    };
+    for node in 0..tree.internal {
+        let (split, (mut lo, mut hi)) = (tree.split(node), (node, node));
+        while lo < tree.internal {
+            (lo, hi) = (2 * lo + 1, 2 * hi + 2);
+        }
+        let first = boundary(len, lo - tree.internal, tree.depth);
+        let last = boundary(len, hi - tree.internal + 1, tree.depth);
+        let (sd, mid) = (split.dim as usize, split.mid as usize);
+        assert!(
+            (first..mid).all(|pos| row(pos, sd) <= split.val),
+            "node {node}"
+        );
+        assert!(
+            (mid..last).all(|pos| row(pos, sd) >= split.val),
+            "node {node}"
+        );
+    }
+    tree.for_each_leaf(0, 0, len, &mut |leaf, lo, hi| {
+        assert!(tree.index[lo..hi].is_sorted());
+        let block = tree.block(leaf);
+        for j in 0..dim {
+            assert!(
+                block[j * LEAF_SIZE + hi - lo..(j + 1) * LEAF_SIZE]
+                    .iter()
+                    .all(|v| *v == f64::INFINITY)
+            );
+        }
+    });
+    for (pos, &i) in tree.index.iter().enumerate() {
+        assert_eq!(tree.position[i as usize] as usize, pos);
+    }
+}
+
+/// Builds the tree on a rayon pool of `threads` threads.
+fn build_on(threads: usize, pts: &[f64], dim: usize, w: Option<&[f64]>) -> KdTree {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| KdTree::new(pts, dim, w).unwrap())
+}
+
+#[test]
+fn parallel_builds_equal_the_serial_one_bit_for_bit() {
+    // Sizes past the parallel threshold, odd and round; grid values give many ties.
+    for (len, dim) in [(100_003, 3), (131_072, 2), (70_001, 7), (40_000, 9)] {
+        let pts: Vec<f64> = (0..len * dim)
+            .map(|i| ((i * 7919 + i / 3) % 4001) as f64 / 8.0 - 250.0)
+            .collect();
+        let w: Vec<f64> = (0..dim).map(|j| 0.5 + j as f64).collect();
+        let serial = build_on(1, &pts, dim, Some(&w));
+        check_layout(&serial);
+        for threads in [2, 3, 8] {
+            assert!(
+                same_tree(&serial, &build_on(threads, &pts, dim, Some(&w))),
+                "{len} x {dim}"
+            );
+        }
+        let q: Vec<f64> = pts
+            .iter()
+            .step_by(997)
+            .take(5 * dim)
+            .map(|v| v + 0.1)
+            .collect();
+        check(&pts, dim, Some(&w), &q, 3);
+    }
+}
+
+#[test]
+fn large_trees_of_duplicates_and_few_values_keep_their_layout() {
+    for (len, values) in [(50_000, 1), (50_001, 2), (65_537, 3), (33_333, 40)] {
+        let pts: Vec<f64> = (0..len * 2).map(|i| ((i * 31) % values) as f64).collect();
+        let tree = KdTree::new(&pts, 2, None).unwrap();
+        check_layout(&tree);
+        check(&pts, 2, None, &[0.0, 0.0, 0.5, 1.5, 7.0, -1.0], 4);
+    }
+    let sorted: Vec<f64> = (0..40_000).map(f64::from).collect();
+    let reversed: Vec<f64> = sorted.iter().rev().copied().collect();
+    for pts in [sorted, reversed] {
+        let tree = KdTree::new(&pts, 1, None).unwrap();
+        check_layout(&tree);
+        check(&pts, 1, None, &[-3.0, 17.5, 39_999.0, 5e4], 2);
+    }
+}
