@@ -286,7 +286,7 @@ impl<D: Dim> Rows<'_, D> {
         let (mut spread, mut poor) = (true, 2 * hi.max(1).ilog2() + 4);
         while hi - lo > 1 {
             let (a, b) = self.pivots(lo, hi, k, sd, spread);
-            let (lt, gt) = self.partition(lo, hi, sd, a, b);
+            let (lt, gt) = self.partition((lo, hi), k, sd, (a, b));
             let before = hi - lo;
             if k < lt {
                 hi = lt;
@@ -332,25 +332,41 @@ impl<D: Dim> Rows<'_, D> {
     }
 
     /// Partitions rows `lo..hi` by coordinate `sd` into `lo..lt` (`< a`), `lt..gt`
-    /// (`a..=b`) and `gt..hi` (`> b`), and returns `(lt, gt)`.
-    fn partition(&mut self, lo: usize, hi: usize, sd: usize, a: f64, b: f64) -> (usize, usize) {
-        let (mut lt, mut i, mut gt) = (lo, lo, hi);
-        while i < gt {
-            let x = self.key(i, sd);
-            if x < a {
-                self.swap(lt, i);
-                (lt, i) = (lt + 1, i + 1);
-            } else if x > b {
-                gt -= 1;
-                while gt > i && self.key(gt, sd) > b {
-                    gt -= 1;
-                }
-                self.swap(i, gt);
-            } else {
+    /// (`a..=b`) and `gt..hi` (`> b`), and returns `(lt, gt)`; when `k < lt`, the rows from
+    /// `lt` are left as they are and `gt = lt`.
+    fn partition(
+        &mut self,
+        (lo, hi): (usize, usize),
+        k: usize,
+        sd: usize,
+        (a, b): (f64, f64),
+    ) -> (usize, usize) {
+        let lt = self.split(lo, hi, |x| x < a, sd);
+        match k < lt {
+            true => (lt, lt),
+            false => (lt, self.split(lt, hi, |x| x <= b, sd)),
+        }
+    }
+
+    /// Moves the rows `lo..hi` whose coordinate `sd` satisfies `left` before the others
+    /// (Hoare: the two ends scan inwards and swap the pairs out of place), and returns the
+    /// first of the others.
+    #[inline(always)]
+    fn split(&mut self, lo: usize, hi: usize, left: impl Fn(f64) -> bool, sd: usize) -> usize {
+        let (mut i, mut j) = (lo, hi);
+        loop {
+            while i < j && left(self.key(i, sd)) {
                 i += 1;
             }
+            while i < j && !left(self.key(j - 1, sd)) {
+                j -= 1;
+            }
+            if i == j {
+                return i;
+            }
+            self.swap(i, j - 1);
+            (i, j) = (i + 1, j - 1);
         }
-        (lt, gt)
     }
 
     /// Sorts rows `lo..hi` by coordinate `sd` (heap sort: in place, `O(n log n)`).
