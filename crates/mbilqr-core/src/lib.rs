@@ -50,4 +50,5 @@ pub use error::{Error, Result};
 pub use ilqr::{ForwardPass, Ilqr, IlqrOptions, Solution};
 pub use kdtree::{KdTree, Neighbor, Scratch, UsedMask};
 pub use memory::{Exemplars, Memory, Metadata};
+pub use pages::huge_copy_of;
 pub use pendulum::Pendulum;

@@ -9,8 +9,13 @@
 //! copied for the hint, unless the kernel refuses both. It is only a hint: the contents and
 //! validity of the memory do not change, and elsewhere it does nothing.
 
+use rayon::prelude::*;
+
 /// Below this size the hint cannot apply (a huge page is 2 MiB).
 const HUGE_PAGE: usize = 2 << 20;
+
+/// The values of one task of [`huge_copy_of`] (2 MiB of `f64`).
+const COPY_CHUNK: usize = HUGE_PAGE / size_of::<f64>();
 
 /// An empty vector with room for `len` values, in memory advised for huge pages.
 pub(crate) fn huge_with_capacity<T>(len: usize) -> Vec<T> {
@@ -25,6 +30,22 @@ pub(crate) fn huge_with_capacity<T>(len: usize) -> Vec<T> {
 pub(crate) fn huge_zeros(len: usize) -> Vec<f64> {
     let mut v = vec![0.0; len];
     advise(v.as_mut_ptr().cast(), len * size_of::<f64>());
+    v
+}
+
+/// A copy of `data`, in memory advised for huge pages where it spans more than one (else a
+/// plain copy): written by the threads of the current rayon pool, 2 MiB each, so that they
+/// share its first touch. For arrays that are to become a [`crate::Memory`]'s, which then
+/// keeps them as they are rather than collapse their pages (`MADV_COLLAPSE`, a second copy,
+/// in the kernel).
+pub fn huge_copy_of(data: &[f64]) -> Vec<f64> {
+    if data.len() <= COPY_CHUNK {
+        return data.to_vec();
+    }
+    let mut v = huge_zeros(data.len());
+    v.par_chunks_mut(COPY_CHUNK)
+        .zip(data.par_chunks(COPY_CHUNK))
+        .for_each(|(to, from)| to.copy_from_slice(from));
     v
 }
 
@@ -124,6 +145,10 @@ mod tests {
         assert_eq!(huge_copy(data.clone()), data);
         assert_eq!(huge_copy(vec![1u8, 2]), vec![1, 2]);
         assert!(huge_with_capacity::<f64>(5).capacity() >= 5);
+        for len in [3, COPY_CHUNK, COPY_CHUNK + 1, 5 * COPY_CHUNK - 7] {
+            let data: Vec<f64> = (0..len).map(|i| i as f64 * 0.5).collect();
+            assert_eq!(huge_copy_of(&data), data);
+        }
     }
 
     #[test]

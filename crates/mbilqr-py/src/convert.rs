@@ -162,7 +162,8 @@ fn check_shape(name: &str, shape: &[usize], expected: &[Option<usize>]) -> PyRes
 }
 
 /// Reads `obj` as a float64 array of `expected.len()` dimensions in C order (see the module
-/// docs); `Some(d)` fixes a dimension.
+/// docs); `Some(d)` fixes a dimension. The values are copied by
+/// [`mbilqr_core::huge_copy_of`] (in parallel, onto huge pages, for large arrays).
 pub(crate) fn read(
     obj: &Bound<'_, PyAny>,
     name: &str,
@@ -174,10 +175,10 @@ pub(crate) fn read(
     let view = arr
         .try_readonly()
         .map_err(|e| invalid(format!("{name} cannot be read: {e}")))?;
-    let data = view
-        .as_slice()
-        .map_err(|e| shape_error(format!("{name}: {e}")))?
-        .to_vec();
+    let data = mbilqr_core::huge_copy_of(
+        view.as_slice()
+            .map_err(|e| shape_error(format!("{name}: {e}")))?,
+    );
     Ok(Array { shape, data })
 }
 
