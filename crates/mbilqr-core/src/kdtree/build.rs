@@ -37,8 +37,9 @@ impl KdTree {
     ///
     /// Errors: `dim == 0` or a length mismatch ([`Error::Shape`]), non-finite points or
     /// weights ([`Error::NonFinite`]), a negative weight ([`Error::InvalidArgument`]), more
-    /// than `u32::MAX` points ([`Error::InvalidArgument`]), and points whose distances could
-    /// overflow ([`Error::InvalidArgument`], see [`check_extent`]).
+    /// than `u32::MAX` points or a `dim` whose leaf blocks cannot be allocated
+    /// ([`Error::InvalidArgument`]), and points whose distances could overflow
+    /// ([`Error::InvalidArgument`], see [`check_extent`]).
     pub fn new(points: &[f64], dim: usize, weights: Option<&[f64]>) -> Result<Self> {
         if dim == 0 || !points.len().is_multiple_of(dim) {
             return Err(Error::Shape(format!(
@@ -55,12 +56,8 @@ impl KdTree {
         ensure_finite("points", points)?;
         let scale = weights.map(|w| scales(w, dim)).transpose()?;
         let depth = tree_depth(len);
-        let buf = scaled_rows(
-            points,
-            dim,
-            scale.as_deref(),
-            (1 << depth) * LEAF_SIZE * dim,
-        );
+        let blocks = crate::error::buffer_len("the leaf blocks", &[LEAF_SIZE << depth, dim])?;
+        let buf = scaled_rows(points, dim, scale.as_deref(), blocks);
         check_extent(&buf[..points.len()], dim)?;
         Ok(by_dim!(dim,
             const D => Self::from_scaled(Fixed::<D>, buf, len, depth, scale),

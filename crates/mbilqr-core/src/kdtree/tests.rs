@@ -187,6 +187,10 @@ fn bad_input_is_typed() {
         KdTree::new(&[1.0, 2.0], 2, Some(&[1.0, -1.0])),
         Err(Error::InvalidArgument(_))
     ));
+    assert!(matches!(
+        KdTree::new(&[], usize::MAX / 4, None),
+        Err(Error::InvalidArgument(_))
+    ));
     let empty = KdTree::new(&[], 2, None).unwrap();
     let mut s = Scratch::default();
     assert!(matches!(
