@@ -54,5 +54,6 @@ pub use error::{Error, Result};
 pub use ilqr::{ForwardPass, Ilqr, IlqrOptions, Solution};
 pub use kdtree::{KdTree, Neighbor, Scratch, UsedMask};
 pub use memory::{Exemplars, Memory, Metadata};
+pub use pages::huge_copy_of;
 pub use pendulum::Pendulum;
 pub use value::ValueTerms;

@@ -9,8 +9,13 @@
 //! copied for the hint, unless the kernel refuses both. It is only a hint: the contents and
 //! validity of the memory do not change, and elsewhere it does nothing.
 
+use rayon::prelude::*;
+
 /// Below this size the hint cannot apply (a huge page is 2 MiB).
 const HUGE_PAGE: usize = 2 << 20;
+
+/// The values of one task of [`huge_copy_of`] (2 MiB of `f64`).
+const COPY_CHUNK: usize = HUGE_PAGE / size_of::<f64>();
 
 /// An empty vector with room for `len` values, in memory advised for huge pages.
 pub(crate) fn huge_with_capacity<T>(len: usize) -> Vec<T> {
@@ -19,10 +24,28 @@ pub(crate) fn huge_with_capacity<T>(len: usize) -> Vec<T> {
     v
 }
 
-/// `len` copies of `value`, in memory advised for huge pages.
-pub(crate) fn huge_vec<T: Clone>(len: usize, value: T) -> Vec<T> {
-    let mut v = huge_with_capacity(len);
-    v.resize(len, value);
+/// `len` zeros in memory advised for huge pages and not yet touched (it comes zeroed from
+/// the allocator, as `calloc`), so that the pages are first touched, and mapped, where the
+/// caller writes them: by several threads, if it writes in parallel.
+pub(crate) fn huge_zeros(len: usize) -> Vec<f64> {
+    let mut v = vec![0.0; len];
+    advise(v.as_mut_ptr().cast(), len * size_of::<f64>());
+    v
+}
+
+/// A copy of `data`, in memory advised for huge pages where it spans more than one (else a
+/// plain copy): written by the threads of the current rayon pool, 2 MiB each, so that they
+/// share its first touch. For arrays that are to become a [`crate::Memory`]'s, which then
+/// keeps them as they are rather than collapse their pages (`MADV_COLLAPSE`, a second copy,
+/// in the kernel).
+pub fn huge_copy_of(data: &[f64]) -> Vec<f64> {
+    if data.len() <= COPY_CHUNK {
+        return data.to_vec();
+    }
+    let mut v = huge_zeros(data.len());
+    v.par_chunks_mut(COPY_CHUNK)
+        .zip(data.par_chunks(COPY_CHUNK))
+        .for_each(|(to, from)| to.copy_from_slice(from));
     v
 }
 
@@ -114,12 +137,18 @@ mod tests {
 
     #[test]
     fn advised_vectors_hold_their_values() {
-        let v = huge_vec(3 << 20, 1.5f64);
-        assert!(v.len() == 3 << 20 && v.iter().all(|&x| x == 1.5));
+        let mut v = huge_zeros(3 << 20);
+        assert!(v.len() == 3 << 20 && v.iter().all(|&x| x == 0.0));
+        v.fill(1.5);
+        assert!(v.iter().all(|&x| x == 1.5));
         let data: Vec<u32> = (0..2_000_000).collect();
         assert_eq!(huge_copy(data.clone()), data);
         assert_eq!(huge_copy(vec![1u8, 2]), vec![1, 2]);
         assert!(huge_with_capacity::<f64>(5).capacity() >= 5);
+        for len in [3, COPY_CHUNK, COPY_CHUNK + 1, 5 * COPY_CHUNK - 7] {
+            let data: Vec<f64> = (0..len).map(|i| i as f64 * 0.5).collect();
+            assert_eq!(huge_copy_of(&data), data);
+        }
     }
 
     #[test]
