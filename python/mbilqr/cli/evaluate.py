@@ -6,8 +6,8 @@ import argparse
 import json
 from typing import Any
 
-from mbilqr.cli.types import Subparsers, count, seed
-from mbilqr.controllers import SELECTIONS, VARIANTS
+from mbilqr.cli.types import Subparsers, add_selection, count, seed
+from mbilqr.controllers import VARIANTS
 from mbilqr.evaluation import evaluate
 from mbilqr.memory import Memory, system_of
 
@@ -73,13 +73,7 @@ def add_evaluate(sub: Subparsers) -> None:
     )
     p.add_argument("--variant", default="C-TI", choices=list(VARIANTS))
     p.add_argument("-k", type=count, default=1, help="neighbours (default 1)")
-    p.add_argument(
-        "--selection",
-        default="nearest",
-        choices=list(SELECTIONS),
-        help="the average of the k nearest, or the one of lowest predicted cost-to-go "
-        "(default nearest)",
-    )
+    add_selection(p)
     p.add_argument("--single-use", action="store_true", help="each exemplar once per run")
     p.add_argument("--tests", type=count, default=1000, help="test runs (default 1000)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the test starts (default 0)")

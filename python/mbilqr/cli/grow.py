@@ -6,8 +6,8 @@ import argparse
 import contextlib
 from pathlib import Path
 
-from mbilqr.cli.types import Subparsers, count, natural, seed
-from mbilqr.controllers import SELECTIONS, VARIANTS
+from mbilqr.cli.types import Subparsers, add_selection, count, natural, seed
+from mbilqr.controllers import VARIANTS
 from mbilqr.experiments.growth_study import growth_study
 from mbilqr.memory import Memory, local_pool
 from mbilqr.systems import BUILTIN, load_system
@@ -89,13 +89,7 @@ def add_grow(sub: Subparsers) -> None:
     p.add_argument("--initial", type=count, default=10, help="random solutions to start from")
     p.add_argument("--variant", default="C-TI-FF", choices=list(VARIANTS))
     p.add_argument("-k", type=count, default=1, help="neighbours of the probes (default 1)")
-    p.add_argument(
-        "--selection",
-        default="nearest",
-        choices=list(SELECTIONS),
-        help="the average of the k nearest, or the one of lowest predicted cost-to-go "
-        "(default nearest)",
-    )
+    add_selection(p)
     p.add_argument(
         "--criterion",
         default="held",

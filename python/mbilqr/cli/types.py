@@ -7,7 +7,9 @@ import argparse
 import sys
 from typing import NoReturn, TypeAlias
 
-__all__ = ["Parser", "Subparsers", "count", "natural", "positive", "seed"]
+from mbilqr.controllers import SELECTIONS
+
+__all__ = ["Parser", "Subparsers", "add_selection", "count", "natural", "positive", "seed"]
 
 
 class Parser(argparse.ArgumentParser):
@@ -59,3 +61,14 @@ def positive(text: str) -> float:
     if not (value > 0 and value != float("inf")):
         raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
     return value
+
+
+def add_selection(parser: argparse.ArgumentParser) -> None:
+    """The ``--selection`` option of the commands that run a memory's controller."""
+    parser.add_argument(
+        "--selection",
+        default="nearest",
+        choices=list(SELECTIONS),
+        help="the average of the k nearest, or the one of lowest predicted cost-to-go "
+        "(default nearest)",
+    )
