@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 
 from mbilqr._core import __version__
 from mbilqr.cli.build import add_build
+from mbilqr.cli.compare import add_compare
 from mbilqr.cli.demo import add_demo
 from mbilqr.cli.evaluate import add_evaluate
 from mbilqr.cli.grow import add_grow
@@ -33,6 +34,7 @@ SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
     add_evaluate,
     add_build,
     add_grow,
+    add_compare,
     add_info,
 ]
 

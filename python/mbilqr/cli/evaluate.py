@@ -36,7 +36,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
-    latency = result.latency
+    latency = result.timed
     print(
         f"{args.variant} on {system.name} ({len(memory)} exemplars): "
         f"success {100 * result.success_rate:.1f} %, held {100 * result.held_rate:.1f} % "

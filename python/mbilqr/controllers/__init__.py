@@ -1,22 +1,32 @@
 """The controllers family: one protocol (:mod:`~mbilqr.controllers.base`) and the controllers
-that implement it: the memory's variants (:mod:`~mbilqr.controllers.memory`) and LQR at the
-goal with its basin switch (:mod:`~mbilqr.controllers.lqr`). Baselines (energy shaping, MPC,
-neural policies) go here, one module each."""
+that implement it: the memory's variants (:mod:`~mbilqr.controllers.memory`), LQR at the goal
+with its basin switch (:mod:`~mbilqr.controllers.lqr`), and the baselines: energy-based
+swing-up (:mod:`~mbilqr.controllers.energy`) and online iLQR MPC, plain or warm-started from a
+memory (:mod:`~mbilqr.controllers.mpc`). One module per kind of controller."""
 
 from __future__ import annotations
 
 from mbilqr.controllers.base import BaseController, ControllerProtocol, lockstep
+from mbilqr.controllers.energy import CartPoleSwingUp, PendulumSwingUp, pole_parameters, swing_up
 from mbilqr.controllers.lqr import BasinSwitch, GoalLqr, goal_linearization
 from mbilqr.controllers.memory import KERNELS, VARIANTS, MemoryController
+from mbilqr.controllers.mpc import IlqrMpc, MemoryWarmMpc, memory_rollout
 
 __all__ = [
     "KERNELS",
     "VARIANTS",
     "BaseController",
     "BasinSwitch",
+    "CartPoleSwingUp",
     "ControllerProtocol",
     "GoalLqr",
+    "IlqrMpc",
     "MemoryController",
+    "MemoryWarmMpc",
+    "PendulumSwingUp",
     "goal_linearization",
     "lockstep",
+    "memory_rollout",
+    "pole_parameters",
+    "swing_up",
 ]

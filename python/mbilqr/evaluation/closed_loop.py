@@ -9,8 +9,14 @@ of the others, so the lockstep result equals the one-at-a-time result bit for bi
 that MuJoCo finds unstable (and resets) fails, and ``unstable_step`` says when.
 
 A controller implements :class:`~mbilqr.controllers.ControllerProtocol`. A stateful one (a
-single-use :class:`mbilqr.Controller` remembers the exemplars it spent) gets one fresh copy per
-episode, stepped one state at a time (still in lockstep with the others).
+single-use :class:`mbilqr.Controller` remembers the exemplars it spent, an MPC its plan) gets
+one fresh copy per episode, stepped one state at a time (still in lockstep with the others).
+
+A :class:`~mbilqr.evaluation.disturbance.Disturbance` adds actuator and observation noise,
+pushes, or a wrong model (the run simulates a perturbed copy of the system while the controller
+keeps the one it was made for). Each episode's closed-loop cost
+``J = sum_{k<T} (x_k - x_G)'Q(x_k - x_G) + u_k'R u_k + (x_T - x_G)'Qf(x_T - x_G)`` is taken over
+the true states and the applied (noisy, clipped) controls, which the result keeps.
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from mbilqr.checks import seed as check_seed
 from mbilqr.checks import states as check_states
 from mbilqr.controllers import ControllerProtocol, lockstep
 from mbilqr.errors import InvalidArgumentError
+from mbilqr.evaluation.disturbance import Disturbance, perturbed
 from mbilqr.evaluation.latency import Latency, measure_latency
 from mbilqr.systems import System
 
@@ -54,17 +61,27 @@ class Evaluation:
     held: BoolArray
     time_to_goal: FloatArray
     distances: FloatArray
-    latency: Latency
+    latency: Latency | None
     steps: int
     eps: float
     wall_s: float
     unstable_step: IntArray
+    controls: FloatArray
+    cost: FloatArray
+    disturbance: Disturbance
     trajectories: FloatArray | None = None
 
     @property
     def n_tests(self) -> int:
         """The number of episodes."""
         return int(self.success.size)
+
+    @property
+    def timed(self) -> Latency:
+        """The latency probe's result; InvalidArgumentError when none ran (latency_calls=0)."""
+        if self.latency is None:
+            raise InvalidArgumentError("no latency was measured: the run had latency_calls=0")
+        return self.latency
 
     @property
     def success_rate(self) -> float:
@@ -77,7 +94,8 @@ class Evaluation:
         return float(np.mean(self.held)) if self.n_tests else 0.0
 
     def summary(self) -> dict[str, Any]:
-        """The rates, the time to goal of the successes, the latency and the wall time."""
+        """The rates, the time to goal of the successes, the median cost, the latency, the
+        disturbance and the wall time."""
         reached = self.time_to_goal[np.isfinite(self.time_to_goal)]
         return {
             "n_tests": self.n_tests,
@@ -87,30 +105,73 @@ class Evaluation:
             "held_rate": self.held_rate,
             "median_time_to_goal_s": float(np.median(reached)) if reached.size else None,
             "median_final_distance": float(np.median(self.final_distance)),
+            "median_cost": float(np.median(self.cost)),
             "unstable": int(np.count_nonzero(self.unstable_step >= 0)),
-            "latency": self.latency.to_dict(),
+            "latency": None if self.latency is None else self.latency.to_dict(),
+            "disturbance": self.disturbance.to_dict(),
             "wall_s": self.wall_s,
         }
 
 
+@dataclass
+class _Run:
+    """What one lockstep simulation records: the true states (B, steps + 1, n), the states the
+    controller saw (B, steps, n), the applied controls (B, steps, m) and the first step MuJoCo
+    reset each episode at (-1: never)."""
+
+    X: FloatArray
+    seen: FloatArray
+    U: FloatArray
+    unstable: IntArray
+
+
 def _simulate(
-    system: System, controller: ControllerProtocol, starts: FloatArray, steps: int, progress: bool
-) -> tuple[FloatArray, IntArray]:
-    """The feature trajectories (B, steps + 1, n) of the closed loop from ``starts`` (B, n), and
-    the first step at which MuJoCo reset each episode as unstable (-1: never)."""
+    system: System,
+    controller: ControllerProtocol,
+    starts: FloatArray,
+    steps: int,
+    disturbance: Disturbance,
+    seed: int,
+    progress: bool,
+) -> _Run:
+    """The closed loop on ``system`` from ``starts`` (B, n) under ``disturbance``."""
+    B, n, m = starts.shape[0], system.state_dim, system.control_dim
+    actuator, observation, pushes = disturbance.draws(seed, B, steps, system)
+    kick = np.zeros(1 + system.model.nq + system.model.nv)
+    kick[1 + system.model.nq + disturbance.push_dof(system)] = disturbance.push
+    noise = disturbance.observation_noise * np.concatenate(
+        (np.zeros((B, steps, 1)), observation), axis=2
+    )
+    spread = disturbance.actuator_noise * (system.upper - system.lower)
     physics = system.features.physics(starts)
-    policy = lockstep(controller, starts.shape[0])
-    X = np.empty((starts.shape[0], steps + 1, system.state_dim))
-    X[:, 0] = system.features.of_physics(physics)
-    unstable = np.full(starts.shape[0], -1, dtype=np.int64)
+    policy = lockstep(controller, B)
+    run = _Run(
+        np.empty((B, steps + 1, n)),
+        np.empty((B, steps, n)),
+        np.empty((B, steps, m)),
+        np.full(B, -1, dtype=np.int64),
+    )
+    run.X[:, 0] = system.features.of_physics(physics)
     for k in _progress(range(steps), progress, "closed loop"):
-        U = np.asarray(policy(np.ascontiguousarray(X[:, k])), dtype=np.float64)
-        physics, reset = system.simulator.step(
-            physics, U.reshape(starts.shape[0], system.control_dim)
-        )
-        unstable[reset & (unstable < 0)] = k
-        X[:, k + 1] = system.features.of_physics(physics)
-    return X, unstable
+        physics = physics + pushes[:, k, None] * kick
+        run.X[:, k] = system.features.of_physics(physics)
+        run.seen[:, k] = system.features.of_physics(physics + noise[:, k])
+        U = np.asarray(policy(np.ascontiguousarray(run.seen[:, k])), dtype=np.float64)
+        run.U[:, k] = np.clip(U.reshape(B, m) + spread * actuator[:, k], system.lower, system.upper)
+        physics, reset = system.simulator.step(physics, np.ascontiguousarray(run.U[:, k]))
+        run.unstable[reset & (run.unstable < 0)] = k
+        run.X[:, k + 1] = system.features.of_physics(physics)
+    return run
+
+
+def _cost(system: System, X: FloatArray, U: FloatArray) -> FloatArray:
+    """``sum_{k<T} dx_k'Q dx_k + u_k'R u_k + dx_T'Qf dx_T`` of each episode, dx = x - x_G."""
+    dx = X - system.goal
+    running = np.einsum("bki,ij,bkj->b", dx[:, :-1], system.Q, dx[:, :-1])
+    effort = np.einsum("bki,ij,bkj->b", U, system.R, U)
+    terminal = np.einsum("bi,ij,bj->b", dx[:, -1], system.Qf, dx[:, -1])
+    cost: FloatArray = running + effort + terminal
+    return cost
 
 
 def _progress(items: range, enabled: bool, desc: str) -> Any:
@@ -137,6 +198,7 @@ def evaluate(
     steps: int | None = None,
     starts: npt.ArrayLike | None = None,
     latency_calls: int = 1000,
+    disturbance: Disturbance | None = None,
     keep_trajectories: bool = False,
     progress: bool = False,
 ) -> Evaluation:
@@ -146,10 +208,14 @@ def evaluate(
         system: the MuJoCo system; its ``eps``, ``goal``, ``horizon`` and ``timestep`` apply.
         controller: a controller of the protocol (see the module docs for stateful ones).
         n_tests: the number of episodes (ignored when ``starts`` is given).
-        seed: seeds ``system.sample_starts`` and the latency sample.
+        seed: seeds ``system.sample_starts``, the disturbances and the latency sample.
         steps: control steps per episode, ``2 * system.horizon`` by default.
         starts: explicit start features (B, n) instead of random ones.
-        latency_calls: single ``controller(x)`` calls timed, on states the episodes visited.
+        latency_calls: single ``controller(x)`` calls timed (0: none), on states the episodes'
+            controller saw; a stateful controller is timed on a fresh copy replaying whole
+            episodes (:func:`~mbilqr.evaluation.latency.measure_latency`), never on the copies
+            in use.
+        disturbance: noise, pushes or a wrong model (module docs); None disturbs nothing.
         keep_trajectories: keep the states of every episode in ``Evaluation.trajectories``.
         progress: show a tqdm bar over the control steps.
 
@@ -159,19 +225,49 @@ def evaluate(
     if not isinstance(system, System):
         raise InvalidArgumentError(f"system must be an mbilqr.System, got {type(system).__name__}")
     steps = 2 * system.horizon if steps is None else count("steps", steps)
-    latency_calls = count("latency_calls", latency_calls)
+    latency_calls = count("latency_calls", latency_calls, minimum=0)
+    seed = check_seed("seed", seed)
     x0 = (
-        system.sample_starts(count("n_tests", n_tests), check_seed("seed", seed))
+        system.sample_starts(count("n_tests", n_tests), seed)
         if starts is None
         else check_states("starts", starts, system.state_dim)
     )
+    disturbance = Disturbance() if disturbance is None else disturbance
+    if not isinstance(disturbance, Disturbance):
+        raise InvalidArgumentError("disturbance must be an mbilqr.evaluation.Disturbance")
+    plant = (
+        system
+        if disturbance.exact_model
+        else perturbed(
+            system, mass=disturbance.mass, length=disturbance.length, damping=disturbance.damping
+        )
+    )
     t0 = time.perf_counter()
-    X, unstable = _simulate(system, controller, x0, steps, progress)
+    run = _simulate(plant, controller, x0, steps, disturbance, seed, progress)
     wall = time.perf_counter() - t0
-    distances = np.linalg.norm(X - system.goal, axis=2)
+    return _result(
+        system, controller, x0, run, disturbance, latency_calls, seed, wall, keep_trajectories
+    )
+
+
+def _result(
+    system: System,
+    controller: ControllerProtocol,
+    x0: FloatArray,
+    run: _Run,
+    disturbance: Disturbance,
+    latency_calls: int,
+    seed: int,
+    wall: float,
+    keep_trajectories: bool,
+) -> Evaluation:
+    """The :class:`Evaluation` of a simulated run (scored on the nominal goal and eps)."""
+    steps = run.U.shape[1]
+    distances = np.linalg.norm(run.X - system.goal, axis=2)
     inside = distances <= system.eps
     hold = min(steps + 1, max(1, round(1.0 / system.timestep)))
-    stable = unstable < 0
+    stable = run.unstable < 0
+    probe = run.seen if controller.stateful else run.seen.reshape(-1, system.state_dim)
     return Evaluation(
         starts=x0,
         final_distance=distances[:, -1],
@@ -179,12 +275,17 @@ def evaluate(
         held=inside[:, -hold:].all(axis=1) & stable,
         time_to_goal=_time_to_goal(inside, system.timestep),
         distances=distances,
-        latency=measure_latency(
-            controller, X[:, 1:].reshape(-1, system.state_dim), calls=latency_calls, seed=seed
+        latency=(
+            measure_latency(controller, probe, calls=latency_calls, seed=seed)
+            if latency_calls
+            else None
         ),
         steps=steps,
         eps=system.eps,
         wall_s=wall,
-        unstable_step=unstable,
-        trajectories=X if keep_trajectories else None,
+        unstable_step=run.unstable,
+        controls=run.U,
+        cost=_cost(system, run.X, run.U),
+        disturbance=disturbance,
+        trajectories=run.X if keep_trajectories else None,
     )

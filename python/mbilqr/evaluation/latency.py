@@ -14,6 +14,8 @@ from mbilqr.errors import InvalidArgumentError
 
 __all__ = ["Latency", "measure_latency"]
 
+FloatArray = npt.NDArray[np.float64]
+
 
 @dataclass(frozen=True)
 class Latency:
@@ -37,17 +39,26 @@ class Latency:
 def measure_latency(
     controller: ControllerProtocol, states: npt.ArrayLike, *, calls: int = 1000, seed: int = 0
 ) -> Latency:
-    """Times single ``controller(x)`` calls on ``calls`` states drawn from ``states`` (B, n).
+    """Times single ``controller(x)`` calls on ``calls`` states drawn from ``states``.
 
-    A stateful controller is timed on a :meth:`~ControllerProtocol.fresh` copy, reset before
-    each call, so the timing neither changes the caller's run state nor times a run's history.
+    ``states`` (B, n) are independent states: a stateless controller is timed on a random
+    sample of them; a stateful one on a :meth:`~ControllerProtocol.fresh` copy reset before
+    each call. ``states`` (B, T, n) are whole runs: the fresh copy of a stateful controller
+    replays randomly chosen runs in order, reset at the start of each, so a warm-started
+    controller (an MPC) is timed as it runs; a stateless one is timed on a sample of the rows.
+    Either way the caller's controller and its run state are never touched.
     """
     pool = np.asarray(states, dtype=np.float64)
-    if pool.ndim != 2 or pool.shape[0] == 0:
-        raise InvalidArgumentError("measure_latency needs a non-empty (B, n) array of states")
+    if pool.ndim not in (2, 3) or pool.shape[0] == 0 or pool.shape[-2] == 0:
+        raise InvalidArgumentError(
+            "measure_latency needs a non-empty (B, n) array of states or (B, T, n) of runs"
+        )
     calls = count("calls", calls)
     rng = np.random.default_rng(seed)
-    sample = np.ascontiguousarray(pool[rng.integers(0, pool.shape[0], size=calls)])
+    if pool.ndim == 3 and controller.stateful:
+        return _replay(controller.fresh(), pool, calls, rng)
+    flat = pool.reshape(-1, pool.shape[-1])
+    sample = np.ascontiguousarray(flat[rng.integers(0, flat.shape[0], size=calls)])
     stateful = controller.stateful
     timed = controller.fresh() if stateful else controller
     times = np.empty(calls)
@@ -58,10 +69,33 @@ def measure_latency(
         t0 = clock()
         timed(x)
         times[i] = clock() - t0
-    us = times / 1e3
+    return _statistics(times)
+
+
+def _replay(
+    timed: ControllerProtocol, runs: FloatArray, calls: int, rng: np.random.Generator
+) -> Latency:
+    """Times ``calls`` calls of ``timed`` along runs (B, T, n) drawn by ``rng``, each run from
+    its first state, ``timed`` reset before each run."""
+    times = np.empty(calls)
+    clock = time.perf_counter_ns
+    done = 0
+    while done < calls:
+        timed.reset()
+        for x in np.ascontiguousarray(runs[rng.integers(0, runs.shape[0])])[: calls - done]:
+            t0 = clock()
+            timed(x)
+            times[done] = clock() - t0
+            done += 1
+    return _statistics(times)
+
+
+def _statistics(times_ns: FloatArray) -> Latency:
+    """The :class:`Latency` of call times in nanoseconds."""
+    us = times_ns / 1e3
     return Latency(
         median_us=float(np.median(us)),
         p99_us=float(np.percentile(us, 99)),
         max_us=float(us.max()),
-        calls=calls,
+        calls=int(us.size),
     )

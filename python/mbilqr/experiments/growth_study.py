@@ -59,7 +59,7 @@ def _score(
         "held_rate": result.held_rate,
         "held_ci95": list(wilson(held, n)),
         "unstable": int(np.count_nonzero(result.unstable_step >= 0)),
-        "latency_median_us": result.latency.median_us,
+        "latency_median_us": result.timed.median_us,
     }
 
 

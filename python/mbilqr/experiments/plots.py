@@ -15,7 +15,15 @@ import numpy as np
 import numpy.typing as npt
 from matplotlib.figure import Figure
 
-__all__ = ["coverage_map", "fig2_phase", "fig3_success", "growth_curve", "wrapped_angle"]
+__all__ = [
+    "compare_bars",
+    "coverage_map",
+    "fig2_phase",
+    "fig3_success",
+    "growth_curve",
+    "robustness_curves",
+    "wrapped_angle",
+]
 
 FloatArray = npt.NDArray[np.float64]
 _COLORS = {
@@ -139,5 +147,75 @@ def coverage_map(coverage: Mapping[str, Any], path: str | os.PathLike[str]) -> N
         ax.set_title(f"{name}: {100 * image.mean():.1f} % of the grid")
         ax.set_xlabel(coverage["axes"][1])
         ax.set_ylabel(coverage["axes"][0])
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def compare_bars(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> None:
+    """Two bar panels over the controllers of one system: success (%) with its 95 % interval,
+    and the median control-step latency (us, log scale) with its p99 as a whisker."""
+    labels = [row["controller"] for row in rows]
+    at = np.arange(len(rows))
+    fig = Figure(figsize=(max(6.0, 1.6 * len(rows) + 2), 4.2), dpi=110)
+    left, right = fig.subplots(1, 2)
+    rate = np.array([100 * row["success_rate"] for row in rows])
+    low = np.array([100 * row["success_ci95"][0] for row in rows])
+    high = np.array([100 * row["success_ci95"][1] for row in rows])
+    left.bar(at, rate, yerr=[rate - low, high - rate], color="tab:green", capsize=3)
+    left.set_ylabel("success (%), 95 % interval")
+    left.set_ylim(0, 105)
+    median = np.array([row["latency_median_us"] or np.nan for row in rows], dtype=float)
+    p99 = np.array([row["latency_p99_us"] or np.nan for row in rows], dtype=float)
+    right.bar(at, median, yerr=[np.zeros_like(median), p99 - median], color="tab:blue", capsize=3)
+    right.set_yscale("log")
+    right.set_ylabel("control step (us): median, p99 whisker")
+    for ax in (left, right):
+        ax.set_xticks(at)
+        ax.set_xticklabels(labels, rotation=30, ha="right", fontsize=8)
+        ax.grid(axis="y", alpha=0.3)
+    fig.suptitle(
+        f"{rows[0]['system'] if rows else ''}: {rows[0]['tests'] if rows else 0} tests "
+        "(fewer for MPC; see report.md)",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def robustness_curves(
+    rows: Sequence[Mapping[str, Any]],
+    nominal_size: Mapping[str, float],
+    path: str | os.PathLike[str],
+) -> None:
+    """One panel per disturbance kind: success (%) against its size, one line per controller
+    (the nominal run drawn at the size that disturbs nothing), the 95 % intervals as bands."""
+    kinds = list(dict.fromkeys(r["condition"] for r in rows if r["condition"] != "nominal"))
+    fig = Figure(figsize=(4.2 * max(1, len(kinds)), 3.8), dpi=110)
+    axes = fig.subplots(1, max(1, len(kinds)), squeeze=False)[0]
+    for ax, kind in zip(axes, kinds, strict=False):
+        for label in dict.fromkeys(r["controller"] for r in rows):
+            mine = [r for r in rows if r["controller"] == label]
+            points = sorted(
+                [(nominal_size[kind], r) for r in mine if r["condition"] == "nominal"]
+                + [(r["size"], r) for r in mine if r["condition"] == kind],
+                key=lambda p: p[0],
+            )
+            size = [p[0] for p in points]
+            line = ax.plot(
+                size, [100 * p[1]["success_rate"] for p in points], marker="o", ms=3, label=label
+            )[0]
+            ax.fill_between(
+                size,
+                [100 * p[1]["success_ci95"][0] for p in points],
+                [100 * p[1]["success_ci95"][1] for p in points],
+                color=line.get_color(),
+                alpha=0.12,
+                lw=0,
+            )
+        ax.set_xlabel(kind)
+        ax.set_ylabel("success (%)")
+        ax.set_ylim(0, 105)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, loc="lower left")
     fig.tight_layout()
     fig.savefig(path)

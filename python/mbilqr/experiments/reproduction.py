@@ -120,8 +120,8 @@ def _evaluate_cell(
                 "seed": seed,
                 "success_rate": result.success_rate,
                 "held_rate": result.held_rate,
-                "latency_median_us": result.latency.median_us,
-                "latency_p99_us": result.latency.p99_us,
+                "latency_median_us": result.timed.median_us,
+                "latency_p99_us": result.timed.p99_us,
                 "eval_wall_s": result.wall_s,
             }
         )

@@ -1,0 +1,164 @@
+"""Online iLQR model-predictive control, plain and warm-started from a memory.
+
+At every control step :class:`IlqrMpc` solves the finite-horizon problem
+
+    min_U  sum_{k<h} (x_k - x_G)'Q(x_k - x_G) + u_k'R u_k + (x_h - x_G)'Qf(x_h - x_G),
+    x_0 = x (the current state), x_{k+1} = f(x_k, u_k), lower <= u_k <= upper,
+
+with the Rust iLQR (:meth:`mbilqr.System.ilqr`, at most ``iterations`` iterations) from the
+previous step's plan shifted by one step, ``U0 = [u*_1, ..., u*_{h-1}, u_tail]``, and applies
+the first control ``u*_0``. The first plan and the tail are zeros for :class:`IlqrMpc`. When a
+solve fails (MuJoCo finds a trial unstable), the shifted plan's first control is applied.
+
+:class:`MemoryWarmMpc` takes its first plan, its tail and its fallback from a memory's
+controller: the first plan is the memory's closed-loop rollout over the horizon from the
+current state, the tail is the memory's control at the plan's last predicted state, and the
+fallback is the memory's control at the current state.
+
+Both are stateful (the plan is run state): evaluation gives each run a :meth:`fresh` copy.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from mbilqr.checks import count
+from mbilqr.controllers.base import BaseController, ControllerProtocol
+from mbilqr.errors import DynamicsError
+from mbilqr.systems import System
+
+__all__ = ["IlqrMpc", "MemoryWarmMpc", "memory_rollout"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class IlqrMpc(BaseController):
+    """Receding-horizon iLQR (module docs): ``horizon`` steps (h), ``iterations`` iLQR
+    iterations a step, ``first_iterations`` for the first solve of a run (default:
+    ``iterations``)."""
+
+    stateful = True
+
+    def __init__(
+        self,
+        system: System,
+        horizon: int,
+        iterations: int = 1,
+        *,
+        first_iterations: int | None = None,
+    ) -> None:
+        self.system = system
+        self.horizon = count("horizon", horizon)
+        self.iterations = count("iterations", iterations)
+        self.first_iterations = (
+            self.iterations
+            if first_iterations is None
+            else count("first_iterations", first_iterations)
+        )
+        self._solver = system.ilqr(max_iter=self.iterations)
+        self._first_solver = system.ilqr(max_iter=self.first_iterations)
+        self.plan: FloatArray | None = None
+
+    def __call__(self, x: npt.ArrayLike, /) -> FloatArray:
+        """Solves from ``x`` warm-started from the shifted plan; returns the plan's first
+        control (the fallback's when the solve fails)."""
+        state = np.asarray(x, dtype=np.float64)
+        first = self.plan is None
+        U0 = self._first_plan(state) if self.plan is None else self.plan
+        solver = self._first_solver if first else self._solver
+        try:
+            solution = solver.solve(state, U0)
+        except DynamicsError:
+            self.plan = _shifted(U0, U0[-1])
+            return self._fallback(state, U0)
+        self.plan = _shifted(solution.U, self._tail(solution.X[-1]))
+        return np.array(solution.U[0])
+
+    def reset(self) -> None:
+        """Forgets the plan."""
+        self.plan = None
+
+    def fresh(self) -> IlqrMpc:
+        """A controller with the same settings and no plan."""
+        return IlqrMpc(
+            self.system, self.horizon, self.iterations, first_iterations=self.first_iterations
+        )
+
+    def _first_plan(self, x: FloatArray) -> FloatArray:
+        """The initial controls (h, m) of a run: zeros."""
+        return np.zeros((self.horizon, self.system.control_dim))
+
+    def _tail(self, x_end: FloatArray) -> FloatArray:
+        """The control appended to the shifted plan: zero."""
+        return np.zeros(self.system.control_dim)
+
+    def _fallback(self, x: FloatArray, plan: FloatArray) -> FloatArray:
+        """The control applied when a solve fails: the plan's first."""
+        u: FloatArray = np.clip(plan[0], self.system.lower, self.system.upper)
+        return u
+
+
+class MemoryWarmMpc(IlqrMpc):
+    """:class:`IlqrMpc` whose first plan, tail and fallback come from ``memory_controller``
+    (a stateless controller, e.g. :meth:`mbilqr.Memory.controller`): module docs."""
+
+    def __init__(
+        self,
+        system: System,
+        memory_controller: ControllerProtocol,
+        horizon: int,
+        iterations: int = 1,
+        *,
+        first_iterations: int | None = None,
+    ) -> None:
+        super().__init__(system, horizon, iterations, first_iterations=first_iterations)
+        self.memory_controller = memory_controller
+
+    def fresh(self) -> MemoryWarmMpc:
+        """A controller with the same settings and no plan."""
+        return MemoryWarmMpc(
+            self.system,
+            self.memory_controller,
+            self.horizon,
+            self.iterations,
+            first_iterations=self.first_iterations,
+        )
+
+    def _first_plan(self, x: FloatArray) -> FloatArray:
+        """The memory's closed-loop controls over the horizon from ``x``:
+        ``u_k = memory(x_k)``, ``x_{k+1} = f(x_k, u_k)``."""
+        return memory_rollout(self.system, self.memory_controller, x, self.horizon)[1]
+
+    def _tail(self, x_end: FloatArray) -> FloatArray:
+        """The memory's control at the plan's last predicted state."""
+        return np.asarray(self.memory_controller(x_end), dtype=np.float64)
+
+    def _fallback(self, x: FloatArray, plan: FloatArray) -> FloatArray:
+        """The memory's control at ``x``."""
+        return np.asarray(self.memory_controller(x), dtype=np.float64)
+
+
+def memory_rollout(
+    system: System, controller: ControllerProtocol, x0: FloatArray, steps: int
+) -> tuple[FloatArray, FloatArray]:
+    """The closed loop ``u_k = controller(x_k)``, ``x_{k+1} = f(x_k, u_k)`` from ``x0`` for
+    ``steps`` steps: states (steps + 1, n) and clipped controls (steps, m). A step that MuJoCo
+    finds unstable keeps the state it reset to."""
+    physics = system.features.physics(x0[None])
+    X = np.empty((steps + 1, system.state_dim))
+    U = np.empty((steps, system.control_dim))
+    X[0] = x0
+    for k in range(steps):
+        U[k] = np.clip(np.asarray(controller(X[k]), dtype=np.float64), system.lower, system.upper)
+        physics, _ = system.simulator.step(physics, U[k][None])
+        X[k + 1] = system.features.of_physics(physics)[0]
+    return X, U
+
+
+def _shifted(U: Any, tail: FloatArray) -> FloatArray:
+    """``[U_1, ..., U_{h-1}, tail]``."""
+    controls = np.asarray(U, dtype=np.float64)
+    return np.vstack((controls[1:], tail[None]))

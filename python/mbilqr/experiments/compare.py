@@ -1,0 +1,337 @@
+"""The comparison behind ``mbilqr compare``: the controllers a user would pick instead of a
+memory, side by side on the same starts, undisturbed and under disturbances.
+
+For each system, :func:`compare` makes every requested controller (:data:`CONTROLLERS`), draws
+``tests`` starts with ``system.sample_starts(tests, seed)`` (a stateful controller, an MPC, is
+run on the first ``slow_tests`` of them), and evaluates each controller on them under each
+condition: ``nominal`` and every size of every requested disturbance
+(:class:`~mbilqr.evaluation.Disturbance`). A row holds the success and held rates with their
+95 % Wilson intervals, the median closed-loop cost, the per-step latency (median and p99, timed
+in the nominal condition only, on a fresh copy of a stateful controller replaying its runs) and
+the offline compute the controller needed (the memory's build time from its log; the basin
+verification for the energy swing-up; the DARE for LQR; none for MPC).
+
+It writes ``results.json``, ``results.csv``, ``report.md``, and per system ``bars_<name>.png``
+(success and latency, log scale) and, with disturbances, ``robustness_<name>.png`` (success
+against disturbance size, one line per controller). Everything is deterministic given the seed
+except the timings.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mbilqr.controllers import (
+    BasinSwitch,
+    ControllerProtocol,
+    GoalLqr,
+    IlqrMpc,
+    MemoryWarmMpc,
+    swing_up,
+)
+from mbilqr.errors import InvalidArgumentError
+from mbilqr.evaluation import KINDS, Disturbance, Evaluation, evaluate, verify_basin, wilson
+from mbilqr.experiments.compare_report import write_compare_report
+from mbilqr.memory import MemoryStore
+from mbilqr.systems import System
+
+__all__ = [
+    "CONTROLLERS",
+    "DEFAULT_SIZES",
+    "NOMINAL_SIZE",
+    "ControllerSpec",
+    "compare",
+    "conditions",
+    "make_controller",
+]
+
+CONTROLLERS = ("lqr", "energy", "mpc", "warm-mpc", "memory")
+"""The controllers :func:`compare` can make, by name: LQR at the goal, the energy swing-up with
+an LQR catch inside the verified basin, online iLQR MPC, MPC warm-started from the memory, and
+the memory's own controller."""
+
+DEFAULT_SIZES: dict[str, tuple[float, ...]] = {
+    "noise": (0.05, 0.1, 0.2),
+    "observation": (0.01, 0.03, 0.1),
+    "push": (0.5, 1.0, 2.0),
+    "mass": (0.8, 1.25, 1.5),
+    "length": (0.9, 1.1, 1.2),
+    "damping": (0.5, 2.0, 4.0),
+}
+"""The sizes of each disturbance kind when the command names a kind without sizes."""
+
+NOMINAL_SIZE = {
+    "noise": 0.0,
+    "observation": 0.0,
+    "push": 0.0,
+    "mass": 1.0,
+    "length": 1.0,
+    "damping": 1.0,
+}
+"""The size of each kind that disturbs nothing (where a robustness curve starts)."""
+
+_OPTIONS: dict[str, dict[str, Callable[[str], Any]]] = {
+    "lqr": {},
+    "energy": {
+        "gain": float,
+        "energy_gain": float,
+        "centring": float,
+        "damping": float,
+        "samples": int,
+    },
+    "mpc": {"horizon": int, "iterations": int, "first_iterations": int},
+    "warm-mpc": {"horizon": int, "iterations": int, "first_iterations": int, "variant": str},
+    "memory": {"variant": str},
+}
+_LATENCY_CALLS = {False: 1000, True: 300}
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A controller by name with its options, written ``name[:key=value,...]``, e.g.
+    ``mpc:horizon=40,iterations=1``; ``label`` is that text."""
+
+    name: str
+    options: tuple[tuple[str, Any], ...] = ()
+
+    @classmethod
+    def parse(cls, text: str) -> ControllerSpec:
+        """The spec of ``text``; InvalidArgumentError for an unknown name, option or value."""
+        name, _, rest = text.partition(":")
+        if name not in _OPTIONS:
+            raise InvalidArgumentError(
+                f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)}"
+            )
+        options = []
+        for item in filter(None, rest.split(",")):
+            key, equals, value = item.partition("=")
+            if not equals or key not in _OPTIONS[name]:
+                known = ", ".join(_OPTIONS[name]) or "none"
+                raise InvalidArgumentError(
+                    f"{text!r}: expected key=value with a key of {name} ({known}), got {item!r}"
+                )
+            try:
+                options.append((key, _OPTIONS[name][key](value)))
+            except ValueError:
+                raise InvalidArgumentError(f"{text!r}: bad value for {key}: {value!r}") from None
+        return cls(name, tuple(options))
+
+    @property
+    def label(self) -> str:
+        """``name[:key=value,...]``."""
+        if not self.options:
+            return self.name
+        return self.name + ":" + ",".join(f"{k}={v}" for k, v in self.options)
+
+
+@dataclass(frozen=True)
+class Made:
+    """A controller made for a comparison, and the offline seconds that making it took (or
+    that the memory it uses took to build)."""
+
+    label: str
+    controller: ControllerProtocol
+    offline_s: float
+
+
+def _memory_seconds(memory: MemoryStore) -> float:
+    """The build (and growth) time that the memory's logs record, 0 when they record none."""
+    build = memory.meta.get("build", {}).get("runtime", {}).get("seconds", 0.0)
+    growth = memory.meta.get("growth", {}).get("runtime", {}).get("seconds", [])
+    return float(build) + float(sum(growth))
+
+
+def _needs(memory: MemoryStore | None, name: str) -> MemoryStore:
+    """``memory``, or InvalidArgumentError naming the controller that needs one."""
+    if memory is None:
+        raise InvalidArgumentError(f"the controller {name!r} needs a memory (--memory)")
+    return memory
+
+
+def make_controller(
+    spec: ControllerSpec, system: System, memory: MemoryStore | None, seed: int = 0
+) -> Made:
+    """The controller of ``spec`` on ``system`` (module docs). MPC horizons default to H / 2
+    (plain) and H / 4 (warm-started), one iteration a step; the memory's variant is C-TI-FF."""
+    options = dict(spec.options)
+    began = time.perf_counter()
+    controller: ControllerProtocol
+    offline = 0.0
+    if spec.name == "lqr":
+        controller = GoalLqr(system)
+    elif spec.name == "energy":
+        samples = options.pop("samples", 500)
+        swing = swing_up(system, **options)
+        basin = verify_basin(system, samples=samples, seed=seed)
+        controller = BasinSwitch(GoalLqr(system), basin.rho, swing)
+    elif spec.name == "mpc":
+        controller = IlqrMpc(system, **{"horizon": max(1, system.horizon // 2), **options})
+    elif spec.name == "warm-mpc":
+        stored = _needs(memory, spec.name)
+        variant = options.pop("variant", "C-TI-FF")
+        horizon = options.pop("horizon", max(1, system.horizon // 4))
+        controller = MemoryWarmMpc(system, stored.controller(variant), horizon, **options)
+        offline = _memory_seconds(stored)
+    else:
+        stored = _needs(memory, spec.name)
+        controller = stored.controller(options.get("variant", "C-TI-FF"))
+        offline = _memory_seconds(stored)
+    return Made(spec.label, controller, offline + time.perf_counter() - began)
+
+
+def conditions(disturbances: Mapping[str, Sequence[float]]) -> list[tuple[str, float]]:
+    """``("nominal", 0)`` then ``(kind, size)`` for every requested size."""
+    out: list[tuple[str, float]] = [("nominal", 0.0)]
+    for kind, sizes in disturbances.items():
+        if kind not in KINDS:
+            raise InvalidArgumentError(f"unknown disturbance {kind!r}; known: {', '.join(KINDS)}")
+        out += [(kind, float(size)) for size in sizes]
+    return out
+
+
+def _row(system: System, made: Made, kind: str, size: float, result: Evaluation) -> dict[str, Any]:
+    """One row of results.json."""
+    n = result.n_tests
+    won, held = int(result.success.sum()), int(result.held.sum())
+    latency = result.latency
+    return {
+        "system": system.name,
+        "controller": made.label,
+        "condition": kind,
+        "size": size,
+        "tests": n,
+        "steps": result.steps,
+        "success_rate": result.success_rate,
+        "success_ci95": list(wilson(won, n)),
+        "held_rate": result.held_rate,
+        "held_ci95": list(wilson(held, n)),
+        "median_cost": result.summary()["median_cost"],
+        "latency_median_us": None if latency is None else latency.median_us,
+        "latency_p99_us": None if latency is None else latency.p99_us,
+        "latency_calls": 0 if latency is None else latency.calls,
+        "offline_s": made.offline_s,
+        "unstable": int((result.unstable_step >= 0).sum()),
+        "wall_s": result.wall_s,
+    }
+
+
+def _evaluate_all(
+    system: System,
+    made: Made,
+    todo: list[tuple[str, float]],
+    tests: int,
+    slow_tests: int,
+    seed: int,
+    steps: int | None,
+    progress: bool,
+) -> list[dict[str, Any]]:
+    """The rows of one controller on one system under every condition."""
+    slow = bool(made.controller.stateful)
+    starts = system.sample_starts(min(tests, slow_tests) if slow else tests, seed)
+    rows = []
+    for kind, size in todo:
+        disturbance = None if kind == "nominal" else Disturbance.of(kind, size)
+        result = evaluate(
+            system,
+            made.controller,
+            starts=starts,
+            seed=seed,
+            steps=steps,
+            latency_calls=_LATENCY_CALLS[slow] if kind == "nominal" else 0,
+            disturbance=disturbance,
+            progress=progress,
+        )
+        rows.append(_row(system, made, kind, size, result))
+    return rows
+
+
+def compare(
+    systems: Sequence[tuple[System, MemoryStore | None]],
+    out: str | Path,
+    *,
+    controllers: Sequence[str] | None = None,
+    tests: int = 1000,
+    slow_tests: int = 200,
+    disturbances: Mapping[str, Sequence[float]] | None = None,
+    seed: int = 0,
+    steps: int | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Compares controllers on each ``(system, memory)`` and writes the results to ``out``
+    (module docs). ``controllers`` are :class:`ControllerSpec` texts (default: every one that
+    applies: the memory's two only with a memory, the energy swing-up only where one is
+    derived); ``disturbances`` maps a kind of :data:`~mbilqr.evaluation.KINDS` to its sizes.
+    Returns the content of results.json."""
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    todo = conditions(disturbances or {})
+    began = time.perf_counter()
+    rows: list[dict[str, Any]] = []
+    skipped: list[dict[str, str]] = []
+    for system, memory in systems:
+        for made in _made(system, memory, controllers, seed, skipped):
+            rows += _evaluate_all(system, made, todo, tests, slow_tests, seed, steps, progress)
+    summary = {
+        "seed": seed,
+        "tests": tests,
+        "slow_tests": slow_tests,
+        "disturbances": {kind: list(sizes) for kind, sizes in (disturbances or {}).items()},
+        "rows": rows,
+        "skipped": skipped,
+        "wall_s": time.perf_counter() - began,
+    }
+    (folder / "results.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    _write_csv(folder / "results.csv", rows)
+    _figures(folder, summary)
+    write_compare_report(folder / "report.md", summary)
+    return summary
+
+
+def _made(
+    system: System,
+    memory: MemoryStore | None,
+    controllers: Sequence[str] | None,
+    seed: int,
+    skipped: list[dict[str, str]],
+) -> list[Made]:
+    """The controllers to compare on ``system``: the requested ones, or every one that applies
+    (an inapplicable default is recorded in ``skipped`` with its reason)."""
+    if controllers is not None:
+        return [make_controller(ControllerSpec.parse(c), system, memory, seed) for c in controllers]
+    made = []
+    for name in CONTROLLERS:
+        try:
+            made.append(make_controller(ControllerSpec(name), system, memory, seed))
+        except InvalidArgumentError as err:
+            skipped.append({"system": system.name, "controller": name, "reason": str(err)})
+    return made
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    """results.csv: one line per row, the intervals as two columns each."""
+    columns = [k for k in rows[0] if not k.endswith("_ci95")] if rows else []
+    header = [*columns, "success_low", "success_high", "held_low", "held_high"]
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        for row in rows:
+            writer.writerow([row[c] for c in columns] + [*row["success_ci95"], *row["held_ci95"]])
+
+
+def _figures(folder: Path, summary: dict[str, Any]) -> None:
+    """bars_<system>.png and robustness_<system>.png (matplotlib imported here only)."""
+    from mbilqr.experiments import plots
+
+    for name in dict.fromkeys(row["system"] for row in summary["rows"]):
+        rows = [row for row in summary["rows"] if row["system"] == name]
+        plots.compare_bars(
+            [r for r in rows if r["condition"] == "nominal"], folder / f"bars_{name}.png"
+        )
+        if summary["disturbances"]:
+            plots.robustness_curves(rows, NOMINAL_SIZE, folder / f"robustness_{name}.png")

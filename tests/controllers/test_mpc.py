@@ -1,0 +1,77 @@
+"""Online iLQR MPC against offline iLQR solves from the same states, and the memory-warm-started
+MPC's first plan against a direct MuJoCo rollout of the memory's controller."""
+
+from __future__ import annotations
+
+import mujoco  # type: ignore[import-untyped]
+import numpy as np
+import pytest
+
+import mbilqr
+from mbilqr.controllers import IlqrMpc, MemoryWarmMpc
+from mbilqr.errors import InvalidArgumentError
+from tests.pendulum import features, solved_memory
+
+
+@pytest.fixture(scope="module")
+def system() -> mbilqr.System:
+    """The paper's pendulum."""
+    return mbilqr.systems.pendulum()
+
+
+def test_many_iterations_give_the_offline_solves_first_control(system: mbilqr.System) -> None:
+    x0 = features(np.pi - 0.4, 0.5)
+    mpc = IlqrMpc(system, horizon=60, iterations=100)
+    offline = system.solve(x0, system.random_controls(1)[:60], max_iter=100)
+    assert offline.converged
+    np.testing.assert_allclose(mpc(x0), offline.U[0], atol=1e-5)
+
+
+def test_each_step_solves_from_the_shifted_plan(system: mbilqr.System) -> None:
+    mpc = IlqrMpc(system, horizon=30, iterations=2)
+    x0 = features(0.3, 1.0)
+    u0 = mpc(x0)
+    first = system.solve(x0, np.zeros((30, 1)), max_iter=2, time_independent=False)
+    np.testing.assert_array_equal(u0, first.U[0])
+    x1 = system.rollout(x0, u0[None])[1]
+    shifted = np.vstack((first.U[1:], np.zeros((1, 1))))
+    second = system.solve(x1, shifted, max_iter=2, time_independent=False)
+    np.testing.assert_array_equal(mpc(x1), second.U[0])
+
+
+def test_fresh_and_reset_forget_the_plan(system: mbilqr.System) -> None:
+    mpc = IlqrMpc(system, horizon=20, iterations=1, first_iterations=5)
+    x0 = features(0.2, 0.0)
+    u = mpc(x0)
+    assert mpc.stateful and mpc.plan is not None
+    twin = mpc.fresh()
+    assert twin.plan is None and (twin.horizon, twin.first_iterations) == (20, 5)
+    np.testing.assert_array_equal(twin(x0), u)
+    mpc.reset()
+    np.testing.assert_array_equal(mpc(x0), u)
+
+
+def test_the_warm_plan_is_the_memorys_rollout(system: mbilqr.System) -> None:
+    memory = solved_memory(system, 2, seed=0)
+    law = memory.controller("C-TI-FF")
+    x0 = system.sample_starts(1, 4)[0]
+    # the memory's closed loop over 25 steps, simulated step by step in plain MuJoCo
+    data = mujoco.MjData(system.model)
+    data.qpos[:], data.qvel[:] = system.from_features(x0)
+    plan = []
+    for _ in range(25):
+        x = system.to_features(data.qpos, data.qvel)
+        plan.append(np.clip(law(x), system.lower, system.upper))
+        data.ctrl[:] = plan[-1]
+        mujoco.mj_step(system.model, data)
+    warm = MemoryWarmMpc(system, law, horizon=25, iterations=1)
+    expected = system.solve(x0, np.array(plan), max_iter=1, time_independent=False)
+    np.testing.assert_array_equal(warm(x0), expected.U[0])
+    assert warm.fresh().plan is None and warm.fresh().memory_controller is law
+
+
+def test_bad_settings(system: mbilqr.System) -> None:
+    with pytest.raises(InvalidArgumentError):
+        IlqrMpc(system, horizon=0)
+    with pytest.raises(InvalidArgumentError):
+        IlqrMpc(system, horizon=10, iterations=0)
