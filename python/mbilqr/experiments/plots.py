@@ -161,12 +161,14 @@ def compare_bars(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]
     rate = np.array([100 * row["success_rate"] for row in rows])
     low = np.array([100 * row["success_ci95"][0] for row in rows])
     high = np.array([100 * row["success_ci95"][1] for row in rows])
-    left.bar(at, rate, yerr=[rate - low, high - rate], color="tab:green", capsize=3)
+    spread = np.maximum(0.0, [rate - low, high - rate])  # rounding may cross 0 at 0 % or 100 %
+    left.bar(at, rate, yerr=spread, color="tab:green", capsize=3)
     left.set_ylabel("success (%), 95 % interval")
     left.set_ylim(0, 105)
     median = np.array([row["latency_median_us"] or np.nan for row in rows], dtype=float)
     p99 = np.array([row["latency_p99_us"] or np.nan for row in rows], dtype=float)
-    right.bar(at, median, yerr=[np.zeros_like(median), p99 - median], color="tab:blue", capsize=3)
+    whisker = [np.zeros_like(median), np.maximum(0.0, p99 - median)]
+    right.bar(at, median, yerr=whisker, color="tab:blue", capsize=3)
     right.set_yscale("log")
     right.set_ylabel("control step (us): median, p99 whisker")
     for ax in (left, right):
