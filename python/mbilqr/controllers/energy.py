@@ -105,7 +105,9 @@ def _sign(values: FloatArray) -> FloatArray:
 
 class PendulumSwingUp(BaseController):
     """``u = clip(k (E* - E) sign(thd) + b thd)`` for a single-hinge pendulum (module docs);
-    ``gain`` is k (control units per joule), ``E*`` the goal's energy."""
+    ``gain`` is k (control units per joule), ``E*`` the goal's energy. The default k = 10 is in
+    the middle of the gains {5, 10, 20} that swing up all 100 starts of ``benches/energy_grid.py``
+    on the built-in pendulum (k = 2 swings up 2 %)."""
 
     def __init__(self, system: System, gain: float = 10.0) -> None:
         if _joints(system) != [(_HINGE, system.joint_names[0])]:
@@ -140,14 +142,20 @@ class PendulumSwingUp(BaseController):
 
 class CartPoleSwingUp(BaseController):
     """``u = clip(k_E (E* - E) sign(-l thd cos th) - k_x x - k_v xdot)`` for a cart (a slide
-    along x) carrying a pole (a hinge about y) (module docs); ``E*`` is the goal's energy."""
+    along x) carrying a pole (a hinge about y) (module docs); ``E*`` is the goal's energy.
+
+    The default gains are the best of the 27-point grid of ``benches/energy_grid.py`` (100
+    starts of the built-in cart-pole, the goal LQR catching inside its verified basin;
+    docs/compare.md). Even they catch few swing-ups: the law pumps the pole's energy to the
+    goal's, but the pole rarely passes through the small verified basin with the cart centred
+    and at rest."""
 
     def __init__(
         self,
         system: System,
-        energy_gain: float = 1.0,
-        centring: float = 0.1,
-        damping: float = 0.2,
+        energy_gain: float = 5.0,
+        centring: float = 3.0,
+        damping: float = 0.3,
     ) -> None:
         joints = _joints(system)
         if [kind for kind, _ in joints] != [_SLIDE, _HINGE]:
