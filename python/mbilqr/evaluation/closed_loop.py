@@ -151,7 +151,6 @@ def _simulate(
         np.empty((B, steps, m)),
         np.full(B, -1, dtype=np.int64),
     )
-    run.X[:, 0] = system.features.of_physics(physics)
     for k in _progress(range(steps), progress, "closed loop"):
         physics = physics + pushes[:, k, None] * kick
         run.X[:, k] = system.features.of_physics(physics)
