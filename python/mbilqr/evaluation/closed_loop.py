@@ -125,6 +125,21 @@ class _Run:
     unstable: IntArray
 
 
+def _perturbations(
+    system: System, disturbance: Disturbance, episodes: int, steps: int, seed: int
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The scaled draws of ``disturbance``: the velocity kicks and the observation noise, both
+    on full-physics states (B, steps, 1+nq+nv), and the actuator noise (B, steps, m)."""
+    actuator, observation, pushes = disturbance.draws(seed, episodes, steps, system)
+    kick = np.zeros(1 + system.model.nq + system.model.nv)
+    kick[1 + system.model.nq + disturbance.push_dof(system)] = disturbance.push
+    noise = disturbance.observation_noise * np.concatenate(
+        (np.zeros((episodes, steps, 1)), observation), axis=2
+    )
+    spread = disturbance.actuator_noise * (system.upper - system.lower)
+    return pushes[:, :, None] * kick, noise, spread * actuator
+
+
 def _simulate(
     system: System,
     controller: ControllerProtocol,
@@ -136,13 +151,7 @@ def _simulate(
 ) -> _Run:
     """The closed loop on ``system`` from ``starts`` (B, n) under ``disturbance``."""
     B, n, m = starts.shape[0], system.state_dim, system.control_dim
-    actuator, observation, pushes = disturbance.draws(seed, B, steps, system)
-    kick = np.zeros(1 + system.model.nq + system.model.nv)
-    kick[1 + system.model.nq + disturbance.push_dof(system)] = disturbance.push
-    noise = disturbance.observation_noise * np.concatenate(
-        (np.zeros((B, steps, 1)), observation), axis=2
-    )
-    spread = disturbance.actuator_noise * (system.upper - system.lower)
+    kicks, noise, actuator = _perturbations(system, disturbance, B, steps, seed)
     physics = system.features.physics(starts)
     policy = lockstep(controller, B)
     run = _Run(
@@ -152,11 +161,11 @@ def _simulate(
         np.full(B, -1, dtype=np.int64),
     )
     for k in _progress(range(steps), progress, "closed loop"):
-        physics = physics + pushes[:, k, None] * kick
+        physics = physics + kicks[:, k]
         run.X[:, k] = system.features.of_physics(physics)
         run.seen[:, k] = system.features.of_physics(physics + noise[:, k])
         U = np.asarray(policy(np.ascontiguousarray(run.seen[:, k])), dtype=np.float64)
-        run.U[:, k] = np.clip(U.reshape(B, m) + spread * actuator[:, k], system.lower, system.upper)
+        run.U[:, k] = np.clip(U.reshape(B, m) + actuator[:, k], system.lower, system.upper)
         physics, reset = system.simulator.step(physics, np.ascontiguousarray(run.U[:, k]))
         run.unstable[reset & (run.unstable < 0)] = k
         run.X[:, k + 1] = system.features.of_physics(physics)
