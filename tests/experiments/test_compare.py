@@ -87,6 +87,20 @@ def test_defaults_skip_what_does_not_apply(tmp_path: Path) -> None:
     assert {s["controller"] for s in summary["skipped"]} == {"energy", "warm-mpc", "memory"}
 
 
+def test_an_mlp_row(tmp_path: Path, memory: mbilqr.Memory) -> None:
+    pytest.importorskip("sklearn")
+    summary = compare(
+        [(mbilqr.systems.pendulum(), memory)],
+        tmp_path,
+        controllers=["mlp:max_iter=3"],
+        tests=3,
+        steps=4,
+    )
+    (row,) = summary["rows"]
+    assert row["controller"] == "mlp:max_iter=3" and row["tests"] == 3
+    assert row["offline_s"] > 0
+
+
 def test_specs() -> None:
     spec = ControllerSpec.parse("mpc:horizon=40,iterations=2")
     assert spec.options == (("horizon", 40), ("iterations", 2))

@@ -2,7 +2,8 @@
 that implement it: the memory's variants (:mod:`~mbilqr.controllers.memory`), LQR at the goal
 with its basin switch (:mod:`~mbilqr.controllers.lqr`), and the baselines: energy-based
 swing-up (:mod:`~mbilqr.controllers.energy`) and online iLQR MPC, plain or warm-started from a
-memory (:mod:`~mbilqr.controllers.mpc`). One module per kind of controller."""
+memory (:mod:`~mbilqr.controllers.mpc`), and an MLP fitted to a memory, with one DAgger round
+(:mod:`~mbilqr.controllers.neural`, fitting needs scikit-learn). One module per kind."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from mbilqr.controllers.energy import CartPoleSwingUp, PendulumSwingUp, pole_par
 from mbilqr.controllers.lqr import BasinSwitch, GoalLqr, goal_linearization
 from mbilqr.controllers.memory import KERNELS, VARIANTS, MemoryController
 from mbilqr.controllers.mpc import IlqrMpc, MemoryWarmMpc, memory_rollout
+from mbilqr.controllers.neural import MlpPolicy, dagger, fit_mlp
 
 __all__ = [
     "KERNELS",
@@ -23,7 +25,10 @@ __all__ = [
     "IlqrMpc",
     "MemoryController",
     "MemoryWarmMpc",
+    "MlpPolicy",
     "PendulumSwingUp",
+    "dagger",
+    "fit_mlp",
     "goal_linearization",
     "lockstep",
     "memory_rollout",

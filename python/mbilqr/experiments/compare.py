@@ -27,12 +27,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from mbilqr.controllers import (
     BasinSwitch,
     ControllerProtocol,
     GoalLqr,
     IlqrMpc,
     MemoryWarmMpc,
+    MlpPolicy,
+    dagger,
+    fit_mlp,
     swing_up,
 )
 from mbilqr.errors import InvalidArgumentError
@@ -43,6 +48,7 @@ from mbilqr.systems import System
 
 __all__ = [
     "CONTROLLERS",
+    "DEFAULTS",
     "DEFAULT_SIZES",
     "NOMINAL_SIZE",
     "ControllerSpec",
@@ -51,10 +57,15 @@ __all__ = [
     "make_controller",
 ]
 
-CONTROLLERS = ("lqr", "energy", "mpc", "warm-mpc", "memory")
+CONTROLLERS = ("lqr", "energy", "mpc", "warm-mpc", "memory", "mlp", "mlp-dagger")
 """The controllers :func:`compare` can make, by name: LQR at the goal, the energy swing-up with
-an LQR catch inside the verified basin, online iLQR MPC, MPC warm-started from the memory, and
-the memory's own controller."""
+an LQR catch inside the verified basin, online iLQR MPC, MPC warm-started from the memory, the
+memory's own controller, and an MLP fitted to the memory's controller on its exemplar states,
+directly or with one DAgger round (these two need scikit-learn and are not in the default
+set)."""
+
+DEFAULTS = CONTROLLERS[:5]
+"""The controllers compared when none are named."""
 
 DEFAULT_SIZES: dict[str, tuple[float, ...]] = {
     "noise": (0.05, 0.1, 0.2),
@@ -88,6 +99,8 @@ _OPTIONS: dict[str, dict[str, Callable[[str], Any]]] = {
     "mpc": {"horizon": int, "iterations": int, "first_iterations": int},
     "warm-mpc": {"horizon": int, "iterations": int, "first_iterations": int, "variant": str},
     "memory": {"variant": str},
+    "mlp": {"max_iter": int, "variant": str},
+    "mlp-dagger": {"max_iter": int, "variant": str, "starts": int},
 }
 _LATENCY_CALLS = {False: 1000, True: 300}
 
@@ -178,11 +191,34 @@ def make_controller(
         horizon = options.pop("horizon", max(1, system.horizon // 4))
         controller = MemoryWarmMpc(system, stored.controller(variant), horizon, **options)
         offline = _memory_seconds(stored)
-    else:
+    elif spec.name == "memory":
         stored = _needs(memory, spec.name)
         controller = stored.controller(options.get("variant", "C-TI-FF"))
         offline = _memory_seconds(stored)
+    else:
+        stored = _needs(memory, spec.name)
+        controller = _mlp(spec.name, system, stored, options, seed)
+        offline = _memory_seconds(stored)
     return Made(spec.label, controller, offline + time.perf_counter() - began)
+
+
+def _mlp(
+    name: str, system: System, memory: MemoryStore, options: dict[str, Any], seed: int
+) -> MlpPolicy:
+    """The MLP fitted to the memory's controller on its exemplar states; with ``mlp-dagger``,
+    after one DAgger round from ``starts`` (default 100) starts of ``default_rng([seed, 7])``."""
+    expert = memory.controller(options.pop("variant", "C-TI-FF"))
+    if name == "mlp":
+        return fit_mlp(
+            memory.states,
+            expert.batch(memory.states),
+            system.lower,
+            system.upper,
+            seed=seed,
+            **options,
+        )
+    starts = system.sample_starts(options.pop("starts", 100), np.random.default_rng([seed, 7]))
+    return dagger(system, expert, memory.states, starts, seed=seed, **options)
 
 
 def conditions(disturbances: Mapping[str, Sequence[float]]) -> list[tuple[str, float]]:
@@ -264,10 +300,10 @@ def compare(
     progress: bool = False,
 ) -> dict[str, Any]:
     """Compares controllers on each ``(system, memory)`` and writes the results to ``out``
-    (module docs). ``controllers`` are :class:`ControllerSpec` texts (default: every one that
-    applies: the memory's two only with a memory, the energy swing-up only where one is
-    derived); ``disturbances`` maps a kind of :data:`~mbilqr.evaluation.KINDS` to its sizes.
-    Returns the content of results.json."""
+    (module docs). ``controllers`` are :class:`ControllerSpec` texts (default: every one of
+    :data:`DEFAULTS` that applies: the memory's two only with a memory, the energy swing-up only
+    where one is derived); ``disturbances`` maps a kind of :data:`~mbilqr.evaluation.KINDS` to
+    its sizes. Returns the content of results.json."""
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     todo = conditions(disturbances or {})
@@ -305,7 +341,7 @@ def _made(
     if controllers is not None:
         return [make_controller(ControllerSpec.parse(c), system, memory, seed) for c in controllers]
     made = []
-    for name in CONTROLLERS:
+    for name in DEFAULTS:
         try:
             made.append(make_controller(ControllerSpec(name), system, memory, seed))
         except InvalidArgumentError as err:
