@@ -80,3 +80,5 @@ def test_no_energy_law_for_other_shapes() -> None:
         PendulumSwingUp(mbilqr.systems.cartpole())
     with pytest.raises(InvalidArgumentError):
         PendulumSwingUp(mbilqr.systems.pendulum(), gain=-1.0)
+    with pytest.raises(InvalidArgumentError, match="no gain"):
+        swing_up(mbilqr.systems.cartpole(), gain=3.0)

@@ -193,13 +193,24 @@ class CartPoleSwingUp(BaseController):
 def swing_up(system: System, **gains: float) -> PendulumSwingUp | CartPoleSwingUp:
     """The energy swing-up derived for ``system``'s shape (a single-hinge pendulum or a
     cart-pole), with ``gains`` passed to its constructor; InvalidArgumentError for any other
-    system (there is no energy law for it: it needs its own hand derivation)."""
+    system (there is no energy law for it: it needs its own hand derivation) or a gain that the
+    law does not have."""
     kinds = [kind for kind, _ in _joints(system)]
+    law: type[PendulumSwingUp] | type[CartPoleSwingUp]
     if kinds == [_HINGE]:
-        return PendulumSwingUp(system, **gains)
-    if kinds == [_SLIDE, _HINGE]:
-        return CartPoleSwingUp(system, **gains)
-    raise InvalidArgumentError(
-        f"no energy swing-up is derived for {system.name!r} (joints {list(system.joint_names)}): "
-        "it is hand-derived for a single-hinge pendulum and a cart-pole only"
-    )
+        law, names = PendulumSwingUp, {"gain"}
+    elif kinds == [_SLIDE, _HINGE]:
+        law, names = CartPoleSwingUp, {"energy_gain", "centring", "damping"}
+    else:
+        raise InvalidArgumentError(
+            f"no energy swing-up is derived for {system.name!r} (joints "
+            f"{list(system.joint_names)}): it is hand-derived for a single-hinge pendulum and a "
+            "cart-pole only"
+        )
+    unknown = sorted(set(gains) - names)
+    if unknown:
+        raise InvalidArgumentError(
+            f"{law.__name__} has no gain {', '.join(unknown)}; "
+            f"its gains: {', '.join(sorted(names))}"
+        )
+    return law(system, **gains)
