@@ -75,3 +75,31 @@ def test_bad_settings(system: mbilqr.System) -> None:
         IlqrMpc(system, horizon=0)
     with pytest.raises(InvalidArgumentError):
         IlqrMpc(system, horizon=10, iterations=0)
+
+
+def test_the_feedback_warm_start_rolls_out_the_shifted_law(system: mbilqr.System) -> None:
+    mpc = IlqrMpc(system, horizon=30, iterations=1, feedback=True)
+    x0 = features(np.pi - 0.3, 0.2)
+    u0 = mpc(x0)
+    first = system.solve(x0, np.zeros((30, 1)), max_iter=1, time_independent=False)
+    x1 = system.rollout(x0, (u0 + 0.05)[None])[1]  # a disturbed step
+    # the shifted law u_{k+1} + K_{k+1} (x^_k - x*_{k+1}) rolled out from x1 in plain MuJoCo
+    data = mujoco.MjData(system.model)
+    data.qpos[:], data.qvel[:] = system.from_features(x1)
+    U0 = np.zeros((30, 1))
+    for k in range(29):
+        dx = system.to_features(data.qpos, data.qvel) - first.X[k + 1]
+        U0[k] = np.clip(first.U[k + 1] + first.K[k + 1] @ dx, system.lower, system.upper)
+        data.ctrl[:] = U0[k]
+        mujoco.mj_step(system.model, data)
+    expected = system.solve(x1, U0, max_iter=1, time_independent=False)
+    np.testing.assert_allclose(mpc(x1), expected.U[0], atol=1e-12)
+    assert mpc.fresh().feedback
+    # without a disturbance the law's rollout is the shifted plan itself (to rounding)
+    plain = IlqrMpc(system, horizon=30, iterations=1)
+    plain(x0)
+    exact = system.rollout(x0, u0[None])[1]
+    np.testing.assert_allclose(mpc.fresh()(x0), u0)
+    twin = IlqrMpc(system, horizon=30, iterations=1, feedback=True)
+    twin(x0)
+    np.testing.assert_allclose(twin(exact), plain(exact), atol=1e-9)

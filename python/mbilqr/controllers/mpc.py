@@ -10,6 +10,13 @@ previous step's plan shifted by one step, ``U0 = [u*_1, ..., u*_{h-1}, u_tail]``
 the first control ``u*_0``. The first plan and the tail are zeros for :class:`IlqrMpc`. When a
 solve fails (MuJoCo finds a trial unstable), the shifted plan's first control is applied.
 
+With ``feedback=True`` the warm start is the shifted plan's feedback law rolled out from the
+current state instead of its open-loop controls: ``U0_k = clip(u*_{k+1} + K_{k+1} (x^_k -
+x*_{k+1}))``, ``x^_0 = x``, ``x^_{k+1} = f(x^_k, U0_k)`` (``K`` the solve's gains). On an
+unstable plant a disturbed state makes the open-loop controls diverge over a long horizon, and
+one iteration from that diverged rollout can lose the plant (docs/compare.md); the feedback
+warm start costs one more simulated rollout a step.
+
 :class:`MemoryWarmMpc` takes its first plan, its tail and its fallback from a memory's
 controller: the first plan is the memory's closed-loop rollout over the horizon from the
 current state, the tail is the memory's control at the plan's last predicted state, and the
@@ -38,7 +45,7 @@ FloatArray = npt.NDArray[np.float64]
 class IlqrMpc(BaseController):
     """Receding-horizon iLQR (module docs): ``horizon`` steps (h), ``iterations`` iLQR
     iterations a step, ``first_iterations`` for the first solve of a run (default:
-    ``iterations``)."""
+    ``iterations``), ``feedback`` the warm start by the shifted feedback law."""
 
     stateful = True
 
@@ -49,8 +56,10 @@ class IlqrMpc(BaseController):
         iterations: int = 1,
         *,
         first_iterations: int | None = None,
+        feedback: bool = False,
     ) -> None:
         self.system = system
+        self.feedback = bool(feedback)
         self.horizon = count("horizon", horizon)
         self.iterations = count("iterations", iterations)
         self.first_iterations = (
@@ -61,30 +70,51 @@ class IlqrMpc(BaseController):
         self._solver = system.ilqr(max_iter=self.iterations)
         self._first_solver = system.ilqr(max_iter=self.first_iterations)
         self.plan: FloatArray | None = None
+        self._law: tuple[FloatArray, FloatArray] | None = None
 
     def __call__(self, x: npt.ArrayLike, /) -> FloatArray:
         """Solves from ``x`` warm-started from the shifted plan; returns the plan's first
         control (the fallback's when the solve fails)."""
         state = np.asarray(x, dtype=np.float64)
         first = self.plan is None
-        U0 = self._first_plan(state) if self.plan is None else self.plan
+        U0 = self._first_plan(state) if self.plan is None else self._warm_start(state, self.plan)
         solver = self._first_solver if first else self._solver
         try:
             solution = solver.solve(state, U0)
         except DynamicsError:
-            self.plan = _shifted(U0, U0[-1])
+            self.plan, self._law = _shifted(U0, U0[-1]), None
             return self._fallback(state, U0)
         self.plan = _shifted(solution.U, self._tail(solution.X[-1]))
+        self._law = (np.asarray(solution.X)[1:-1], np.asarray(solution.K)[1:])
         return np.array(solution.U[0])
 
     def reset(self) -> None:
         """Forgets the plan."""
-        self.plan = None
+        self.plan, self._law = None, None
+
+    def _warm_start(self, x: FloatArray, plan: FloatArray) -> FloatArray:
+        """The initial controls of a solve after the first: the shifted plan, or with
+        ``feedback`` its feedback law rolled out from ``x`` (module docs)."""
+        if not self.feedback or self._law is None:
+            return plan
+        states, gains = self._law
+        system = self.system
+        physics = system.features.physics(x[None])
+        U0: FloatArray = plan.copy()
+        for k in range(len(gains)):
+            dx = system.features.of_physics(physics)[0] - states[k]
+            U0[k] = np.clip(plan[k] + gains[k] @ dx, system.lower, system.upper)
+            physics, _ = system.simulator.step(physics, U0[k][None])
+        return U0
 
     def fresh(self) -> IlqrMpc:
         """A controller with the same settings and no plan."""
         return IlqrMpc(
-            self.system, self.horizon, self.iterations, first_iterations=self.first_iterations
+            self.system,
+            self.horizon,
+            self.iterations,
+            first_iterations=self.first_iterations,
+            feedback=self.feedback,
         )
 
     def _first_plan(self, x: FloatArray) -> FloatArray:
@@ -113,8 +143,11 @@ class MemoryWarmMpc(IlqrMpc):
         iterations: int = 1,
         *,
         first_iterations: int | None = None,
+        feedback: bool = False,
     ) -> None:
-        super().__init__(system, horizon, iterations, first_iterations=first_iterations)
+        super().__init__(
+            system, horizon, iterations, first_iterations=first_iterations, feedback=feedback
+        )
         self.memory_controller = memory_controller
 
     def fresh(self) -> MemoryWarmMpc:
@@ -125,6 +158,7 @@ class MemoryWarmMpc(IlqrMpc):
             self.horizon,
             self.iterations,
             first_iterations=self.first_iterations,
+            feedback=self.feedback,
         )
 
     def _first_plan(self, x: FloatArray) -> FloatArray:

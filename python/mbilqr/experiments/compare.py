@@ -87,6 +87,21 @@ NOMINAL_SIZE = {
 }
 """The size of each kind that disturbs nothing (where a robustness curve starts)."""
 
+
+def _flag(text: str) -> bool:
+    """``1``/``true``/``yes`` or ``0``/``false``/``no``; ValueError otherwise."""
+    answers = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
+    if text.lower() not in answers:
+        raise ValueError(text)
+    return answers[text.lower()]
+
+
+_MPC: dict[str, Callable[[str], Any]] = {
+    "horizon": int,
+    "iterations": int,
+    "first_iterations": int,
+    "feedback": _flag,
+}
 _OPTIONS: dict[str, dict[str, Callable[[str], Any]]] = {
     "lqr": {},
     "energy": {
@@ -96,8 +111,8 @@ _OPTIONS: dict[str, dict[str, Callable[[str], Any]]] = {
         "damping": float,
         "samples": int,
     },
-    "mpc": {"horizon": int, "iterations": int, "first_iterations": int},
-    "warm-mpc": {"horizon": int, "iterations": int, "first_iterations": int, "variant": str},
+    "mpc": _MPC,
+    "warm-mpc": {**_MPC, "variant": str},
     "memory": {"variant": str},
     "mlp": {"max_iter": int, "variant": str},
     "mlp-dagger": {"max_iter": int, "variant": str, "starts": int},
