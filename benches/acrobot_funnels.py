@@ -64,7 +64,7 @@ def goal_lqr(system: mbilqr.System, rng: np.random.Generator, tests: int) -> Non
     lqr = GoalLqr(system)
     for s in (0.01, 0.03, 0.1):
         X = features(np.array([np.pi, 0.0, 0.0, 0.0]) + s * rng.standard_normal((tests, 4)))
-        result = mbilqr.evaluate(system, lqr, starts=X, latency_calls=1)
+        result = mbilqr.evaluate(system, lqr, starts=X, latency_calls=0)
         distance = np.median(np.linalg.norm(X - system.goal, axis=1))
         print(f"goal LQR, std {s}: median distance {distance:.3f}, held", end=" ")
         print(share(int(result.held.sum()), tests))
@@ -82,7 +82,7 @@ def tracking(system: mbilqr.System, memory: mbilqr.Memory, rng: np.random.Genera
             q = np.array([np.arctan2(x0[0], x0[1]), np.arctan2(x0[2], x0[3]), x0[4], x0[5]])
             start = features((q + s * rng.standard_normal(4))[None])
             run = mbilqr.evaluate(
-                system, Follow(memory, rows), starts=start, steps=len(rows), latency_calls=1
+                system, Follow(memory, rows), starts=start, steps=len(rows), latency_calls=0
             )
             hits += int(run.final_distance[0] <= system.eps)
         print(f"own TD law from its start, std {s}: within eps at step H {share(hits, len(ids))}")
@@ -92,7 +92,7 @@ def nearest(system: mbilqr.System, memory: mbilqr.Memory, tests: int) -> None:
     """Measurement 3."""
     for variant in ("A", "C-TD", "C-TI", "C-TI-FF"):
         result = mbilqr.evaluate(
-            system, memory.controller(variant), n_tests=tests, seed=12345, latency_calls=1
+            system, memory.controller(variant), n_tests=tests, seed=12345, latency_calls=0
         )
         print(f"1-NN {variant}: success {share(int(result.success.sum()), tests)}")
 

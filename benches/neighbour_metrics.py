@@ -35,7 +35,7 @@ def _cells(result: mbilqr.evaluation.Evaluation) -> list[str]:
     for hits in (result.success, result.held):
         low, high = wilson(int(hits.sum()), result.n_tests)
         cells.append(f"{100 * hits.mean():.1f} % [{100 * low:.1f}, {100 * high:.1f}]")
-    return [*cells, f"{result.latency.median_us:.2f}"]
+    return [*cells, f"{result.timed.median_us:.2f}"]
 
 
 def main() -> None:

@@ -44,7 +44,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
-    latency = result.latency
+    latency = result.timed
     rule = f", the value choice among {args.k}" if args.selection == "value" else ""
     print(
         f"{args.variant}{rule} on {system.name} ({len(memory)} exemplars): "
