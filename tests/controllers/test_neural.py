@@ -8,12 +8,11 @@ from pathlib import Path
 import mujoco  # type: ignore[import-untyped]
 import numpy as np
 import pytest
+import sklearn.neural_network as sklearn_nn  # a test dependency (pyproject's test extra)
 
 import mbilqr
 from mbilqr.controllers import MlpPolicy, dagger, fit_mlp
 from tests.pendulum import solved_memory
-
-sklearn_nn = pytest.importorskip("sklearn.neural_network")
 
 
 @pytest.fixture(scope="module")

@@ -88,7 +88,6 @@ def test_defaults_skip_what_does_not_apply(tmp_path: Path) -> None:
 
 
 def test_an_mlp_row(tmp_path: Path, memory: mbilqr.Memory) -> None:
-    pytest.importorskip("sklearn")
     summary = compare(
         [(mbilqr.systems.pendulum(), memory)],
         tmp_path,
