@@ -7,7 +7,7 @@ memory (:mod:`~mbilqr.controllers.mpc`), and an MLP fitted to a memory, with one
 
 from __future__ import annotations
 
-from mbilqr.controllers.base import BaseController, ControllerProtocol, lockstep
+from mbilqr.controllers.base import BaseController, BatchController, ControllerProtocol, lockstep
 from mbilqr.controllers.energy import CartPoleSwingUp, PendulumSwingUp, pole_parameters, swing_up
 from mbilqr.controllers.lqr import BasinSwitch, GoalLqr, goal_linearization
 from mbilqr.controllers.memory import KERNELS, SELECTIONS, VARIANTS, MemoryController
@@ -20,6 +20,7 @@ __all__ = [
     "VARIANTS",
     "BaseController",
     "BasinSwitch",
+    "BatchController",
     "CartPoleSwingUp",
     "ControllerProtocol",
     "GoalLqr",

@@ -25,7 +25,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["BaseController", "ControllerProtocol", "lockstep"]
+__all__ = ["BaseController", "BatchController", "ControllerProtocol", "lockstep"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -80,6 +80,20 @@ class BaseController(ABC):
         twin = copy.deepcopy(self)
         twin.reset()
         return twin
+
+
+class BatchController(BaseController):
+    """A controller written for batches: subclasses implement :meth:`batch`, and a single
+    step is the batch of one row, ``u = batch(x[None])[0]``."""
+
+    @abstractmethod
+    def batch(self, X: npt.ArrayLike, /) -> FloatArray:
+        """The controls (B, m) of states (B, n)."""
+
+    def __call__(self, x: npt.ArrayLike, /) -> FloatArray:
+        """The control (m,) of one state (n,): ``batch(x[None])[0]``."""
+        u: FloatArray = self.batch(np.asarray(x, dtype=np.float64)[None])[0]
+        return u
 
 
 def lockstep(controller: ControllerProtocol, runs: int) -> Callable[[FloatArray], Any]:

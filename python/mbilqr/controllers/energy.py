@@ -32,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from mbilqr.checks import positive
-from mbilqr.controllers.base import BaseController
+from mbilqr.controllers.base import BatchController
 from mbilqr.errors import InvalidArgumentError, ModelError
 from mbilqr.systems import System
 
@@ -103,7 +103,7 @@ def _sign(values: FloatArray) -> FloatArray:
     return np.where(values >= 0.0, 1.0, -1.0)
 
 
-class PendulumSwingUp(BaseController):
+class PendulumSwingUp(BatchController):
     """``u = clip(k (E* - E) sign(thd) + b thd)`` for a single-hinge pendulum (module docs);
     ``gain`` is k (control units per joule), ``E*`` the goal's energy. The default k = 10 is in
     the middle of the gains {5, 10, 20} that swing up all 100 starts of ``benches/energy_grid.py``
@@ -126,11 +126,6 @@ class PendulumSwingUp(BaseController):
         qpos, qvel = self.features.from_features(X)
         return self.pole.energy(qpos[..., 0], qvel[..., 0])
 
-    def __call__(self, x: npt.ArrayLike, /) -> FloatArray:
-        """The control for one state (n,)."""
-        u: FloatArray = self.batch(np.asarray(x, dtype=np.float64)[None])[0]
-        return u
-
     def batch(self, X: npt.ArrayLike, /) -> FloatArray:
         """The controls (B, 1) for states (B, n)."""
         _, qvel = self.features.from_features(X)
@@ -140,7 +135,7 @@ class PendulumSwingUp(BaseController):
         return U
 
 
-class CartPoleSwingUp(BaseController):
+class CartPoleSwingUp(BatchController):
     """``u = clip(k_E (E* - E) sign(-l thd cos th) - k_x x - k_v xdot)`` for a cart (a slide
     along x) carrying a pole (a hinge about y) (module docs); ``E*`` is the goal's energy.
 
@@ -174,11 +169,6 @@ class CartPoleSwingUp(BaseController):
         """The pole's energy ``E`` in the cart's frame of states (B, n)."""
         qpos, qvel = self.features.from_features(X)
         return self.pole.energy(qpos[..., 1], qvel[..., 1])
-
-    def __call__(self, x: npt.ArrayLike, /) -> FloatArray:
-        """The control for one state (n,)."""
-        u: FloatArray = self.batch(np.asarray(x, dtype=np.float64)[None])[0]
-        return u
 
     def batch(self, X: npt.ArrayLike, /) -> FloatArray:
         """The controls (B, 1) for states (B, n)."""

@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from mbilqr._core import solve_dare
-from mbilqr.controllers.base import BaseController, ControllerProtocol
+from mbilqr.controllers.base import BaseController, BatchController, ControllerProtocol
 from mbilqr.systems import System
 
 __all__ = ["BasinSwitch", "GoalLqr", "goal_linearization"]
@@ -33,18 +33,13 @@ def goal_linearization(system: System) -> tuple[FloatArray, FloatArray, FloatArr
     return A[0], B[0], np.asarray(P), np.asarray(K)
 
 
-class GoalLqr(BaseController):
+class GoalLqr(BatchController):
     """``u = clip(-K (x - x_G), lower, upper)`` with the DARE gain at the goal."""
 
     def __init__(self, system: System) -> None:
         _, _, self.P, self.K = goal_linearization(system)
         self.goal = system.goal.copy()
         self.lower, self.upper = system.lower.copy(), system.upper.copy()
-
-    def __call__(self, x: npt.ArrayLike, /) -> FloatArray:
-        """The control for one state (n,)."""
-        u: FloatArray = self.batch(np.asarray(x, dtype=np.float64)[None])[0]
-        return u
 
     def batch(self, X: npt.ArrayLike, /) -> FloatArray:
         """The controls (B, m) for states (B, n)."""

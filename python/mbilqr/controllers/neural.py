@@ -24,7 +24,7 @@ import numpy.typing as npt
 
 from mbilqr.checks import count
 from mbilqr.checks import seed as check_seed
-from mbilqr.controllers.base import BaseController, ControllerProtocol
+from mbilqr.controllers.base import BatchController, ControllerProtocol
 from mbilqr.errors import CorruptFileError, ShapeError
 from mbilqr.systems import System
 
@@ -33,7 +33,7 @@ __all__ = ["MlpPolicy", "dagger", "fit_mlp"]
 FloatArray = npt.NDArray[np.float64]
 
 
-class MlpPolicy(BaseController):
+class MlpPolicy(BatchController):
     """The MLP policy of the module docs: ``weights[l]`` (in, out) and ``biases[l]`` (out,)
     per layer, the state standardization ``mean``, ``std`` (n,), the bounds (m,)."""
 
@@ -52,11 +52,6 @@ class MlpPolicy(BaseController):
         self.lower, self.upper = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
         if len(self.weights) != len(self.biases) or not self.weights:
             raise ShapeError("an MLP needs as many bias vectors as weight matrices, at least one")
-
-    def __call__(self, x: npt.ArrayLike, /) -> FloatArray:
-        """The control for one state (n,)."""
-        u: FloatArray = self.batch(np.asarray(x, dtype=np.float64)[None])[0]
-        return u
 
     def batch(self, X: npt.ArrayLike, /) -> FloatArray:
         """The controls (B, m) for states (B, n)."""
