@@ -182,6 +182,7 @@ class Solution:
         V_ti: ArrayLike | None = None,
         Vx_ti: ArrayLike | None = None,
         Vxx_ti: ArrayLike | None = None,
+        mu: float = 0.0,
     ) -> Solution: ...
     @property
     def X(self) -> FloatArray: ...
@@ -209,6 +210,8 @@ class Solution:
     def converged(self) -> bool: ...
     @property
     def terminal_distance(self) -> float: ...
+    @property
+    def mu(self) -> float: ...
     @property
     def horizon(self) -> int: ...
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]: ...
@@ -242,7 +245,13 @@ class ILQR:
         mu_init 1, mu_min 1e-6, mu_max 1e10, mu_factor 1.6, alphas 10^(-0.3 i) for i < 11,
         forward "auto")."""
     def solve(
-        self, x0: ArrayLike, U0: ArrayLike, *, time_independent: bool = False
+        self,
+        x0: ArrayLike,
+        U0: ArrayLike,
+        *,
+        time_independent: bool = False,
+        final_gains: bool | None = None,
+        mu_init: _Real | None = None,
     ) -> Solution: ...
     def goal_riccati(self) -> FloatArray: ...
     @property

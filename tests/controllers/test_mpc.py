@@ -27,16 +27,38 @@ def test_many_iterations_give_the_offline_solves_first_control(system: mbilqr.Sy
     np.testing.assert_allclose(mpc(x0), offline.U[0], atol=1e-5)
 
 
-def test_each_step_solves_from_the_shifted_plan(system: mbilqr.System) -> None:
-    mpc = IlqrMpc(system, horizon=30, iterations=2)
-    x0 = features(0.3, 1.0)
+@pytest.mark.parametrize("carry_mu", [True, False])
+@pytest.mark.parametrize("final_gains", [True, False])
+def test_each_step_solves_from_the_shifted_plan(
+    system: mbilqr.System, carry_mu: bool, final_gains: bool
+) -> None:
+    mpc = IlqrMpc(system, horizon=30, iterations=2, final_gains=final_gains, carry_mu=carry_mu)
+    x0 = features(np.pi - 0.4, 0.5)
     u0 = mpc(x0)
-    first = system.solve(x0, np.zeros((30, 1)), max_iter=2, time_independent=False)
+    ilqr = system.ilqr(max_iter=2)
+    first = ilqr.solve(x0, np.zeros((30, 1)), final_gains=final_gains)
     np.testing.assert_array_equal(u0, first.U[0])
     x1 = system.rollout(x0, u0[None])[1]
     shifted = np.vstack((first.U[1:], np.zeros((1, 1))))
-    second = system.solve(x1, shifted, max_iter=2, time_independent=False)
+    mu = first.mu if carry_mu else None
+    second = ilqr.solve(x1, shifted, final_gains=final_gains, mu_init=mu)
+    np.testing.assert_array_equal(mpc.plan, shifted)
     np.testing.assert_array_equal(mpc(x1), second.U[0])
+    np.testing.assert_array_equal(mpc.plan[:-1], second.U[1:])
+
+
+def test_the_carried_regularization_changes_the_next_solve(system: mbilqr.System) -> None:
+    # the oracle the carry test above relies on: the first solve ends with another mu than
+    # the solver's initial one, and the second solve's plan depends on it
+    ilqr = system.ilqr(max_iter=2)
+    x0 = features(np.pi - 0.4, 0.5)
+    first = ilqr.solve(x0, np.zeros((30, 1)), final_gains=False)
+    assert first.mu != 1.0
+    x1 = system.rollout(x0, first.U[:1])[1]
+    shifted = np.vstack((first.U[1:], np.zeros((1, 1))))
+    carried = ilqr.solve(x1, shifted, final_gains=False, mu_init=first.mu)
+    reset = ilqr.solve(x1, shifted, final_gains=False)
+    assert np.abs(carried.U - reset.U).max() > 1e-9
 
 
 def test_fresh_and_reset_forget_the_plan(system: mbilqr.System) -> None:
@@ -81,7 +103,8 @@ def test_the_feedback_warm_start_rolls_out_the_shifted_law(system: mbilqr.System
     mpc = IlqrMpc(system, horizon=30, iterations=1, feedback=True)
     x0 = features(np.pi - 0.3, 0.2)
     u0 = mpc(x0)
-    first = system.solve(x0, np.zeros((30, 1)), max_iter=1, time_independent=False)
+    ilqr = system.ilqr(max_iter=1)
+    first = ilqr.solve(x0, np.zeros((30, 1)), final_gains=False)
     x1 = system.rollout(x0, (u0 + 0.05)[None])[1]  # a disturbed step
     # the shifted law u_{k+1} + K_{k+1} (x^_k - x*_{k+1}) rolled out from x1 in plain MuJoCo
     data = mujoco.MjData(system.model)
@@ -92,7 +115,7 @@ def test_the_feedback_warm_start_rolls_out_the_shifted_law(system: mbilqr.System
         U0[k] = np.clip(first.U[k + 1] + first.K[k + 1] @ dx, system.lower, system.upper)
         data.ctrl[:] = U0[k]
         mujoco.mj_step(system.model, data)
-    expected = system.solve(x1, U0, max_iter=1, time_independent=False)
+    expected = ilqr.solve(x1, U0, final_gains=False, mu_init=first.mu)
     np.testing.assert_allclose(mpc(x1), expected.U[0], atol=1e-12)
     assert mpc.fresh().feedback
     # without a disturbance the law's rollout is the shifted plan itself (to rounding)

@@ -156,6 +156,7 @@ def test_solutions_and_pendulums_pickle(solver: mbilqr.ILQR) -> None:
     for name in ["X", "U", "K", "K_ti", "k_ti", "cost_history"]:
         np.testing.assert_array_equal(getattr(back, name), getattr(sol, name))
     assert (back.cost, back.iterations, back.converged) == (sol.cost, sol.iterations, sol.converged)
+    assert back.mu == sol.mu
     p = pickle.loads(pickle.dumps(mbilqr.AnalyticPendulum(dt=0.03, damping=0.1)))
     assert (p.dt, p.damping) == (0.03, 0.1)
 
@@ -220,3 +221,45 @@ def test_bad_problem_data_are_typed_errors(solver: mbilqr.ILQR) -> None:
         mbilqr.ILQR(p, Q, R, QF, GOAL, forward="sideways")  # type: ignore[arg-type]
     with pytest.raises(errors.InvalidArgumentError):
         mbilqr.AnalyticPendulum(dt=-1.0)
+
+
+def test_without_final_gains_k_iterations_linearize_k_times() -> None:
+    class Counting(Wrapped):
+        def __init__(self) -> None:
+            super().__init__()
+            self.linearizations = 0
+
+        def linearize(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            self.linearizations += 1
+            return super().linearize(x, u)
+
+    x0, u0 = features(0.4, 0.5), np.zeros((40, 1))
+    for k in (1, 3):
+        full, short = Counting(), Counting()
+        opts: dict[str, Any] = {"max_iter": k, "tol": 0.0, "grad_tol": 0.0}
+        a = mbilqr.ILQR(full, Q, R, QF, GOAL, **opts).solve(x0, u0)
+        b = mbilqr.ILQR(short, Q, R, QF, GOAL, **opts).solve(x0, u0, final_gains=False)
+        assert (full.linearizations, short.linearizations) == (k + 1, k)
+        np.testing.assert_array_equal(a.U, b.U)
+        assert a.iterations == b.iterations == k
+
+
+def test_a_solves_mu_init_equals_the_solvers_option(pendulum: mbilqr.AnalyticPendulum) -> None:
+    x0, u0 = features(2.5, 0.5), np.zeros((40, 1))
+    for mu in (0.0, 0.01, np.float32(3.0)):
+        a = mbilqr.ILQR(pendulum, Q, R, QF, GOAL, max_iter=3, mu_init=float(mu)).solve(x0, u0)
+        b = mbilqr.ILQR(pendulum, Q, R, QF, GOAL, max_iter=3).solve(x0, u0, mu_init=mu)
+        np.testing.assert_array_equal(a.U, b.U)
+        np.testing.assert_array_equal(a.K, b.K)
+        assert a.mu == b.mu and np.isfinite(b.mu) and b.mu >= 0
+
+
+def test_bad_solve_options_are_invalid_arguments(solver: mbilqr.ILQR) -> None:
+    x0, u0 = features(0.0, 0.0), np.zeros((5, 1))
+    with pytest.raises(errors.InvalidArgumentError, match="final_gains"):
+        solver.solve(x0, u0, time_independent=True, final_gains=False)
+    for mu in (-1.0, np.nan, np.inf):
+        with pytest.raises(errors.InvalidArgumentError, match="mu_init"):
+            solver.solve(x0, u0, mu_init=mu)
+    with pytest.raises(TypeError, match="real number"):
+        solver.solve(x0, u0, mu_init="1")  # type: ignore[arg-type]

@@ -9,7 +9,7 @@
 //! `μ_min`) on success.
 //!
 //! After the loop, one more backward pass at the final trajectory gives the gains `K_k` that
-//! belong to it. [`Ilqr::solve`] can also return the paper's time-independent gains
+//! belong to it (unless [`SolveOptions::final_gains`] is off, as online MPC wants). [`Ilqr::solve`] can also return the paper's time-independent gains
 //! (section II-D): the backward pass rerun with the terminal value `V_H = P_G`, the DARE
 //! solution of the dynamics linearized at the goal.
 
@@ -140,6 +140,48 @@ impl Default for IlqrOptions {
     }
 }
 
+/// The choices of one [`Ilqr::solve_with`] call; [`Ilqr::solve`] is `solve_with` with the
+/// defaults and its `time_independent`.
+///
+/// With `final_gains` off, the loop's last linearization and backward pass are the last ones:
+/// `max_iter = k` linearizes k times, not k + 1, and the returned gains are those of the last
+/// iteration's backward pass, computed at the trajectory before that iteration's accepted step
+/// (the same trajectory when the iteration converged or its line search failed). Receding-horizon
+/// control solves every step with `k = 1` and carries `mu_init = Solution::mu` from one step
+/// to the next.
+///
+/// ```
+/// use mbilqr_core::{Ilqr, IlqrOptions, Pendulum, QuadraticCost, SolveOptions};
+/// let eye = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+/// let cost = QuadraticCost::new(&eye, &[0.1], &eye, vec![0.0, -1.0, 0.0], None).unwrap();
+/// let ilqr = Ilqr::new(cost, Some(vec![-0.4]), Some(vec![0.4]), IlqrOptions { max_iter: 1, ..Default::default() }).unwrap();
+/// let quick = SolveOptions { final_gains: false, mu_init: Some(0.5), ..Default::default() };
+/// let sol = ilqr.solve_with(&mut Pendulum::default(), &[0.0, 1.0, 0.0], &[0.1; 50], &quick).unwrap();
+/// assert_eq!((sol.iterations, sol.gains.len()), (1, 150));
+/// assert!(sol.mu >= 0.0 && sol.mu.is_finite());
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolveOptions {
+    /// Also compute the paper's time-independent gains (needs `final_gains`).
+    pub time_independent: bool,
+    /// Re-linearize at the final trajectory and run one more backward pass there, so that the
+    /// gains belong to the returned trajectory (default); off: see the type's docs.
+    pub final_gains: bool,
+    /// The initial regularization `μ` of this solve instead of [`IlqrOptions::mu_init`]
+    /// (finite, `>= 0`), e.g. the previous solve's [`Solution::mu`].
+    pub mu_init: Option<f64>,
+}
+
+impl Default for SolveOptions {
+    fn default() -> Self {
+        Self {
+            time_independent: false,
+            final_gains: true,
+            mu_init: None,
+        }
+    }
+}
+
 /// A solved trajectory with its feedback gains (all arrays flat, row-major).
 ///
 /// Its cost is the cost of its trajectory, which is the rollout of its controls, and its
@@ -199,6 +241,9 @@ pub struct Solution {
     pub converged: bool,
     /// `||x_H - x_G||_2`.
     pub terminal_distance: f64,
+    /// The regularization `μ` at the end of the iterations (what the next solve of a receding
+    /// horizon may start from, [`SolveOptions::mu_init`]).
+    pub mu: f64,
 }
 
 impl Solution {
@@ -300,21 +345,49 @@ impl Ilqr {
         u_init: &[f64],
         time_independent: bool,
     ) -> Result<Solution> {
+        let options = SolveOptions {
+            time_independent,
+            ..Default::default()
+        };
+        self.solve_with(dynamics, x0, u_init, &options)
+    }
+
+    /// [`Ilqr::solve`] with the per-solve choices of [`SolveOptions`].
+    ///
+    /// Errors: those of `solve`, and `time_independent` without `final_gains` or a `mu_init`
+    /// that is negative or not finite ([`Error::InvalidArgument`]).
+    pub fn solve_with<D: Dynamics + ?Sized>(
+        &self,
+        dynamics: &mut D,
+        x0: &[f64],
+        u_init: &[f64],
+        options: &SolveOptions,
+    ) -> Result<Solution> {
+        check_solve_options(options)?;
         let (n, m) = self.check_problem(dynamics, x0, u_init)?;
         let mut run = Run::new(self, dynamics, x0, u_init)?;
+        run.mu = options.mu_init.unwrap_or(self.options.mu_init);
         let mut converged = false;
         let mut iterations = 0;
+        let mut last_pass_ok = false;
         while iterations < self.options.max_iter && !converged {
             iterations += 1;
-            match run.iterate()? {
+            let step = run.iterate()?;
+            last_pass_ok = !matches!(step, Step::PassFailed);
+            match step {
                 Step::Continue => {}
                 Step::Converged => converged = true,
-                Step::Stalled => break,
+                Step::Stalled | Step::PassFailed => break,
             }
         }
-        run.linearize()?;
-        let gains = run.final_pass(None, None, None)?.gains;
-        let (ti_gains, ti_feedforward, ti_value) = if time_independent {
+        let mu = run.mu;
+        let gains = if options.final_gains || !last_pass_ok {
+            run.linearize()?;
+            run.final_pass(None, None, None)?.gains
+        } else {
+            run.gains.gains.clone()
+        };
+        let (ti_gains, ti_feedforward, ti_value) = if options.time_independent {
             let (ti, value) = run.ti_pass()?;
             (Some(ti.gains), Some(ti.kff), Some(value))
         } else {
@@ -336,6 +409,7 @@ impl Ilqr {
             ti_value,
             iterations,
             converged,
+            mu,
         })
     }
 
@@ -407,7 +481,25 @@ fn distance(x: &[f64], y: &[f64]) -> f64 {
 enum Step {
     Continue,
     Converged,
+    /// The line search failed with `μ` at its cap: the gains are the current trajectory's.
     Stalled,
+    /// The backward pass failed even at `μ_max`: no gains of this iteration.
+    PassFailed,
+}
+
+/// The checks of [`Ilqr::solve_with`] on its [`SolveOptions`].
+fn check_solve_options(options: &SolveOptions) -> Result<()> {
+    if options.time_independent && !options.final_gains {
+        return Err(Error::InvalidArgument(
+            "the time-independent pass needs final_gains: it runs at the final trajectory's linearization".into(),
+        ));
+    }
+    match options.mu_init {
+        Some(mu) if !(mu >= 0.0 && mu.is_finite()) => Err(Error::InvalidArgument(format!(
+            "mu_init must be a finite number >= 0, got {mu}"
+        ))),
+        _ => Ok(()),
+    }
 }
 
 /// The state of one solve: the nominal trajectory, its derivatives and the workspaces.
@@ -476,7 +568,7 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
     fn iterate(&mut self) -> Result<Step> {
         self.linearize()?;
         if !self.backward(None, None, None)? {
-            return Ok(Step::Stalled);
+            return Ok(Step::PassFailed);
         }
         let opts = &self.problem.options;
         if self.feedforward_norm() < opts.grad_tol && self.mu < 1e-5 {
@@ -808,5 +900,145 @@ mod tests {
             ),
             Err(Error::InvalidArgument(_))
         ));
+    }
+
+    /// [`DoubleIntegrator`] counting its linearizations.
+    struct Counting(usize);
+
+    impl Dynamics for Counting {
+        fn state_dim(&self) -> usize {
+            2
+        }
+        fn control_dim(&self) -> usize {
+            1
+        }
+        fn rollout(&mut self, x0: &[f64], us: &[f64], xs: &mut [f64]) -> Result<()> {
+            DoubleIntegrator.rollout(x0, us, xs)
+        }
+        fn linearize(
+            &mut self,
+            xs: &[f64],
+            us: &[f64],
+            a: &mut [f64],
+            b: &mut [f64],
+        ) -> Result<()> {
+            self.0 += 1;
+            DoubleIntegrator.linearize(xs, us, a, b)
+        }
+    }
+
+    #[test]
+    fn without_final_gains_k_iterations_linearize_k_times() {
+        let p = problem(1.0);
+        let quick = SolveOptions {
+            final_gains: false,
+            ..Default::default()
+        };
+        for k in 1..4 {
+            let options = IlqrOptions {
+                max_iter: k,
+                tol: 0.0,
+                grad_tol: 0.0,
+                ..Default::default()
+            };
+            let p =
+                Ilqr::new(p.cost().clone(), Some(vec![-1.0]), Some(vec![1.0]), options).unwrap();
+            let (mut full, mut short) = (Counting(0), Counting(0));
+            let a = p.solve(&mut full, &[1.0, 0.0], &[0.0; 30], false).unwrap();
+            let b = p
+                .solve_with(&mut short, &[1.0, 0.0], &[0.0; 30], &quick)
+                .unwrap();
+            assert_eq!((full.0, short.0), (k + 1, k));
+            assert_eq!((a.us, a.xs, a.cost_history), (b.us, b.xs, b.cost_history));
+        }
+    }
+
+    #[test]
+    fn without_final_gains_a_converged_solve_returns_its_trajectorys_gains() {
+        // An unbounded LQ problem without regularization: iteration 1 steps to the optimum,
+        // iteration 2 finds no feed-forward there, so its pass is the final pass.
+        let options = IlqrOptions {
+            mu_init: 0.0,
+            max_iter: 2,
+            ..Default::default()
+        };
+        let p = Ilqr::new(problem(1.0).cost().clone(), None, None, options).unwrap();
+        let quick = SolveOptions {
+            final_gains: false,
+            ..Default::default()
+        };
+        let a = p
+            .solve(&mut DoubleIntegrator, &[1.0, 0.0], &[0.0; 30], false)
+            .unwrap();
+        let b = p
+            .solve_with(&mut DoubleIntegrator, &[1.0, 0.0], &[0.0; 30], &quick)
+            .unwrap();
+        assert!(b.converged && b.iterations == 2);
+        assert_eq!((b.us, b.gains), (a.us, a.gains));
+    }
+
+    #[test]
+    fn mu_init_of_a_solve_equals_the_option_and_mu_is_reported() {
+        let p = problem(0.5);
+        for mu in [0.0, 1e-3, 10.0] {
+            let options = IlqrOptions {
+                mu_init: mu,
+                max_iter: 3,
+                ..Default::default()
+            };
+            let q =
+                Ilqr::new(p.cost().clone(), Some(vec![-0.5]), Some(vec![0.5]), options).unwrap();
+            let a = q
+                .solve(&mut DoubleIntegrator, &[1.0, 0.0], &[0.0; 40], false)
+                .unwrap();
+            let carried = SolveOptions {
+                mu_init: Some(mu),
+                ..Default::default()
+            };
+            let short = IlqrOptions {
+                max_iter: 3,
+                ..Default::default()
+            };
+            let r = Ilqr::new(p.cost().clone(), Some(vec![-0.5]), Some(vec![0.5]), short).unwrap();
+            let b = r
+                .solve_with(&mut DoubleIntegrator, &[1.0, 0.0], &[0.0; 40], &carried)
+                .unwrap();
+            assert_eq!(
+                (a.us, a.gains, a.mu.to_bits()),
+                (b.us, b.gains, b.mu.to_bits())
+            );
+            assert!(b.mu >= 0.0 && b.mu.is_finite());
+        }
+    }
+
+    #[test]
+    fn bad_solve_options_are_invalid_arguments() {
+        let p = problem(1.0);
+        let bad = [
+            SolveOptions {
+                time_independent: true,
+                final_gains: false,
+                mu_init: None,
+            },
+            SolveOptions {
+                mu_init: Some(-1.0),
+                ..Default::default()
+            },
+            SolveOptions {
+                mu_init: Some(f64::NAN),
+                ..Default::default()
+            },
+            SolveOptions {
+                mu_init: Some(f64::INFINITY),
+                ..Default::default()
+            },
+        ];
+        for options in bad {
+            let result = p.solve_with(&mut DoubleIntegrator, &[1.0, 0.0], &[0.0; 5], &options);
+            assert!(
+                matches!(result, Err(Error::InvalidArgument(_))),
+                "{options:?}"
+            );
+        }
     }
 }

@@ -51,7 +51,7 @@ pub use cost::{QuadraticCost, StageDerivatives};
 pub use dare::{Dare, DareOptions, solve_dare, solve_dare_with};
 pub use dynamics::{AffinePolicy, Dynamics};
 pub use error::{Error, Result};
-pub use ilqr::{ForwardPass, Ilqr, IlqrOptions, Solution};
+pub use ilqr::{ForwardPass, Ilqr, IlqrOptions, Solution, SolveOptions};
 pub use kdtree::{KdTree, Neighbor, Scratch, UsedMask};
 pub use memory::{Exemplars, Memory, Metadata};
 pub use pages::huge_copy_of;

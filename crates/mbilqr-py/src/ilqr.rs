@@ -4,7 +4,7 @@
 use mbilqr_core::backward::{BackwardPass, PassInputs, PassOptions};
 use mbilqr_core::cost::{QuadraticCost, StageDerivatives};
 use mbilqr_core::dynamics::Dynamics;
-use mbilqr_core::ilqr::{Ilqr, IlqrOptions, Solution};
+use mbilqr_core::ilqr::{Ilqr, IlqrOptions, Solution, SolveOptions};
 use mbilqr_core::pendulum::Pendulum;
 use numpy::{PyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -149,8 +149,11 @@ impl PyIlqr {
 
     /// Runs iLQR from x0 (n,) with initial controls U0 (H, m), clipped to the bounds. With
     /// `time_independent`, also returns the TI gains (terminal value V_H = P_G of the DARE at
-    /// the goal).
-    #[pyo3(signature = (x0, U0, *, time_independent = false))]
+    /// the goal). `final_gains=False` skips the last linearization and backward pass (K is
+    /// then the last iteration's); `mu_init` overrides the solver's initial regularization for
+    /// this solve (e.g. the previous solve's `Solution.mu`). None: the core's
+    /// `SolveOptions::default()`.
+    #[pyo3(signature = (x0, U0, *, time_independent = false, final_gains = None, mu_init = None))]
     #[allow(non_snake_case)]
     fn solve(
         &self,
@@ -158,6 +161,8 @@ impl PyIlqr {
         x0: &Bound<'_, PyAny>,
         U0: &Bound<'_, PyAny>,
         time_independent: bool,
+        final_gains: Option<bool>,
+        mu_init: Option<Real>,
     ) -> PyResult<PySolution> {
         let (n, m) = (
             self.problem.cost().state_dim(),
@@ -166,7 +171,12 @@ impl PyIlqr {
         let x0 = read(x0, "x0", &[Some(n)])?.data;
         let u0 = read(U0, "U0", &[None, Some(m)])?.data;
         let problem = &self.problem;
-        let sol = self.with_dynamics(py, |d| problem.solve(d, &x0, &u0, time_independent))?;
+        let options = SolveOptions {
+            time_independent,
+            final_gains: final_gains.unwrap_or(SolveOptions::default().final_gains),
+            mu_init: mu_init.map(|m| m.0),
+        };
+        let sol = self.with_dynamics(py, |d| problem.solve_with(d, &x0, &u0, &options))?;
         PySolution::from_core(py, sol)
     }
 
@@ -279,6 +289,10 @@ pub(crate) struct PySolution {
     /// ||x_H - x_G||.
     #[pyo3(get)]
     terminal_distance: f64,
+    /// The regularization mu at the end of the iterations (a receding horizon's next
+    /// `solve(mu_init=...)`).
+    #[pyo3(get)]
+    mu: f64,
 }
 
 impl PySolution {
@@ -314,6 +328,7 @@ impl PySolution {
             iterations: s.iterations,
             converged: s.converged,
             terminal_distance: s.terminal_distance,
+            mu: s.mu,
         })
     }
 }
@@ -321,7 +336,7 @@ impl PySolution {
 #[pymethods]
 impl PySolution {
     #[new]
-    #[pyo3(signature = (X, U, K, K_ti, cost, cost_history, iterations, converged, terminal_distance, k_ti = None, V_ti = None, Vx_ti = None, Vxx_ti = None))]
+    #[pyo3(signature = (X, U, K, K_ti, cost, cost_history, iterations, converged, terminal_distance, k_ti = None, V_ti = None, Vx_ti = None, Vxx_ti = None, mu = 0.0))]
     #[allow(non_snake_case, clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -338,6 +353,7 @@ impl PySolution {
         V_ti: Option<&Bound<'_, PyAny>>,
         Vx_ti: Option<&Bound<'_, PyAny>>,
         Vxx_ti: Option<&Bound<'_, PyAny>>,
+        mu: f64,
     ) -> PyResult<Self> {
         let u = read(U, "U", &[None, None])?;
         let (h, m) = (u.shape[0], u.shape[1]);
@@ -381,6 +397,7 @@ impl PySolution {
             iterations,
             converged,
             terminal_distance,
+            mu,
         })
     }
 
@@ -413,6 +430,7 @@ impl PySolution {
             let array = array.as_ref().map(|a| a.clone_ref(py));
             args.push(array.into_pyobject(py)?.into_any());
         }
+        args.push(s.mu.into_pyobject(py)?.into_any());
         Ok((slf.get_type().into_any(), PyTuple::new(py, args)?))
     }
 

@@ -17,6 +17,13 @@ unstable plant a disturbed state makes the open-loop controls diverge over a lon
 one iteration from that diverged rollout can lose the plant (docs/compare.md); the feedback
 warm start costs one more simulated rollout a step.
 
+Each solve skips iLQR's last linearization (``solve(final_gains=False)``): ``iterations = k``
+linearizes the horizon k times, not k + 1, and the gains of the feedback warm start are those
+of the solve's last backward pass. Each solve after the first starts from the regularization
+the previous one ended with (``mu_init = solution.mu``), so a step that needed a large ``mu``
+does not make the next step rediscover it. ``final_gains=True`` and ``carry_mu=False`` restore
+the plain solve (benches/mpc_step.py measures both).
+
 :class:`MemoryWarmMpc` takes its first plan, its tail and its fallback from a memory's
 controller: the first plan is the memory's closed-loop rollout over the horizon from the
 current state, the tail is the memory's control at the plan's last predicted state, and the
@@ -45,7 +52,8 @@ FloatArray = npt.NDArray[np.float64]
 class IlqrMpc(BaseController):
     """Receding-horizon iLQR (module docs): ``horizon`` steps (h), ``iterations`` iLQR
     iterations a step, ``first_iterations`` for the first solve of a run (default:
-    ``iterations``), ``feedback`` the warm start by the shifted feedback law."""
+    ``iterations``), ``feedback`` the warm start by the shifted feedback law, ``final_gains``
+    and ``carry_mu`` the solve's options (module docs)."""
 
     stateful = True
 
@@ -57,9 +65,13 @@ class IlqrMpc(BaseController):
         *,
         first_iterations: int | None = None,
         feedback: bool = False,
+        final_gains: bool = False,
+        carry_mu: bool = True,
     ) -> None:
         self.system = system
         self.feedback = bool(feedback)
+        self.final_gains = bool(final_gains)
+        self.carry_mu = bool(carry_mu)
         self.horizon = count("horizon", horizon)
         self.iterations = count("iterations", iterations)
         self.first_iterations = (
@@ -71,6 +83,7 @@ class IlqrMpc(BaseController):
         self._first_solver = system.ilqr(max_iter=self.first_iterations)
         self.plan: FloatArray | None = None
         self._law: tuple[FloatArray, FloatArray] | None = None
+        self._mu: float | None = None
 
     def __call__(self, x: npt.ArrayLike, /) -> FloatArray:
         """Solves from ``x`` warm-started from the shifted plan; returns the plan's first
@@ -80,17 +93,18 @@ class IlqrMpc(BaseController):
         U0 = self._first_plan(state) if self.plan is None else self._warm_start(state, self.plan)
         solver = self._first_solver if first else self._solver
         try:
-            solution = solver.solve(state, U0)
+            solution = solver.solve(state, U0, final_gains=self.final_gains, mu_init=self._mu)
         except DynamicsError:
             self.plan, self._law = _shifted(U0, U0[-1]), None
             return self._fallback(state, U0)
+        self._mu = solution.mu if self.carry_mu else None
         self.plan = _shifted(solution.U, self._tail(solution.X[-1]))
         self._law = (np.asarray(solution.X)[1:-1], np.asarray(solution.K)[1:])
         return np.array(solution.U[0])
 
     def reset(self) -> None:
-        """Forgets the plan."""
-        self.plan, self._law = None, None
+        """Forgets the plan and the carried regularization."""
+        self.plan, self._law, self._mu = None, None, None
 
     def _warm_start(self, x: FloatArray, plan: FloatArray) -> FloatArray:
         """The initial controls of a solve after the first: the shifted plan, or with
@@ -115,6 +129,8 @@ class IlqrMpc(BaseController):
             self.iterations,
             first_iterations=self.first_iterations,
             feedback=self.feedback,
+            final_gains=self.final_gains,
+            carry_mu=self.carry_mu,
         )
 
     def _first_plan(self, x: FloatArray) -> FloatArray:
@@ -144,9 +160,17 @@ class MemoryWarmMpc(IlqrMpc):
         *,
         first_iterations: int | None = None,
         feedback: bool = False,
+        final_gains: bool = False,
+        carry_mu: bool = True,
     ) -> None:
         super().__init__(
-            system, horizon, iterations, first_iterations=first_iterations, feedback=feedback
+            system,
+            horizon,
+            iterations,
+            first_iterations=first_iterations,
+            feedback=feedback,
+            final_gains=final_gains,
+            carry_mu=carry_mu,
         )
         self.memory_controller = memory_controller
 
@@ -159,6 +183,8 @@ class MemoryWarmMpc(IlqrMpc):
             self.iterations,
             first_iterations=self.first_iterations,
             feedback=self.feedback,
+            final_gains=self.final_gains,
+            carry_mu=self.carry_mu,
         )
 
     def _first_plan(self, x: FloatArray) -> FloatArray:

@@ -101,6 +101,8 @@ _MPC: dict[str, Callable[[str], Any]] = {
     "iterations": int,
     "first_iterations": int,
     "feedback": _flag,
+    "final_gains": _flag,
+    "carry_mu": _flag,
 }
 _OPTIONS: dict[str, dict[str, Callable[[str], Any]]] = {
     "lqr": {},
