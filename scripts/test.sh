@@ -9,6 +9,15 @@ python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e ".[test]"
 
+# `mbilqr render` draws offscreen through MuJoCo's EGL backend (Mesa); its tests need libEGL.
+if ! ldconfig -p | grep -q 'libEGL_mesa\.so\.0'; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        apt-get install -y -q --no-install-recommends libegl1 libegl-mesa0 libgl1-mesa-dri
+    else
+        echo "test.sh: the render tests need libEGL (Debian: libegl1 libegl-mesa0)" >&2
+    fi
+fi
+
 # The property tests draw the same cases on every run unless PROPTEST_RNG_SEED is set.
 PROPTEST_RNG_SEED="${PROPTEST_RNG_SEED:-20261212}" cargo test --workspace --release --locked
 .venv/bin/python -m pytest -q

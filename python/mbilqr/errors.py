@@ -22,6 +22,7 @@ __all__ = [
     "ModelError",
     "NonFiniteError",
     "NotPositiveDefiniteError",
+    "RenderError",
     "RiccatiError",
     "ShapeError",
     "SimulationError",
@@ -103,6 +104,11 @@ class MemoryFileExistsError(MbilqrError, FileExistsError):
 
 class ModelError(MbilqrError, ValueError):
     """A MuJoCo model does not compile, or cannot be controlled by mbilqr (no actuator, ...)."""
+
+
+class RenderError(MbilqrError, RuntimeError):
+    """MuJoCo cannot render here (no OpenGL backend: ``MUJOCO_GL=egl`` needs libEGL, ``osmesa``
+    needs libOSMesa), or the video encoder failed."""
 
 
 class SpecError(MbilqrError, ValueError):

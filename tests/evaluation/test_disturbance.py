@@ -6,6 +6,9 @@ by the latency probe."""
 from __future__ import annotations
 
 import itertools
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import mujoco  # type: ignore[import-untyped]
 import numpy as np
@@ -13,9 +16,10 @@ import numpy.typing as npt
 import pytest
 
 import mbilqr
-from mbilqr.controllers import BaseController, GoalLqr
+from mbilqr.controllers import BaseController, GoalLqr, IlqrMpc
 from mbilqr.errors import InvalidArgumentError
 from mbilqr.evaluation import Disturbance, evaluate, perturbed
+from mbilqr.memory.executors import local_pool
 
 
 @pytest.fixture(scope="module")
@@ -246,3 +250,38 @@ def test_bad_disturbances(system: mbilqr.System) -> None:
             disturbance=Disturbance(push=1.0, push_joint="elbow"),
         )
     assert Disturbance.of("noise", 0.1) == Disturbance(actuator_noise=0.1)
+
+
+class Unpicklable(Counting):
+    """A stateful controller holding a lock (which does not pickle)."""
+
+    def __init__(self) -> None:
+        super().__init__([])
+        self.lock = threading.Lock()
+
+    def fresh(self) -> Unpicklable:
+        return Unpicklable()
+
+
+@pytest.mark.slow
+def test_a_stateful_run_on_a_process_pool_equals_the_one_process_run(
+    system: mbilqr.System,
+) -> None:
+    mpc = IlqrMpc(system, horizon=20, iterations=1)
+    disturbance = Disturbance(actuator_noise=0.1, observation_noise=0.01, push=0.5)
+    args: dict[str, Any] = {"n_tests": 20, "seed": 3, "steps": 30, "latency_calls": 0}
+    here = evaluate(system, mpc, disturbance=disturbance, **args)
+    with local_pool(2) as pool:
+        there = evaluate(system, mpc, disturbance=disturbance, executor=pool, **args)
+    for field in ("starts", "distances", "controls", "cost", "unstable_step", "success"):
+        np.testing.assert_array_equal(getattr(there, field), getattr(here, field))
+    # the noise did reach the runs: each episode's controls differ from the undisturbed ones
+    calm = evaluate(system, mpc, **args)
+    assert (np.abs(calm.controls - here.controls).max(axis=(1, 2)) > 0).all()
+
+
+def test_a_controller_that_does_not_pickle_is_refused_before_any_work(
+    system: mbilqr.System,
+) -> None:
+    with ThreadPoolExecutor(1) as pool, pytest.raises(InvalidArgumentError, match="pickle"):
+        evaluate(system, Unpicklable(), n_tests=2, steps=3, latency_calls=0, executor=pool)

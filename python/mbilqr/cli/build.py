@@ -4,48 +4,20 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-from concurrent.futures import Executor
-from typing import Any
 
 from mbilqr.cli.info import describe
 from mbilqr.cli.types import Subparsers, count, seed
-from mbilqr.errors import BuildError, InvalidArgumentError
-from mbilqr.memory import Memory, local_pool
+from mbilqr.cli.workers import add_workers, executor_of
+from mbilqr.memory import Memory
 from mbilqr.systems import BUILTIN, load_system
 
 __all__ = ["add_build"]
 
 
-def _dask_executor(address: str, stack: contextlib.ExitStack) -> tuple[Executor, int]:
-    """A Dask executor on the scheduler at ``address`` and twice its thread count; the client
-    is closed with ``stack``."""
-    try:
-        from distributed import Client
-    except ImportError as err:
-        raise BuildError("--dask needs Dask: pip install 'mbilqr[dask]'") from err
-    client: Any = stack.enter_context(Client(address))  # type: ignore[no-untyped-call]
-    threads = sum(client.nthreads().values())
-    return client.get_executor(pure=False), 2 * max(threads, 1)
-
-
-def _executor(
-    args: argparse.Namespace, stack: contextlib.ExitStack
-) -> tuple[Executor | None, int | None]:
-    """The executor of ``--workers`` or ``--dask`` (None: the builder's default pool) and the
-    attempts to keep in flight on it (None: the builder's default)."""
-    if args.workers is not None and args.dask is not None:
-        raise InvalidArgumentError("give --workers or --dask, not both")
-    if args.workers is not None:
-        return stack.enter_context(local_pool(args.workers)), None
-    if args.dask is not None:
-        return _dask_executor(args.dask, stack)
-    return None, None
-
-
 def _build(args: argparse.Namespace) -> int:
     """Build (or resume building) a memory file and print what it holds."""
     with contextlib.ExitStack() as stack:
-        executor, batch = _executor(args, stack)
+        executor, batch = executor_of(args, stack)
         system = load_system(args.system)
         memory = Memory.build(
             system,
@@ -86,8 +58,7 @@ def add_build(sub: Subparsers) -> None:
     p.add_argument("--solutions", type=count, required=True, help="kept solutions to collect")
     p.add_argument("--seed", type=seed, default=0, help="random seed (default 0)")
     p.add_argument("-o", "--output", required=True, help="the memory file to write")
-    p.add_argument("--workers", type=count, help="local worker processes (default: one per CPU)")
-    p.add_argument("--dask", metavar="ADDRESS", help="run on the Dask scheduler at ADDRESS")
+    add_workers(p, "one per CPU")
     p.add_argument("--max-attempts", type=count, help="stop with an error after this many attempts")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_build)

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 
 from mbilqr.cli.types import Subparsers, count, seed
+from mbilqr.cli.workers import add_workers, executor_of
 from mbilqr.errors import InvalidArgumentError
 from mbilqr.evaluation import KINDS
 from mbilqr.experiments.compare import CONTROLLERS, DEFAULT_SIZES, compare
@@ -47,17 +49,20 @@ def _systems(args: argparse.Namespace) -> list[tuple[System, MemoryStore | None]
 def _compare(args: argparse.Namespace) -> int:
     """Run the comparison and print where its report is."""
     disturbances = dict(parse_disturbance(text) for text in args.disturbance or [])
-    summary = compare(
-        _systems(args),
-        args.output,
-        controllers=args.controllers,
-        tests=args.tests,
-        slow_tests=args.slow_tests,
-        disturbances=disturbances,
-        seed=args.seed,
-        steps=args.steps,
-        progress=args.progress,
-    )
+    with contextlib.ExitStack() as stack:
+        executor, _ = executor_of(args, stack)
+        summary = compare(
+            _systems(args),
+            args.output,
+            controllers=args.controllers,
+            tests=args.tests,
+            slow_tests=args.slow_tests,
+            disturbances=disturbances,
+            seed=args.seed,
+            steps=args.steps,
+            progress=args.progress,
+            executor=executor,
+        )
     print(
         f"{args.output}/report.md: {len(summary['rows'])} rows in {summary['wall_s']:.0f} s "
         f"({', '.join(dict.fromkeys(r['controller'] for r in summary['rows']))})"
@@ -105,5 +110,6 @@ def add_compare(sub: Subparsers) -> None:
     p.add_argument("--seed", type=seed, default=0, help="seed of starts and noise (default 0)")
     p.add_argument("--steps", type=count, help="control steps per run (default 2H)")
     p.add_argument("--progress", action="store_true", help="show a progress bar per run")
+    add_workers(p, "none: MPC runs in this process")
     p.add_argument("-o", "--output", required=True, help="the output folder")
     p.set_defaults(func=_compare)

@@ -102,6 +102,17 @@ class IlqrMpc(BaseController):
         self._law = (np.asarray(solution.X)[1:-1], np.asarray(solution.K)[1:])
         return np.array(solution.U[0])
 
+    def __getstate__(self) -> dict[str, Any]:
+        """The settings and the run state, without the solvers (rebuilt on unpickling), so that
+        an MPC can run on a process pool's workers."""
+        return {k: v for k, v in self.__dict__.items() if k not in ("_solver", "_first_solver")}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """The pickled state, with the solvers rebuilt from the system."""
+        self.__dict__.update(state)
+        self._solver = self.system.ilqr(max_iter=self.iterations)
+        self._first_solver = self.system.ilqr(max_iter=self.first_iterations)
+
     def reset(self) -> None:
         """Forgets the plan and the carried regularization."""
         self.plan, self._law, self._mu = None, None, None

@@ -11,6 +11,11 @@ that MuJoCo finds unstable (and resets) fails, and ``unstable_step`` says when.
 A controller implements :class:`~mbilqr.controllers.ControllerProtocol`. A stateful one (a
 single-use :class:`mbilqr.Controller` remembers the exemplars it spent, an MPC its plan) gets
 one fresh copy per episode, stepped one state at a time (still in lockstep with the others).
+Such a controller's Python loop is the slow part of a run (an MPC solve per step and episode),
+so with an ``executor`` (any ``concurrent.futures.Executor``: mbilqr's local process pool, Dask)
+its episodes run in slices of ``ceil(B / 16)`` on the executor's workers, which get a pickled
+copy of the controller and the system. Each episode draws its noise from its own stream and
+gets its own fresh copy, so the result equals the one-process result bit for bit.
 
 A :class:`~mbilqr.evaluation.disturbance.Disturbance` adds actuator and observation noise,
 pushes, or a wrong model (the run simulates a perturbed copy of the system while the controller
@@ -21,7 +26,10 @@ the true states and the applied (noisy, clipped) controls, which the result keep
 
 from __future__ import annotations
 
+import math
+import pickle
 import time
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from typing import Any
 
@@ -126,11 +134,12 @@ class _Run:
 
 
 def _perturbations(
-    system: System, disturbance: Disturbance, episodes: int, steps: int, seed: int
+    system: System, disturbance: Disturbance, episodes: int, steps: int, seed: int, first: int
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The scaled draws of ``disturbance``: the velocity kicks and the observation noise, both
-    on full-physics states (B, steps, 1+nq+nv), and the actuator noise (B, steps, m)."""
-    actuator, observation, pushes = disturbance.draws(seed, episodes, steps, system)
+    """The scaled draws of ``disturbance`` for episodes ``first, ...``: the velocity kicks and
+    the observation noise, both on full-physics states (B, steps, 1+nq+nv), and the actuator
+    noise (B, steps, m)."""
+    actuator, observation, pushes = disturbance.draws(seed, episodes, steps, system, first)
     kick = np.zeros(1 + system.model.nq + system.model.nv)
     kick[1 + system.model.nq + disturbance.push_dof(system)] = disturbance.push
     noise = disturbance.observation_noise * np.concatenate(
@@ -148,10 +157,12 @@ def _simulate(
     disturbance: Disturbance,
     seed: int,
     progress: bool,
+    first: int = 0,
 ) -> _Run:
-    """The closed loop on ``system`` from ``starts`` (B, n) under ``disturbance``."""
+    """The closed loop on ``system`` from ``starts`` (B, n) under ``disturbance``; the starts
+    are the run's episodes ``first, ..., first + B - 1`` (their noise streams)."""
     B, n, m = starts.shape[0], system.state_dim, system.control_dim
-    kicks, noise, actuator = _perturbations(system, disturbance, B, steps, seed)
+    kicks, noise, actuator = _perturbations(system, disturbance, B, steps, seed, first)
     physics = system.features.physics(starts)
     policy = lockstep(controller, B)
     run = _Run(
@@ -170,6 +181,44 @@ def _simulate(
         run.unstable[reset & (run.unstable < 0)] = k
         run.X[:, k + 1] = system.features.of_physics(physics)
     return run
+
+
+_SLICES = 16
+"""A stateful controller's episodes run on an executor in this many slices (at most)."""
+
+
+def _simulate_on(
+    executor: Executor,
+    system: System,
+    controller: ControllerProtocol,
+    starts: FloatArray,
+    steps: int,
+    disturbance: Disturbance,
+    seed: int,
+) -> _Run:
+    """:func:`_simulate` in slices of episodes on ``executor`` (module docs), joined."""
+    try:
+        pickle.dumps(controller)
+    except Exception as err:
+        raise InvalidArgumentError(
+            f"the controller {type(controller).__name__} cannot be sent to the executor's "
+            f"workers ({err}); evaluate it without an executor"
+        ) from err
+    size = math.ceil(starts.shape[0] / _SLICES)
+    firsts = range(0, starts.shape[0], size)
+    futures = [
+        executor.submit(
+            _simulate, system, controller, starts[a : a + size], steps, disturbance, seed, False, a
+        )
+        for a in firsts
+    ]
+    parts = [f.result() for f in futures]
+    return _Run(
+        np.concatenate([p.X for p in parts]),
+        np.concatenate([p.seen for p in parts]),
+        np.concatenate([p.U for p in parts]),
+        np.concatenate([p.unstable for p in parts]),
+    )
 
 
 def _cost(system: System, X: FloatArray, U: FloatArray) -> FloatArray:
@@ -209,6 +258,7 @@ def evaluate(
     disturbance: Disturbance | None = None,
     keep_trajectories: bool = False,
     progress: bool = False,
+    executor: Executor | None = None,
 ) -> Evaluation:
     """Runs ``controller`` in closed loop on ``system`` from ``n_tests`` random starts.
 
@@ -226,6 +276,8 @@ def evaluate(
         disturbance: noise, pushes or a wrong model (module docs); None disturbs nothing.
         keep_trajectories: keep the states of every episode in ``Evaluation.trajectories``.
         progress: show a tqdm bar over the control steps.
+        executor: runs a stateful controller's episodes in slices on its workers (module
+            docs; the controller must pickle); a stateless one always runs here, in one batch.
 
     Returns:
         The per-episode :class:`Evaluation`.
@@ -251,7 +303,11 @@ def evaluate(
         )
     )
     t0 = time.perf_counter()
-    run = _simulate(plant, controller, x0, steps, disturbance, seed, progress)
+    run = (
+        _simulate_on(executor, plant, controller, x0, steps, disturbance, seed)
+        if executor is not None and controller.stateful
+        else _simulate(plant, controller, x0, steps, disturbance, seed, progress)
+    )
     wall = time.perf_counter() - t0
     return _result(
         system, controller, x0, run, disturbance, latency_calls, seed, wall, keep_trajectories

@@ -96,31 +96,36 @@ class Disturbance:
         return int(system.model.jnt_dofadr[names.index(joint)])
 
     def draws(
-        self, seed: int, episodes: int, steps: int, system: System
+        self, seed: int, episodes: int, steps: int, system: System, first: int = 0
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """The episodes' standard draws: actuator (B, steps, m), observation
-        (B, steps, nq + nv) and push signs (B, steps) (zero where no push falls), each only
-        when its size is not 0 (else zeros)."""
+        """The standard draws of episodes ``first, ..., first + episodes - 1``: actuator
+        (B, steps, m), observation (B, steps, nq + nv) and push signs (B, steps) (zero where
+        no push falls), each only when its size is not 0 (else zeros). Episode i's draws
+        depend on ``(seed, i)`` alone, so any split of a run's episodes draws the same."""
         m, coords = system.control_dim, system.model.nq + system.model.nv
-        actuator = _normal(self.actuator_noise, seed, 0, episodes, (steps, m))
-        observation = _normal(self.observation_noise, seed, 1, episodes, (steps, coords))
+        actuator = _normal(self.actuator_noise, seed, 0, range(first, first + episodes), (steps, m))
+        observation = _normal(
+            self.observation_noise, seed, 1, range(first, first + episodes), (steps, coords)
+        )
         pushes = np.zeros((episodes, steps))
         period = max(1, round(self.push_every_s / system.timestep))
         if self.push > 0:
             at = np.arange(period, steps, period)
-            for i in range(episodes):
+            for row, i in enumerate(range(first, first + episodes)):
                 rng = np.random.default_rng([seed, _STREAM, 2, i])
-                pushes[i, at] = rng.choice([-1.0, 1.0], size=at.size)
+                pushes[row, at] = rng.choice([-1.0, 1.0], size=at.size)
         return actuator, observation, pushes
 
 
-def _normal(size: float, seed: int, kind: int, episodes: int, shape: tuple[int, int]) -> FloatArray:
-    """Standard normal draws (episodes, *shape), episode i from ``default_rng([seed, 5,
+def _normal(
+    size: float, seed: int, kind: int, episodes: range, shape: tuple[int, int]
+) -> FloatArray:
+    """Standard normal draws (len(episodes), *shape), episode i from ``default_rng([seed, 5,
     kind, i])``; zeros when ``size`` is 0."""
-    out = np.zeros((episodes, *shape))
+    out = np.zeros((len(episodes), *shape))
     if size > 0:
-        for i in range(episodes):
-            out[i] = np.random.default_rng([seed, _STREAM, kind, i]).standard_normal(shape)
+        for row, i in enumerate(episodes):
+            out[row] = np.random.default_rng([seed, _STREAM, kind, i]).standard_normal(shape)
     return out
 
 

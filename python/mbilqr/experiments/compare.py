@@ -23,6 +23,7 @@ import csv
 import json
 import time
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -283,8 +284,10 @@ def _evaluate_all(
     seed: int,
     steps: int | None,
     progress: bool,
+    executor: Executor | None,
 ) -> list[dict[str, Any]]:
-    """The rows of one controller on one system under every condition."""
+    """The rows of one controller on one system under every condition (a stateful
+    controller's episodes on ``executor`` when one is given)."""
     slow = bool(made.controller.stateful)
     starts = system.sample_starts(min(tests, slow_tests) if slow else tests, seed)
     rows = []
@@ -299,6 +302,7 @@ def _evaluate_all(
             latency_calls=_LATENCY_CALLS[slow] if kind == "nominal" else 0,
             disturbance=disturbance,
             progress=progress,
+            executor=executor,
         )
         rows.append(_row(system, made, kind, size, result))
     return rows
@@ -315,12 +319,15 @@ def compare(
     seed: int = 0,
     steps: int | None = None,
     progress: bool = False,
+    executor: Executor | None = None,
 ) -> dict[str, Any]:
     """Compares controllers on each ``(system, memory)`` and writes the results to ``out``
     (module docs). ``controllers`` are :class:`ControllerSpec` texts (default: every one of
     :data:`DEFAULTS` that applies: the memory's two only with a memory, the energy swing-up only
     where one is derived); ``disturbances`` maps a kind of :data:`~mbilqr.evaluation.KINDS` to
-    its sizes. Returns the content of results.json."""
+    its sizes; ``executor`` runs the stateful controllers' (MPC's) episodes on its workers
+    (:func:`mbilqr.evaluate`; the same results as without). Returns the content of
+    results.json."""
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     todo = conditions(disturbances or {})
@@ -329,7 +336,9 @@ def compare(
     skipped: list[dict[str, str]] = []
     for system, memory in systems:
         for made in _made(system, memory, controllers, seed, skipped):
-            rows += _evaluate_all(system, made, todo, tests, slow_tests, seed, steps, progress)
+            rows += _evaluate_all(
+                system, made, todo, tests, slow_tests, seed, steps, progress, executor
+            )
     summary = {
         "seed": seed,
         "tests": tests,
