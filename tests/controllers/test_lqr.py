@@ -1,4 +1,5 @@
-"""LQR at the goal against scipy's DARE, and the basin switch against its two controllers."""
+"""LQR at the goal against scipy's DARE, and the basin and upright switches against their two
+controllers."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ import pytest
 import scipy.linalg
 
 import mbilqr
-from mbilqr.controllers import BasinSwitch, GoalLqr, goal_linearization
+from mbilqr.controllers import BasinSwitch, GoalLqr, UprightSwitch, goal_linearization, swing_up
+from mbilqr.errors import InvalidArgumentError
 from tests.pendulum import solved_memory
 
 
@@ -49,3 +51,29 @@ def test_the_switch_uses_lqr_inside_and_the_memory_outside() -> None:
     assert not switch.stateful
     single = BasinSwitch(lqr, rho, memory.controller("C-TI", single_use=True))
     assert single.stateful and single.fresh().outer is not single.outer
+
+
+def test_the_upright_switch_catches_by_the_poles_angle_and_rate() -> None:
+    system = mbilqr.systems.cartpole()
+    lqr, outer = GoalLqr(system), swing_up(system)
+    switch = UprightSwitch(lqr, outer, system, "pole", angle=0.5, rate=2.0)
+    rng = np.random.default_rng(0)
+    # poles near upright (pi) and elsewhere, wrapped either way, the cart anywhere
+    th = np.concatenate((np.pi + rng.uniform(-0.8, 0.8, 30), rng.uniform(-np.pi, np.pi, 10)))
+    th = th + 2 * np.pi * rng.integers(-1, 2, th.size)
+    thd = rng.uniform(-3, 3, th.size)
+    qpos = np.column_stack((rng.uniform(-2, 2, th.size), th))
+    qvel = np.column_stack((rng.uniform(-3, 3, th.size), thd))
+    X = system.to_features(qpos, qvel)
+    off = (th - np.pi + np.pi) % (2 * np.pi) - np.pi
+    inside = (np.abs(off) <= 0.5) & (np.abs(thd) <= 2.0)
+    assert inside.any() and not inside.all()
+    U = switch.batch(X)
+    for i, x in enumerate(X):
+        expected = lqr(x) if inside[i] else outer(x)
+        np.testing.assert_array_equal(U[i], expected)
+        np.testing.assert_array_equal(switch(x), expected)
+    with pytest.raises(InvalidArgumentError):
+        UprightSwitch(lqr, outer, system, "elbow", angle=0.5, rate=2.0)
+    with pytest.raises(InvalidArgumentError):
+        UprightSwitch(lqr, outer, system, "pole", angle=0.0, rate=2.0)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from mbilqr.controllers.base import BaseController, BatchController, ControllerProtocol, lockstep
 from mbilqr.controllers.energy import CartPoleSwingUp, PendulumSwingUp, pole_parameters, swing_up
-from mbilqr.controllers.lqr import BasinSwitch, GoalLqr, goal_linearization
+from mbilqr.controllers.lqr import BasinSwitch, GoalLqr, UprightSwitch, goal_linearization
 from mbilqr.controllers.memory import KERNELS, SELECTIONS, VARIANTS, MemoryController
 from mbilqr.controllers.mpc import IlqrMpc, MemoryWarmMpc, memory_rollout
 from mbilqr.controllers.neural import MlpPolicy, dagger, fit_mlp
@@ -29,6 +29,7 @@ __all__ = [
     "MemoryWarmMpc",
     "MlpPolicy",
     "PendulumSwingUp",
+    "UprightSwitch",
     "dagger",
     "fit_mlp",
     "goal_linearization",

@@ -22,7 +22,9 @@ power ``-m l a cos(th) thd`` with the lever ``l = axis_y p_z`` (the pole's x off
     u = clip(k_E (E* - E) sign(-l thd cos th) - k_x x - k_v xdot).
 
 Neither law catches the pole: wrap one in :class:`~mbilqr.controllers.BasinSwitch` with the goal
-LQR and a verified basin (:func:`mbilqr.evaluation.verify_basin`).
+LQR and a verified basin (:func:`mbilqr.evaluation.verify_basin`), or in
+:class:`~mbilqr.controllers.UprightSwitch`, which catches by the pole's angle and rate alone
+(what the cart-pole needs: docs/compare.md).
 """
 
 from __future__ import annotations
@@ -139,18 +141,18 @@ class CartPoleSwingUp(BatchController):
     """``u = clip(k_E (E* - E) sign(-l thd cos th) - k_x x - k_v xdot)`` for a cart (a slide
     along x) carrying a pole (a hinge about y) (module docs); ``E*`` is the goal's energy.
 
-    The default gains are the best of the 27-point grid of ``benches/energy_grid.py`` (100
-    starts of the built-in cart-pole, the goal LQR catching inside its verified basin;
-    docs/compare.md). Even they catch few swing-ups: the law pumps the pole's energy to the
-    goal's, but the pole rarely passes through the small verified basin with the cart centred
-    and at rest."""
+    The default gains are the best of the grid of ``benches/energy_grid.py`` (100 starts of
+    the built-in cart-pole, the goal LQR catching by the pole's angle and rate,
+    :class:`~mbilqr.controllers.UprightSwitch`; docs/compare.md). Caught inside the verified
+    basin instead, few swing-ups end at the goal: the pole rarely passes through that small
+    region with the cart centred and at rest."""
 
     def __init__(
         self,
         system: System,
         energy_gain: float = 5.0,
-        centring: float = 3.0,
-        damping: float = 0.3,
+        centring: float = 1.0,
+        damping: float = 1.0,
     ) -> None:
         joints = _joints(system)
         if [kind for kind, _ in joints] != [_SLIDE, _HINGE]:

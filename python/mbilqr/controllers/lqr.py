@@ -6,6 +6,9 @@ The goal linearization is ``x_{k+1} - x_G ~ A (x_k - x_G) + B u_k`` (at ``u = 0`
 ``u = clip(-K (x - x_G))``. Its cost-to-go ``V(x) = (x - x_G)' P (x - x_G)`` measures how far
 a state is from the goal; :class:`BasinSwitch` applies the LQR where ``V(x) <= rho`` and another
 controller elsewhere (the region is found by simulation: :func:`mbilqr.evaluation.verify_basin`).
+:class:`UprightSwitch` catches by the pole alone (Astrom & Furuta 2000): the LQR where one
+hinge is within ``angle`` of its goal angle and turns slower than ``rate``, whatever the other
+joints do, a region that is larger than the verified basin but not verified.
 """
 
 from __future__ import annotations
@@ -16,10 +19,12 @@ import numpy as np
 import numpy.typing as npt
 
 from mbilqr._core import solve_dare
+from mbilqr.checks import positive
 from mbilqr.controllers.base import BaseController, BatchController, ControllerProtocol
+from mbilqr.errors import InvalidArgumentError
 from mbilqr.systems import System
 
-__all__ = ["BasinSwitch", "GoalLqr", "goal_linearization"]
+__all__ = ["BasinSwitch", "GoalLqr", "UprightSwitch", "goal_linearization"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -72,7 +77,7 @@ class BasinSwitch(BaseController):
     def __call__(self, x: npt.ArrayLike, /) -> FloatArray:
         """The control for one state (n,)."""
         state = np.asarray(x, dtype=np.float64)
-        if self.lqr.value(state) <= self.rho:
+        if self.inside(state[None])[0]:
             return self.lqr(state)
         return np.asarray(self.outer(state), dtype=np.float64)
 
@@ -80,9 +85,14 @@ class BasinSwitch(BaseController):
         """The controls (B, m) for independent states (B, n)."""
         states = np.ascontiguousarray(X, dtype=np.float64)
         U = np.asarray(self.outer.batch(states), dtype=np.float64).reshape(len(states), -1)
-        inside = self.lqr.value(states) <= self.rho
+        inside = self.inside(states)
         U[inside] = self.lqr.batch(states[inside])
         return U
+
+    def inside(self, X: FloatArray) -> npt.NDArray[np.bool_]:
+        """Where the LQR applies: ``V(x) <= rho`` for states (B, n)."""
+        inside: npt.NDArray[np.bool_] = self.lqr.value(X) <= self.rho
+        return inside
 
     def reset(self) -> None:
         """Resets the outer controller."""
@@ -92,3 +102,41 @@ class BasinSwitch(BaseController):
         """The same switch over a fresh copy of the outer controller."""
         outer: Any = self.outer.fresh()
         return BasinSwitch(self.lqr, self.rho, outer)
+
+
+class UprightSwitch(BasinSwitch):
+    """``lqr(x)`` where hinge ``joint`` of ``system`` is within ``angle`` (rad) of its goal angle
+    and turns slower than ``rate`` (rad/s), ``outer(x)`` elsewhere (module docs)."""
+
+    def __init__(
+        self,
+        lqr: GoalLqr,
+        outer: ControllerProtocol,
+        system: System,
+        joint: str,
+        angle: float,
+        rate: float,
+    ) -> None:
+        super().__init__(lqr, float("nan"), outer)
+        self.system, self.joint = system, joint
+        self.angle, self.rate = positive("angle", angle), positive("rate", rate)
+        names = list(system.joint_names)
+        if joint not in names:
+            raise InvalidArgumentError(f"unknown joint {joint!r}; the joints are {names}")
+        self._q = int(system.model.jnt_qposadr[names.index(joint)])
+        self._v = int(system.model.jnt_dofadr[names.index(joint)])
+        self._goal = float(system.features.from_features(system.goal)[0][self._q])
+
+    def inside(self, X: FloatArray) -> npt.NDArray[np.bool_]:
+        """Where the LQR applies: ``|wrap(q - q_G)| <= angle`` and ``|qdot| <= rate``."""
+        qpos, qvel = self.system.features.from_features(X)
+        off = np.angle(np.exp(1j * (qpos[:, self._q] - self._goal)))
+        inside: npt.NDArray[np.bool_] = (np.abs(off) <= self.angle) & (
+            np.abs(qvel[:, self._v]) <= self.rate
+        )
+        return inside
+
+    def fresh(self) -> UprightSwitch:
+        """The same switch over a fresh copy of the outer controller."""
+        outer: Any = self.outer.fresh()
+        return UprightSwitch(self.lqr, outer, self.system, self.joint, self.angle, self.rate)

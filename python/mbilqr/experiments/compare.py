@@ -37,6 +37,7 @@ from mbilqr.controllers import (
     IlqrMpc,
     MemoryWarmMpc,
     MlpPolicy,
+    UprightSwitch,
     dagger,
     fit_mlp,
     swing_up,
@@ -60,13 +61,18 @@ __all__ = [
 
 CONTROLLERS = ("lqr", "energy", "mpc", "warm-mpc", "memory", "mlp", "mlp-dagger")
 """The controllers :func:`compare` can make, by name: LQR at the goal, the energy swing-up with
-an LQR catch inside the verified basin, online iLQR MPC, MPC warm-started from the memory, the
-memory's own controller, and an MLP fitted to the memory's controller on its exemplar states,
-directly or with one DAgger round (these two need scikit-learn and are not in the default
-set)."""
+an LQR catch (inside the verified basin, ``catch=basin``, the pendulum's default, or by the
+pole's angle and rate, ``catch=upright``, the cart-pole's: :data:`UPRIGHT`), online iLQR MPC,
+MPC warm-started from the memory, the memory's own controller, and an MLP fitted to the
+memory's controller on its exemplar states, directly or with one DAgger round (these two need
+scikit-learn and are not in the default set)."""
 
 DEFAULTS = CONTROLLERS[:5]
 """The controllers compared when none are named."""
+
+UPRIGHT = {"angle": 0.7, "rate": 4.0}
+"""The default catch region of ``energy:catch=upright``: the pole within 0.7 rad of upright and
+turning slower than 4 rad/s (the best of benches/energy_grid.py's grid on the cart-pole)."""
 
 DEFAULT_SIZES: dict[str, tuple[float, ...]] = {
     "noise": (0.05, 0.1, 0.2),
@@ -113,6 +119,9 @@ _OPTIONS: dict[str, dict[str, Callable[[str], Any]]] = {
         "centring": float,
         "damping": float,
         "samples": int,
+        "catch": str,
+        "angle": float,
+        "rate": float,
     },
     "mpc": _MPC,
     "warm-mpc": {**_MPC, "variant": str},
@@ -197,10 +206,7 @@ def make_controller(
     if spec.name == "lqr":
         controller = GoalLqr(system)
     elif spec.name == "energy":
-        samples = options.pop("samples", 500)
-        swing = swing_up(system, **options)
-        basin = verify_basin(system, samples=samples, seed=seed)
-        controller = BasinSwitch(GoalLqr(system), basin.rho, swing)
+        controller = _energy(system, options, seed)
     elif spec.name == "mpc":
         controller = IlqrMpc(system, **{"horizon": max(1, system.horizon // 2), **options})
     elif spec.name == "warm-mpc":
@@ -218,6 +224,21 @@ def make_controller(
         controller = _mlp(spec.name, system, stored, options, seed)
         offline = _memory_seconds(stored)
     return Made(spec.label, controller, offline + time.perf_counter() - began)
+
+
+def _energy(system: System, options: dict[str, Any], seed: int) -> BasinSwitch:
+    """The energy swing-up of ``system`` with its LQR catch (:data:`CONTROLLERS`)."""
+    kinds = system.joint_names  # one hinge: the pendulum; a slide and a hinge: the cart-pole
+    catch = options.pop("catch", "upright" if len(kinds) == 2 else "basin")
+    region = {key: options.pop(key, UPRIGHT[key]) for key in UPRIGHT}
+    samples = options.pop("samples", 500)
+    swing = swing_up(system, **options)
+    if catch == "upright":
+        return UprightSwitch(GoalLqr(system), swing, system, kinds[-1], **region)
+    if catch != "basin":
+        raise InvalidArgumentError(f"energy: catch must be basin or upright, got {catch!r}")
+    basin = verify_basin(system, samples=samples, seed=seed)
+    return BasinSwitch(GoalLqr(system), basin.rho, swing)
 
 
 def _mlp(
