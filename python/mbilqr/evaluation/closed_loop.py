@@ -132,6 +132,12 @@ class _Run:
     U: FloatArray
     unstable: IntArray
 
+    @classmethod
+    def joined(cls, parts: list[_Run]) -> _Run:
+        """The runs of consecutive slices of episodes as one run."""
+        fields = ("X", "seen", "U", "unstable")
+        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in fields))
+
 
 def _perturbations(
     system: System, disturbance: Disturbance, episodes: int, steps: int, seed: int, first: int
@@ -212,13 +218,7 @@ def _simulate_on(
         )
         for a in firsts
     ]
-    parts = [f.result() for f in futures]
-    return _Run(
-        np.concatenate([p.X for p in parts]),
-        np.concatenate([p.seen for p in parts]),
-        np.concatenate([p.U for p in parts]),
-        np.concatenate([p.unstable for p in parts]),
-    )
+    return _Run.joined([f.result() for f in futures])
 
 
 def _cost(system: System, X: FloatArray, U: FloatArray) -> FloatArray:
