@@ -13,7 +13,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -48,26 +47,25 @@ def small_memory() -> _core.Memory:
 
 
 def load_in_subprocess(*paths: str) -> dict[str, list[object]]:
-    """What `Memory.load` does with each path, in a fresh interpreter (10 s at most)."""
+    """What `Memory.load` does with each path, in a fresh interpreter; the child times each
+    load itself, so a busy machine's slow start and exit count only against the 120 s that
+    stop a hang."""
     done = subprocess.run(
         [sys.executable, "-c", LOAD_SPECIAL, *paths],
         capture_output=True,
         text=True,
-        timeout=10,
+        timeout=120,
         check=True,
     )
     result: dict[str, list[object]] = json.loads(done.stdout)
     return result
 
 
-@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")
 def test_a_fifo_and_dev_zero_are_refused_before_reading(tmp_path: Path) -> None:
     fifo = tmp_path / "memory.mbq"
     os.mkfifo(fifo)
-    special = [str(fifo)] + (["/dev/zero"] if os.path.exists("/dev/zero") else [])
-    started = time.perf_counter()
+    special = [str(fifo), "/dev/zero"]
     results = load_in_subprocess(*special)
-    assert time.perf_counter() - started < 10
     for path in special:
         message, took = results[path]
         assert isinstance(message, str) and message.startswith("CorruptFileError"), message
