@@ -148,6 +148,14 @@ def test_bad_arguments_are_typed_errors(
     assert not out.exists()
 
 
+def test_a_missing_folder_is_a_file_not_found_error(
+    cartpole: mbilqr.System, tmp_path: Path
+) -> None:
+    with pytest.raises(FileNotFoundError) as info:
+        render_video(cartpole, {"push": Push(0.1)}, tmp_path / "no" / "x.gif", steps=3)
+    assert info.value.filename == str(tmp_path / "no")
+
+
 def test_the_cli_keeps_an_existing_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "lqr.gif"
     argv = ["render", "--system", "pendulum", "--controllers", "lqr", "--fps", "50"]

@@ -99,10 +99,12 @@ def render_video(
     ``out`` (.gif or .mp4), one ``width x height`` panel each (module docs).
 
     Raises InvalidArgumentError (no controller, another suffix, a bad size), FileExistsError
-    (``out`` exists and not ``overwrite``), RenderError (no OpenGL, no ffmpeg for .mp4, the
+    (``out`` exists and not ``overwrite``), FileNotFoundError (its folder does not), RenderError (no OpenGL, no ffmpeg for .mp4, the
     encoder failed)."""
     path = Path(out)
     ffmpeg = _encoder(path)
+    if not path.parent.is_dir():
+        raise FileNotFoundError(errno.ENOENT, "no such folder for the video", str(path.parent))
     if path.exists() and not overwrite:
         raise FileExistsError(errno.EEXIST, "exists; pass overwrite=True to replace it", str(path))
     if not controllers:
