@@ -99,8 +99,8 @@ def render_video(
     ``out`` (.gif or .mp4), one ``width x height`` panel each (module docs).
 
     Raises InvalidArgumentError (no controller, another suffix, a bad size), FileExistsError
-    (``out`` exists and not ``overwrite``), FileNotFoundError (its folder does not), RenderError (no OpenGL, no ffmpeg for .mp4, the
-    encoder failed)."""
+    (``out`` exists and not ``overwrite``), FileNotFoundError (its folder does not),
+    RenderError (no OpenGL, no ffmpeg for .mp4, the encoder failed)."""
     path = Path(out)
     ffmpeg = _encoder(path)
     if not path.parent.is_dir():
