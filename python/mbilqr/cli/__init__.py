@@ -19,6 +19,7 @@ from mbilqr.cli.demo import add_demo
 from mbilqr.cli.evaluate import add_evaluate
 from mbilqr.cli.grow import add_grow
 from mbilqr.cli.info import add_info
+from mbilqr.cli.prune import add_prune
 from mbilqr.cli.reproduce import add_reproduce
 from mbilqr.cli.types import Parser, Subparsers
 from mbilqr.errors import MbilqrError
@@ -34,6 +35,7 @@ SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
     add_evaluate,
     add_build,
     add_grow,
+    add_prune,
     add_compare,
     add_info,
 ]

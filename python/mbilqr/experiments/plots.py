@@ -21,6 +21,7 @@ __all__ = [
     "fig2_phase",
     "fig3_success",
     "growth_curve",
+    "pruning_curve",
     "robustness_curves",
     "wrapped_angle",
 ]
@@ -125,6 +126,32 @@ def growth_curve(
             ax.plot(n, rate, style, color=color, marker="o", ms=3, label=f"{label}: {key}")
             ax.fill_between(n, low, high, color=color, alpha=0.15, lw=0)
     ax.set_xlabel("solutions in the memory")
+    ax.set_ylabel("held-out starts (%)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def pruning_curve(summary: Mapping[str, Any], path: str | os.PathLike[str]) -> None:
+    """Success and held rate on the held-out starts against the exemplars of every memory the
+    pruning tried (the unpruned one a star, the one taken a ring), with the 95 % intervals as
+    error bars; the exemplar axis is logarithmic."""
+    fig = Figure(figsize=(7, 4.5), dpi=110)
+    ax = fig.subplots()
+    rows = [summary["unpruned"], *summary["curve"]]
+    n = np.array([row["exemplars"] for row in rows], dtype=float)
+    for key, color, shift in (("success", "tab:green", 0.98), ("held", "tab:blue", 1.02)):
+        rate = np.array([100 * row[f"{key}_rate"] for row in rows])
+        band = np.array([[100 * row[f"{key}_ci95"][0], 100 * row[f"{key}_ci95"][1]] for row in rows])
+        errors = np.abs(band.T - rate)
+        ax.errorbar(n * shift, rate, yerr=errors, fmt="o", ms=4, color=color, capsize=2,
+                    label=key)
+        ax.plot(n[:1] * shift, rate[:1], "*", ms=12, color=color)
+        taken = [i for i, row in enumerate(rows) if row.get("taken")]
+        ax.plot(n[taken] * shift, rate[taken], "o", ms=11, mfc="none", mec=color, mew=1.5)
+    ax.set_xscale("log")
+    ax.set_xlabel("exemplars in the memory (star: unpruned; ring: taken)")
     ax.set_ylabel("held-out starts (%)")
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)

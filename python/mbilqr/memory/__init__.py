@@ -1,4 +1,4 @@
-"""The memory family: exemplar storage, building, growth (and, to come, pruning).
+"""The memory family: exemplar storage, building, growth and pruning.
 
 - :mod:`~mbilqr.memory.store`: :class:`MemoryStore`, the immutable exemplars, files, queries;
 - :mod:`~mbilqr.memory.memory`: :class:`Memory`, the store with :meth:`~Memory.build` and
@@ -8,7 +8,9 @@
 - :mod:`~mbilqr.memory.journal`: the resumable journal of a build;
 - :mod:`~mbilqr.memory.build_log`: the typed build log;
 - :mod:`~mbilqr.memory.executors`: the default worker pool and Ray;
-- :mod:`~mbilqr.memory.identity`: the system of a memory, found and checked.
+- :mod:`~mbilqr.memory.identity`: the system of a memory, found and checked;
+- :mod:`~mbilqr.memory.redundancy`: which exemplars predict each other's control laws;
+- :mod:`~mbilqr.memory.pruning`: removing exemplars within a tolerance of success and held.
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """The memory that users hold: the exemplar storage of :mod:`~mbilqr.memory.store` plus the
 ways to make it (:meth:`Memory.build`), extend it (:meth:`Memory.extend`), grow it where it
-fails (:meth:`Memory.grow`) and add solutions computed elsewhere (:meth:`Memory.add_solutions`)."""
+fails (:meth:`Memory.grow`), add solutions computed elsewhere (:meth:`Memory.add_solutions`) and
+prune it (:meth:`Memory.prune`)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import numpy.typing as npt
 
 from mbilqr._core import Solution
 from mbilqr.errors import InvalidArgumentError
-from mbilqr.memory import builder, growth
+from mbilqr.memory import builder, growth, pruning
 from mbilqr.memory.assemble import assemble
 from mbilqr.memory.attempt import Trajectory
 from mbilqr.memory.build_log import BuildLog
@@ -169,6 +170,45 @@ class Memory(MemoryStore):
             trajectories.append(trajectory)
         meta = {**self.meta, "added": int(self.meta.get("added", 0)) + len(trajectories)}
         return assemble(type(self), system, self, trajectories, meta, self.weights)
+
+    def prune(
+        self: _M,
+        system: System,
+        *,
+        tolerance: float = 0.005,
+        method: str = "redundancy",
+        seed: int = 0,
+        executor: Executor | None = None,
+        **settings: Any,
+    ) -> _M:
+        """This memory with the exemplars removed that ``method`` finds redundant, while the
+        success and held rates of its controller on held-out starts stay within ``tolerance``
+        of this memory's: ``success' >= success - tolerance`` and ``held' >= held - tolerance``
+        on the same starts (:mod:`mbilqr.memory.pruning`).
+
+        Args:
+            system: the memory's :class:`mbilqr.System` (SystemMismatchError otherwise).
+            tolerance: the rate the pruned memory may lose, in [0, 1).
+            method: ``"redundancy"`` (the condensed-nearest-neighbour rule on the control law),
+                ``"trajectories"`` (whole solutions the rest covers, greedily in batches) or
+                ``"none"`` (only the goal tails).
+            seed: an integer >= 0: the validation starts ``default_rng([seed, 6, 0])``, the
+                order of the redundancy rule, the basin's samples.
+            executor: runs the candidates' evaluations (one task each); None runs them here.
+                The result does not depend on it.
+            settings: the other :class:`~mbilqr.memory.pruning.PruneSettings` (``variant``,
+                ``basin_tails``, ``validation``, ``candidates``, ``radius``, ``deltas``,
+                ``batches``, ``steps``).
+
+        ``meta["pruning"]`` records which exemplars were removed and why, and every candidate's
+        validation score.
+        """
+        try:
+            chosen = pruning.PruneSettings(tolerance=tolerance, method=method, **settings)
+        except TypeError as err:
+            raise InvalidArgumentError(f"Memory.prune: {err}") from err
+        result = pruning.prune(system, self, settings=chosen, seed=seed, executor=executor)
+        return result.memory  # type: ignore[return-value]
 
     @property
     def build_log(self) -> BuildLog | None:

@@ -1,0 +1,489 @@
+"""Pruning a memory: remove exemplars while its success and held rates on held-out starts stay
+within a tolerance of the unpruned memory's (the paper's future work).
+
+The rates are those of the memory's controller (``variant``, the nearest exemplar) on
+``validation`` starts from ``default_rng([seed, 6, 0])``, a stream that no build, growth or
+report draws from; every candidate memory is scored on the same starts as the unpruned one
+(a paired comparison), and a candidate is *within* the tolerance when
+
+```text
+success(candidate) >= success(unpruned) - tolerance   and   held(candidate) >= held(unpruned) - tolerance.
+```
+
+Three steps, each kept only when its result is within the tolerance:
+
+1. **Goal tails** (``basin_tails``): each solution's exemplars from its first state inside the
+   verified goal basin ``(x - x_G)' P (x - x_G) <= rho`` (:func:`mbilqr.evaluation.verify_basin`)
+   to its end are dropped, and one exemplar at the goal with the goal LQR's law
+   ``u = -K (x - x_G)`` (as its TD and TI gains, ``u_G = 0``) is added: near the goal the
+   controller then applies the LQR, not a law centred on an off-goal ending of a solution.
+2. **The method**:
+   - ``"redundancy"``: the condensed-nearest-neighbour rule on the control law
+     (:mod:`~mbilqr.memory.redundancy`) for each law tolerance ``delta`` of ``deltas``; the
+     largest ``delta`` before the first one whose memory is not within the tolerance wins;
+   - ``"trajectories"``: whole solutions are dropped greedily, the best covered first (the
+     lowest mean law error ``e(i, j_i)`` over their exemplars, ``j_i`` the nearest exemplar of
+     another solution still kept), in batches of ``ceil(solutions / batches)``, re-scored and
+     re-evaluated after each batch; a batch that is not within the tolerance is refused and the
+     batch halved, until a batch of one is refused;
+   - ``"none"``: only the goal tails.
+
+The pruned memory keeps the metadata of the unpruned one and adds ``meta["pruning"]`` (a list,
+one entry per pruning): the settings, the source's size and SHA-256, every removed exemplar as
+``(solution_id, step)`` with why (a goal tail; a dropped solution with its batch and score; a
+redundant exemplar with its stand-in and law error), and the validation scores of every
+candidate. It is a memory file of the current format like any other. Deterministic given the
+seed, for any executor (the candidates' evaluations run there, one task each, used in order).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Sequence
+from concurrent.futures import Executor
+from dataclasses import asdict, dataclass, field
+from typing import Any, TypeVar
+
+import numpy as np
+import numpy.typing as npt
+
+from mbilqr.checks import count
+from mbilqr.checks import seed as check_seed
+from mbilqr.controllers import VARIANTS, GoalLqr
+from mbilqr.errors import InvalidArgumentError
+from mbilqr.evaluation import evaluate, verify_basin
+from mbilqr.memory.assemble import next_solution_id
+from mbilqr.memory.identity import check_system
+from mbilqr.memory.redundancy import condense, law_errors, laws, neighbours
+from mbilqr.memory.store import MemoryStore
+from mbilqr.systems import System
+
+__all__ = [
+    "DELTAS",
+    "METHODS",
+    "PRUNING_FORMAT",
+    "Candidate",
+    "Pruned",
+    "PruneSettings",
+    "Score",
+    "coverage_scores",
+    "goal_tails",
+    "prune",
+    "redundant",
+    "validation_starts",
+]
+
+_M = TypeVar("_M", bound=MemoryStore)
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+PRUNING_FORMAT = 1
+"""The version of the layout of a ``meta["pruning"]`` entry."""
+METHODS = ("redundancy", "trajectories", "none")
+"""The pruning methods (module docs)."""
+DELTAS = (0.0025, 0.005, 0.01, 0.02, 0.04, 0.08, 0.16, 0.32)
+"""The law tolerances the redundancy method tries, as shares of the control range."""
+_STREAM = 6
+
+
+@dataclass(frozen=True)
+class PruneSettings:
+    """How to prune (module docs): the rate ``tolerance`` in [0, 1), the ``method``, the
+    controller ``variant`` whose laws and rates count, whether to treat the ``basin_tails``,
+    the ``validation`` starts, the ``candidates`` and ``radius`` of the law error, the law
+    tolerances ``deltas``, the ``batches`` of the trajectory method, the closed-loop ``steps``
+    (2H by default) and the ``basin_samples`` of each round of the basin's verification."""
+
+    tolerance: float = 0.005
+    method: str = "redundancy"
+    variant: str = "C-TI-FF"
+    basin_tails: bool = True
+    validation: int = 1000
+    candidates: int = 16
+    radius: int = 4
+    deltas: tuple[float, ...] = DELTAS
+    batches: int = 8
+    steps: int | None = None
+    basin_samples: int = 500
+
+    def check(self) -> None:
+        """InvalidArgumentError for a tolerance outside [0, 1), an unknown method or variant,
+        a count below 1, ``radius > candidates`` or a law tolerance that is not >= 0."""
+        tol = self.tolerance
+        if isinstance(tol, bool) or not isinstance(tol, float | int) or not 0 <= tol < 1:
+            raise InvalidArgumentError(f"tolerance must be in [0, 1), got {tol!r}")
+        if self.method not in METHODS:
+            raise InvalidArgumentError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.variant not in VARIANTS:
+            raise InvalidArgumentError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        for name in ("validation", "candidates", "radius", "batches", "basin_samples"):
+            count(name, getattr(self, name))
+        if self.steps is not None:
+            count("steps", self.steps)
+        if self.radius > self.candidates:
+            raise InvalidArgumentError(
+                f"radius ({self.radius}) must not exceed candidates ({self.candidates})"
+            )
+        if not self.deltas or not all(
+            isinstance(d, float | int) and math.isfinite(d) and d >= 0 for d in self.deltas
+        ):
+            raise InvalidArgumentError(f"deltas must be numbers >= 0, got {self.deltas!r}")
+
+
+@dataclass(frozen=True)
+class Score:
+    """Successes and held runs of a memory's controller out of ``tests`` starts."""
+
+    success: int
+    held: int
+    tests: int
+
+    def within(self, reference: Score, tolerance: float) -> bool:
+        """Both rates at least ``reference``'s less ``tolerance`` (on the same starts)."""
+        slack = tolerance * self.tests + 1e-9
+        return (
+            reference.success - self.success <= slack and reference.held - self.held <= slack
+        )
+
+    def to_dict(self) -> dict[str, int]:
+        """The counts as a JSON-ready dict."""
+        return asdict(self)
+
+
+@dataclass
+class Candidate:
+    """A memory that pruning tried: what it is (``label``), its validation score, whether it
+    was within the tolerance and whether it was taken."""
+
+    label: str
+    memory: MemoryStore
+    score: Score
+    within: bool
+    taken: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        """All but the memory, JSON-ready, with its exemplar and solution counts."""
+        return {
+            "label": self.label,
+            "exemplars": len(self.memory),
+            "solutions": int(np.unique(self.memory.solution_ids).size),
+            **self.score.to_dict(),
+            "within": self.within,
+            "taken": self.taken,
+        }
+
+
+@dataclass
+class Pruned:
+    """What :func:`prune` made: the pruned memory, the unpruned memory's score, every candidate
+    in the order tried, and the provenance entry written to ``meta["pruning"]``."""
+
+    memory: MemoryStore
+    reference: Score
+    candidates: list[Candidate] = field(default_factory=list)
+    entry: dict[str, Any] = field(default_factory=dict)
+
+
+def validation_starts(system: System, settings: PruneSettings, seed: int) -> FloatArray:
+    """The validation starts: ``settings.validation`` from ``default_rng([seed, 6, 0])``."""
+    return system.sample_starts(settings.validation, np.random.default_rng([seed, _STREAM, 0]))
+
+
+def _score(
+    system: System, memory: MemoryStore, variant: str, starts: FloatArray, steps: int | None
+) -> Score:
+    """The :class:`Score` of ``memory``'s ``variant`` controller (nearest) on ``starts``."""
+    result = evaluate(
+        system, memory.controller(variant), starts=starts, steps=steps, latency_calls=0
+    )
+    return Score(int(result.success.sum()), int(result.held.sum()), result.n_tests)
+
+
+class _Judge:
+    """Scores candidate memories on the validation starts, on the executor when given."""
+
+    def __init__(
+        self,
+        system: System,
+        settings: PruneSettings,
+        starts: FloatArray,
+        executor: Executor | None,
+    ) -> None:
+        self.system, self.settings, self.starts, self.executor = system, settings, starts, executor
+        self.reference = Score(0, 0, 0)
+
+    def scores(self, memories: Sequence[MemoryStore]) -> list[Score]:
+        """The scores of ``memories``, in order."""
+        args = (self.settings.variant, self.starts, self.settings.steps)
+        if self.executor is None:
+            return [_score(self.system, m, *args) for m in memories]
+        futures = [self.executor.submit(_score, self.system, m, *args) for m in memories]
+        return [future.result() for future in futures]
+
+    def candidates(self, labelled: Sequence[tuple[str, MemoryStore]]) -> list[Candidate]:
+        """The labelled memories as candidates, scored and judged against the reference."""
+        scores = self.scores([memory for _, memory in labelled])
+        return [
+            Candidate(label, memory, score, score.within(self.reference, self.settings.tolerance))
+            for (label, memory), score in zip(labelled, scores, strict=True)
+        ]
+
+
+def _pairs(memory: MemoryStore, index: npt.ArrayLike) -> dict[str, list[int]]:
+    """The ``(solution_id, step)`` of exemplars ``index`` as two JSON lists."""
+    rows = np.asarray(index, dtype=np.int64)
+    return {
+        "solution_ids": memory.solution_ids[rows].astype(int).tolist(),
+        "steps": memory.steps[rows].astype(int).tolist(),
+    }
+
+
+# -- goal tails -------------------------------------------------------------------------------
+
+
+def _goal_exemplar(system: System, memory: _M, lqr: GoalLqr) -> _M:
+    """One exemplar at the goal whose every law is the goal LQR's ``u = -K (x - x_G)``, with
+    the LQR's value terms ``V = 0, V_x = 0, V_xx = 2 P``, under a new solution id."""
+    n, m = system.state_dim, system.control_dim
+    gain = -np.asarray(lqr.K, dtype=np.float64).reshape(1, m, n)
+    return type(memory).from_arrays(
+        system.goal[None],
+        np.zeros((1, m)),
+        gain,
+        ti_gains=gain,
+        ti_controls=np.zeros((1, m)),
+        values=np.zeros(1),
+        value_gradients=np.zeros((1, n)),
+        value_hessians=2 * np.asarray(lqr.P, dtype=np.float64)[None],
+        solution_ids=np.array([next_solution_id(memory)], dtype=np.uint32),
+        steps=np.zeros(1, dtype=np.uint32),
+        lower=memory.lower,
+        upper=memory.upper,
+        weights=memory.weights,
+        goal=memory.goal,
+        meta=memory.meta,
+    )
+
+
+def goal_tails(
+    system: System, memory: _M, seed: int, samples: int = 500
+) -> tuple[_M, dict[str, Any]]:
+    """``memory`` without each solution's tail inside the goal basin verified with ``samples``
+    starts a round, plus the goal exemplar (module docs), and what was removed: ``rho``, the
+    goal exemplar's solution id, and each trimmed solution's id with the first step removed."""
+    basin = verify_basin(system, samples=samples, seed=seed)
+    lqr = GoalLqr(system)
+    inside = lqr.value(memory.states) <= basin.rho
+    sids = memory.solution_ids.astype(np.int64)
+    steps = memory.steps.astype(np.int64)
+    first = np.full(int(sids.max()) + 1, np.iinfo(np.int64).max)
+    np.minimum.at(first, sids[inside], steps[inside])
+    drop = steps >= first[sids]
+    trimmed = memory.select(np.flatnonzero(~drop))
+    goal = _goal_exemplar(system, memory, lqr)
+    entered = np.flatnonzero(first < np.iinfo(np.int64).max)
+    log = {
+        "rho": basin.rho,
+        "goal_solution_id": int(goal.solution_ids[0]),
+        "removed": int(drop.sum()),
+        "trimmed": [[int(s), int(first[s])] for s in entered],
+    }
+    return type(memory).concat([trimmed, goal]), log
+
+
+# -- redundancy -------------------------------------------------------------------------------
+
+
+def redundant(
+    memory: MemoryStore,
+    variant: str,
+    deltas: Sequence[float],
+    *,
+    seed: int,
+    candidates: int = 16,
+    radius: int = 4,
+    protected: npt.ArrayLike | None = None,
+) -> list[tuple[BoolArray, IntArray, FloatArray]]:
+    """For each law tolerance of ``deltas``, the condensed-nearest-neighbour rule on
+    ``memory``'s ``variant`` laws (:func:`mbilqr.memory.redundancy.condense`), visiting the
+    exemplars in the order ``default_rng([seed, 6, 1]).permutation(N)``, never removing those
+    ``protected`` (a mask, N): the kept mask, each removed exemplar's stand-in (-1 if kept) and
+    law error (NaN if kept)."""
+    size = len(memory)
+    candidates = min(candidates, size - 1)
+    near = neighbours(memory, candidates, min(radius, candidates))
+    law = laws(memory, variant)
+    errors = law_errors(law, near, np.arange(size), near.candidates)
+    order = np.random.default_rng([seed, _STREAM, 1]).permutation(size).astype(np.int64)
+    mask = np.zeros(size, dtype=bool) if protected is None else np.asarray(protected, bool)
+    results = []
+    for delta in deltas:
+        kept = condense(errors, near.candidates, float(delta), order, mask)
+        results.append((kept.kept, kept.by, kept.error))
+    return results
+
+
+def _by_redundancy(
+    judge: _Judge, base: _M, protected: BoolArray, seed: int
+) -> tuple[_M, list[Candidate], dict[str, Any]]:
+    """The redundancy method on ``base`` (module docs)."""
+    settings = judge.settings
+    results = redundant(
+        base,
+        settings.variant,
+        settings.deltas,
+        seed=seed,
+        candidates=settings.candidates,
+        radius=settings.radius,
+        protected=protected,
+    )
+    labelled = [
+        (f"redundancy delta={delta:g}", base.select(np.flatnonzero(kept)))
+        for delta, (kept, _, _) in zip(settings.deltas, results, strict=True)
+    ]
+    tried = judge.candidates(labelled)
+    chosen = -1
+    for i, candidate in enumerate(tried):
+        if not candidate.within:
+            break
+        chosen = i
+    if chosen < 0:
+        return base, tried, {"delta": None}
+    tried[chosen].taken = True
+    kept, by, error = results[chosen]
+    removed = np.flatnonzero(~kept)
+    stand_in = _pairs(base, by[removed])
+    log = {
+        "delta": float(settings.deltas[chosen]),
+        **_pairs(base, removed),
+        "by_solution_ids": stand_in["solution_ids"],
+        "by_steps": stand_in["steps"],
+        "errors": [float(f"{e:.4g}") for e in error[removed]],
+    }
+    return tried[chosen].memory, tried, log  # type: ignore[return-value]
+
+
+# -- whole trajectories -----------------------------------------------------------------------
+
+
+def coverage_scores(
+    memory: MemoryStore, variant: str, candidates: int = 16, radius: int = 4
+) -> dict[int, float]:
+    """Each solution's mean law error ``e(i, j_i)`` over its exemplars, ``j_i`` the nearest
+    exemplar of another solution among the ``candidates`` nearest of ``i`` (infinite when none
+    is): how well the rest of ``memory`` covers it (module docs)."""
+    size = len(memory)
+    candidates = min(candidates, size - 1)
+    near = neighbours(memory, candidates, min(radius, candidates))
+    sids = memory.solution_ids.astype(np.int64)
+    other = sids[near.candidates] != sids[:, None]
+    first = np.argmax(other, axis=1)
+    by = near.candidates[np.arange(size), first][:, None]
+    errors = law_errors(laws(memory, variant), near, np.arange(size, dtype=np.int64), by)[:, 0]
+    errors[~other.any(axis=1)] = np.inf
+    ids, inverse = np.unique(sids, return_inverse=True)
+    totals = np.bincount(inverse, weights=errors, minlength=len(ids))
+    counts = np.bincount(inverse, minlength=len(ids))
+    return {int(s): float(t / c) for s, t, c in zip(ids, totals, counts, strict=True)}
+
+
+def _by_trajectories(
+    judge: _Judge, base: _M, protected: BoolArray
+) -> tuple[_M, list[Candidate], dict[str, Any]]:
+    """The whole-trajectory method on ``base`` (module docs)."""
+    settings = judge.settings
+    fixed = set(base.solution_ids[protected].astype(int).tolist())
+    current = base
+    solutions = int(np.unique(base.solution_ids).size) - len(fixed)
+    batch = max(1, math.ceil(solutions / settings.batches))
+    tried: list[Candidate] = []
+    batches: list[dict[str, Any]] = []
+    while batch >= 1 and len(current) > 1:
+        scores = coverage_scores(current, settings.variant, settings.candidates, settings.radius)
+        ranked = sorted(
+            (score, sid) for sid, score in scores.items() if sid not in fixed and score < np.inf
+        )
+        drop = [sid for _, sid in ranked[:batch]]
+        if not drop or len(drop) == len(scores):
+            break
+        trial = current.select(np.flatnonzero(~np.isin(current.solution_ids, drop)))
+        (candidate,) = judge.candidates([(f"trajectories -{len(drop)}", trial)])
+        tried.append(candidate)
+        if candidate.within:
+            candidate.taken = True
+            current = trial
+            batches.append({"solutions": drop, "scores": [scores[s] for s in drop]})
+        else:
+            batch //= 2
+    return current, tried, {"batches": batches}
+
+
+# -- the driver -------------------------------------------------------------------------------
+
+
+def _source(memory: MemoryStore) -> dict[str, Any]:
+    """The unpruned memory's size and digest."""
+    return {
+        "exemplars": len(memory),
+        "solutions": int(np.unique(memory.solution_ids).size),
+        "sha256": hashlib.sha256(memory.to_bytes()).hexdigest(),
+    }
+
+
+def prune(
+    system: System,
+    memory: _M,
+    *,
+    settings: PruneSettings,
+    seed: int = 0,
+    executor: Executor | None = None,
+) -> Pruned:
+    """``memory`` pruned on ``system`` (module docs); :meth:`mbilqr.Memory.prune` documents the
+    arguments. Returns the :class:`Pruned` result, whose ``memory`` holds ``meta["pruning"]``."""
+    if not isinstance(system, System):
+        raise InvalidArgumentError(f"system must be an mbilqr.System, got {type(system).__name__}")
+    settings.check()
+    seed = check_seed("seed", seed)
+    check_system(memory, system)
+    if len(memory) < 2:
+        raise InvalidArgumentError(f"a memory of {len(memory)} exemplar(s) cannot be pruned")
+    judge = _Judge(system, settings, validation_starts(system, settings, seed), executor)
+    (judge.reference,) = judge.scores([memory])
+    base, tried, tails = memory, [], None
+    protected = np.zeros(len(memory), dtype=bool)
+    if settings.basin_tails:
+        trimmed, tails = goal_tails(system, memory, seed, settings.basin_samples)
+        (candidate,) = judge.candidates([("goal tails", trimmed)])
+        tried.append(candidate)
+        tails["taken"] = candidate.taken = candidate.within
+        if candidate.within:
+            base = trimmed
+            protected = base.solution_ids == tails["goal_solution_id"]
+    pruned, more, method_log = _method(judge, base, protected, seed)
+    entry = {
+        "format": PRUNING_FORMAT,
+        "seed": seed,
+        "settings": {**asdict(settings), "deltas": list(settings.deltas)},
+        "source": _source(memory),
+        "validation": {"stream": [seed, _STREAM, 0], "reference": judge.reference.to_dict()},
+        "tails": tails,
+        settings.method: method_log,
+        "candidates": [c.to_dict() for c in [*tried, *more]],
+    }
+    history = list(memory.meta.get("pruning", []))
+    final = pruned.replace(meta={**memory.meta, "pruning": [*history, entry]})
+    return Pruned(final, judge.reference, [*tried, *more], entry)
+
+
+def _method(
+    judge: _Judge, base: _M, protected: BoolArray, seed: int
+) -> tuple[_M, list[Candidate], dict[str, Any]]:
+    """The chosen method on ``base``."""
+    if judge.settings.method == "redundancy":
+        return _by_redundancy(judge, base, protected, seed)
+    if judge.settings.method == "trajectories":
+        return _by_trajectories(judge, base, protected)
+    return base, [], {}
+

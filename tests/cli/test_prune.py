@@ -1,0 +1,61 @@
+"""``mbilqr prune``, run in-process on a tiny pendulum memory: the pruned file, its report, and
+the refusals (an existing output, a tolerance outside [0, 1))."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+import mbilqr
+from mbilqr.cli import main
+
+
+@pytest.fixture(scope="module")
+def memory_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A file of two pendulum solutions."""
+    path = tmp_path_factory.mktemp("prune") / "pendulum.mbq"
+    mbilqr.Memory.build(mbilqr.systems.pendulum(), 2, seed=5, progress=False).save(path)
+    return path
+
+
+def test_prune_writes_the_memory_and_the_report(
+    memory_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "small.mbq"
+    argv = ["prune", str(memory_file), "-o", str(out), "--validation", "40", "--tests", "40"]
+    assert main([*argv, "--method", "trajectories", "--tolerance", "0.05"]) == 0
+    line = capsys.readouterr().out
+    pruned = mbilqr.Memory.load(out)
+    source = mbilqr.Memory.load(memory_file)
+    assert f"{len(pruned)} of {len(source)} exemplars kept" in line
+    report = tmp_path / "small"
+    results = json.loads((report / "results.json").read_text())
+    assert results["pruned"]["exemplars"] == len(pruned)
+    assert results["unpruned"]["exemplars"] == len(source)
+    assert results["bytes"] == {"unpruned": len(source.to_bytes()), "pruned": len(pruned.to_bytes())}
+    assert set(results["latency"]) == {"unpruned", "pruned"}
+    assert (report / "pruning_curve.png").stat().st_size > 0
+    assert "exemplars" in (report / "report.md").read_text()
+    assert pruned.meta["pruning"][-1]["settings"]["tolerance"] == 0.05
+
+
+def test_an_existing_output_is_not_overwritten(
+    memory_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "taken.mbq"
+    out.write_bytes(b"keep me")
+    assert main(["prune", str(memory_file), "-o", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert out.read_bytes() == b"keep me"
+
+
+@pytest.mark.parametrize("tolerance", ["1", "-0.5", "nan"])
+def test_a_tolerance_outside_0_1_is_refused(
+    memory_file: Path, tmp_path: Path, tolerance: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "never.mbq"
+    assert main(["prune", str(memory_file), "-o", str(out), "--tolerance", tolerance]) == 2
+    assert "tolerance must be in [0, 1)" in capsys.readouterr().err
+    assert not out.exists()

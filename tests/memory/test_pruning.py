@@ -1,0 +1,201 @@
+"""Pruning a real (tiny) pendulum memory: the pruned memory is within the tolerance on its
+validation starts (rescored here by a direct simulation), its provenance names every removed
+exemplar and why (checked against the source memory), the goal tails are those inside the
+verified basin, the result is deterministic for any executor, the file round-trips, and bad
+arguments are clear errors."""
+
+from __future__ import annotations
+
+import functools
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+import mbilqr
+from mbilqr.controllers import GoalLqr
+from mbilqr.errors import InvalidArgumentError, SystemMismatchError
+from mbilqr.evaluation import verify_basin
+from mbilqr.memory.pruning import PruneSettings, validation_starts
+
+SMALL: dict[str, Any] = {"validation": 60, "seed": 2, "basin_samples": 100}
+
+
+@functools.cache
+def system() -> mbilqr.System:
+    """The paper's pendulum."""
+    return mbilqr.systems.pendulum()
+
+
+@functools.cache
+def source() -> mbilqr.Memory:
+    """Three pendulum solutions (600 exemplars)."""
+    with ThreadPoolExecutor(1) as pool:
+        return mbilqr.Memory.build(system(), 3, seed=1, executor=pool, progress=False)
+
+
+@functools.cache
+def pruned(method: str, tails: bool = True) -> mbilqr.Memory:
+    """``source()`` pruned with ``method`` at the default tolerance."""
+    return source().prune(system(), method=method, basin_tails=tails, **SMALL)
+
+
+def rates(memory: mbilqr.MemoryStore, variant: str = "C-TI-FF") -> tuple[int, int]:
+    """Successes and held runs on the pruning's validation starts, simulated here."""
+    starts = validation_starts(system(), PruneSettings(validation=60), 2)
+    result = mbilqr.evaluate(
+        system(), memory.controller(variant), starts=starts, latency_calls=0
+    )
+    return int(result.success.sum()), int(result.held.sum())
+
+
+def entry(memory: mbilqr.MemoryStore) -> dict[str, Any]:
+    """The last pruning entry of ``memory``."""
+    log: dict[str, Any] = memory.meta["pruning"][-1]
+    return log
+
+
+def index_of(memory: mbilqr.MemoryStore) -> dict[tuple[int, int], int]:
+    """Exemplar index by ``(solution_id, step)``."""
+    pairs = zip(memory.solution_ids.tolist(), memory.steps.tolist(), strict=True)
+    return {pair: i for i, pair in enumerate(pairs)}
+
+
+@pytest.mark.parametrize("method", ["redundancy", "trajectories"])
+def test_the_pruned_memory_is_smaller_and_within_the_tolerance(method: str) -> None:
+    memory = pruned(method)
+    assert len(memory) < len(source()) / 2
+    (won, held), (won0, held0) = rates(memory), rates(source())
+    slack = 0.005 * 60
+    assert won >= won0 - slack and held >= held0 - slack
+    log = entry(memory)
+    assert log["validation"]["reference"] == {"success": won0, "held": held0, "tests": 60}
+    taken = [c for c in log["candidates"] if c["taken"]]
+    assert taken and all(c["within"] for c in taken)
+    assert taken[-1]["exemplars"] == len(memory)
+    assert (taken[-1]["success"], taken[-1]["held"]) == (won, held)
+
+
+def test_the_provenance_names_every_removed_exemplar_and_why() -> None:
+    memory, base = pruned("redundancy"), source()
+    log = entry(memory)
+    kept = index_of(memory)
+    trimmed = {sid: first for sid, first in log["tails"]["trimmed"]}
+    goal_id = log["tails"]["goal_solution_id"]
+    red = log["redundancy"]
+    redundant = dict(
+        zip(
+            zip(red["solution_ids"], red["steps"], strict=True),
+            zip(red["by_solution_ids"], red["by_steps"], strict=True),
+            strict=True,
+        )
+    )
+    for sid, step in zip(base.solution_ids.tolist(), base.steps.tolist(), strict=True):
+        in_tail = sid in trimmed and step >= trimmed[sid]
+        if (sid, step) in kept:
+            assert not in_tail and (sid, step) not in redundant
+        else:
+            assert in_tail != ((sid, step) in redundant), (sid, step)
+    assert len(kept) == len(memory)
+    for stand_in in redundant.values():
+        assert stand_in in kept
+    assert (goal_id, 0) in kept
+    assert log["source"]["exemplars"] == len(base)
+
+
+def test_redundant_exemplars_are_predicted_within_delta_by_their_stand_in() -> None:
+    memory, base = pruned("redundancy", tails=False), source()
+    red = entry(memory)["redundancy"]
+    assert red["delta"] is not None and red["solution_ids"]
+    where = index_of(base)
+    span = base.upper - base.lower
+    for sid, step, bsid, bstep in zip(
+        red["solution_ids"], red["steps"], red["by_solution_ids"], red["by_steps"], strict=True
+    ):
+        i, j = where[(sid, step)], where[(bsid, bstep)]
+        x = base.states[i]
+        own = np.clip(base.ti_controls[i], base.lower, base.upper)
+        other = np.clip(
+            base.ti_controls[j] + base.ti_gains[j] @ (x - base.states[j]), base.lower, base.upper
+        )
+        # at x_i itself (one of its probe points) the stand-in's law is within delta
+        assert np.max(np.abs(other - own) / span) <= red["delta"] + 1e-9
+
+
+def test_the_goal_tails_are_the_steps_inside_the_verified_basin() -> None:
+    memory, base = pruned("none"), source()
+    log = entry(memory)["tails"]
+    rho = verify_basin(system(), samples=100, seed=2).rho
+    assert log["rho"] == rho and log["taken"]
+    lqr = GoalLqr(system())
+    inside = lqr.value(base.states) <= rho
+    for sid in np.unique(base.solution_ids):
+        rows = base.solution_ids == sid
+        steps = base.steps[rows]
+        hits = steps[inside[rows]]
+        first = dict(log["trimmed"]).get(int(sid))
+        assert first == (int(hits.min()) if hits.size else None)
+    assert log["removed"] == len(base) + 1 - len(memory)
+    # the goal exemplar applies the goal LQR near the goal, for every variant
+    near_goal = system().goal + 1e-3 * np.random.default_rng(0).standard_normal((5, 3))
+    near_goal = near_goal[lqr.value(near_goal) <= rho]
+    for variant in ("C-TD", "C-TI", "C-TI-FF"):
+        np.testing.assert_allclose(
+            memory.controller(variant).batch(near_goal), lqr.batch(near_goal), atol=1e-12
+        )
+
+
+def test_pruning_is_deterministic_on_any_executor() -> None:
+    with ThreadPoolExecutor(2) as pool:
+        again = source().prune(system(), method="redundancy", executor=pool, **SMALL)
+    assert again.to_bytes() == pruned("redundancy").to_bytes()
+
+
+def test_the_pruned_file_round_trips(tmp_path: Path) -> None:
+    memory = pruned("trajectories")
+    path = tmp_path / "pruned.mbq"
+    memory.save(path)
+    loaded = mbilqr.Memory.load(path)
+    assert loaded.to_bytes() == memory.to_bytes()
+    assert loaded.meta["pruning"] == memory.meta["pruning"]
+    assert mbilqr.memory.system_of(loaded).settings() == system().settings()
+    with pytest.raises(mbilqr.errors.MemoryFileExistsError):
+        memory.save(path)
+
+
+def test_whole_solutions_are_dropped_by_the_trajectory_method() -> None:
+    memory, base = pruned("trajectories", tails=False), source()
+    dropped = [sid for batch in entry(memory)["trajectories"]["batches"] for sid in batch["solutions"]]
+    assert dropped
+    for sid in np.unique(base.solution_ids):
+        count = int((memory.solution_ids == sid).sum())
+        assert count == (0 if sid in dropped else int((base.solution_ids == sid).sum()))
+
+
+@pytest.mark.parametrize("tolerance", [-0.01, 1.0, 1.5, float("nan"), True, "0.1"])
+def test_a_tolerance_outside_0_1_is_a_clear_error(tolerance: Any) -> None:
+    with pytest.raises(InvalidArgumentError, match=r"tolerance must be in \[0, 1\)"):
+        source().prune(system(), tolerance=tolerance)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"method": "random"}, "method must be one of"),
+        ({"variant": "B"}, "variant must be one of"),
+        ({"validation": 0}, "validation must be"),
+        ({"radius": 20, "candidates": 4}, "radius"),
+        ({"deltas": (-0.1,)}, "deltas"),
+        ({"unknown": 1}, "unexpected keyword"),
+    ],
+)
+def test_bad_settings_are_clear_errors(change: dict[str, Any], message: str) -> None:
+    with pytest.raises(InvalidArgumentError, match=message):
+        source().prune(system(), **change)
+
+
+def test_a_memory_of_another_system_is_refused() -> None:
+    with pytest.raises(SystemMismatchError):
+        source().prune(mbilqr.systems.cartpole())

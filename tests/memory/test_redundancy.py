@@ -1,0 +1,170 @@
+"""The redundancy rule of pruning against a brute-force recomputation: nearest neighbours by
+an explicit distance matrix, the law error by a loop over probe points, the greedy rule by a
+plain loop; and the coverage score of the trajectory method likewise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mbilqr.errors import InvalidArgumentError
+from mbilqr.memory import MemoryStore
+from mbilqr.memory.pruning import coverage_scores, redundant
+
+N, n, m = 240, 3, 1
+LOWER, UPPER = -0.4, 0.4
+
+
+def synthetic(seed: int = 0, solutions: int = 8) -> MemoryStore:
+    """Exemplars along smooth curves, each with the linearization of a smooth law
+    ``u(x) = 0.5 sin(x_0) + 0.2 x_1 x_2`` plus a little noise, so that neighbours predict one
+    another to various degrees, and some controls beyond the bounds (the clip matters)."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 1, N // solutions)
+    starts = rng.uniform(-2, 2, (solutions, n))
+    ends = rng.uniform(-0.5, 0.5, (solutions, n))
+    X = np.concatenate([s + (e - s) * t[:, None] ** 0.7 for s, e in zip(starts, ends)])
+    X += 0.01 * rng.standard_normal(X.shape)
+    u = 0.5 * np.sin(X[:, 0]) + 0.2 * X[:, 1] * X[:, 2]
+    grad = np.stack([0.5 * np.cos(X[:, 0]), 0.2 * X[:, 2], 0.2 * X[:, 1]], axis=1)
+    K = grad[:, None, :] + 0.02 * rng.standard_normal((N, m, n))
+    K_ti = grad[:, None, :] + 0.05 * rng.standard_normal((N, m, n))
+    U = u[:, None] + 0.01 * rng.standard_normal((N, m))
+    return MemoryStore.from_arrays(
+        X,
+        U,
+        K,
+        ti_gains=K_ti,
+        ti_controls=U + 0.02 * rng.standard_normal((N, m)),
+        solution_ids=np.repeat(np.arange(solutions), N // solutions).astype(np.uint32),
+        steps=np.tile(np.arange(N // solutions), solutions).astype(np.uint32),
+        lower=[LOWER],
+        upper=[UPPER],
+        weights=[1.0, 0.5, 2.0],
+    )
+
+
+def brute_neighbours(memory: MemoryStore, C: int) -> np.ndarray:
+    """The ``C`` nearest other exemplars of each, by the weighted distance matrix."""
+    X, w = memory.states, memory.weights
+    d2 = (((X[:, None, :] - X[None, :, :]) ** 2) * w).sum(axis=2)
+    out = []
+    for i in range(len(X)):
+        order = [j for j in np.argsort(d2[i], kind="stable") if j != i]
+        out.append(order[:C])
+    return np.array(out)
+
+
+def brute_law(memory: MemoryStore, variant: str, j: int, x: np.ndarray) -> np.ndarray:
+    """Exemplar ``j``'s control at ``x`` under ``variant``, written out."""
+    dx = x - memory.states[j]
+    if variant == "A":
+        u = memory.controls[j]
+    elif variant == "C-TD":
+        u = memory.controls[j] + memory.gains[j] @ dx
+    elif variant == "C-TI":
+        u = memory.controls[j] + memory.ti_gains[j] @ dx
+    else:
+        u = memory.ti_controls[j] + memory.ti_gains[j] @ dx
+    return np.clip(u, memory.lower, memory.upper)
+
+
+def brute_error(
+    memory: MemoryStore, variant: str, near: np.ndarray, r: int, i: int, j: int
+) -> float:
+    """``e(i, j)``: the largest disagreement over ``x_i`` and the midpoints to its ``r``
+    nearest, as a share of the control range."""
+    X = memory.states
+    probes = [X[i]] + [(X[i] + X[l]) / 2 for l in near[i][:r]]
+    span = memory.upper - memory.lower
+    return max(
+        float(np.max(np.abs(brute_law(memory, variant, j, p) - brute_law(memory, variant, i, p))
+                     / span))
+        for p in probes
+    )
+
+
+def brute_condense(
+    memory: MemoryStore, variant: str, delta: float, seed: int, C: int, r: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The greedy rule written as a plain loop: the kept mask and the stand-ins."""
+    near = brute_neighbours(memory, C)
+    order = np.random.default_rng([seed, 6, 1]).permutation(len(memory))
+    kept = np.ones(len(memory), dtype=bool)
+    anchored = np.zeros(len(memory), dtype=bool)
+    by = np.full(len(memory), -1)
+    for i in order:
+        if anchored[i]:
+            continue
+        alive = [j for j in near[i] if kept[j]]
+        if alive and brute_error(memory, variant, near, r, i, alive[0]) <= delta:
+            kept[i], by[i], anchored[alive[0]] = False, alive[0], True
+    return kept, by
+
+
+@pytest.mark.parametrize("variant", ["C-TI-FF", "C-TD", "A"])
+def test_the_rule_matches_a_brute_force_recomputation(variant: str) -> None:
+    memory = synthetic()
+    deltas = [0.0, 0.01, 0.05, 0.2]
+    results = redundant(memory, variant, deltas, seed=4, candidates=6, radius=3)
+    removed = []
+    for delta, (kept, by, error) in zip(deltas, results):
+        want_kept, want_by = brute_condense(memory, variant, delta, 4, 6, 3)
+        np.testing.assert_array_equal(kept, want_kept)
+        np.testing.assert_array_equal(by, want_by)
+        assert np.all(error[~kept] <= delta) and np.isnan(error[kept]).all()
+        removed.append(int((~kept).sum()))
+    assert 0 < removed[-1] < N, removed
+
+
+def test_every_removed_exemplar_has_its_stand_in_kept_and_nearest() -> None:
+    memory = synthetic(1)
+    (kept, by, error), = redundant(memory, "C-TI-FF", [0.05], seed=0, candidates=8, radius=4)
+    near = brute_neighbours(memory, 8)
+    assert (~kept).sum() > N // 4
+    for i in np.flatnonzero(~kept):
+        j = by[i]
+        assert kept[j], "a stand-in was removed"
+        first_kept = next(l for l in near[i] if kept[l])
+        assert first_kept == j
+        assert brute_error(memory, "C-TI-FF", near, 4, i, j) == pytest.approx(error[i], abs=1e-12)
+        assert error[i] <= 0.05
+
+
+def test_protected_exemplars_stay() -> None:
+    memory = synthetic(2)
+    protected = np.zeros(N, dtype=bool)
+    protected[::3] = True
+    (kept, _, _), = redundant(
+        memory, "C-TI", [1.0], seed=0, candidates=6, radius=2, protected=protected
+    )
+    assert kept[protected].all() and not kept.all()
+
+
+def test_the_rule_is_deterministic_given_the_seed_and_depends_on_it() -> None:
+    memory = synthetic(3)
+    a = redundant(memory, "C-TI-FF", [0.05], seed=1)[0][0]
+    b = redundant(memory, "C-TI-FF", [0.05], seed=1)[0][0]
+    c = redundant(memory, "C-TI-FF", [0.05], seed=2)[0][0]
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_coverage_scores_match_a_brute_force_recomputation() -> None:
+    memory = synthetic(4)
+    got = coverage_scores(memory, "C-TI-FF", candidates=6, radius=3)
+    near = brute_neighbours(memory, 6)
+    sids = memory.solution_ids
+    for sid in np.unique(sids):
+        errors = []
+        for i in np.flatnonzero(sids == sid):
+            others = [j for j in near[i] if sids[j] != sids[i]]
+            errors.append(
+                brute_error(memory, "C-TI-FF", near, 3, i, others[0]) if others else np.inf
+            )
+        assert got[int(sid)] == pytest.approx(np.mean(errors), rel=1e-12)
+
+
+def test_an_unknown_variant_is_refused() -> None:
+    with pytest.raises(InvalidArgumentError, match="no law"):
+        redundant(synthetic(), "B", [0.1], seed=0)
