@@ -34,7 +34,10 @@ def test_prune_writes_the_memory_and_the_report(
     results = json.loads((report / "results.json").read_text())
     assert results["pruned"]["exemplars"] == len(pruned)
     assert results["unpruned"]["exemplars"] == len(source)
-    assert results["bytes"] == {"unpruned": len(source.to_bytes()), "pruned": len(pruned.to_bytes())}
+    assert results["bytes"] == {
+        "unpruned": len(source.to_bytes()),
+        "pruned": len(pruned.to_bytes()),
+    }
     assert set(results["latency"]) == {"unpruned", "pruned"}
     assert (report / "pruning_curve.png").stat().st_size > 0
     assert "exemplars" in (report / "report.md").read_text()

@@ -45,9 +45,7 @@ def pruned(method: str, tails: bool = True) -> mbilqr.Memory:
 def rates(memory: mbilqr.MemoryStore, variant: str = "C-TI-FF") -> tuple[int, int]:
     """Successes and held runs on the pruning's validation starts, simulated here."""
     starts = validation_starts(system(), PruneSettings(validation=60), 2)
-    result = mbilqr.evaluate(
-        system(), memory.controller(variant), starts=starts, latency_calls=0
-    )
+    result = mbilqr.evaluate(system(), memory.controller(variant), starts=starts, latency_calls=0)
     return int(result.success.sum()), int(result.held.sum())
 
 
@@ -167,7 +165,9 @@ def test_the_pruned_file_round_trips(tmp_path: Path) -> None:
 
 def test_whole_solutions_are_dropped_by_the_trajectory_method() -> None:
     memory, base = pruned("trajectories", tails=False), source()
-    dropped = [sid for batch in entry(memory)["trajectories"]["batches"] for sid in batch["solutions"]]
+    dropped = [
+        sid for batch in entry(memory)["trajectories"]["batches"] for sid in batch["solutions"]
+    ]
     assert dropped
     for sid in np.unique(base.solution_ids):
         count = int((memory.solution_ids == sid).sum())

@@ -23,7 +23,7 @@ def synthetic(seed: int = 0, solutions: int = 8) -> MemoryStore:
     t = np.linspace(0, 1, N // solutions)
     starts = rng.uniform(-2, 2, (solutions, n))
     ends = rng.uniform(-0.5, 0.5, (solutions, n))
-    X = np.concatenate([s + (e - s) * t[:, None] ** 0.7 for s, e in zip(starts, ends)])
+    X = np.concatenate([s + (e - s) * t[:, None] ** 0.7 for s, e in zip(starts, ends, strict=True)])
     X += 0.01 * rng.standard_normal(X.shape)
     u = 0.5 * np.sin(X[:, 0]) + 0.2 * X[:, 1] * X[:, 2]
     grad = np.stack([0.5 * np.cos(X[:, 0]), 0.2 * X[:, 2], 0.2 * X[:, 1]], axis=1)
@@ -75,11 +75,14 @@ def brute_error(
     """``e(i, j)``: the largest disagreement over ``x_i`` and the midpoints to its ``r``
     nearest, as a share of the control range."""
     X = memory.states
-    probes = [X[i]] + [(X[i] + X[l]) / 2 for l in near[i][:r]]
+    probes = [X[i]] + [(X[i] + X[k]) / 2 for k in near[i][:r]]
     span = memory.upper - memory.lower
     return max(
-        float(np.max(np.abs(brute_law(memory, variant, j, p) - brute_law(memory, variant, i, p))
-                     / span))
+        float(
+            np.max(
+                np.abs(brute_law(memory, variant, j, p) - brute_law(memory, variant, i, p)) / span
+            )
+        )
         for p in probes
     )
 
@@ -108,7 +111,7 @@ def test_the_rule_matches_a_brute_force_recomputation(variant: str) -> None:
     deltas = [0.0, 0.01, 0.05, 0.2]
     results = redundant(memory, variant, deltas, seed=4, candidates=6, radius=3)
     removed = []
-    for delta, (kept, by, error) in zip(deltas, results):
+    for delta, (kept, by, error) in zip(deltas, results, strict=True):
         want_kept, want_by = brute_condense(memory, variant, delta, 4, 6, 3)
         np.testing.assert_array_equal(kept, want_kept)
         np.testing.assert_array_equal(by, want_by)
@@ -119,13 +122,13 @@ def test_the_rule_matches_a_brute_force_recomputation(variant: str) -> None:
 
 def test_every_removed_exemplar_has_its_stand_in_kept_and_nearest() -> None:
     memory = synthetic(1)
-    (kept, by, error), = redundant(memory, "C-TI-FF", [0.05], seed=0, candidates=8, radius=4)
+    ((kept, by, error),) = redundant(memory, "C-TI-FF", [0.05], seed=0, candidates=8, radius=4)
     near = brute_neighbours(memory, 8)
     assert (~kept).sum() > N // 4
     for i in np.flatnonzero(~kept):
         j = by[i]
         assert kept[j], "a stand-in was removed"
-        first_kept = next(l for l in near[i] if kept[l])
+        first_kept = next(k for k in near[i] if kept[k])
         assert first_kept == j
         assert brute_error(memory, "C-TI-FF", near, 4, i, j) == pytest.approx(error[i], abs=1e-12)
         assert error[i] <= 0.05
@@ -135,7 +138,7 @@ def test_protected_exemplars_stay() -> None:
     memory = synthetic(2)
     protected = np.zeros(N, dtype=bool)
     protected[::3] = True
-    (kept, _, _), = redundant(
+    ((kept, _, _),) = redundant(
         memory, "C-TI", [1.0], seed=0, candidates=6, radius=2, protected=protected
     )
     assert kept[protected].all() and not kept.all()

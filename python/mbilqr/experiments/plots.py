@@ -143,10 +143,11 @@ def pruning_curve(summary: Mapping[str, Any], path: str | os.PathLike[str]) -> N
     n = np.array([row["exemplars"] for row in rows], dtype=float)
     for key, color, shift in (("success", "tab:green", 0.98), ("held", "tab:blue", 1.02)):
         rate = np.array([100 * row[f"{key}_rate"] for row in rows])
-        band = np.array([[100 * row[f"{key}_ci95"][0], 100 * row[f"{key}_ci95"][1]] for row in rows])
+        band = np.array(
+            [[100 * row[f"{key}_ci95"][0], 100 * row[f"{key}_ci95"][1]] for row in rows]
+        )
         errors = np.abs(band.T - rate)
-        ax.errorbar(n * shift, rate, yerr=errors, fmt="o", ms=4, color=color, capsize=2,
-                    label=key)
+        ax.errorbar(n * shift, rate, yerr=errors, fmt="o", ms=4, color=color, capsize=2, label=key)
         ax.plot(n[:1] * shift, rate[:1], "*", ms=12, color=color)
         taken = [i for i, row in enumerate(rows) if row.get("taken")]
         ax.plot(n[taken] * shift, rate[taken], "o", ms=11, mfc="none", mec=color, mew=1.5)

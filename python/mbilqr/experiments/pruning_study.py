@@ -173,8 +173,11 @@ def write_pruning_report(path: Path, summary: dict[str, Any]) -> None:
             f"| {row['label']}{mark} | {row['exemplars']} | {row['solutions']} | "
             f"{_rate(row, 'success')} | {_rate(row, 'held')} |"
         )
-    lines += ["", "| variant | unpruned: success | unpruned: held | pruned: success | "
-              "pruned: held |", "|---|---|---|---|---|"]
+    lines += [
+        "",
+        "| variant | unpruned: success | unpruned: held | pruned: success | pruned: held |",
+        "|---|---|---|---|---|",
+    ]
     for variant, row in summary["variants"]["unpruned"].items():
         other = summary["variants"]["pruned"][variant]
         lines.append(

@@ -7,7 +7,8 @@ report draws from; every candidate memory is scored on the same starts as the un
 (a paired comparison), and a candidate is *within* the tolerance when
 
 ```text
-success(candidate) >= success(unpruned) - tolerance   and   held(candidate) >= held(unpruned) - tolerance.
+success(candidate) >= success(unpruned) - tolerance,
+held(candidate)    >= held(unpruned)    - tolerance.
 ```
 
 Three steps, each kept only when its result is within the tolerance:
@@ -64,8 +65,8 @@ __all__ = [
     "METHODS",
     "PRUNING_FORMAT",
     "Candidate",
-    "Pruned",
     "PruneSettings",
+    "Pruned",
     "Score",
     "coverage_scores",
     "goal_tails",
@@ -143,9 +144,7 @@ class Score:
     def within(self, reference: Score, tolerance: float) -> bool:
         """Both rates at least ``reference``'s less ``tolerance`` (on the same starts)."""
         slack = tolerance * self.tests + 1e-9
-        return (
-            reference.success - self.success <= slack and reference.held - self.held <= slack
-        )
+        return reference.success - self.success <= slack and reference.held - self.held <= slack
 
     def to_dict(self) -> dict[str, int]:
         """The counts as a JSON-ready dict."""
@@ -486,4 +485,3 @@ def _method(
     if judge.settings.method == "trajectories":
         return _by_trajectories(judge, base, protected)
     return base, [], {}
-
