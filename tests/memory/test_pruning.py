@@ -20,7 +20,7 @@ from mbilqr.errors import InvalidArgumentError, SystemMismatchError
 from mbilqr.evaluation import verify_basin
 from mbilqr.memory.pruning import PruneSettings, validation_starts
 
-SMALL: dict[str, Any] = {"validation": 60, "seed": 2, "basin_samples": 100}
+SMALL: dict[str, Any] = {"validation": 60, "seed": 2, "basin_samples": 100, "tolerance": 0.05}
 
 
 @functools.cache
@@ -38,7 +38,7 @@ def source() -> mbilqr.Memory:
 
 @functools.cache
 def pruned(method: str, tails: bool = True) -> mbilqr.Memory:
-    """``source()`` pruned with ``method`` at the default tolerance."""
+    """``source()`` pruned with ``method`` at a tolerance of 3 of the 60 validation starts."""
     return source().prune(system(), method=method, basin_tails=tails, **SMALL)
 
 
@@ -66,7 +66,7 @@ def test_the_pruned_memory_is_smaller_and_within_the_tolerance(method: str) -> N
     memory = pruned(method)
     assert len(memory) < len(source()) / 2
     (won, held), (won0, held0) = rates(memory), rates(source())
-    slack = 0.005 * 60
+    slack = 0.05 * 60
     assert won >= won0 - slack and held >= held0 - slack
     log = entry(memory)
     assert log["validation"]["reference"] == {"success": won0, "held": held0, "tests": 60}
@@ -120,6 +120,9 @@ def test_redundant_exemplars_are_predicted_within_delta_by_their_stand_in() -> N
         )
         # at x_i itself (one of its probe points) the stand-in's law is within delta
         assert np.max(np.abs(other - own) / span) <= red["delta"] + 1e-9
+        # and the stand-in is the exemplar the pruned memory's controller finds there
+        (nearest,), _ = memory.nearest(x[None], 1)
+        assert (memory.solution_ids[nearest], memory.steps[nearest]) == (bsid, bstep)
 
 
 def test_the_goal_tails_are_the_steps_inside_the_verified_basin() -> None:

@@ -72,10 +72,11 @@ def brute_law(memory: MemoryStore, variant: str, j: int, x: np.ndarray) -> np.nd
 def brute_error(
     memory: MemoryStore, variant: str, near: np.ndarray, r: int, i: int, j: int
 ) -> float:
-    """``e(i, j)``: the largest disagreement over ``x_i`` and the midpoints to its ``r``
-    nearest, as a share of the control range."""
-    X = memory.states
-    probes = [X[i]] + [(X[i] + X[k]) / 2 for k in near[i][:r]]
+    """``e(i, j)``: the largest disagreement over ``x_i`` and the midpoints to ``r`` of its
+    nearest (``near[i]``), those of other solutions first, as a share of the control range."""
+    X, sids = memory.states, memory.solution_ids
+    across = [k for k in near[i] if sids[k] != sids[i]] + [k for k in near[i] if sids[k] == sids[i]]
+    probes = [X[i]] + [(X[i] + X[k]) / 2 for k in across[:r]]
     span = memory.upper - memory.lower
     return max(
         float(
@@ -87,21 +88,34 @@ def brute_error(
     )
 
 
+def brute_nearest_kept(memory: MemoryStore, kept: np.ndarray, i: int) -> int:
+    """The nearest kept exemplar of ``i`` by the weighted distance (ties to the lower index),
+    -1 when none is kept."""
+    members = np.flatnonzero(kept)
+    if members.size == 0:
+        return -1
+    d2 = (((memory.states[members] - memory.states[i]) ** 2) * memory.weights).sum(axis=1)
+    return int(members[np.argmin(d2)])
+
+
 def brute_condense(
     memory: MemoryStore, variant: str, delta: float, seed: int, C: int, r: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The greedy rule written as a plain loop: the kept mask and the stand-ins."""
+    """Hart's rule written as a plain loop: the kept mask and each left-out exemplar's
+    nearest kept one."""
     near = brute_neighbours(memory, C)
     order = np.random.default_rng([seed, 6, 1]).permutation(len(memory))
-    kept = np.ones(len(memory), dtype=bool)
-    anchored = np.zeros(len(memory), dtype=bool)
-    by = np.full(len(memory), -1)
-    for i in order:
-        if anchored[i]:
-            continue
-        alive = [j for j in near[i] if kept[j]]
-        if alive and brute_error(memory, variant, near, r, i, alive[0]) <= delta:
-            kept[i], by[i], anchored[alive[0]] = False, alive[0], True
+    kept = np.zeros(len(memory), dtype=bool)
+    added = True
+    while added:
+        added = False
+        for i in order:
+            if kept[i]:
+                continue
+            j = brute_nearest_kept(memory, kept, i)
+            if j < 0 or brute_error(memory, variant, near, r, i, j) > delta:
+                kept[i], added = True, True
+    by = np.array([-1 if kept[i] else brute_nearest_kept(memory, kept, i) for i in range(N)])
     return kept, by
 
 
@@ -111,26 +125,27 @@ def test_the_rule_matches_a_brute_force_recomputation(variant: str) -> None:
     deltas = [0.0, 0.01, 0.05, 0.2]
     results = redundant(memory, variant, deltas, seed=4, candidates=6, radius=3)
     removed = []
-    for delta, (kept, by, error) in zip(deltas, results, strict=True):
+    for delta, result in zip(deltas, results, strict=True):
         want_kept, want_by = brute_condense(memory, variant, delta, 4, 6, 3)
-        np.testing.assert_array_equal(kept, want_kept)
-        np.testing.assert_array_equal(by, want_by)
+        np.testing.assert_array_equal(result.kept, want_kept)
+        np.testing.assert_array_equal(result.by, want_by)
+        kept, error = result.kept, result.error
         assert np.all(error[~kept] <= delta) and np.isnan(error[kept]).all()
         removed.append(int((~kept).sum()))
     assert 0 < removed[-1] < N, removed
 
 
-def test_every_removed_exemplar_has_its_stand_in_kept_and_nearest() -> None:
+def test_every_left_out_exemplar_is_predicted_by_its_nearest_kept_one() -> None:
     memory = synthetic(1)
-    ((kept, by, error),) = redundant(memory, "C-TI-FF", [0.05], seed=0, candidates=8, radius=4)
+    (result,) = redundant(memory, "C-TI-FF", [0.05], seed=0, candidates=8, radius=4)
+    kept, by, error = result.kept, result.by, result.error
     near = brute_neighbours(memory, 8)
     assert (~kept).sum() > N // 4
     for i in np.flatnonzero(~kept):
-        j = by[i]
-        assert kept[j], "a stand-in was removed"
-        first_kept = next(k for k in near[i] if kept[k])
-        assert first_kept == j
-        assert brute_error(memory, "C-TI-FF", near, 4, i, j) == pytest.approx(error[i], abs=1e-12)
+        assert by[i] == brute_nearest_kept(memory, kept, i)
+        assert brute_error(memory, "C-TI-FF", near, 4, i, by[i]) == pytest.approx(
+            error[i], abs=1e-12
+        )
         assert error[i] <= 0.05
 
 
@@ -138,17 +153,17 @@ def test_protected_exemplars_stay() -> None:
     memory = synthetic(2)
     protected = np.zeros(N, dtype=bool)
     protected[::3] = True
-    ((kept, _, _),) = redundant(
+    (result,) = redundant(
         memory, "C-TI", [1.0], seed=0, candidates=6, radius=2, protected=protected
     )
-    assert kept[protected].all() and not kept.all()
+    assert result.kept[protected].all() and not result.kept.all()
 
 
 def test_the_rule_is_deterministic_given_the_seed_and_depends_on_it() -> None:
     memory = synthetic(3)
-    a = redundant(memory, "C-TI-FF", [0.05], seed=1)[0][0]
-    b = redundant(memory, "C-TI-FF", [0.05], seed=1)[0][0]
-    c = redundant(memory, "C-TI-FF", [0.05], seed=2)[0][0]
+    a = redundant(memory, "C-TI-FF", [0.05], seed=1)[0].kept
+    b = redundant(memory, "C-TI-FF", [0.05], seed=1)[0].kept
+    c = redundant(memory, "C-TI-FF", [0.05], seed=2)[0].kept
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
 

@@ -19,9 +19,9 @@ Three steps, each kept only when its result is within the tolerance:
    ``u = -K (x - x_G)`` (as its TD and TI gains, ``u_G = 0``) is added: near the goal the
    controller then applies the LQR, not a law centred on an off-goal ending of a solution.
 2. **The method**:
-   - ``"redundancy"``: the condensed-nearest-neighbour rule on the control law
-     (:mod:`~mbilqr.memory.redundancy`) for each law tolerance ``delta`` of ``deltas``; the
-     largest ``delta`` before the first one whose memory is not within the tolerance wins;
+   - ``"redundancy"``: Hart's condensed nearest neighbour on the control law
+     (:mod:`~mbilqr.memory.redundancy`) for each law tolerance ``delta`` of ``deltas`` in turn,
+     until one whose memory is not within the tolerance; the one before it wins;
    - ``"trajectories"``: whole solutions are dropped greedily, the best covered first (the
      lowest mean law error ``e(i, j_i)`` over their exemplars, ``j_i`` the nearest exemplar of
      another solution still kept), in batches of ``ceil(solutions / batches)``, re-scored and
@@ -34,15 +34,17 @@ one entry per pruning): the settings, the source's size and SHA-256, every remov
 ``(solution_id, step)`` with why (a goal tail; a dropped solution with its batch and score; a
 redundant exemplar with its stand-in and law error), and the validation scores of every
 candidate. It is a memory file of the current format like any other. Deterministic given the
-seed, for any executor (the candidates' evaluations run there, one task each, used in order).
+seed, for any executor (the candidates' evaluations run there, one task each, used in order;
+the redundancy method condenses the next ``delta`` while the last one is evaluated).
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
+import pickle
 from collections.abc import Sequence
-from concurrent.futures import Executor
+from concurrent.futures import Executor, Future
 from dataclasses import asdict, dataclass, field
 from typing import Any, TypeVar
 
@@ -56,7 +58,7 @@ from mbilqr.errors import InvalidArgumentError
 from mbilqr.evaluation import evaluate, verify_basin
 from mbilqr.memory.assemble import next_solution_id
 from mbilqr.memory.identity import check_system
-from mbilqr.memory.redundancy import condense, law_errors, laws, neighbours
+from mbilqr.memory.redundancy import Condensed, condense, law_errors, laws, neighbours
 from mbilqr.memory.store import MemoryStore
 from mbilqr.systems import System
 
@@ -84,7 +86,7 @@ PRUNING_FORMAT = 1
 """The version of the layout of a ``meta["pruning"]`` entry."""
 METHODS = ("redundancy", "trajectories", "none")
 """The pruning methods (module docs)."""
-DELTAS = (0.0025, 0.005, 0.01, 0.02, 0.04, 0.08, 0.16, 0.32)
+DELTAS = (0.005, 0.01, 0.02, 0.04, 0.08, 0.16, 0.32, 0.64)
 """The law tolerances the redundancy method tries, as shares of the control range."""
 _STREAM = 6
 
@@ -200,6 +202,14 @@ def _score(
     return Score(int(result.success.sum()), int(result.held.sum()), result.n_tests)
 
 
+def _score_copy(
+    blob: bytes, memory: MemoryStore, variant: str, starts: FloatArray, steps: int | None
+) -> Score:
+    """:func:`_score` on the pickled system ``blob`` (a task of the executor)."""
+    system: System = pickle.loads(blob)
+    return _score(system, memory, variant, starts, steps)
+
+
 class _Judge:
     """Scores candidate memories on the validation starts, on the executor when given."""
 
@@ -213,21 +223,26 @@ class _Judge:
         self.system, self.settings, self.starts, self.executor = system, settings, starts, executor
         self.reference = Score(0, 0, 0)
 
-    def scores(self, memories: Sequence[MemoryStore]) -> list[Score]:
-        """The scores of ``memories``, in order."""
+    def submit(self, memory: MemoryStore) -> Future[Score]:
+        """The score of ``memory``: on the executor, or computed here (then already done)."""
         args = (self.settings.variant, self.starts, self.settings.steps)
-        if self.executor is None:
-            return [_score(self.system, m, *args) for m in memories]
-        futures = [self.executor.submit(_score, self.system, m, *args) for m in memories]
-        return [future.result() for future in futures]
+        if self.executor is not None:
+            # each task simulates its own copy of the system (a System is not thread-safe)
+            blob = pickle.dumps(self.system)
+            return self.executor.submit(_score_copy, blob, memory, *args)
+        done: Future[Score] = Future()
+        done.set_result(_score(self.system, memory, *args))
+        return done
 
-    def candidates(self, labelled: Sequence[tuple[str, MemoryStore]]) -> list[Candidate]:
-        """The labelled memories as candidates, scored and judged against the reference."""
-        scores = self.scores([memory for _, memory in labelled])
-        return [
-            Candidate(label, memory, score, score.within(self.reference, self.settings.tolerance))
-            for (label, memory), score in zip(labelled, scores, strict=True)
-        ]
+    def judged(self, label: str, memory: MemoryStore, score: Score) -> Candidate:
+        """``memory`` as a candidate, judged against the reference."""
+        return Candidate(
+            label, memory, score, score.within(self.reference, self.settings.tolerance)
+        )
+
+    def candidate(self, label: str, memory: MemoryStore) -> Candidate:
+        """``memory`` scored and judged."""
+        return self.judged(label, memory, self.submit(memory).result())
 
 
 def _pairs(memory: MemoryStore, index: npt.ArrayLike) -> dict[str, list[int]]:
@@ -304,24 +319,23 @@ def redundant(
     candidates: int = 16,
     radius: int = 4,
     protected: npt.ArrayLike | None = None,
-) -> list[tuple[BoolArray, IntArray, FloatArray]]:
-    """For each law tolerance of ``deltas``, the condensed-nearest-neighbour rule on
-    ``memory``'s ``variant`` laws (:func:`mbilqr.memory.redundancy.condense`), visiting the
-    exemplars in the order ``default_rng([seed, 6, 1]).permutation(N)``, never removing those
-    ``protected`` (a mask, N): the kept mask, each removed exemplar's stand-in (-1 if kept) and
-    law error (NaN if kept)."""
+) -> list[Condensed]:
+    """For each law tolerance of ``deltas``, the condensed nearest neighbour on ``memory``'s
+    ``variant`` laws (:func:`mbilqr.memory.redundancy.condense`, probes over the ``radius``
+    nearest), visiting the exemplars in the order ``default_rng([seed, 6, 1]).permutation(N)``
+    and starting from those ``protected`` (a mask, N; none by default)."""
     size = len(memory)
-    candidates = min(candidates, size - 1)
-    near = neighbours(memory, candidates, min(radius, candidates))
+    near = neighbours(memory, min(candidates, size - 1), min(radius, candidates, size - 1))
     law = laws(memory, variant)
-    errors = law_errors(law, near, np.arange(size), near.candidates)
-    order = np.random.default_rng([seed, _STREAM, 1]).permutation(size).astype(np.int64)
+    order = _order(seed, size)
     mask = np.zeros(size, dtype=bool) if protected is None else np.asarray(protected, bool)
-    results = []
-    for delta in deltas:
-        kept = condense(errors, near.candidates, float(delta), order, mask)
-        results.append((kept.kept, kept.by, kept.error))
-    return results
+    weights = np.asarray(memory.weights, dtype=np.float64)
+    return [condense(law, near, weights, float(delta), order, mask) for delta in deltas]
+
+
+def _order(seed: int, size: int) -> IntArray:
+    """The order the redundancy rule visits exemplars in: ``default_rng([seed, 6, 1])``."""
+    return np.random.default_rng([seed, _STREAM, 1]).permutation(size).astype(np.int64)
 
 
 def _by_redundancy(
@@ -329,39 +343,42 @@ def _by_redundancy(
 ) -> tuple[_M, list[Candidate], dict[str, Any]]:
     """The redundancy method on ``base`` (module docs)."""
     settings = judge.settings
-    results = redundant(
-        base,
-        settings.variant,
-        settings.deltas,
-        seed=seed,
-        candidates=settings.candidates,
-        radius=settings.radius,
-        protected=protected,
-    )
-    labelled = [
-        (f"redundancy delta={delta:g}", base.select(np.flatnonzero(kept)))
-        for delta, (kept, _, _) in zip(settings.deltas, results, strict=True)
-    ]
-    tried = judge.candidates(labelled)
-    chosen = -1
-    for i, candidate in enumerate(tried):
-        if not candidate.within:
+    size = len(base)
+    near = neighbours(base, min(settings.candidates, size - 1), min(settings.radius, size - 1))
+    law = laws(base, settings.variant)
+    order = _order(seed, size)
+    weights = np.asarray(base.weights, dtype=np.float64)
+    pending: list[tuple[float, Condensed, _M, Future[Score]]] = []
+    for delta in settings.deltas:
+        if any(
+            f.done() and not f.result().within(judge.reference, settings.tolerance)
+            for *_, f in pending
+        ):
             break
-        chosen = i
+        result = condense(law, near, weights, float(delta), order, protected)
+        smaller = base.select(np.flatnonzero(result.kept))
+        pending.append((float(delta), result, smaller, judge.submit(smaller)))
+    tried: list[Candidate] = []
+    for delta, _, smaller, future in pending:
+        tried.append(judge.judged(f"redundancy delta={delta:g}", smaller, future.result()))
+        if not tried[-1].within:
+            break
+    chosen = sum(c.within for c in tried) - 1
     if chosen < 0:
         return base, tried, {"delta": None}
     tried[chosen].taken = True
-    kept, by, error = results[chosen]
-    removed = np.flatnonzero(~kept)
-    stand_in = _pairs(base, by[removed])
+    _, result, pruned, _ = pending[chosen]
+    removed = np.flatnonzero(~result.kept)
+    stand_in = _pairs(base, result.by[removed])
     log = {
         "delta": float(settings.deltas[chosen]),
+        "passes": result.passes,
         **_pairs(base, removed),
         "by_solution_ids": stand_in["solution_ids"],
         "by_steps": stand_in["steps"],
-        "errors": [float(f"{e:.4g}") for e in error[removed]],
+        "errors": [float(f"{e:.4g}") for e in result.error[removed]],
     }
-    return tried[chosen].memory, tried, log  # type: ignore[return-value]
+    return pruned, tried, log
 
 
 # -- whole trajectories -----------------------------------------------------------------------
@@ -408,7 +425,7 @@ def _by_trajectories(
         if not drop or len(drop) == len(scores):
             break
         trial = current.select(np.flatnonzero(~np.isin(current.solution_ids, drop)))
-        (candidate,) = judge.candidates([(f"trajectories -{len(drop)}", trial)])
+        candidate = judge.candidate(f"trajectories -{len(drop)}", trial)
         tried.append(candidate)
         if candidate.within:
             candidate.taken = True
@@ -449,12 +466,12 @@ def prune(
     if len(memory) < 2:
         raise InvalidArgumentError(f"a memory of {len(memory)} exemplar(s) cannot be pruned")
     judge = _Judge(system, settings, validation_starts(system, settings, seed), executor)
-    (judge.reference,) = judge.scores([memory])
+    judge.reference = judge.submit(memory).result()
     base, tried, tails = memory, [], None
     protected = np.zeros(len(memory), dtype=bool)
     if settings.basin_tails:
         trimmed, tails = goal_tails(system, memory, seed, settings.basin_samples)
-        (candidate,) = judge.candidates([("goal tails", trimmed)])
+        candidate = judge.candidate("goal tails", trimmed)
         tried.append(candidate)
         tails["taken"] = candidate.taken = candidate.within
         if candidate.within:

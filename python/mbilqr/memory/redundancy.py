@@ -6,19 +6,23 @@ Exemplar ``j``'s law under a memory variant is ``u_j(x) = clip(c_j + G_j (x - x_
 
 ```text
 e(i, j) = max_{p in P_i} max_k |u_j(p) - u_i(p)|_k / (upper_k - lower_k),
-P_i     = {x_i} + {(x_i + x_l) / 2 : l among the r nearest other exemplars of i},
+P_i     = {x_i} + {(x_i + x_l) / 2 : l among the r nearest exemplars of other solutions},
 ```
 
 the largest disagreement of the two laws, as a share of the control range (1 where a control
-is unbounded), over the state of ``i`` and the midpoints to its neighbours: the states that
-``i`` serves (its cell ends near those midpoints). So the rule compares the whole affine law
-over a neighbourhood, not only the control at ``x_i``.
+is unbounded), over the state of ``i`` and the midpoints to its neighbours across the bundle of
+solutions: the states that ``i`` serves (its cell ends near those midpoints; those along its own
+solution are close to ``x_i`` and those across it are far). When fewer than ``r`` of the
+``C`` nearest are of other solutions, the nearest of its own fill in. So the rule compares the
+whole affine law over a neighbourhood, not only the control at ``x_i``.
 
-:func:`condense` is the condensed-nearest-neighbour rule on the law: in a seeded order, each
-exemplar ``i`` whose nearest still-kept candidate ``j`` (the first kept one of its ``C``
-nearest, under the memory's metric) has ``e(i, j) <= delta`` is removed, and ``j`` is then
-*anchored*: never removed, so that every removed exemplar's stand-in is in the final memory.
-The whole module is plain NumPy on the memory's arrays and its k-d tree.
+:func:`condense` is Hart's condensed nearest neighbour (1968) on the law: the kept set ``S``
+starts as the protected exemplars; in a seeded order, each exemplar ``i`` outside ``S`` whose
+nearest member ``j`` of ``S`` (under the memory's weighted metric, ties to the lower index) has
+``e(i, j) > delta`` joins ``S``; passes repeat until one adds nothing. So every exemplar left
+out is predicted within ``delta`` by its nearest kept exemplar *in the final memory*, the one
+whose law the pruned controller applies at ``x_i``. The module is plain NumPy on the memory's
+arrays and its k-d tree.
 """
 
 from __future__ import annotations
@@ -101,8 +105,9 @@ class Neighbours:
 
 def neighbours(memory: MemoryStore, candidates: int, radius: int) -> Neighbours:
     """The :class:`Neighbours` of every exemplar of ``memory``: its ``candidates`` nearest
-    others by the memory's k-d tree, and its probes over its ``radius`` nearest
-    (``radius <= candidates``; both at most ``len(memory) - 1``)."""
+    others by the memory's k-d tree, and its probes over ``radius`` of them, those of other
+    solutions first, nearest first (``radius <= candidates``; both at most
+    ``len(memory) - 1``)."""
     n_total = len(memory)
     if not 1 <= radius <= candidates <= n_total - 1:
         raise InvalidArgumentError(
@@ -115,7 +120,10 @@ def neighbours(memory: MemoryStore, candidates: int, radius: int) -> Neighbours:
     is_self = found == np.arange(n_total)[:, None]
     order = np.argsort(is_self, axis=1, kind="stable")
     others = np.take_along_axis(found, order, axis=1)[:, :candidates]
-    near = states[others[:, :radius]]
+    sids = memory.solution_ids
+    same = sids[others] == sids[:, None]
+    across = np.take_along_axis(others, np.argsort(same, axis=1, kind="stable"), axis=1)
+    near = states[across[:, :radius]]
     probes = np.concatenate((states[:, None, :], (states[:, None, :] + near) / 2), axis=1)
     return Neighbours(others, probes)
 
@@ -137,38 +145,94 @@ def law_errors(law: Laws, near: Neighbours, who: IntArray, by: IntArray) -> Floa
 
 @dataclass(frozen=True)
 class Condensed:
-    """The outcome of :func:`condense`: which exemplars stay, and for each removed one its
-    stand-in (-1 for those kept) and law error (NaN for those kept)."""
+    """The outcome of :func:`condense`: which exemplars stay, and for each one left out its
+    nearest kept exemplar (-1 for those kept) and law error (NaN for those kept), and the
+    passes it took."""
 
     kept: BoolArray
     by: IntArray
     error: FloatArray
+    passes: int
+
+
+class _Nearest:
+    """The nearest member of a growing set, for every exemplar, by brute force: adding ``s``
+    updates all ``N`` distances at once (ties to the lower index)."""
+
+    def __init__(self, states: FloatArray, weights: FloatArray) -> None:
+        self.columns = np.ascontiguousarray((states * np.sqrt(weights)).T)
+        self.distance = np.full(len(states), np.inf)
+        self.index = np.full(len(states), -1, dtype=np.int64)
+
+    def add(self, member: int) -> IntArray:
+        """``member`` joins the set; the exemplars whose nearest member it now is."""
+        d = np.zeros(self.columns.shape[1])
+        for column in self.columns:
+            d += np.square(column - column[member])
+        closer = (d < self.distance) | ((d == self.distance) & (member < self.index))
+        self.distance[closer] = d[closer]
+        self.index[closer] = member
+        return np.flatnonzero(closer)
+
+
+def _pair_errors(
+    law: Laws, probes: FloatArray, own: FloatArray, who: IntArray, by: IntArray
+) -> FloatArray:
+    """``e(who_q, by_q)`` (Q,) with ``own`` = each exemplar's law at its ``probes``."""
+    errors = np.empty(len(who))
+    span = law.span
+    for first in range(0, len(who), _CHUNK):
+        rows, cols = who[first : first + _CHUNK], by[first : first + _CHUNK]
+        stand_in = law.at(cols, probes[rows])
+        errors[first : first + _CHUNK] = (np.abs(stand_in - own[rows]) / span).max(axis=(1, 2))
+    return errors
 
 
 def condense(
-    errors: FloatArray,
-    candidates: IntArray,
+    law: Laws,
+    near: Neighbours,
+    weights: FloatArray,
     delta: float,
     order: IntArray,
     protected: BoolArray,
 ) -> Condensed:
-    """The condensed-nearest-neighbour rule on the law (module docs): visit exemplars in
-    ``order``; remove ``i`` (not ``protected``, not anchored) when its first kept candidate
-    ``candidates[i, c]`` has ``errors[i, c] <= delta``, and anchor that candidate."""
-    size = len(candidates)
-    kept = np.ones(size, dtype=bool)
-    anchored = protected.copy()
+    """Hart's condensed nearest neighbour on the law (module docs), visiting exemplars in
+    ``order``, starting from the ``protected`` ones, until a pass adds none.
+
+    Done exactly but vectorised: the error of every exemplar to its nearest kept one is kept
+    up to date (recomputed for those whose nearest changes), and each pass jumps to the next
+    exemplar in ``order`` that fails, which is the one the plain loop would add next."""
+    size, probes = len(law.states), near.probes
+    own = law.at(np.arange(size), probes)
+    nearest = _Nearest(law.states, weights)
+    rank = np.empty(size, dtype=np.int64)
+    rank[order] = np.arange(size)
+    kept = np.zeros(size, dtype=bool)
+    error = np.full(size, np.inf)
+    failing = np.ones(size, dtype=bool)  # by position in ``order``: not kept, error > delta
+
+    def add(member: int) -> None:
+        kept[member] = True
+        failing[rank[member]] = False
+        changed = nearest.add(member)
+        changed = changed[~kept[changed]]
+        error[changed] = _pair_errors(law, probes, own, changed, nearest.index[changed])
+        failing[rank[changed]] = error[changed] > delta
+
+    for member in np.flatnonzero(protected).tolist():
+        add(member)
+    passes, added = 0, True
+    while added:
+        passes, added, cursor = passes + 1, False, 0
+        while cursor < size:
+            position = cursor + int(np.argmax(failing[cursor:]))
+            if not failing[position]:
+                break
+            add(int(order[position]))
+            added, cursor = True, position + 1
+    out = np.flatnonzero(~kept)
     by = np.full(size, -1, dtype=np.int64)
-    error = np.full(size, np.nan)
-    for i in order.tolist():
-        if anchored[i]:
-            continue
-        alive = kept[candidates[i]]
-        if not alive.any():
-            continue
-        c = int(np.argmax(alive))
-        if errors[i, c] <= delta:
-            j = int(candidates[i, c])
-            kept[i], by[i], error[i] = False, j, errors[i, c]
-            anchored[j] = True
-    return Condensed(kept, by, error)
+    by[out] = nearest.index[out]
+    final = np.full(size, np.nan)
+    final[out] = error[out]
+    return Condensed(kept, by, final, passes)
