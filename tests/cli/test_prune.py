@@ -20,12 +20,13 @@ def memory_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_prune_writes_the_memory_and_the_report(
     memory_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "small.mbq"
     argv = ["prune", str(memory_file), "-o", str(out), "--validation", "40", "--tests", "40"]
-    assert main([*argv, "--method", "trajectories", "--tolerance", "0.05"]) == 0
+    assert main([*argv, "--method", "trajectories", "--tolerance", "0.05", "--no-basin-tails"]) == 0
     line = capsys.readouterr().out
     pruned = mbilqr.Memory.load(out)
     source = mbilqr.Memory.load(memory_file)

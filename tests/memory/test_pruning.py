@@ -18,7 +18,7 @@ import mbilqr
 from mbilqr.controllers import GoalLqr
 from mbilqr.errors import InvalidArgumentError, SystemMismatchError
 from mbilqr.evaluation import verify_basin
-from mbilqr.memory.pruning import PruneSettings, validation_starts
+from mbilqr.memory.pruning import PruneSettings, removed_exemplars, validation_starts
 
 SMALL: dict[str, Any] = {"validation": 60, "seed": 2, "basin_samples": 100, "tolerance": 0.05}
 
@@ -77,52 +77,44 @@ def test_the_pruned_memory_is_smaller_and_within_the_tolerance(method: str) -> N
 
 
 def test_the_provenance_names_every_removed_exemplar_and_why() -> None:
-    memory, base = pruned("redundancy"), source()
-    log = entry(memory)
-    kept = index_of(memory)
-    trimmed = {sid: first for sid, first in log["tails"]["trimmed"]}
-    goal_id = log["tails"]["goal_solution_id"]
-    red = log["redundancy"]
-    redundant = dict(
-        zip(
-            zip(red["solution_ids"], red["steps"], strict=True),
-            zip(red["by_solution_ids"], red["by_steps"], strict=True),
-            strict=True,
-        )
-    )
-    for sid, step in zip(base.solution_ids.tolist(), base.steps.tolist(), strict=True):
-        in_tail = sid in trimmed and step >= trimmed[sid]
-        if (sid, step) in kept:
-            assert not in_tail and (sid, step) not in redundant
-        else:
-            assert in_tail != ((sid, step) in redundant), (sid, step)
-    assert len(kept) == len(memory)
-    for stand_in in redundant.values():
-        assert stand_in in kept
-    assert (goal_id, 0) in kept
-    assert log["source"]["exemplars"] == len(base)
+    for method in ("redundancy", "trajectories"):
+        memory, base = pruned(method), source()
+        log = entry(memory)
+        assert log["tails"]["taken"] and log["source"]["exemplars"] == len(base)
+        kept = index_of(memory)
+        why = removed_exemplars(log, base)
+        trimmed = dict(log["tails"]["trimmed"])
+        reasons = {"goal tail", "redundant" if method == "redundancy" else "solution dropped"}
+        assert set(why.values()) == reasons
+        for sid, step in zip(base.solution_ids.tolist(), base.steps.tolist(), strict=True):
+            assert ((sid, step) in kept) != ((sid, step) in why), (sid, step)
+            if why.get((sid, step)) == "goal tail":
+                assert step >= trimmed[sid]
+        assert len(kept) == len(base) + 1 - len(why)
+        assert (log["tails"]["goal_solution_id"], 0) in kept
 
 
-def test_redundant_exemplars_are_predicted_within_delta_by_their_stand_in() -> None:
+def test_redundant_exemplars_are_predicted_within_delta_by_their_nearest_kept_one() -> None:
     memory, base = pruned("redundancy", tails=False), source()
     red = entry(memory)["redundancy"]
-    assert red["delta"] is not None and red["solution_ids"]
+    why = removed_exemplars(entry(memory), base)
+    assert red["delta"] is not None and why and set(why.values()) == {"redundant"}
     where = index_of(base)
     span = base.upper - base.lower
-    for sid, step, bsid, bstep in zip(
-        red["solution_ids"], red["steps"], red["by_solution_ids"], red["by_steps"], strict=True
-    ):
-        i, j = where[(sid, step)], where[(bsid, bstep)]
-        x = base.states[i]
-        own = np.clip(base.ti_controls[i], base.lower, base.upper)
+    worst = 0.0
+    for sid, step in why:
+        x = base.states[where[(sid, step)]]
+        (j,), _ = memory.nearest(x, 1)
+        own = np.clip(base.ti_controls[where[(sid, step)]], base.lower, base.upper)
         other = np.clip(
-            base.ti_controls[j] + base.ti_gains[j] @ (x - base.states[j]), base.lower, base.upper
+            memory.ti_controls[j] + memory.ti_gains[j] @ (x - memory.states[j]),
+            memory.lower,
+            memory.upper,
         )
-        # at x_i itself (one of its probe points) the stand-in's law is within delta
-        assert np.max(np.abs(other - own) / span) <= red["delta"] + 1e-9
-        # and the stand-in is the exemplar the pruned memory's controller finds there
-        (nearest,), _ = memory.nearest(x[None], 1)
-        assert (memory.solution_ids[nearest], memory.steps[nearest]) == (bsid, bstep)
+        # at x_i itself (one of its probe points) the law the pruned controller applies is
+        # within delta of the removed exemplar's own
+        worst = max(worst, float(np.max(np.abs(other - own) / span)))
+    assert worst <= red["delta"] + 1e-12 and worst <= red["error_max"] + 1e-12
 
 
 def test_the_goal_tails_are_the_steps_inside_the_verified_basin() -> None:

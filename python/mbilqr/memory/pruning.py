@@ -30,9 +30,11 @@ Three steps, each kept only when its result is within the tolerance:
    - ``"none"``: only the goal tails.
 
 The pruned memory keeps the metadata of the unpruned one and adds ``meta["pruning"]`` (a list,
-one entry per pruning): the settings, the source's size and SHA-256, every removed exemplar as
-``(solution_id, step)`` with why (a goal tail; a dropped solution with its batch and score; a
-redundant exemplar with its stand-in and law error), and the validation scores of every
+one entry per pruning): the settings, the source's size and SHA-256, which exemplars were
+removed and why (each goal tail as its solution and first step; each dropped solution with its
+batch and score; the redundant exemplars as runs of steps, with the ``delta`` that predicted
+them: the stand-in of each is its nearest exemplar in the pruned memory, the one its controller
+applies there; :func:`removed_exemplars` lists them all), and the validation scores of every
 candidate. It is a memory file of the current format like any other. Deterministic given the
 seed, for any executor (the candidates' evaluations run there, one task each, used in order;
 the redundancy method condenses the next ``delta`` while the last one is evaluated).
@@ -74,6 +76,7 @@ __all__ = [
     "goal_tails",
     "prune",
     "redundant",
+    "removed_exemplars",
     "validation_starts",
 ]
 
@@ -245,13 +248,42 @@ class _Judge:
         return self.judged(label, memory, self.submit(memory).result())
 
 
-def _pairs(memory: MemoryStore, index: npt.ArrayLike) -> dict[str, list[int]]:
-    """The ``(solution_id, step)`` of exemplars ``index`` as two JSON lists."""
+def _ranges(memory: MemoryStore, index: npt.ArrayLike) -> list[list[int]]:
+    """Exemplars ``index`` as runs ``[solution_id, first_step, last_step + 1]`` of consecutive
+    steps, sorted (a compact, JSON-ready list)."""
     rows = np.asarray(index, dtype=np.int64)
-    return {
-        "solution_ids": memory.solution_ids[rows].astype(int).tolist(),
-        "steps": memory.steps[rows].astype(int).tolist(),
-    }
+    pairs = sorted(
+        zip(memory.solution_ids[rows].tolist(), memory.steps[rows].tolist(), strict=True)
+    )
+    runs: list[list[int]] = []
+    for sid, step in pairs:
+        if runs and runs[-1][0] == sid and runs[-1][2] == step:
+            runs[-1][2] += 1
+        else:
+            runs.append([int(sid), int(step), int(step) + 1])
+    return runs
+
+
+def removed_exemplars(entry: dict[str, Any], source: MemoryStore) -> dict[tuple[int, int], str]:
+    """Every exemplar of ``source`` that the pruning ``entry`` (of ``meta["pruning"]``)
+    removed, as ``(solution_id, step)``, with why: ``"goal tail"``, ``"solution dropped"`` or
+    ``"redundant"``."""
+    why: dict[tuple[int, int], str] = {}
+    sids, steps = source.solution_ids.tolist(), source.steps.tolist()
+    if entry.get("tails") and entry["tails"]["taken"]:
+        first = dict((int(s), int(f)) for s, f in entry["tails"]["trimmed"])
+        for sid, step in zip(sids, steps, strict=True):
+            if sid in first and step >= first[sid]:
+                why[(sid, step)] = "goal tail"
+    for batch in entry.get("trajectories", {}).get("batches", []):
+        dropped = set(batch["solutions"])
+        for sid, step in zip(sids, steps, strict=True):
+            if sid in dropped:
+                why[(sid, step)] = "solution dropped"
+    for sid, first_step, stop in entry.get("redundancy", {}).get("removed", []):
+        for step in range(first_step, stop):
+            why[(sid, step)] = "redundant"
+    return why
 
 
 # -- goal tails -------------------------------------------------------------------------------
@@ -369,14 +401,13 @@ def _by_redundancy(
     tried[chosen].taken = True
     _, result, pruned, _ = pending[chosen]
     removed = np.flatnonzero(~result.kept)
-    stand_in = _pairs(base, result.by[removed])
+    errors = result.error[removed]
     log = {
         "delta": float(settings.deltas[chosen]),
         "passes": result.passes,
-        **_pairs(base, removed),
-        "by_solution_ids": stand_in["solution_ids"],
-        "by_steps": stand_in["steps"],
-        "errors": [float(f"{e:.4g}") for e in result.error[removed]],
+        "removed": _ranges(base, removed),
+        "error_max": float(errors.max()) if errors.size else None,
+        "error_median": float(np.median(errors)) if errors.size else None,
     }
     return pruned, tried, log
 
