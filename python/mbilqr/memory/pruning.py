@@ -60,7 +60,15 @@ from mbilqr.errors import InvalidArgumentError
 from mbilqr.evaluation import evaluate, verify_basin
 from mbilqr.memory.assemble import next_solution_id
 from mbilqr.memory.identity import check_system
-from mbilqr.memory.redundancy import Condensed, condense, law_errors, laws, neighbours
+from mbilqr.memory.redundancy import (
+    Condensed,
+    Laws,
+    Neighbours,
+    condense,
+    law_errors,
+    laws,
+    neighbours,
+)
 from mbilqr.memory.store import MemoryStore
 from mbilqr.systems import System
 
@@ -342,6 +350,31 @@ def goal_tails(
 # -- redundancy -------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class _Rule:
+    """What the redundancy rule needs of a memory: its laws, neighbours, metric and order."""
+
+    law: Laws
+    near: Neighbours
+    weights: FloatArray
+    order: IntArray
+
+    @classmethod
+    def of(
+        cls, memory: MemoryStore, variant: str, candidates: int, radius: int, seed: int
+    ) -> _Rule:
+        """The rule's inputs for ``memory`` (the visiting order ``default_rng([seed, 6, 1])``)."""
+        size = len(memory)
+        near = neighbours(memory, min(candidates, size - 1), min(radius, candidates, size - 1))
+        order = np.random.default_rng([seed, _STREAM, 1]).permutation(size).astype(np.int64)
+        weights = np.asarray(memory.weights, dtype=np.float64)
+        return cls(laws(memory, variant), near, weights, order)
+
+    def run(self, delta: float, protected: BoolArray) -> Condensed:
+        """:func:`mbilqr.memory.redundancy.condense` at ``delta`` from ``protected``."""
+        return condense(self.law, self.near, self.weights, float(delta), self.order, protected)
+
+
 def redundant(
     memory: MemoryStore,
     variant: str,
@@ -356,18 +389,10 @@ def redundant(
     ``variant`` laws (:func:`mbilqr.memory.redundancy.condense`, probes over the ``radius``
     nearest), visiting the exemplars in the order ``default_rng([seed, 6, 1]).permutation(N)``
     and starting from those ``protected`` (a mask, N; none by default)."""
+    rule = _Rule.of(memory, variant, candidates, radius, seed)
     size = len(memory)
-    near = neighbours(memory, min(candidates, size - 1), min(radius, candidates, size - 1))
-    law = laws(memory, variant)
-    order = _order(seed, size)
     mask = np.zeros(size, dtype=bool) if protected is None else np.asarray(protected, bool)
-    weights = np.asarray(memory.weights, dtype=np.float64)
-    return [condense(law, near, weights, float(delta), order, mask) for delta in deltas]
-
-
-def _order(seed: int, size: int) -> IntArray:
-    """The order the redundancy rule visits exemplars in: ``default_rng([seed, 6, 1])``."""
-    return np.random.default_rng([seed, _STREAM, 1]).permutation(size).astype(np.int64)
+    return [rule.run(delta, mask) for delta in deltas]
 
 
 def _by_redundancy(
@@ -375,11 +400,7 @@ def _by_redundancy(
 ) -> tuple[_M, list[Candidate], dict[str, Any]]:
     """The redundancy method on ``base`` (module docs)."""
     settings = judge.settings
-    size = len(base)
-    near = neighbours(base, min(settings.candidates, size - 1), min(settings.radius, size - 1))
-    law = laws(base, settings.variant)
-    order = _order(seed, size)
-    weights = np.asarray(base.weights, dtype=np.float64)
+    rule = _Rule.of(base, settings.variant, settings.candidates, settings.radius, seed)
     pending: list[tuple[float, Condensed, _M, Future[Score]]] = []
     for delta in settings.deltas:
         if any(
@@ -387,7 +408,7 @@ def _by_redundancy(
             for *_, f in pending
         ):
             break
-        result = condense(law, near, weights, float(delta), order, protected)
+        result = rule.run(delta, protected)
         smaller = base.select(np.flatnonzero(result.kept))
         pending.append((float(delta), result, smaller, judge.submit(smaller)))
     tried: list[Candidate] = []
