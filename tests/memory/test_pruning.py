@@ -72,6 +72,12 @@ def test_the_pruned_memory_is_smaller_and_within_the_tolerance(method: str) -> N
     assert log["validation"]["reference"] == {"success": won0, "held": held0, "tests": 60}
     taken = [c for c in log["candidates"] if c["taken"]]
     assert taken and all(c["within"] for c in taken)
+    # after the goal tails, the method is judged against the better of both memories
+    tails, best = log["candidates"][0], log["validation"]["method_reference"]
+    assert tails["label"] == "goal tails" and tails["taken"]
+    for key in ("success", "held"):
+        assert best[key] == max(tails[key], log["validation"]["reference"][key])
+        assert all(c[key] >= best[key] - slack for c in taken[1:])
     assert taken[-1]["exemplars"] == len(memory)
     assert (taken[-1]["success"], taken[-1]["held"]) == (won, held)
 

@@ -18,7 +18,8 @@ Three steps, each kept only when its result is within the tolerance:
    to its end are dropped, and one exemplar at the goal with the goal LQR's law
    ``u = -K (x - x_G)`` (as its TD and TI gains, ``u_G = 0``) is added: near the goal the
    controller then applies the LQR, not a law centred on an off-goal ending of a solution.
-2. **The method**:
+2. **The method**, judged from here on against the better of the unpruned memory's and the
+   goal tails' counts (so it never gives back what the tails bought):
    - ``"redundancy"``: Hart's condensed nearest neighbour on the control law
      (:mod:`~mbilqr.memory.redundancy`) for each law tolerance ``delta`` of ``deltas`` in turn,
      until one whose memory is not within the tolerance; the one before it wins;
@@ -158,6 +159,10 @@ class Score:
         """Both rates at least ``reference``'s less ``tolerance`` (on the same starts)."""
         slack = tolerance * self.tests + 1e-9
         return reference.success - self.success <= slack and reference.held - self.held <= slack
+
+    def best(self, other: Score) -> Score:
+        """The larger of both counts (on the same starts)."""
+        return Score(max(self.success, other.success), max(self.held, other.held), self.tests)
 
     def to_dict(self) -> dict[str, int]:
         """The counts as a JSON-ready dict."""
@@ -518,7 +523,7 @@ def prune(
     if len(memory) < 2:
         raise InvalidArgumentError(f"a memory of {len(memory)} exemplar(s) cannot be pruned")
     judge = _Judge(system, settings, validation_starts(system, settings, seed), executor)
-    judge.reference = judge.submit(memory).result()
+    unpruned = judge.reference = judge.submit(memory).result()
     base, tried, tails = memory, [], None
     protected = np.zeros(len(memory), dtype=bool)
     if settings.basin_tails:
@@ -529,13 +534,18 @@ def prune(
         if candidate.within:
             base = trimmed
             protected = base.solution_ids == tails["goal_solution_id"]
+            judge.reference = unpruned.best(candidate.score)
     pruned, more, method_log = _method(judge, base, protected, seed)
     entry = {
         "format": PRUNING_FORMAT,
         "seed": seed,
         "settings": {**asdict(settings), "deltas": list(settings.deltas)},
         "source": _source(memory),
-        "validation": {"stream": [seed, _STREAM, 0], "reference": judge.reference.to_dict()},
+        "validation": {
+            "stream": [seed, _STREAM, 0],
+            "reference": unpruned.to_dict(),
+            "method_reference": judge.reference.to_dict(),
+        },
         "tails": tails,
         settings.method: method_log,
         "candidates": [c.to_dict() for c in [*tried, *more]],
