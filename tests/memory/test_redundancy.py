@@ -18,7 +18,7 @@ LOWER, UPPER = -0.4, 0.4
 def synthetic(seed: int = 0, solutions: int = 8) -> MemoryStore:
     """Exemplars along smooth curves, each with the linearization of a smooth law
     ``u(x) = 0.5 sin(x_0) + 0.2 x_1 x_2`` plus a little noise, so that neighbours predict one
-    another to various degrees, and some controls beyond the bounds (the clip matters)."""
+    another to various degrees, some controls beyond the bounds."""
     rng = np.random.default_rng(seed)
     t = np.linspace(0, 1, N // solutions)
     starts = rng.uniform(-2, 2, (solutions, n))
@@ -56,7 +56,7 @@ def brute_neighbours(memory: MemoryStore, C: int) -> np.ndarray:
 
 
 def brute_law(memory: MemoryStore, variant: str, j: int, x: np.ndarray) -> np.ndarray:
-    """Exemplar ``j``'s control at ``x`` under ``variant``, written out."""
+    """Exemplar ``j``'s affine law at ``x`` under ``variant``, written out (before the clip)."""
     dx = x - memory.states[j]
     if variant == "A":
         u = memory.controls[j]
@@ -66,7 +66,7 @@ def brute_law(memory: MemoryStore, variant: str, j: int, x: np.ndarray) -> np.nd
         u = memory.controls[j] + memory.ti_gains[j] @ dx
     else:
         u = memory.ti_controls[j] + memory.ti_gains[j] @ dx
-    return np.clip(u, memory.lower, memory.upper)
+    return np.asarray(u)
 
 
 def brute_error(

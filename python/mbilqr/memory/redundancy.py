@@ -1,20 +1,25 @@
 """Which exemplars of a memory predict each other's control laws: the arithmetic of pruning.
 
-Exemplar ``j``'s law under a memory variant is ``u_j(x) = clip(c_j + G_j (x - x_j))``, with
-``(c_j, G_j)`` = ``(u_j, 0)`` for A, ``(u_j, K_j)`` for C-TD, ``(u_j, K^TI_j)`` for C-TI and
-``(u_j + k^TI_j, K^TI_j)`` for C-TI-FF. The *law error* of ``j`` standing in for ``i`` is
+Exemplar ``j``'s law under a memory variant is ``u_j(x) = c_j + G_j (x - x_j)`` (the
+controller clips it to the bounds), with ``(c_j, G_j)`` = ``(u_j, 0)`` for A, ``(u_j, K_j)``
+for C-TD, ``(u_j, K^TI_j)`` for C-TI and ``(u_j + k^TI_j, K^TI_j)`` for C-TI-FF. The *law
+error* of ``j`` standing in for ``i`` is
 
 ```text
 e(i, j) = max_{p in P_i} max_k |u_j(p) - u_i(p)|_k / (upper_k - lower_k),
 P_i     = {x_i} + {(x_i + x_l) / 2 : l among the r nearest exemplars of other solutions},
 ```
 
-the largest disagreement of the two laws, as a share of the control range (1 where a control
-is unbounded), over the state of ``i`` and the midpoints to its neighbours across the bundle of
-solutions: the states that ``i`` serves (its cell ends near those midpoints; those along its own
-solution are close to ``x_i`` and those across it are far). When fewer than ``r`` of the
-``C`` nearest are of other solutions, the nearest of its own fill in. So the rule compares the
-whole affine law over a neighbourhood, not only the control at ``x_i``.
+the largest disagreement of the two affine laws *before* the clip, as a share of the control
+range (1 where a control is unbounded), over the state of ``i`` and the midpoints to its
+neighbours across the bundle of solutions: the states that ``i`` serves (its cell ends near
+those midpoints; those along its own solution are close to ``x_i`` and those across it are
+far). When fewer than ``r`` of the ``C`` nearest are of other solutions, the nearest of its
+own fill in. So the rule compares the whole affine law over a neighbourhood, not only the
+control at ``x_i``. Comparing before the clip matters: two laws saturated at the same bound
+agree on every probe after it, yet disagree at the states of the cell where neither saturates
+(on the cart-pole, comparing after the clip removed half the exemplars at a law tolerance of
+0.000625 and lost 1.2 points of held).
 
 :func:`condense` is Hart's condensed nearest neighbour (1968) on the law: the kept set ``S``
 starts as the protected exemplars; in a seeded order, each exemplar ``i`` outside ``S`` whose
@@ -45,8 +50,8 @@ _CHUNK = 2048
 
 @dataclass(frozen=True)
 class Laws:
-    """The affine laws ``u_j(x) = clip(offsets_j + gains_j (x - states_j))`` of a memory's
-    exemplars under one variant, with the control range that scales their errors."""
+    """The affine laws ``offsets_j + gains_j (x - states_j)`` of a memory's exemplars under one
+    variant (the controller clips them), with the control range that scales their errors."""
 
     states: FloatArray
     offsets: FloatArray
@@ -61,13 +66,13 @@ class Laws:
         return np.where(np.isfinite(span) & (span > 0), span, 1.0)
 
     def at(self, index: IntArray, points: FloatArray) -> FloatArray:
-        """``u_j(p)`` for exemplars ``index`` (...,) at points (..., P, n): (..., P, m)."""
+        """``c_j + G_j (p - x_j)`` for exemplars ``index`` (...,) at points (..., P, n), unclipped:
+        (..., P, m)."""
         dx = points - self.states[index][..., None, :]
-        raw = self.offsets[index][..., None, :] + np.einsum(
+        raw: FloatArray = self.offsets[index][..., None, :] + np.einsum(
             "...mn,...pn->...pm", self.gains[index], dx
         )
-        clipped: FloatArray = np.clip(raw, self.lower, self.upper)
-        return clipped
+        return raw
 
 
 def laws(memory: MemoryStore, variant: str) -> Laws:
