@@ -111,8 +111,12 @@ def test_redundant_exemplars_are_predicted_within_delta_by_their_nearest_kept_on
     for sid, step in why:
         x = base.states[where[(sid, step)]]
         (j,), _ = memory.nearest(x, 1)
-        own = base.ti_controls[where[(sid, step)]]
-        other = memory.ti_controls[j] + memory.ti_gains[j] @ (x - memory.states[j])
+        own = np.clip(base.ti_controls[where[(sid, step)]], base.lower, base.upper)
+        other = np.clip(
+            memory.ti_controls[j] + memory.ti_gains[j] @ (x - memory.states[j]),
+            memory.lower,
+            memory.upper,
+        )
         # at x_i itself (one of its probe points) the law the pruned controller applies is
         # within delta of the removed exemplar's own
         worst = max(worst, float(np.max(np.abs(other - own) / span)))

@@ -55,8 +55,10 @@ def brute_neighbours(memory: MemoryStore, C: int) -> np.ndarray:
     return np.array(out)
 
 
-def brute_law(memory: MemoryStore, variant: str, j: int, x: np.ndarray) -> np.ndarray:
-    """Exemplar ``j``'s affine law at ``x`` under ``variant``, written out (before the clip)."""
+def brute_law(
+    memory: MemoryStore, variant: str, j: int, x: np.ndarray, clip: bool = True
+) -> np.ndarray:
+    """Exemplar ``j``'s law at ``x`` under ``variant``, written out, clipped when ``clip``."""
     dx = x - memory.states[j]
     if variant == "A":
         u = memory.controls[j]
@@ -66,11 +68,17 @@ def brute_law(memory: MemoryStore, variant: str, j: int, x: np.ndarray) -> np.nd
         u = memory.controls[j] + memory.ti_gains[j] @ dx
     else:
         u = memory.ti_controls[j] + memory.ti_gains[j] @ dx
-    return np.asarray(u)
+    return np.clip(u, memory.lower, memory.upper) if clip else np.asarray(u)
 
 
 def brute_error(
-    memory: MemoryStore, variant: str, near: np.ndarray, r: int, i: int, j: int
+    memory: MemoryStore,
+    variant: str,
+    near: np.ndarray,
+    r: int,
+    i: int,
+    j: int,
+    clip: bool = True,
 ) -> float:
     """``e(i, j)``: the largest disagreement over ``x_i`` and the midpoints to ``r`` of its
     nearest (``near[i]``), those of other solutions first, as a share of the control range."""
@@ -81,7 +89,10 @@ def brute_error(
     return max(
         float(
             np.max(
-                np.abs(brute_law(memory, variant, j, p) - brute_law(memory, variant, i, p)) / span
+                np.abs(
+                    brute_law(memory, variant, j, p, clip) - brute_law(memory, variant, i, p, clip)
+                )
+                / span
             )
         )
         for p in probes
@@ -99,7 +110,7 @@ def brute_nearest_kept(memory: MemoryStore, kept: np.ndarray, i: int) -> int:
 
 
 def brute_condense(
-    memory: MemoryStore, variant: str, delta: float, seed: int, C: int, r: int
+    memory: MemoryStore, variant: str, delta: float, seed: int, C: int, r: int, clip: bool
 ) -> tuple[np.ndarray, np.ndarray]:
     """Hart's rule written as a plain loop: the kept mask and each left-out exemplar's
     nearest kept one."""
@@ -113,20 +124,22 @@ def brute_condense(
             if kept[i]:
                 continue
             j = brute_nearest_kept(memory, kept, i)
-            if j < 0 or brute_error(memory, variant, near, r, i, j) > delta:
+            if j < 0 or brute_error(memory, variant, near, r, i, j, clip) > delta:
                 kept[i], added = True, True
     by = np.array([-1 if kept[i] else brute_nearest_kept(memory, kept, i) for i in range(N)])
     return kept, by
 
 
-@pytest.mark.parametrize("variant", ["C-TI-FF", "C-TD", "A"])
-def test_the_rule_matches_a_brute_force_recomputation(variant: str) -> None:
+@pytest.mark.parametrize(
+    ("variant", "clip"), [("C-TI-FF", True), ("C-TD", True), ("A", True), ("C-TI-FF", False)]
+)
+def test_the_rule_matches_a_brute_force_recomputation(variant: str, clip: bool) -> None:
     memory = synthetic()
     deltas = [0.0, 0.01, 0.05, 0.2]
-    results = redundant(memory, variant, deltas, seed=4, candidates=6, radius=3)
+    results = redundant(memory, variant, deltas, seed=4, candidates=6, radius=3, clip=clip)
     removed = []
     for delta, result in zip(deltas, results, strict=True):
-        want_kept, want_by = brute_condense(memory, variant, delta, 4, 6, 3)
+        want_kept, want_by = brute_condense(memory, variant, delta, 4, 6, 3, clip)
         np.testing.assert_array_equal(result.kept, want_kept)
         np.testing.assert_array_equal(result.by, want_by)
         kept, error = result.kept, result.error

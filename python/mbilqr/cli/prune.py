@@ -32,6 +32,7 @@ def _prune(args: argparse.Namespace) -> int:
         variant=args.variant,
         basin_tails=args.basin_tails,
         validation=args.validation,
+        clip=args.clip,
     )
     settings.check()
     if Path(args.output).exists() and not args.overwrite:
@@ -91,6 +92,12 @@ def add_prune(sub: Subparsers) -> None:
         default=True,
         help="drop each solution's tail inside the verified goal basin and add the goal LQR "
         "as an exemplar (default on)",
+    )
+    p.add_argument(
+        "--clip",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="compare the laws after the clip to the bounds (default), or before it",
     )
     p.add_argument("--validation", type=count, default=1000, help="validation starts")
     p.add_argument("--tests", type=count, default=2000, help="held-out starts of the report")

@@ -198,7 +198,7 @@ class Memory(MemoryStore):
                 The result does not depend on it.
             settings: the other :class:`~mbilqr.memory.pruning.PruneSettings` (``variant``,
                 ``basin_tails``, ``validation``, ``candidates``, ``radius``, ``deltas``,
-                ``batches``, ``steps``).
+                ``batches``, ``steps``, ``basin_samples``, ``clip``).
 
         ``meta["pruning"]`` records which exemplars were removed and why, and every candidate's
         validation score.

@@ -109,7 +109,8 @@ class PruneSettings:
     controller ``variant`` whose laws and rates count, whether to treat the ``basin_tails``,
     the ``validation`` starts, the ``candidates`` and ``radius`` of the law error, the law
     tolerances ``deltas``, the ``batches`` of the trajectory method, the closed-loop ``steps``
-    (2H by default) and the ``basin_samples`` of each round of the basin's verification."""
+    (2H by default), the ``basin_samples`` of each round of the basin's verification, and
+    whether the law error compares the laws after the ``clip`` to the bounds (or before it)."""
 
     tolerance: float = 0.005
     method: str = "redundancy"
@@ -122,6 +123,7 @@ class PruneSettings:
     batches: int = 8
     steps: int | None = None
     basin_samples: int = 500
+    clip: bool = True
 
     def check(self) -> None:
         """InvalidArgumentError for a tolerance outside [0, 1), an unknown method or variant,
@@ -366,14 +368,20 @@ class _Rule:
 
     @classmethod
     def of(
-        cls, memory: MemoryStore, variant: str, candidates: int, radius: int, seed: int
+        cls,
+        memory: MemoryStore,
+        variant: str,
+        candidates: int,
+        radius: int,
+        seed: int,
+        clip: bool = True,
     ) -> _Rule:
         """The rule's inputs for ``memory`` (the visiting order ``default_rng([seed, 6, 1])``)."""
         size = len(memory)
         near = neighbours(memory, min(candidates, size - 1), min(radius, candidates, size - 1))
         order = np.random.default_rng([seed, _STREAM, 1]).permutation(size).astype(np.int64)
         weights = np.asarray(memory.weights, dtype=np.float64)
-        return cls(laws(memory, variant), near, weights, order)
+        return cls(laws(memory, variant, clip), near, weights, order)
 
     def run(self, delta: float, protected: BoolArray) -> Condensed:
         """:func:`mbilqr.memory.redundancy.condense` at ``delta`` from ``protected``."""
@@ -389,12 +397,14 @@ def redundant(
     candidates: int = 16,
     radius: int = 4,
     protected: npt.ArrayLike | None = None,
+    clip: bool = True,
 ) -> list[Condensed]:
     """For each law tolerance of ``deltas``, the condensed nearest neighbour on ``memory``'s
     ``variant`` laws (:func:`mbilqr.memory.redundancy.condense`, probes over the ``radius``
     nearest), visiting the exemplars in the order ``default_rng([seed, 6, 1]).permutation(N)``
-    and starting from those ``protected`` (a mask, N; none by default)."""
-    rule = _Rule.of(memory, variant, candidates, radius, seed)
+    and starting from those ``protected`` (a mask, N; none by default), the laws compared after
+    the clip when ``clip``."""
+    rule = _Rule.of(memory, variant, candidates, radius, seed, clip)
     size = len(memory)
     mask = np.zeros(size, dtype=bool) if protected is None else np.asarray(protected, bool)
     return [rule.run(delta, mask) for delta in deltas]
@@ -405,7 +415,9 @@ def _by_redundancy(
 ) -> tuple[_M, list[Candidate], dict[str, Any]]:
     """The redundancy method on ``base`` (module docs)."""
     settings = judge.settings
-    rule = _Rule.of(base, settings.variant, settings.candidates, settings.radius, seed)
+    rule = _Rule.of(
+        base, settings.variant, settings.candidates, settings.radius, seed, settings.clip
+    )
     pending: list[tuple[float, Condensed, _M, Future[Score]]] = []
     for delta in settings.deltas:
         if any(
@@ -442,7 +454,7 @@ def _by_redundancy(
 
 
 def coverage_scores(
-    memory: MemoryStore, variant: str, candidates: int = 16, radius: int = 4
+    memory: MemoryStore, variant: str, candidates: int = 16, radius: int = 4, clip: bool = True
 ) -> dict[int, float]:
     """Each solution's mean law error ``e(i, j_i)`` over its exemplars, ``j_i`` the nearest
     exemplar of another solution among the ``candidates`` nearest of ``i`` (infinite when none
@@ -454,7 +466,8 @@ def coverage_scores(
     other = sids[near.candidates] != sids[:, None]
     first = np.argmax(other, axis=1)
     by = near.candidates[np.arange(size), first][:, None]
-    errors = law_errors(laws(memory, variant), near, np.arange(size, dtype=np.int64), by)[:, 0]
+    law = laws(memory, variant, clip)
+    errors = law_errors(law, near, np.arange(size, dtype=np.int64), by)[:, 0]
     errors[~other.any(axis=1)] = np.inf
     ids, inverse = np.unique(sids, return_inverse=True)
     totals = np.bincount(inverse, weights=errors, minlength=len(ids))
@@ -474,7 +487,9 @@ def _by_trajectories(
     tried: list[Candidate] = []
     batches: list[dict[str, Any]] = []
     while batch >= 1 and len(current) > 1:
-        scores = coverage_scores(current, settings.variant, settings.candidates, settings.radius)
+        scores = coverage_scores(
+            current, settings.variant, settings.candidates, settings.radius, settings.clip
+        )
         ranked = sorted(
             (score, sid) for sid, score in scores.items() if sid not in fixed and score < np.inf
         )

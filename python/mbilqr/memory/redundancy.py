@@ -1,25 +1,23 @@
 """Which exemplars of a memory predict each other's control laws: the arithmetic of pruning.
 
-Exemplar ``j``'s law under a memory variant is ``u_j(x) = c_j + G_j (x - x_j)`` (the
-controller clips it to the bounds), with ``(c_j, G_j)`` = ``(u_j, 0)`` for A, ``(u_j, K_j)``
-for C-TD, ``(u_j, K^TI_j)`` for C-TI and ``(u_j + k^TI_j, K^TI_j)`` for C-TI-FF. The *law
-error* of ``j`` standing in for ``i`` is
+Exemplar ``j``'s law under a memory variant is ``u_j(x) = clip(c_j + G_j (x - x_j))``, with
+``(c_j, G_j)`` = ``(u_j, 0)`` for A, ``(u_j, K_j)`` for C-TD, ``(u_j, K^TI_j)`` for C-TI and
+``(u_j + k^TI_j, K^TI_j)`` for C-TI-FF. The *law error* of ``j`` standing in for ``i`` is
 
 ```text
 e(i, j) = max_{p in P_i} max_k |u_j(p) - u_i(p)|_k / (upper_k - lower_k),
 P_i     = {x_i} + {(x_i + x_l) / 2 : l among the r nearest exemplars of other solutions},
 ```
 
-the largest disagreement of the two affine laws *before* the clip, as a share of the control
-range (1 where a control is unbounded), over the state of ``i`` and the midpoints to its
-neighbours across the bundle of solutions: the states that ``i`` serves (its cell ends near
-those midpoints; those along its own solution are close to ``x_i`` and those across it are
-far). When fewer than ``r`` of the ``C`` nearest are of other solutions, the nearest of its
-own fill in. So the rule compares the whole affine law over a neighbourhood, not only the
-control at ``x_i``. Comparing before the clip matters: two laws saturated at the same bound
-agree on every probe after it, yet disagree at the states of the cell where neither saturates
-(on the cart-pole, comparing after the clip removed half the exemplars at a law tolerance of
-0.000625 and lost 1.2 points of held).
+the largest disagreement of the two laws, as a share of the control range (1 where a control
+is unbounded), over the state of ``i`` and the midpoints to its neighbours across the bundle of
+solutions: the states that ``i`` serves (its cell ends near those midpoints; those along its own
+solution are close to ``x_i`` and those across it are far). When fewer than ``r`` of the ``C``
+nearest are of other solutions, the nearest of its own fill in. So the rule compares the whole
+affine law over a neighbourhood, not only the control at ``x_i``. The laws are compared after
+the clip to the bounds, as the controller applies them, or with ``clip=False`` before it: two
+laws saturated at the same bound agree on every probe after the clip, yet may disagree at the
+states of the cell where neither saturates (a bang-bang swing-up is all saturated).
 
 :func:`condense` is Hart's condensed nearest neighbour (1968) on the law: the kept set ``S``
 starts as the protected exemplars; in a seeded order, each exemplar ``i`` outside ``S`` whose
@@ -51,13 +49,15 @@ _CHUNK = 2048
 @dataclass(frozen=True)
 class Laws:
     """The affine laws ``offsets_j + gains_j (x - states_j)`` of a memory's exemplars under one
-    variant (the controller clips them), with the control range that scales their errors."""
+    variant, compared after the clip to the bounds (as the controller applies them) or, without
+    ``clip``, before it; with the control range that scales their errors."""
 
     states: FloatArray
     offsets: FloatArray
     gains: FloatArray
     lower: FloatArray
     upper: FloatArray
+    clip: bool = True
 
     @property
     def span(self) -> FloatArray:
@@ -72,11 +72,15 @@ class Laws:
         raw: FloatArray = self.offsets[index][..., None, :] + np.einsum(
             "...mn,...pn->...pm", self.gains[index], dx
         )
+        if self.clip:
+            clipped: FloatArray = np.clip(raw, self.lower, self.upper)
+            return clipped
         return raw
 
 
-def laws(memory: MemoryStore, variant: str) -> Laws:
-    """The :class:`Laws` of ``memory`` under ``variant`` (module docs); InvalidArgumentError
+def laws(memory: MemoryStore, variant: str, clip: bool = True) -> Laws:
+    """The :class:`Laws` of ``memory`` under ``variant`` (module docs), compared after the clip
+    when ``clip``; InvalidArgumentError
     for a variant it has no law for, or whose terms the memory lacks."""
     zero = np.zeros_like(memory.gains)
     terms = {
@@ -96,6 +100,7 @@ def laws(memory: MemoryStore, variant: str) -> Laws:
         np.asarray(gains, dtype=np.float64),
         np.asarray(memory.lower, dtype=np.float64),
         np.asarray(memory.upper, dtype=np.float64),
+        clip,
     )
 
 
