@@ -18,7 +18,12 @@ import mbilqr
 from mbilqr.controllers import GoalLqr
 from mbilqr.errors import InvalidArgumentError, SystemMismatchError
 from mbilqr.evaluation import verify_basin
-from mbilqr.memory.pruning import PruneSettings, removed_exemplars, validation_starts
+from mbilqr.memory.pruning import (
+    PruneSettings,
+    coverage_scores,
+    removed_exemplars,
+    validation_starts,
+)
 
 SMALL: dict[str, Any] = {"validation": 60, "seed": 2, "basin_samples": 100, "tolerance": 0.05}
 
@@ -173,6 +178,20 @@ def test_whole_solutions_are_dropped_by_the_trajectory_method() -> None:
     for sid in np.unique(base.solution_ids):
         count = int((memory.solution_ids == sid).sum())
         assert count == (0 if sid in dropped else int((base.solution_ids == sid).sum()))
+
+
+def test_each_dropped_batch_is_the_best_covered_of_the_memory_before_it() -> None:
+    memory, current = pruned("trajectories", tails=False), source()
+    batches = entry(memory)["trajectories"]["batches"]
+    assert batches
+    for batch in batches:
+        scores = coverage_scores(current, "C-TI-FF")  # checked by brute force elsewhere
+        ranked = sorted((score, sid) for sid, score in scores.items() if score < np.inf)
+        lowest = [sid for _, sid in ranked[: len(batch["solutions"])]]
+        assert batch["solutions"] == lowest
+        assert batch["scores"] == pytest.approx([scores[sid] for sid in lowest])
+        current = current.select(np.flatnonzero(~np.isin(current.solution_ids, lowest)))
+    assert current.to_bytes() == memory.replace(meta=current.meta).to_bytes()
 
 
 @pytest.mark.parametrize("tolerance", [-0.01, 1.0, 1.5, float("nan"), True, "0.1"])
