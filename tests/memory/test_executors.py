@@ -172,7 +172,9 @@ def test_no_worker_outlives_a_killed_build(how: signal.Signals, tmp_path: Path) 
     proc = start_long_build(tmp_path)
     proc.send_signal(how)
     proc.wait(timeout=10)
-    assert gone_within(proc.pid, 2.0)
+    # a worker's watcher polls every _WATCH_S, but at a load of 12 on 2 cores it waited 2 s for
+    # the CPU; 10 s still tells a worker that ends itself from one that computes on
+    assert gone_within(proc.pid, 10.0)
 
 
 @pytest.mark.slow
