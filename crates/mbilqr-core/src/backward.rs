@@ -21,11 +21,9 @@
 
 use crate::boxqp::{BoxQp, BoxQpOptions, check_box};
 use crate::cost::StageDerivatives;
-use crate::dense::{
-    Dim, Dynamic, Fixed, chol_solve, cholesky_in_place, dot, gemm, gemm_acc, gemm_tn_acc, gemv_acc,
-    gemv_t_acc,
-};
+use crate::dense::{Dim, Dynamic, Fixed, chol_solve, cholesky_in_place, dot, gemv_acc, gemv_t_acc};
 use crate::error::{Error, Result, buffer_len, ensure_finite, ensure_len};
+use crate::products::{Faer, HandWritten, Kernels, Products};
 
 /// The output of a backward pass: feed-forward `k` (H x m), gains `K` (H x m x n), and the
 /// expected-reduction coefficients `ΔV = [Σ k'Q_u, Σ 1/2 k'Q_uu k]`.
@@ -157,6 +155,7 @@ pub struct PassOptions {
 pub struct BackwardPass {
     n: usize,
     m: usize,
+    kernels: Kernels,
     qp: BoxQp,
     vx: Vec<f64>,
     vxx: Vec<f64>,
@@ -227,6 +226,14 @@ impl BackwardPass {
     /// Errors: `n` or `m` zero ([`Error::Shape`]), or too large for the `n x n` workspaces
     /// ([`Error::InvalidArgument`]).
     pub fn new(n: usize, m: usize) -> Result<Self> {
+        Self::with_kernels(n, m, Kernels::Auto)
+    }
+
+    /// [`BackwardPass::new`] with the products of each step (`A'V_xx A`, `B'V_xx A`, ...)
+    /// by the given [`Kernels`] (`Auto` in [`BackwardPass::new`]).
+    ///
+    /// Errors: as [`BackwardPass::new`].
+    pub fn with_kernels(n: usize, m: usize, kernels: Kernels) -> Result<Self> {
         if n == 0 || m == 0 {
             return Err(Error::Shape(format!(
                 "a backward pass needs n, m >= 1, not n = {n}, m = {m}"
@@ -236,6 +243,7 @@ impl BackwardPass {
         Ok(Self {
             n,
             m,
+            kernels,
             qp: BoxQp::new(m, BoxQpOptions::default())?,
             vx: vec![0.0; n],
             vxx: vec![0.0; n * n],
@@ -349,23 +357,28 @@ impl BackwardPass {
             values,
         };
         // Monomorphized for single-control systems with up to 8 states, so that the small
-        // kernels unroll; any other size takes the same code with run-time dimensions.
+        // kernels unroll; any other size takes the same code with run-time dimensions, and
+        // with `faer`'s products from `FAER_FROM_N` states on.
+        if self.kernels.faer_for(self.n, self.m) {
+            let (n, m) = (Dynamic(self.n), Dynamic(self.m));
+            return self.run_dims::<Faer>(n, m, h, p, mu, o);
+        }
         match (self.n, self.m) {
-            (1, 1) => self.run_dims(Fixed::<1>, Fixed::<1>, h, p, mu, o),
-            (2, 1) => self.run_dims(Fixed::<2>, Fixed::<1>, h, p, mu, o),
-            (3, 1) => self.run_dims(Fixed::<3>, Fixed::<1>, h, p, mu, o),
-            (4, 1) => self.run_dims(Fixed::<4>, Fixed::<1>, h, p, mu, o),
-            (5, 1) => self.run_dims(Fixed::<5>, Fixed::<1>, h, p, mu, o),
-            (6, 1) => self.run_dims(Fixed::<6>, Fixed::<1>, h, p, mu, o),
-            (7, 1) => self.run_dims(Fixed::<7>, Fixed::<1>, h, p, mu, o),
-            (8, 1) => self.run_dims(Fixed::<8>, Fixed::<1>, h, p, mu, o),
-            (n, m) => self.run_dims(Dynamic(n), Dynamic(m), h, p, mu, o),
+            (1, 1) => self.run_dims::<HandWritten>(Fixed::<1>, Fixed::<1>, h, p, mu, o),
+            (2, 1) => self.run_dims::<HandWritten>(Fixed::<2>, Fixed::<1>, h, p, mu, o),
+            (3, 1) => self.run_dims::<HandWritten>(Fixed::<3>, Fixed::<1>, h, p, mu, o),
+            (4, 1) => self.run_dims::<HandWritten>(Fixed::<4>, Fixed::<1>, h, p, mu, o),
+            (5, 1) => self.run_dims::<HandWritten>(Fixed::<5>, Fixed::<1>, h, p, mu, o),
+            (6, 1) => self.run_dims::<HandWritten>(Fixed::<6>, Fixed::<1>, h, p, mu, o),
+            (7, 1) => self.run_dims::<HandWritten>(Fixed::<7>, Fixed::<1>, h, p, mu, o),
+            (8, 1) => self.run_dims::<HandWritten>(Fixed::<8>, Fixed::<1>, h, p, mu, o),
+            (n, m) => self.run_dims::<HandWritten>(Dynamic(n), Dynamic(m), h, p, mu, o),
         }
     }
 
     /// The recursion of [`BackwardPass::run`] with the dimensions as `Dim`s.
     #[inline(always)]
-    fn run_dims(
+    fn run_dims<P: Products>(
         &mut self,
         nd: impl Dim,
         md: impl Dim,
@@ -386,7 +399,7 @@ impl BackwardPass {
         for k in (0..h).rev() {
             let a = &p.a[k * n * n..(k + 1) * n * n];
             let b = &p.b[k * n * m..(k + 1) * n * m];
-            self.q_terms(n, m, a, b, p.derivs, k);
+            self.q_terms::<P>(n, m, a, b, p.derivs, k);
             let kff = &mut out.kff[k * m..(k + 1) * m];
             let gain = &mut out.gains[k * m * n..(k + 1) * m * n];
             self.solve_controls(n, m, p, k, mu, kff, gain)
@@ -404,7 +417,7 @@ impl BackwardPass {
             gemv_acc(&self.quu, m, m, kff, &mut self.work_m);
             out.dv[0] += dot(kff, &self.qu);
             out.dv[1] += 0.5 * dot(kff, &self.work_m);
-            self.update_value(n, m, kff, gain);
+            self.update_value::<P>(n, m, kff, gain);
             if let Some(v) = values.as_deref_mut() {
                 v.vx[k * n..(k + 1) * n].copy_from_slice(&self.vx);
                 v.vxx[k * n * n..(k + 1) * n * n].copy_from_slice(&self.vxx);
@@ -466,7 +479,7 @@ impl BackwardPass {
 
     /// Forms `Q_x, Q_u, Q_xx, Q_uu, Q_ux` at step k from `A, B, V_x, V_xx` and `l`.
     #[inline(always)]
-    fn q_terms(
+    fn q_terms<P: Products>(
         &mut self,
         n: usize,
         m: usize,
@@ -479,14 +492,14 @@ impl BackwardPass {
         gemv_t_acc(a, n, n, &self.vx, &mut self.qx);
         self.qu.copy_from_slice(&d.lu[k * m..(k + 1) * m]);
         gemv_t_acc(b, n, m, &self.vx, &mut self.qu);
-        gemm(&self.vxx, n, n, a, n, &mut self.vxx_a);
-        gemm(&self.vxx, n, n, b, m, &mut self.vxx_b);
+        P::gemm(&self.vxx, n, n, a, n, &mut self.vxx_a);
+        P::gemm(&self.vxx, n, n, b, m, &mut self.vxx_b);
         self.qxx.copy_from_slice(&d.lxx[k * n * n..(k + 1) * n * n]);
-        gemm_tn_acc(a, n, n, &self.vxx_a, n, &mut self.qxx);
+        P::gemm_tn_acc(a, n, n, &self.vxx_a, n, &mut self.qxx);
         self.quu.copy_from_slice(&d.luu[k * m * m..(k + 1) * m * m]);
-        gemm_tn_acc(b, n, m, &self.vxx_b, m, &mut self.quu);
+        P::gemm_tn_acc(b, n, m, &self.vxx_b, m, &mut self.quu);
         self.qux.copy_from_slice(&d.lux[k * m * n..(k + 1) * m * n]);
-        gemm_tn_acc(b, n, m, &self.vxx_a, n, &mut self.qux);
+        P::gemm_tn_acc(b, n, m, &self.vxx_a, n, &mut self.qux);
     }
 
     /// Solves the box-QP for `k` (warm-started from `kff`) and the gains `K` of the free rows;
@@ -555,7 +568,7 @@ impl BackwardPass {
     /// `V_x = Q_x + K'(Q_uu k + Q_u) + Q_ux'k`, `V_xx = Q_xx + K'(Q_uu K + Q_ux) + Q_ux'K`,
     /// symmetrized.
     #[inline(always)]
-    fn update_value(&mut self, n: usize, m: usize, kff: &[f64], gain: &[f64]) {
+    fn update_value<P: Products>(&mut self, n: usize, m: usize, kff: &[f64], gain: &[f64]) {
         for (w, q) in self.work_m.iter_mut().zip(&self.qu) {
             *w += q;
         }
@@ -563,10 +576,10 @@ impl BackwardPass {
         gemv_t_acc(gain, m, n, &self.work_m, &mut self.vx);
         gemv_t_acc(&self.qux, m, n, kff, &mut self.vx);
         self.work_mn.copy_from_slice(&self.qux);
-        gemm_acc(&self.quu, m, m, gain, n, &mut self.work_mn);
+        P::gemm_acc(&self.quu, m, m, gain, n, &mut self.work_mn);
         self.vxx.copy_from_slice(&self.qxx);
-        gemm_tn_acc(gain, m, n, &self.work_mn, n, &mut self.vxx);
-        gemm_tn_acc(&self.qux, m, n, gain, n, &mut self.vxx);
+        P::gemm_tn_acc(gain, m, n, &self.work_mn, n, &mut self.vxx);
+        P::gemm_tn_acc(&self.qux, m, n, gain, n, &mut self.vxx);
         for i in 0..n {
             for j in i + 1..n {
                 let s = 0.5 * (self.vxx[i * n + j] + self.vxx[j * n + i]);
@@ -714,6 +727,38 @@ mod tests {
             }
             let mut short = ValueDerivatives::zeros(h - 1, n).unwrap();
             prop_assert!(matches!(pass.run_with_values(&p, 0.0, &mut out, None, &mut short), Err(Error::Shape(_))));
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(32))]
+        /// Over the crossover range (n up to 32, m up to 8), the pass with `faer`'s products
+        /// gives the hand-written kernels' law, unclamped law and value derivatives to
+        /// rounding (unbounded, so that no clamping decision can flip on a last bit).
+        #[test]
+        fn faer_and_hand_written_kernels_agree(
+            n in 1usize..33, m in 1usize..9, v in proptest::collection::vec(-1.0f64..1.0, 37)
+        ) {
+            let h = 4;
+            let Problem { a, b, d, vx, vxx, us } = problem(n, m, h, &v);
+            let (lower, upper) = (vec![f64::NEG_INFINITY; m], vec![f64::INFINITY; m]);
+            let p = PassInputs {
+                a: &a, b: &b, derivs: &d, vx_final: &vx, vxx_final: &vxx, us: &us,
+                lower: &lower, upper: &upper,
+            };
+            let mut runs = [Kernels::HandWritten, Kernels::Faer].map(|kernels| {
+                let mut pass = BackwardPass::with_kernels(n, m, kernels).unwrap();
+                let (mut out, mut free) = (Gains::zeros(h, n, m).unwrap(), Gains::zeros(h, n, m).unwrap());
+                let mut values = ValueDerivatives::zeros(h, n).unwrap();
+                pass.run_with_values(&p, 1e-3, &mut out, Some(&mut free), &mut values).unwrap();
+                [out.kff, out.gains, free.kff, free.gains, values.vx, values.vxx]
+            });
+            let [fast, hand] = &mut runs;
+            for (x, y) in fast.iter().zip(hand.iter()) {
+                let size = y.iter().fold(1.0f64, |s, v| s.max(v.abs()));
+                let gap = x.iter().zip(y).fold(0.0f64, |g, (p, q)| g.max((p - q).abs()));
+                prop_assert!(gap <= 1e-9 * size, "gap {gap:e} at size {size:e}");
+            }
         }
     }
 

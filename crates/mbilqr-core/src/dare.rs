@@ -12,11 +12,9 @@
 
 use nalgebra::{Complex, DMatrix};
 
-use crate::dense::{
-    frobenius, frobenius_diff, gemm, gemm_acc, gemm_tn_acc, lu_factor, lu_solve,
-    symmetrize_in_place, symmetrize_into, transpose,
-};
+use crate::dense::{frobenius, frobenius_diff, symmetrize_in_place, symmetrize_into, transpose};
 use crate::error::{Error, Result, ensure_finite};
+use crate::products::{Faer, HandWritten, Kernels, Products};
 
 /// The stabilizing DARE solution `P` and its gain `K = (R + B'PB)^-1 B'PA`, row-major.
 ///
@@ -49,6 +47,7 @@ pub struct Dare {
 /// use mbilqr_core::{DareOptions, solve_dare_with};
 /// let defaults = DareOptions::default();
 /// assert_eq!((defaults.tol, defaults.max_iter, defaults.residual_tol), (1e-14, 64, 1e-8));
+/// assert_eq!(defaults.kernels, mbilqr_core::Kernels::Auto);
 /// // x' = 2x + u: one doubling step does not converge to the default tolerance.
 /// let one_step = DareOptions { max_iter: 1, ..defaults };
 /// assert!(solve_dare_with(1, 1, &[2.0], &[1.0], &[1.0], &[1.0], &one_step).is_err());
@@ -61,6 +60,9 @@ pub struct DareOptions {
     pub max_iter: usize,
     /// The largest accepted residual relative to the size of the DARE's terms.
     pub residual_tol: f64,
+    /// The kernels of the doubling iteration's products and LU solves (default
+    /// [`Kernels::Auto`]: `faer`'s from [`crate::FAER_FROM_N`] states on).
+    pub kernels: Kernels,
 }
 
 impl Default for DareOptions {
@@ -69,6 +71,7 @@ impl Default for DareOptions {
             tol: 1e-14,
             max_iter: 64,
             residual_tol: 1e-8,
+            kernels: Kernels::Auto,
         }
     }
 }
@@ -181,8 +184,12 @@ pub fn solve_dare_matrices(
         .cholesky()
         .ok_or_else(|| Error::NotPositiveDefinite("R".into()))?;
     let g = b * r_chol.solve(&b.transpose());
-    let (mut p, iterations) =
-        doubling(a, g, q.clone(), options).ok_or_else(|| diagnose(a, b, &q))?;
+    let doubled = if options.kernels.faer_for(n, m) {
+        doubling::<Faer>(a, g, q.clone(), options)
+    } else {
+        doubling::<HandWritten>(a, g, q.clone(), options)
+    };
+    let (mut p, iterations) = doubled.ok_or_else(|| diagnose(a, b, &q))?;
     for _ in 0..MAX_REFINEMENTS {
         if relative_residual(a, b, &q, &r, &p) <= REFINE_BELOW {
             break;
@@ -300,9 +307,10 @@ pub(crate) fn symmetric_psd(
     Ok(sym)
 }
 
-/// Runs the doubling iteration on flat row-major buffers, allocated once; `None` if it
-/// diverges, meets a singular `W_j`, or does not converge in time.
-fn doubling(
+/// Runs the doubling iteration on flat row-major buffers, allocated once, with the products
+/// and solves of `P`; `None` if it diverges, meets a singular `W_j`, or does not converge in
+/// time.
+fn doubling<P: Products>(
     a: &DMatrix<f64>,
     g: DMatrix<f64>,
     h: DMatrix<f64>,
@@ -323,21 +331,20 @@ fn doubling(
     let tol = options.tol.max(rounding_floor(n));
     let mut last_step = f64::INFINITY;
     for iter in 1..=options.max_iter {
-        gemm(&g, n, n, &h, n, w);
+        P::gemm(&g, n, n, &h, n, w);
         (0..n).for_each(|i| w[i * n + i] += 1.0);
-        if !lu_factor(w, n, &mut piv) {
-            return None;
-        }
         transpose(&a, n, at);
         x1.copy_from_slice(&a);
-        lu_solve(w, n, &piv, x1, n);
-        gemm(&g, n, n, at, n, y);
-        lu_solve(w, n, &piv, y, n);
-        gemm(&h, n, n, x1, n, tmp);
+        P::gemm(&g, n, n, at, n, y);
+        // X_1 = W^-1 A, Y = W^-1 G A'.
+        if !P::lu_solve2(w, n, &mut piv, x1, y) {
+            return None;
+        }
+        P::gemm(&h, n, n, x1, n, tmp);
         next.copy_from_slice(&h);
-        gemm_tn_acc(&a, n, n, tmp, n, next);
-        gemm_acc(&a, n, n, y, n, &mut g);
-        gemm(&a, n, n, x1, n, tmp);
+        P::gemm_tn_acc(&a, n, n, tmp, n, next);
+        P::gemm_acc(&a, n, n, y, n, &mut g);
+        P::gemm(&a, n, n, x1, n, tmp);
         a.copy_from_slice(tmp);
         let step = frobenius_diff(next, &h);
         symmetrize_into(next, n, &mut h);
@@ -563,6 +570,34 @@ mod tests {
             solve_dare(&i2, &b, &asym, &r),
             Err(Error::InvalidArgument(_))
         ));
+    }
+
+    /// Over the crossover grid (n = 4 ... 32, m = 1 ... 8), the doubling with `faer`'s
+    /// kernels and with the hand-written ones return the same verified `P` and `K` to
+    /// rounding, on random stabilizable systems with unstable modes.
+    #[test]
+    fn faer_and_hand_written_kernels_agree() {
+        use rand::{Rng, SeedableRng, rngs::StdRng};
+        let mut rng = StdRng::seed_from_u64(16);
+        for n in [4, 8, 12, 16, 24, 32] {
+            for m in [1, 2, 4, 8].into_iter().filter(|&m| m <= n) {
+                let mut gauss = |r, c| DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0));
+                let a = gauss(n, n) * (1.8 / (n as f64).sqrt());
+                let (b, lq, lr) = (gauss(n, m), gauss(n, n), gauss(m, m));
+                let q = &lq * lq.transpose() + DMatrix::identity(n, n) * 0.1;
+                let r = &lr * lr.transpose() + DMatrix::identity(m, m) * 0.1;
+                let [hand, fast] = [Kernels::HandWritten, Kernels::Faer].map(|kernels| {
+                    let options = DareOptions { kernels, ..DareOptions::default() };
+                    solve_dare_matrices(&a, &b, &q, &r, &options).unwrap()
+                });
+                let rel = |x: &[f64], y: &[f64]| {
+                    let gap: f64 = x.iter().zip(y).map(|(p, q)| (p - q).powi(2)).sum();
+                    (gap / y.iter().map(|v| v * v).sum::<f64>()).sqrt()
+                };
+                assert!(rel(&fast.p, &hand.p) <= 1e-10, "n = {n}, m = {m}: P");
+                assert!(rel(&fast.k, &hand.k) <= 1e-9, "n = {n}, m = {m}: K");
+            }
+        }
     }
 
     fn arb_system()

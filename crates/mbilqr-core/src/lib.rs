@@ -19,6 +19,8 @@
 //!   remedy;
 //! - [`value`]: the exemplars' value terms `V_i`, `V_x,i`, `V_xx,i` and the cost-to-go they
 //!   predict;
+//! - [`products`]: the choice between the hand-written dense kernels and `faer`'s, by
+//!   dimension ([`Kernels`]);
 //! - [`format`](mod@format): the versioned, checksummed memory file format and atomic saving.
 //!
 //! All matrices that cross the public API as slices are dense and **row-major**, the layout of
@@ -42,6 +44,7 @@ pub mod kdtree;
 pub mod memory;
 mod pages;
 pub mod pendulum;
+pub mod products;
 pub mod value;
 
 pub use backward::{BackwardPass, Gains, PassInputs, PassOptions, ValueDerivatives};
@@ -56,4 +59,5 @@ pub use kdtree::{KdTree, Neighbor, Scratch, UsedMask};
 pub use memory::{Exemplars, Memory, Metadata};
 pub use pages::huge_copy_of;
 pub use pendulum::Pendulum;
+pub use products::{FAER_FROM_N, Kernels};
 pub use value::ValueTerms;

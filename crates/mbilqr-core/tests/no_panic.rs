@@ -18,7 +18,8 @@ use mbilqr_core::kdtree::{KdTree, Scratch, UsedMask, squared_distance};
 use mbilqr_core::memory::{Exemplars, Memory, Metadata};
 use mbilqr_core::pendulum::Pendulum;
 use mbilqr_core::value::ValueTerms;
-use mbilqr_core::{format, solve_dare};
+use mbilqr_core::dare::{DareOptions, solve_dare_with};
+use mbilqr_core::{Kernels, format, solve_dare};
 use proptest::prelude::*;
 
 /// A value that is usually finite, sometimes NaN, an infinity or zero.
@@ -96,6 +97,11 @@ fn bounds(mode: u8, lower: Vec<f64>, width: &[f64]) -> (Vec<f64>, Vec<f64>) {
     }
 }
 
+/// Either kernel family, or the choice by dimension.
+fn kernels() -> impl Strategy<Value = Kernels> {
+    prop_oneof![Just(Kernels::Auto), Just(Kernels::HandWritten), Just(Kernels::Faer)]
+}
+
 /// A regularization: usually valid (`>= 0`), sometimes NaN, negative or infinite.
 fn mu() -> impl Strategy<Value = f64> {
     prop_oneof![8 => 0.0f64..2.0, 1 => Just(f64::NAN), 1 => Just(-1.0), 1 => Just(f64::INFINITY)]
@@ -141,11 +147,13 @@ proptest! {
 
     #[test]
     fn backward_pass(n in dim(), m in dim(), h in 1usize..4, mu in mu(), v in prop::collection::vec(-3.0f64..3.0, 1..40),
-                     bad in one_bad(18), poison in poison(18), mode in 0u8..6, unclamped in any::<bool>(), values in any::<bool>()) {
+                     bad in one_bad(18), poison in poison(18), mode in 0u8..6, unclamped in any::<bool>(), values in any::<bool>(),
+                     kernels in kernels()) {
         let _ = ValueDerivatives::zeros(h, n);
         let _ = Gains::zeros(h, n, m);
         let _ = StageDerivatives::zeros(h, n, m);
-        let Ok(mut pass) = BackwardPass::new(n, m) else { return Ok(()) };
+        let _ = BackwardPass::new(n, m);
+        let Ok(mut pass) = BackwardPass::with_kernels(n, m, kernels) else { return Ok(()) };
         let input = |i: usize, len: usize| input(&v, i, len, bad, poison);
         let d = StageDerivatives {
             lx: input(0, h * n), lu: input(1, h * m), lxx: input(2, h * n * n), luu: input(3, h * m * m), lux: input(4, h * m * n),
@@ -198,12 +206,14 @@ proptest! {
     }
 
     #[test]
-    fn dare(n in dim(), m in dim(), v in prop::collection::vec(val(), 0..40), cut in prop::collection::vec(0usize..12, 4)) {
+    fn dare(n in dim(), m in dim(), v in prop::collection::vec(val(), 0..40), cut in prop::collection::vec(0usize..12, 4),
+            kernels in kernels()) {
         let part = |i: usize| -> Vec<f64> { v.iter().copied().skip(i).take(cut[i]).collect() };
         let _ = solve_dare(n, m, &part(0), &part(1), &part(2), &part(3));
         if n < 4 && m < 3 && v.len() > 4 {
             let exact = |len: usize, at: usize| -> Vec<f64> { v.iter().copied().cycle().skip(at).take(len).collect() };
-            let _ = solve_dare(n, m, &exact(n * n, 0), &exact(n * m, 1), &exact(n * n, 2), &exact(m * m, 3));
+            let options = DareOptions { kernels, ..DareOptions::default() };
+            let _ = solve_dare_with(n, m, &exact(n * n, 0), &exact(n * m, 1), &exact(n * n, 2), &exact(m * m, 3), &options);
         }
     }
 

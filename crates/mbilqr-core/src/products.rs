@@ -1,0 +1,244 @@
+//! The dense products and solves of the DARE and the backward pass, by two families of
+//! kernels: the hand-written ones of [`crate::dense`] (unrolled for small fixed sizes, no
+//! dispatch cost) and `faer`'s (SIMD-blocked GEMM and LU, a fixed cost per call that pays off
+//! once the matrices are large). [`Kernels`] chooses between them by dimension; the
+//! thresholds come from the criterion bench `benches/crossover.rs` (docs/benchmarks.md).
+//!
+//! Every kernel works on flat, row-major `f64` slices, computing
+//!
+//! ```text
+//! gemm:        C  = A B          (A r x k, B k x c)
+//! gemm_acc:    C += A B
+//! gemm_tn_acc: C += A' B         (A k x r, B k x c)
+//! lu_solve2:   W X = X0,  W Y = Y0   (W n x n, by LU with partial pivoting)
+//! ```
+
+use faer::linalg::solvers::Solve;
+use faer::{Accum, MatMut, MatRef, Par};
+
+use crate::dense;
+
+/// Which kernels the DARE and the backward pass use for their dense products and solves.
+///
+/// [`Kernels::Auto`] (the default) takes the hand-written kernels up to [`FAER_FROM_N`]
+/// states (with m = 1 up to 8 states they are also unrolled) and `faer` from there on; the
+/// other two force one family, for the crossover bench and the agreement tests:
+///
+/// ```
+/// use mbilqr_core::Kernels;
+/// assert!(!Kernels::Auto.faer_for(8, 1) && Kernels::Auto.faer_for(30, 8));
+/// assert!(Kernels::Faer.faer_for(2, 1) && !Kernels::HandWritten.faer_for(64, 8));
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Kernels {
+    /// The hand-written kernels below [`FAER_FROM_N`] states, `faer` from there on.
+    #[default]
+    Auto,
+    /// Always the hand-written kernels of `dense.rs`.
+    HandWritten,
+    /// Always `faer`'s.
+    Faer,
+}
+
+/// The fewest states from which [`Kernels::Auto`] takes `faer` (the measured crossover of
+/// the DARE and the backward pass, whatever m; see docs/benchmarks.md).
+pub const FAER_FROM_N: usize = 12;
+
+impl Kernels {
+    /// True when these kernels mean `faer` for `n` states and `m` controls.
+    pub fn faer_for(self, n: usize, m: usize) -> bool {
+        let _ = m;
+        match self {
+            Kernels::Auto => n >= FAER_FROM_N,
+            Kernels::HandWritten => false,
+            Kernels::Faer => true,
+        }
+    }
+}
+
+/// The products and the LU solve of one kernel family, on row-major slices (module docs).
+pub(crate) trait Products {
+    /// `C = A B` with `A` `r x k`, `B` `k x c`.
+    fn gemm(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]);
+    /// `C += A B` with `A` `r x k`, `B` `k x c`.
+    fn gemm_acc(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]);
+    /// `C += A' B` with `A` `k x r`, `B` `k x c`.
+    fn gemm_tn_acc(a: &[f64], k: usize, r: usize, b: &[f64], c: usize, out: &mut [f64]);
+    /// Factors `W` (`n x n`, overwritten) and solves `W X = X0` and `W Y = Y0` in place
+    /// (`n x n` each); false when `W` is numerically singular (a pivot
+    /// `|u_ii| <= ε max|W|`). `piv` holds n pivots.
+    fn lu_solve2(w: &mut [f64], n: usize, piv: &mut [usize], x: &mut [f64], y: &mut [f64]) -> bool;
+}
+
+/// The hand-written kernels of [`crate::dense`].
+pub(crate) struct HandWritten;
+
+impl Products for HandWritten {
+    #[inline(always)]
+    fn gemm(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]) {
+        dense::gemm(a, r, k, b, c, out);
+    }
+
+    #[inline(always)]
+    fn gemm_acc(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]) {
+        dense::gemm_acc(a, r, k, b, c, out);
+    }
+
+    #[inline(always)]
+    fn gemm_tn_acc(a: &[f64], k: usize, r: usize, b: &[f64], c: usize, out: &mut [f64]) {
+        dense::gemm_tn_acc(a, k, r, b, c, out);
+    }
+
+    fn lu_solve2(w: &mut [f64], n: usize, piv: &mut [usize], x: &mut [f64], y: &mut [f64]) -> bool {
+        if !dense::lu_factor(w, n, piv) {
+            return false;
+        }
+        dense::lu_solve(w, n, piv, x, n);
+        dense::lu_solve(w, n, piv, y, n);
+        true
+    }
+}
+
+/// `faer`'s kernels, run sequentially (`Par::Seq`: the callers parallelize over
+/// trajectories and starts, and a sequential product is the same for any executor).
+pub(crate) struct Faer;
+
+/// `out (r x c) = [out +] lhs rhs` by `faer::linalg::matmul`.
+fn faer_matmul(
+    out: &mut [f64],
+    r: usize,
+    c: usize,
+    accum: Accum,
+    lhs: MatRef<'_, f64>,
+    rhs: MatRef<'_, f64>,
+) {
+    let dst = MatMut::from_row_major_slice_mut(&mut out[..r * c], r, c);
+    faer::linalg::matmul::matmul(dst, accum, lhs, rhs, 1.0, Par::Seq);
+}
+
+impl Products for Faer {
+    fn gemm(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]) {
+        let (lhs, rhs) = (rows(a, r, k), rows(b, k, c));
+        faer_matmul(out, r, c, Accum::Replace, lhs, rhs);
+    }
+
+    fn gemm_acc(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]) {
+        let (lhs, rhs) = (rows(a, r, k), rows(b, k, c));
+        faer_matmul(out, r, c, Accum::Add, lhs, rhs);
+    }
+
+    fn gemm_tn_acc(a: &[f64], k: usize, r: usize, b: &[f64], c: usize, out: &mut [f64]) {
+        let (lhs, rhs) = (rows(a, k, r).transpose(), rows(b, k, c));
+        faer_matmul(out, r, c, Accum::Add, lhs, rhs);
+    }
+
+    fn lu_solve2(
+        w: &mut [f64],
+        n: usize,
+        _piv: &mut [usize],
+        x: &mut [f64],
+        y: &mut [f64],
+    ) -> bool {
+        let scale = w.iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
+        let lu = rows(w, n, n).partial_piv_lu();
+        let u = lu.U();
+        if !(0..n).all(|i| u[(i, i)].abs() > f64::EPSILON * scale) {
+            return false;
+        }
+        for rhs in [x, y] {
+            lu.solve_in_place(MatMut::from_row_major_slice_mut(&mut rhs[..n * n], n, n));
+        }
+        true
+    }
+}
+
+/// The row-major `r x c` matrix in `v` as a `faer` view.
+fn rows(v: &[f64], r: usize, c: usize) -> MatRef<'_, f64> {
+    MatRef::from_row_major_slice(&v[..r * c], r, c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// `max |x - y| / (1 + max |y|)`.
+    fn rel_gap(x: &[f64], y: &[f64]) -> f64 {
+        let size = y.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        x.iter()
+            .zip(y)
+            .fold(0.0f64, |a, (p, q)| a.max((p - q).abs()))
+            / (1.0 + size)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        /// The two families agree to rounding on random products over the crossover range
+        /// (up to 32 x 32), and each against a plain triple loop summed in a fixed order.
+        #[test]
+        fn products_agree_to_rounding(
+            r in 1usize..33, k in 1usize..33, c in 1usize..33,
+            v in proptest::collection::vec(-1.0f64..1.0, 64)
+        ) {
+            let at = |i: usize| v[i % 64] + 0.01 * (i / 64) as f64;
+            let a: Vec<f64> = (0..r * k).map(at).collect();
+            let b: Vec<f64> = (0..k * c).map(|i| at(i + 17)).collect();
+            let start: Vec<f64> = (0..r * c).map(|i| at(i + 5)).collect();
+            let mut naive = start.clone();
+            for i in 0..r {
+                for j in 0..c {
+                    naive[i * c + j] += (0..k).map(|p| a[i * k + p] * b[p * c + j]).sum::<f64>();
+                }
+            }
+            let tol = 4.0 * k as f64 * f64::EPSILON;
+            let (mut hand, mut fast) = (start.clone(), start.clone());
+            HandWritten::gemm_acc(&a, r, k, &b, c, &mut hand);
+            Faer::gemm_acc(&a, r, k, &b, c, &mut fast);
+            prop_assert!(rel_gap(&fast, &hand) <= tol && rel_gap(&hand, &naive) <= tol);
+            // A' B with A stored k x r: the transpose of `a` read as r x k.
+            let mut a_t = vec![0.0; k * r];
+            for i in 0..r {
+                for p in 0..k {
+                    a_t[p * r + i] = a[i * k + p];
+                }
+            }
+            let (mut hand, mut fast) = (start.clone(), start.clone());
+            HandWritten::gemm_tn_acc(&a_t, k, r, &b, c, &mut hand);
+            Faer::gemm_tn_acc(&a_t, k, r, &b, c, &mut fast);
+            prop_assert!(rel_gap(&fast, &hand) <= tol && rel_gap(&hand, &naive) <= tol);
+            let (mut hand, mut fast) = (start.clone(), start);
+            HandWritten::gemm(&a, r, k, &b, c, &mut hand);
+            Faer::gemm(&a, r, k, &b, c, &mut fast);
+            prop_assert!(rel_gap(&fast, &hand) <= tol);
+        }
+
+        /// Both LU solves return the same `X`, `Y` to rounding on a random,
+        /// diagonally dominant `W`, and both refuse a singular one.
+        #[test]
+        fn lu_solves_agree_to_rounding(
+            n in 1usize..33, v in proptest::collection::vec(-1.0f64..1.0, 64)
+        ) {
+            // Strictly diagonally dominant, so well conditioned at every n.
+            let at = |i: usize| v[(7 * i + i / 64) % 64];
+            let w: Vec<f64> = (0..n * n)
+                .map(|i| at(i) + if i % (n + 1) == 0 { n as f64 } else { 0.0 })
+                .collect();
+            let x0: Vec<f64> = (0..n * n).map(|i| at(i + 3)).collect();
+            let y0: Vec<f64> = (0..n * n).map(|i| at(i + 11)).collect();
+            let mut piv = vec![0; n];
+            let (mut wh, mut xh, mut yh) = (w.clone(), x0.clone(), y0.clone());
+            prop_assert!(HandWritten::lu_solve2(&mut wh, n, &mut piv, &mut xh, &mut yh));
+            let (mut wf, mut xf, mut yf) = (w.clone(), x0, y0);
+            prop_assert!(Faer::lu_solve2(&mut wf, n, &mut piv, &mut xf, &mut yf));
+            let tol = 1e-12 * n as f64;
+            prop_assert!(rel_gap(&xf, &xh) <= tol && rel_gap(&yf, &yh) <= tol);
+            let mut singular = vec![0.0; n * n];
+            singular[0] = 1.0;
+            let (mut x, mut y) = (vec![1.0; n * n], vec![1.0; n * n]);
+            if n > 1 {
+                prop_assert!(!Faer::lu_solve2(&mut singular.clone(), n, &mut piv, &mut x, &mut y));
+                prop_assert!(!HandWritten::lu_solve2(&mut singular, n, &mut piv, &mut x, &mut y));
+            }
+        }
+    }
+}
