@@ -8,6 +8,11 @@
 //! The group `knn_vs_kiddo` times the bare exact 1-NN query of our tree against the `kiddo`
 //! crate's `ImmutableKdTree` on the same points and queries (kiddo is a dev-dependency, used
 //! only here, as the peer the issue names).
+//!
+//! The group `kdtree_dims` times the exact 1-NN query and a batch of 512 at d = 6, 8, 12 on
+//! 40,000 trajectory-shaped points with non-uniform metric weights (the growth study's
+//! `diag(Q) / max(diag(Q))` for a Q of 10, 100, 1 repeated), against a brute-force scan of
+//! the same weighted distances in the same run.
 
 use std::hint::black_box;
 use std::sync::Arc;
@@ -15,7 +20,7 @@ use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use mbilqr_core::controller::{Controller, ControllerOptions, Variant};
-use mbilqr_core::kdtree::Scratch;
+use mbilqr_core::kdtree::{KdTree, Scratch, squared_distance};
 use mbilqr_core::memory::{Exemplars, Memory, Metadata};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -192,6 +197,100 @@ fn knn_vs_kiddo(c: &mut Criterion) {
     group.finish();
 }
 
+/// The weights `diag(Q) / max(diag(Q))` of `Q = diag(10, 100, 1, 10, 100, 1, ...)`.
+fn q_weights(d: usize) -> Vec<f64> {
+    (0..d).map(|j| [0.1, 1.0, 0.01][j % 3]).collect()
+}
+
+/// The nearest row of the scaled `points` to the scaled query `q` by a full scan (ties to
+/// the lower index, as the tree's).
+fn brute_nearest(points: &[f64], d: usize, q: &[f64]) -> (u32, f64) {
+    let mut best = (0, f64::INFINITY);
+    for (i, p) in points.chunks_exact(d).enumerate() {
+        let d2 = squared_distance(q, p);
+        if d2 < best.1 {
+            best = (i as u32, d2);
+        }
+    }
+    best
+}
+
+/// Exact 1-NN at d = 6, 8, 12 with weights: the tree against a brute-force scan, one query
+/// and a batch of 512 (one thread).
+fn kdtree_dims(c: &mut Criterion) {
+    let mut group = c.benchmark_group("kdtree_dims_N40k");
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+    for d in [6, 8, 12] {
+        let points = states(d, 200, 200, false, 42);
+        let w = q_weights(d);
+        let tree = KdTree::new(&points, d, Some(&w)).expect("finite points");
+        let s: Vec<f64> = w.iter().map(|v| v.sqrt()).collect();
+        let scale = |x: &[f64]| -> Vec<f64> {
+            x.iter().zip(s.iter().cycle()).map(|(v, s)| v * s).collect()
+        };
+        let scaled = scale(&points);
+        let mut rng = StdRng::seed_from_u64(3);
+        let qs: Vec<f64> = (0..4096)
+            .flat_map(|_| {
+                let i = rng.random_range(0..points.len() / d);
+                (0..d)
+                    .map(|j| points[i * d + j] + rng.random_range(-0.05..0.05))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let scaled_qs = scale(&qs);
+        let mut scratch = Scratch::default();
+        for (i, q) in qs.chunks_exact(d).take(64).enumerate() {
+            let found = tree.knn(q, 1, &mut scratch).expect("query")[0];
+            let brute = brute_nearest(&scaled, d, &scaled_qs[i * d..(i + 1) * d]);
+            assert_eq!(found.index, brute.0, "the tree is exact");
+        }
+        let mut at = 0;
+        group.bench_function(BenchmarkId::new("step_tree", d), |b| {
+            b.iter(|| {
+                at = (at + 1) % 4096;
+                black_box(
+                    tree.knn(black_box(&qs[at * d..(at + 1) * d]), 1, &mut scratch)
+                        .expect("query")[0]
+                        .index,
+                )
+            })
+        });
+        group.bench_function(BenchmarkId::new("step_brute", d), |b| {
+            b.iter(|| {
+                at = (at + 1) % 4096;
+                black_box(brute_nearest(
+                    &scaled,
+                    d,
+                    black_box(&scaled_qs[at * d..(at + 1) * d]),
+                ))
+            })
+        });
+        let rows = 512;
+        let (mut index, mut dist) = (vec![0u32; rows], vec![0.0; rows]);
+        group.bench_function(BenchmarkId::new("batch512_tree", d), |b| {
+            b.iter(|| {
+                pool.install(|| {
+                    tree.knn_batch(black_box(&qs[..rows * d]), 1, &mut index, &mut dist)
+                })
+                .expect("valid batch")
+            })
+        });
+        group.bench_function(BenchmarkId::new("batch512_brute", d), |b| {
+            b.iter(|| {
+                for (slot, q) in index.iter_mut().zip(scaled_qs[..rows * d].chunks_exact(d)) {
+                    *slot = brute_nearest(&scaled, d, q).0;
+                }
+                black_box(index[rows - 1])
+            })
+        });
+    }
+    group.finish();
+}
+
 /// `Memory::new` (validation and k-d tree) for 1,000,000 exemplars, d = 3.
 fn build(c: &mut Criterion) {
     let mut group = c.benchmark_group("build");
@@ -213,6 +312,6 @@ criterion_group! {
         .sample_size(30)
         .warm_up_time(Duration::from_millis(500))
         .measurement_time(Duration::from_secs(3));
-    targets = control_step, batch, knn_vs_kiddo, build
+    targets = control_step, batch, knn_vs_kiddo, build, kdtree_dims
 }
 criterion_main!(benches);

@@ -184,7 +184,8 @@ pub fn solve_dare_matrices(
         .cholesky()
         .ok_or_else(|| Error::NotPositiveDefinite("R".into()))?;
     let g = b * r_chol.solve(&b.transpose());
-    let doubled = if options.kernels.faer_for(n, m) {
+    let faer = options.kernels.faer_for(n, m);
+    let doubled = if faer {
         doubling::<Faer>(a, g, q.clone(), options)
     } else {
         doubling::<HandWritten>(a, g, q.clone(), options)
@@ -200,7 +201,7 @@ pub fn solve_dare_matrices(
         }
     }
     let k = gain(a, b, &r, &p)?;
-    verify(a, b, &q, &r, &p, &k, options)?;
+    verify(a, b, &q, &r, &p, &k, options, faer)?;
     debug_assert_eq!(k.shape(), (m, n));
     Ok(Dare {
         n,
@@ -390,7 +391,9 @@ fn gain(
     Ok(chol.solve(&(bt_p * a)))
 }
 
-/// Accepts `P` only if its relative residual is small and `A - BK` is Schur stable.
+/// Accepts `P` only if its relative residual is small and `A - BK` is Schur stable (its
+/// eigenvalues by `faer` when `faer`, else by nalgebra).
+#[allow(clippy::too_many_arguments)]
 fn verify(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
@@ -399,6 +402,7 @@ fn verify(
     p: &DMatrix<f64>,
     k: &DMatrix<f64>,
     options: &DareOptions,
+    faer: bool,
 ) -> Result<()> {
     let residual = relative_residual(a, b, q, r, p);
     if !(residual <= options.residual_tol) {
@@ -407,7 +411,12 @@ fn verify(
             options.residual_tol
         )));
     }
-    let rho = spectral_radius(&(a - b * k));
+    let closed_loop = a - b * k;
+    let rho = if faer {
+        faer_spectral_radius(&closed_loop).unwrap_or_else(|| spectral_radius(&closed_loop))
+    } else {
+        spectral_radius(&closed_loop)
+    };
     if !(rho < 1.0) {
         return Err(Error::Unstabilizable(format!(
             "no stabilizing solution: the closed loop A - BK has spectral radius {rho}"
@@ -437,6 +446,14 @@ pub(crate) fn relative_residual(
     let at_p_a = at_p * a;
     let residual = (q + &at_p_a - &correction - p).norm();
     residual / (q.norm() + at_p_a.norm() + correction.norm() + p.norm()).max(f64::MIN_POSITIVE)
+}
+
+/// `max |lambda_i(M)|` over the (complex) eigenvalues of a square matrix by `faer`'s
+/// Hessenberg-Schur method; `None` if it does not converge.
+fn faer_spectral_radius(m: &DMatrix<f64>) -> Option<f64> {
+    let view = faer::MatRef::from_column_major_slice(m.as_slice(), m.nrows(), m.ncols());
+    let values = view.eigenvalues().ok()?;
+    Some(values.iter().map(|z| z.norm()).fold(0.0, f64::max))
 }
 
 /// `max |lambda_i(M)|` over the (complex) eigenvalues of a square matrix.
@@ -587,7 +604,10 @@ mod tests {
                 let q = &lq * lq.transpose() + DMatrix::identity(n, n) * 0.1;
                 let r = &lr * lr.transpose() + DMatrix::identity(m, m) * 0.1;
                 let [hand, fast] = [Kernels::HandWritten, Kernels::Faer].map(|kernels| {
-                    let options = DareOptions { kernels, ..DareOptions::default() };
+                    let options = DareOptions {
+                        kernels,
+                        ..DareOptions::default()
+                    };
                     solve_dare_matrices(&a, &b, &q, &r, &options).unwrap()
                 });
                 let rel = |x: &[f64], y: &[f64]| {
@@ -595,6 +615,12 @@ mod tests {
                     (gap / y.iter().map(|v| v * v).sum::<f64>()).sqrt()
                 };
                 assert!(rel(&fast.p, &hand.p) <= 1e-10, "n = {n}, m = {m}: P");
+                let cl = &a - &b * DMatrix::from_row_slice(m, n, &hand.k);
+                let (rho, rho_faer) = (spectral_radius(&cl), faer_spectral_radius(&cl).unwrap());
+                assert!(
+                    (rho - rho_faer).abs() <= 1e-10,
+                    "n = {n}, m = {m}: {rho} vs {rho_faer}"
+                );
                 assert!(rel(&fast.k, &hand.k) <= 1e-9, "n = {n}, m = {m}: K");
             }
         }

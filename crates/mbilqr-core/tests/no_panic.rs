@@ -12,13 +12,13 @@ use mbilqr_core::controller::{
     Averaging, Controller, ControllerOptions, Kernel, Selection, Variant,
 };
 use mbilqr_core::cost::{QuadraticCost, StageDerivatives};
+use mbilqr_core::dare::{DareOptions, solve_dare_with};
 use mbilqr_core::dynamics::{AffinePolicy, Dynamics};
 use mbilqr_core::ilqr::{ForwardPass, Ilqr, IlqrOptions};
 use mbilqr_core::kdtree::{KdTree, Scratch, UsedMask, squared_distance};
 use mbilqr_core::memory::{Exemplars, Memory, Metadata};
 use mbilqr_core::pendulum::Pendulum;
 use mbilqr_core::value::ValueTerms;
-use mbilqr_core::dare::{DareOptions, solve_dare_with};
 use mbilqr_core::{Kernels, format, solve_dare};
 use proptest::prelude::*;
 
@@ -99,7 +99,11 @@ fn bounds(mode: u8, lower: Vec<f64>, width: &[f64]) -> (Vec<f64>, Vec<f64>) {
 
 /// Either kernel family, or the choice by dimension.
 fn kernels() -> impl Strategy<Value = Kernels> {
-    prop_oneof![Just(Kernels::Auto), Just(Kernels::HandWritten), Just(Kernels::Faer)]
+    prop_oneof![
+        Just(Kernels::Auto),
+        Just(Kernels::HandWritten),
+        Just(Kernels::Faer)
+    ]
 }
 
 /// A regularization: usually valid (`>= 0`), sometimes NaN, negative or infinite.
