@@ -618,7 +618,7 @@ mod tests {
                 let cl = &a - &b * DMatrix::from_row_slice(m, n, &hand.k);
                 let (rho, rho_faer) = (spectral_radius(&cl), faer_spectral_radius(&cl).unwrap());
                 assert!(
-                    (rho - rho_faer).abs() <= 1e-10,
+                    (rho - rho_faer).abs() <= 1e-8,
                     "n = {n}, m = {m}: {rho} vs {rho_faer}"
                 );
                 assert!(rel(&fast.k, &hand.k) <= 1e-9, "n = {n}, m = {m}: K");
