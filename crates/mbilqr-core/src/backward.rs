@@ -359,7 +359,7 @@ impl BackwardPass {
         // Monomorphized for single-control systems with up to 8 states, so that the small
         // kernels unroll; any other size takes the same code with run-time dimensions, and
         // with `faer`'s products from `FAER_FROM_N` states on.
-        if self.kernels.faer_for(self.n, self.m) {
+        if self.kernels.faer_for_pass(self.n, self.m) {
             let (n, m) = (Dynamic(self.n), Dynamic(self.m));
             return self.run_dims::<Faer>(n, m, h, p, mu, o);
         }

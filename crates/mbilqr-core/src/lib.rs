@@ -59,5 +59,5 @@ pub use kdtree::{KdTree, Neighbor, Scratch, UsedMask};
 pub use memory::{Exemplars, Memory, Metadata};
 pub use pages::huge_copy_of;
 pub use pendulum::Pendulum;
-pub use products::{FAER_FROM_N, Kernels};
+pub use products::{FAER_FROM_N, FAER_PASS_FROM_NM, Kernels};
 pub use value::ValueTerms;

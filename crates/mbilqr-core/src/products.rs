@@ -20,18 +20,22 @@ use crate::dense;
 
 /// Which kernels the DARE and the backward pass use for their dense products and solves.
 ///
-/// [`Kernels::Auto`] (the default) takes the hand-written kernels up to [`FAER_FROM_N`]
-/// states (with m = 1 up to 8 states they are also unrolled) and `faer` from there on; the
-/// other two force one family, for the crossover bench and the agreement tests:
+/// [`Kernels::Auto`] (the default) takes `faer` where the crossover bench measured it
+/// faster: the DARE from [`FAER_FROM_N`] states, the backward pass from [`FAER_FROM_N`]
+/// states or, with m >= 2 controls, from `n m >=` [`FAER_PASS_FROM_NM`]; below that the
+/// hand-written kernels (unrolled for m = 1 and n <= 8, so the built-in systems keep their
+/// path). The other two force one family, for the crossover bench and the agreement tests:
 ///
 /// ```
 /// use mbilqr_core::Kernels;
-/// assert!(!Kernels::Auto.faer_for(8, 1) && Kernels::Auto.faer_for(30, 8));
-/// assert!(Kernels::Faer.faer_for(2, 1) && !Kernels::HandWritten.faer_for(64, 8));
+/// assert!(!Kernels::Auto.faer_for_dare(8, 8) && Kernels::Auto.faer_for_dare(30, 8));
+/// assert!(!Kernels::Auto.faer_for_pass(8, 1) && Kernels::Auto.faer_for_pass(8, 2));
+/// assert!(!Kernels::Auto.faer_for_pass(4, 2) && Kernels::Auto.faer_for_pass(12, 1));
+/// assert!(Kernels::Faer.faer_for_pass(2, 1) && !Kernels::HandWritten.faer_for_dare(64, 8));
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Kernels {
-    /// The hand-written kernels below [`FAER_FROM_N`] states, `faer` from there on.
+    /// `faer` where the crossover bench measured it faster (see above).
     #[default]
     Auto,
     /// Always the hand-written kernels of `dense.rs`.
@@ -40,16 +44,33 @@ pub enum Kernels {
     Faer,
 }
 
-/// The fewest states from which [`Kernels::Auto`] takes `faer` (the measured crossover of
-/// the DARE and the backward pass, whatever m; see docs/benchmarks.md).
+/// The fewest states from which [`Kernels::Auto`] takes `faer`, whatever m (the measured
+/// crossover of the DARE and of the backward pass with one control; docs/benchmarks.md).
 pub const FAER_FROM_N: usize = 12;
 
+/// With m >= 2 controls, the smallest `n m` from which [`Kernels::Auto`] takes `faer` in the
+/// backward pass (measured faster at n = 4, m = 4 and n = 8, m = 2; a tie at n = 4, m = 2).
+pub const FAER_PASS_FROM_NM: usize = 16;
+
 impl Kernels {
-    /// True when these kernels mean `faer` for `n` states and `m` controls.
-    pub fn faer_for(self, n: usize, m: usize) -> bool {
-        let _ = m;
+    /// True when these kernels mean `faer` in the DARE of `n` states and `m` controls:
+    /// `Auto` from `n >=` [`FAER_FROM_N`].
+    pub fn faer_for_dare(self, n: usize, m: usize) -> bool {
+        self.choose(n >= FAER_FROM_N || m >= FAER_FROM_N)
+    }
+
+    /// True when these kernels mean `faer` in the backward pass of `n` states and `m`
+    /// controls: `Auto` from `n >=` [`FAER_FROM_N`], or `m >= 2` and
+    /// `n m >=` [`FAER_PASS_FROM_NM`].
+    pub fn faer_for_pass(self, n: usize, m: usize) -> bool {
+        let big = n >= FAER_FROM_N || (m >= 2 && n.saturating_mul(m) >= FAER_PASS_FROM_NM);
+        self.choose(big)
+    }
+
+    /// `faer` for `Faer`, hand-written for `HandWritten`, `auto_faer` for `Auto`.
+    fn choose(self, auto_faer: bool) -> bool {
         match self {
-            Kernels::Auto => n >= FAER_FROM_N,
+            Kernels::Auto => auto_faer,
             Kernels::HandWritten => false,
             Kernels::Faer => true,
         }
