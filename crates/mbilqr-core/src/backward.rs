@@ -358,7 +358,7 @@ impl BackwardPass {
         };
         // Monomorphized for single-control systems with up to 8 states, so that the small
         // kernels unroll; any other size takes the same code with run-time dimensions, and
-        // with `faer`'s products from `FAER_FROM_N` states on.
+        // with `faer`'s products where `Kernels::faer_for_pass` says so.
         if self.kernels.faer_for_pass(self.n, self.m) {
             let (n, m) = (Dynamic(self.n), Dynamic(self.m));
             return self.run_dims::<Faer>(n, m, h, p, mu, o);

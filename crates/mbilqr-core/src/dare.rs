@@ -184,7 +184,7 @@ pub fn solve_dare_matrices(
         .cholesky()
         .ok_or_else(|| Error::NotPositiveDefinite("R".into()))?;
     let g = b * r_chol.solve(&b.transpose());
-    let faer = options.kernels.faer_for_dare(n, m);
+    let faer = options.kernels.faer_for_dare(n);
     let doubled = if faer {
         doubling::<Faer>(a, g, q.clone(), options)
     } else {

@@ -28,10 +28,10 @@ use crate::dense;
 ///
 /// ```
 /// use mbilqr_core::Kernels;
-/// assert!(!Kernels::Auto.faer_for_dare(8, 8) && Kernels::Auto.faer_for_dare(30, 8));
+/// assert!(!Kernels::Auto.faer_for_dare(8) && Kernels::Auto.faer_for_dare(30));
 /// assert!(!Kernels::Auto.faer_for_pass(8, 1) && Kernels::Auto.faer_for_pass(8, 2));
 /// assert!(!Kernels::Auto.faer_for_pass(4, 2) && Kernels::Auto.faer_for_pass(12, 1));
-/// assert!(Kernels::Faer.faer_for_pass(2, 1) && !Kernels::HandWritten.faer_for_dare(64, 8));
+/// assert!(Kernels::Faer.faer_for_pass(2, 1) && !Kernels::HandWritten.faer_for_dare(64));
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Kernels {
@@ -53,10 +53,10 @@ pub const FAER_FROM_N: usize = 12;
 pub const FAER_PASS_FROM_NM: usize = 16;
 
 impl Kernels {
-    /// True when these kernels mean `faer` in the DARE of `n` states and `m` controls:
-    /// `Auto` from `n >=` [`FAER_FROM_N`].
-    pub fn faer_for_dare(self, n: usize, m: usize) -> bool {
-        self.choose(n >= FAER_FROM_N || m >= FAER_FROM_N)
+    /// True when these kernels mean `faer` in the DARE of `n` states (and any number of
+    /// controls): `Auto` from `n >=` [`FAER_FROM_N`].
+    pub fn faer_for_dare(self, n: usize) -> bool {
+        self.choose(n >= FAER_FROM_N)
     }
 
     /// True when these kernels mean `faer` in the backward pass of `n` states and `m`
