@@ -75,7 +75,12 @@ impl PassProblem {
         let scale = 0.4 / (n as f64 / 3.0).sqrt();
         let mut a = uniform(&mut rng, h * n * n);
         a.iter_mut().enumerate().for_each(|(i, v)| {
-            *v = scale * *v + if i % (n * n) % (n + 1) == 0 { 0.5 } else { 0.0 }
+            *v = scale * *v
+                + if (i % (n * n)).is_multiple_of(n + 1) {
+                    0.5
+                } else {
+                    0.0
+                }
         });
         let b = uniform(&mut rng, h * n * m);
         let mut d = StageDerivatives::zeros(h, n, m).expect("small sizes");
@@ -86,7 +91,7 @@ impl PassProblem {
             (0..m).for_each(|i| d.luu[k * m * m + i * m + i] = 0.1);
         }
         let vxx = (0..n * n)
-            .map(|i| f64::from(u8::from(i % (n + 1) == 0)))
+            .map(|i| f64::from(u8::from(i.is_multiple_of(n + 1))))
             .collect();
         Self {
             a,

@@ -746,15 +746,15 @@ mod tests {
                 a: &a, b: &b, derivs: &d, vx_final: &vx, vxx_final: &vxx, us: &us,
                 lower: &lower, upper: &upper,
             };
-            let mut runs = [Kernels::HandWritten, Kernels::Faer].map(|kernels| {
+            let runs = [Kernels::HandWritten, Kernels::Faer].map(|kernels| {
                 let mut pass = BackwardPass::with_kernels(n, m, kernels).unwrap();
                 let (mut out, mut free) = (Gains::zeros(h, n, m).unwrap(), Gains::zeros(h, n, m).unwrap());
                 let mut values = ValueDerivatives::zeros(h, n).unwrap();
                 pass.run_with_values(&p, 1e-3, &mut out, Some(&mut free), &mut values).unwrap();
                 [out.kff, out.gains, free.kff, free.gains, values.vx, values.vxx]
             });
-            let [fast, hand] = &mut runs;
-            for (x, y) in fast.iter().zip(hand.iter()) {
+            let [hand, fast] = &runs;
+            for (x, y) in fast.iter().zip(hand) {
                 let size = y.iter().fold(1.0f64, |s, v| s.max(v.abs()));
                 let gap = x.iter().zip(y).fold(0.0f64, |g, (p, q)| g.max((p - q).abs()));
                 prop_assert!(gap <= 1e-9 * size, "gap {gap:e} at size {size:e}");

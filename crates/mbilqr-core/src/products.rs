@@ -242,7 +242,7 @@ mod tests {
             // Strictly diagonally dominant, so well conditioned at every n.
             let at = |i: usize| v[(7 * i + i / 64) % 64];
             let w: Vec<f64> = (0..n * n)
-                .map(|i| at(i) + if i % (n + 1) == 0 { n as f64 } else { 0.0 })
+                .map(|i| at(i) + if i.is_multiple_of(n + 1) { n as f64 } else { 0.0 })
                 .collect();
             let x0: Vec<f64> = (0..n * n).map(|i| at(i + 3)).collect();
             let y0: Vec<f64> = (0..n * n).map(|i| at(i + 11)).collect();
