@@ -12,11 +12,9 @@
 
 use nalgebra::{Complex, DMatrix};
 
-use crate::dense::{
-    frobenius, frobenius_diff, gemm, gemm_acc, gemm_tn_acc, lu_factor, lu_solve,
-    symmetrize_in_place, symmetrize_into, transpose,
-};
+use crate::dense::{frobenius, frobenius_diff, symmetrize_in_place, symmetrize_into, transpose};
 use crate::error::{Error, Result, ensure_finite};
+use crate::products::{Faer, HandWritten, Kernels, Products};
 
 /// The stabilizing DARE solution `P` and its gain `K = (R + B'PB)^-1 B'PA`, row-major.
 ///
@@ -49,6 +47,7 @@ pub struct Dare {
 /// use mbilqr_core::{DareOptions, solve_dare_with};
 /// let defaults = DareOptions::default();
 /// assert_eq!((defaults.tol, defaults.max_iter, defaults.residual_tol), (1e-14, 64, 1e-8));
+/// assert_eq!(defaults.kernels, mbilqr_core::Kernels::Auto);
 /// // x' = 2x + u: one doubling step does not converge to the default tolerance.
 /// let one_step = DareOptions { max_iter: 1, ..defaults };
 /// assert!(solve_dare_with(1, 1, &[2.0], &[1.0], &[1.0], &[1.0], &one_step).is_err());
@@ -61,6 +60,9 @@ pub struct DareOptions {
     pub max_iter: usize,
     /// The largest accepted residual relative to the size of the DARE's terms.
     pub residual_tol: f64,
+    /// The kernels of the doubling iteration's products and LU solves (default
+    /// [`Kernels::Auto`]: `faer`'s from [`crate::FAER_FROM_N`] states on).
+    pub kernels: Kernels,
 }
 
 impl Default for DareOptions {
@@ -69,6 +71,7 @@ impl Default for DareOptions {
             tol: 1e-14,
             max_iter: 64,
             residual_tol: 1e-8,
+            kernels: Kernels::Auto,
         }
     }
 }
@@ -181,8 +184,13 @@ pub fn solve_dare_matrices(
         .cholesky()
         .ok_or_else(|| Error::NotPositiveDefinite("R".into()))?;
     let g = b * r_chol.solve(&b.transpose());
-    let (mut p, iterations) =
-        doubling(a, g, q.clone(), options).ok_or_else(|| diagnose(a, b, &q))?;
+    let faer = options.kernels.faer_for_dare(n);
+    let doubled = if faer {
+        doubling::<Faer>(a, g, q.clone(), options)
+    } else {
+        doubling::<HandWritten>(a, g, q.clone(), options)
+    };
+    let (mut p, iterations) = doubled.ok_or_else(|| diagnose(a, b, &q))?;
     for _ in 0..MAX_REFINEMENTS {
         if relative_residual(a, b, &q, &r, &p) <= REFINE_BELOW {
             break;
@@ -193,7 +201,7 @@ pub fn solve_dare_matrices(
         }
     }
     let k = gain(a, b, &r, &p)?;
-    verify(a, b, &q, &r, &p, &k, options)?;
+    verify(a, b, &q, &r, &p, &k, options, faer)?;
     debug_assert_eq!(k.shape(), (m, n));
     Ok(Dare {
         n,
@@ -300,9 +308,10 @@ pub(crate) fn symmetric_psd(
     Ok(sym)
 }
 
-/// Runs the doubling iteration on flat row-major buffers, allocated once; `None` if it
-/// diverges, meets a singular `W_j`, or does not converge in time.
-fn doubling(
+/// Runs the doubling iteration on flat row-major buffers, allocated once, with the products
+/// and solves of `P`; `None` if it diverges, meets a singular `W_j`, or does not converge in
+/// time.
+fn doubling<P: Products>(
     a: &DMatrix<f64>,
     g: DMatrix<f64>,
     h: DMatrix<f64>,
@@ -323,21 +332,20 @@ fn doubling(
     let tol = options.tol.max(rounding_floor(n));
     let mut last_step = f64::INFINITY;
     for iter in 1..=options.max_iter {
-        gemm(&g, n, n, &h, n, w);
+        P::gemm(&g, n, n, &h, n, w);
         (0..n).for_each(|i| w[i * n + i] += 1.0);
-        if !lu_factor(w, n, &mut piv) {
-            return None;
-        }
         transpose(&a, n, at);
         x1.copy_from_slice(&a);
-        lu_solve(w, n, &piv, x1, n);
-        gemm(&g, n, n, at, n, y);
-        lu_solve(w, n, &piv, y, n);
-        gemm(&h, n, n, x1, n, tmp);
+        P::gemm(&g, n, n, at, n, y);
+        // X_1 = W^-1 A, Y = W^-1 G A'.
+        if !P::lu_solve2(w, n, &mut piv, x1, y) {
+            return None;
+        }
+        P::gemm(&h, n, n, x1, n, tmp);
         next.copy_from_slice(&h);
-        gemm_tn_acc(&a, n, n, tmp, n, next);
-        gemm_acc(&a, n, n, y, n, &mut g);
-        gemm(&a, n, n, x1, n, tmp);
+        P::gemm_tn_acc(&a, n, n, tmp, n, next);
+        P::gemm_acc(&a, n, n, y, n, &mut g);
+        P::gemm(&a, n, n, x1, n, tmp);
         a.copy_from_slice(tmp);
         let step = frobenius_diff(next, &h);
         symmetrize_into(next, n, &mut h);
@@ -383,7 +391,9 @@ fn gain(
     Ok(chol.solve(&(bt_p * a)))
 }
 
-/// Accepts `P` only if its relative residual is small and `A - BK` is Schur stable.
+/// Accepts `P` only if its relative residual is small and `A - BK` is Schur stable (its
+/// eigenvalues by `faer` when `faer`, else by nalgebra).
+#[allow(clippy::too_many_arguments)]
 fn verify(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
@@ -392,6 +402,7 @@ fn verify(
     p: &DMatrix<f64>,
     k: &DMatrix<f64>,
     options: &DareOptions,
+    faer: bool,
 ) -> Result<()> {
     let residual = relative_residual(a, b, q, r, p);
     if !(residual <= options.residual_tol) {
@@ -400,7 +411,12 @@ fn verify(
             options.residual_tol
         )));
     }
-    let rho = spectral_radius(&(a - b * k));
+    let closed_loop = a - b * k;
+    let rho = if faer {
+        faer_spectral_radius(&closed_loop).unwrap_or_else(|| spectral_radius(&closed_loop))
+    } else {
+        spectral_radius(&closed_loop)
+    };
     if !(rho < 1.0) {
         return Err(Error::Unstabilizable(format!(
             "no stabilizing solution: the closed loop A - BK has spectral radius {rho}"
@@ -430,6 +446,14 @@ pub(crate) fn relative_residual(
     let at_p_a = at_p * a;
     let residual = (q + &at_p_a - &correction - p).norm();
     residual / (q.norm() + at_p_a.norm() + correction.norm() + p.norm()).max(f64::MIN_POSITIVE)
+}
+
+/// `max |lambda_i(M)|` over the (complex) eigenvalues of a square matrix by `faer`'s
+/// Hessenberg-Schur method; `None` if it does not converge.
+fn faer_spectral_radius(m: &DMatrix<f64>) -> Option<f64> {
+    let view = faer::MatRef::from_column_major_slice(m.as_slice(), m.nrows(), m.ncols());
+    let values = view.eigenvalues().ok()?;
+    Some(values.iter().map(|z| z.norm()).fold(0.0, f64::max))
 }
 
 /// `max |lambda_i(M)|` over the (complex) eigenvalues of a square matrix.
@@ -563,6 +587,43 @@ mod tests {
             solve_dare(&i2, &b, &asym, &r),
             Err(Error::InvalidArgument(_))
         ));
+    }
+
+    /// Over the crossover grid (n = 4 ... 32, m = 1 ... 8), the doubling with `faer`'s
+    /// kernels and with the hand-written ones return the same verified `P` and `K` to
+    /// rounding, on random stabilizable systems with unstable modes.
+    #[test]
+    fn faer_and_hand_written_kernels_agree() {
+        use rand::{Rng, SeedableRng, rngs::StdRng};
+        let mut rng = StdRng::seed_from_u64(16);
+        for n in [4, 8, 12, 16, 24, 32] {
+            for m in [1, 2, 4, 8].into_iter().filter(|&m| m <= n) {
+                let mut gauss = |r, c| DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0));
+                let a = gauss(n, n) * (1.8 / (n as f64).sqrt());
+                let (b, lq, lr) = (gauss(n, m), gauss(n, n), gauss(m, m));
+                let q = &lq * lq.transpose() + DMatrix::identity(n, n) * 0.1;
+                let r = &lr * lr.transpose() + DMatrix::identity(m, m) * 0.1;
+                let [hand, fast] = [Kernels::HandWritten, Kernels::Faer].map(|kernels| {
+                    let options = DareOptions {
+                        kernels,
+                        ..DareOptions::default()
+                    };
+                    solve_dare_matrices(&a, &b, &q, &r, &options).unwrap()
+                });
+                let rel = |x: &[f64], y: &[f64]| {
+                    let gap: f64 = x.iter().zip(y).map(|(p, q)| (p - q).powi(2)).sum();
+                    (gap / y.iter().map(|v| v * v).sum::<f64>()).sqrt()
+                };
+                assert!(rel(&fast.p, &hand.p) <= 1e-10, "n = {n}, m = {m}: P");
+                let cl = &a - &b * DMatrix::from_row_slice(m, n, &hand.k);
+                let (rho, rho_faer) = (spectral_radius(&cl), faer_spectral_radius(&cl).unwrap());
+                assert!(
+                    (rho - rho_faer).abs() <= 1e-8,
+                    "n = {n}, m = {m}: {rho} vs {rho_faer}"
+                );
+                assert!(rel(&fast.k, &hand.k) <= 1e-9, "n = {n}, m = {m}: K");
+            }
+        }
     }
 
     fn arb_system()
