@@ -67,6 +67,8 @@ fn memory(n: usize, solutions: usize, steps: usize, uniform: bool) -> Memory {
         ti_gains: Some(random(len * n)),
         ti_controls: None,
         values: None,
+        quu: None,
+        ti_quu: None,
         solution_ids: (0..len as u32).map(|i| i / steps as u32).collect(),
         steps: (0..len as u32).map(|i| i % steps as u32).collect(),
     };

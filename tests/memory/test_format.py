@@ -45,7 +45,7 @@ def small_memory(count: int = 3, seed: int = 0, values: bool = True) -> mbilqr.M
 
 def assert_same(a: mbilqr.Memory, b: mbilqr.Memory) -> None:
     arrays = ("states", "controls", "gains", "ti_gains", "solution_ids", "steps")
-    for name in (*arrays, "values", "value_gradients", "value_hessians"):
+    for name in (*arrays, "values", "value_gradients", "value_hessians", "quu", "ti_quu"):
         x, y = getattr(a, name), getattr(b, name)
         if x is None or y is None:
             assert x is None and y is None, name
@@ -165,6 +165,62 @@ def test_version_2_files_still_read() -> None:
     back = mbilqr.Memory.from_bytes(version_2_bytes(old))
     assert_same(old, back)
     assert back.values is None
-    assert struct.unpack("<I", back.to_bytes()[8:12]) == (3,), "rewritten as version 3"
+    assert struct.unpack("<I", back.to_bytes()[8:12]) == (4,), "rewritten as version 4"
     with pytest.raises(InvalidArgumentError, match="value terms"):
         back.controller("C-TI", 2, selection="value")
+
+
+def version_3_bytes(memory: mbilqr.Memory) -> bytes:
+    """``memory`` (TI gains and controls, value terms, a goal; no Q_uu) in the layout of format
+    version 3, written field by field here as that version wrote it."""
+    meta = json.dumps(memory.meta, separators=(",", ":")).encode()
+    n, m, count = memory.dim, memory.control_dim, len(memory)
+    head = (
+        b"\x89MBILQR\n" + struct.pack("<II", 3, 0b1111) + struct.pack("<4Q", n, m, count, len(meta))
+    )
+    body = [memory.states, memory.controls, memory.gains, memory.ti_gains, memory.ti_controls]
+    body += [memory.values, memory.value_gradients, memory.value_hessians]
+    tail = [memory.lower, memory.upper, memory.weights, memory.goal]
+    assert all(a is not None for a in body + tail)
+    data = (
+        head
+        + b"".join(np.ascontiguousarray(a, dtype="<f8").tobytes() for a in body)
+        + b"".join(
+            np.asarray(a, dtype="<u4").tobytes() for a in (memory.solution_ids, memory.steps)
+        )
+        + b"".join(np.asarray(a, dtype="<f8").tobytes() for a in tail)
+        + meta
+    )
+    return data + struct.pack("<I", zlib.crc32(data))
+
+
+@pytest.mark.parametrize("m", [1, 2])
+def test_version_3_files_still_read_and_control_as_before(m: int) -> None:
+    """A version 3 file (no Q_uu) loads to the same arrays; its controls are those of the same
+    memory built from arrays, bit for bit: for m = 1 the closed form, for m = 2 the clip (the
+    controller says it is not exact)."""
+    rng = np.random.default_rng(30 + m)
+    count = 20
+    old = mbilqr.Memory.from_arrays(
+        rng.normal(size=(count, 2)),
+        rng.uniform(-0.4, 0.4, size=(count, m)),
+        rng.normal(size=(count, m, 2)),
+        ti_gains=rng.normal(size=(count, m, 2)),
+        ti_controls=rng.normal(size=(count, m)),
+        values=rng.normal(size=count),
+        value_gradients=rng.normal(size=(count, 2)),
+        value_hessians=rng.normal(size=(count, 2, 2)),
+        lower=[-0.4] * m,
+        upper=[0.4] * m,
+        goal=[0.0, -1.0],
+        meta={"system": "test"},
+    )
+    back = mbilqr.Memory.from_bytes(version_3_bytes(old))
+    assert_same(old, back)
+    assert back.quu is None and back.ti_quu is None
+    X = rng.normal(size=(200, 2)) * 2
+    for variant in ("A", "C-TD", "C-TI", "C-TI-FF"):
+        for k in (1, 3):
+            ctrl = back.controller(variant, k)
+            assert not ctrl.exact
+            assert ctrl.batch(X).tobytes() == old.controller(variant, k).batch(X).tobytes()

@@ -27,7 +27,8 @@ use crate::dense::{
 };
 use crate::error::{Error, Result, buffer_len, ensure_finite, ensure_len};
 
-/// The output of a backward pass: feed-forward `k` (H x m), gains `K` (H x m x n), and the
+/// The output of a backward pass: feed-forward `k` (H x m), gains `K` (H x m x n), the
+/// regularized control Hessians `Q_uu + μI` (H x m x m) they were solved with, and the
 /// expected-reduction coefficients `ΔV = [Σ k'Q_u, Σ 1/2 k'Q_uu k]`.
 ///
 /// One step of `x' = x + u` with `l_uu = 2`, `l_u = -8` and `V_xx = 2` has `Q_uu = 4`,
@@ -42,7 +43,7 @@ use crate::error::{Error, Result, buffer_len, ensure_finite, ensure_len};
 ///     us: &[0.0], lower: &[-1.0], upper: &[1.0] };
 /// let mut out = Gains::zeros(1, 1, 1).unwrap();
 /// BackwardPass::new(1, 1).unwrap().run(&p, 0.0, &mut out).unwrap();
-/// assert_eq!((out.kff, out.gains, out.dv), (vec![1.0], vec![0.0], [-8.0, 2.0]));
+/// assert_eq!((out.kff, out.gains, out.dv, out.quu), (vec![1.0], vec![0.0], [-8.0, 2.0], vec![4.0]));
 /// ```
 #[derive(Debug, Clone)]
 pub struct Gains {
@@ -50,6 +51,10 @@ pub struct Gains {
     pub kff: Vec<f64>,
     /// Feedback gains `K_k`, row-major H x m x n.
     pub gains: Vec<f64>,
+    /// `Q_uu,k + μI`, row-major H x m x m: the Hessian of step k's box-QP (the same in the
+    /// unclamped law of [`BackwardPass::run_with_unclamped`]), what the memory's exact law
+    /// for m >= 2 projects with.
+    pub quu: Vec<f64>,
     /// `[Σ k'Q_u, Σ 1/2 k'Q_uu k]`: a step α changes the cost by about `α ΔV_0 + α² ΔV_1`.
     pub dv: [f64; 2],
 }
@@ -62,6 +67,7 @@ impl Gains {
         Ok(Self {
             kff: vec![0.0; buffer_len("k", &[h, m])?],
             gains: vec![0.0; buffer_len("K", &[h, m, n])?],
+            quu: vec![0.0; buffer_len("Q_uu", &[h, m, m])?],
             dv: [0.0; 2],
         })
     }
@@ -393,6 +399,7 @@ impl BackwardPass {
                 .map_err(|_| {
                     Error::NotPositiveDefinite(format!("Q_uu + mu I at step {k} (mu = {mu:e})"))
                 })?;
+            out.quu[k * m * m..(k + 1) * m * m].copy_from_slice(&self.quu_reg);
             if let Some(free) = unclamped.as_deref_mut() {
                 self.unclamped_law(n, m, k, free).map_err(|_| {
                     Error::NotPositiveDefinite(format!(
@@ -461,6 +468,7 @@ impl BackwardPass {
         ensure_len("upper", p.upper, m)?;
         ensure_len("k (output)", &out.kff, h * m)?;
         ensure_len("K (output)", &out.gains, len(&[h, m, n])?)?;
+        ensure_len("Q_uu (output)", &out.quu, len(&[h, m, m])?)?;
         Ok(h)
     }
 
@@ -534,6 +542,7 @@ impl BackwardPass {
         if !cholesky_in_place(&mut self.chol, m) {
             return Err(Error::NotPositiveDefinite("Q_uu + mu I".into()));
         }
+        free.quu[k * m * m..(k + 1) * m * m].copy_from_slice(&self.quu_reg);
         let kff = &mut free.kff[k * m..(k + 1) * m];
         for (r, q) in kff.iter_mut().zip(&self.qu) {
             *r = -q;
@@ -672,7 +681,8 @@ mod tests {
     proptest! {
         /// Without bounds the value derivatives are the Riccati recursion's, written here in
         /// closed form with nalgebra: `V_xx ← Q_xx - Q_ux'Q_uu^-1 Q_ux`,
-        /// `V_x ← Q_x - Q_ux'Q_uu^-1 Q_u`; the law is that of `run`.
+        /// `V_x ← Q_x - Q_ux'Q_uu^-1 Q_u`; the law is that of `run`, and the stored `Q_uu` is
+        /// `l_uu + B'V_xx B`.
         #[test]
         fn value_derivatives_follow_the_riccati_recursion(
             n in 1usize..5, m in 1usize..3, v in proptest::collection::vec(-1.0f64..1.0, 37)
@@ -700,6 +710,10 @@ mod tests {
                 let qux = bk.transpose() * &big_v * &ak;
                 let qu = DVector::from_column_slice(&d.lu[k * m..(k + 1) * m]) + bk.transpose() * &small_v;
                 let qx = DVector::from_column_slice(&d.lx[k * n..(k + 1) * n]) + ak.transpose() * &small_v;
+                for i in 0..m * m {
+                    let want = quu[(i / m, i % m)];
+                    prop_assert!((out.quu[k * m * m + i] - want).abs() < 1e-9 * (1.0 + want.abs()), "Q_uu at {}", k);
+                }
                 let inv = quu.try_inverse().unwrap();
                 big_v = mat(&d.lxx[k * n * n..(k + 1) * n * n], n, n) + ak.transpose() * &big_v * &ak
                     - qux.transpose() * &inv * &qux;

@@ -425,8 +425,19 @@ pub const KKT_TOL: f64 = 1e-6;
 /// assert_eq!(kkt_residual(&h, &g, &[-1.0; 2], &[1.0; 2], &[0.0, 0.0]), 1.0);
 /// ```
 pub fn kkt_residual(h: &[f64], g: &[f64], lower: &[f64], upper: &[f64], x: &[f64]) -> f64 {
-    let mut grad = vec![0.0; x.len()];
-    gradient(h, g, x, &mut grad);
+    kkt_residual_with(h, g, lower, upper, x, &mut vec![0.0; x.len()])
+}
+
+/// [`kkt_residual`] with the gradient's buffer `grad` (`m`) given, allocating nothing.
+pub(crate) fn kkt_residual_with(
+    h: &[f64],
+    g: &[f64],
+    lower: &[f64],
+    upper: &[f64],
+    x: &[f64],
+    grad: &mut [f64],
+) -> f64 {
+    gradient(h, g, x, grad);
     let amax = |v: &[f64]| v.iter().fold(0.0, |a: f64, b| a.max(b.abs()));
     let scale = amax(g).max(amax(h) * amax(x) * x.len() as f64).max(1.0);
     let violation = |i: usize| {

@@ -24,6 +24,23 @@
 //!
 //! ties broken by the lower exemplar index. [`Selection::Nearest`] is the average above.
 //!
+//! **The exact law for m >= 2.** Each proposal is the unconstrained minimizer of its
+//! exemplar's local model `1/2 du' Q_uu du + du' (Q_u + Q_ux dx)` (C-TI: with the feed-forward
+//! dropped); clipping it to the box is that model's box minimizer only when `m = 1`. When the
+//! memory stores the exemplars' control Hessians (`Q_uu,i` of the TD pass for C-TD, of the TI
+//! pass for C-TI and C-TI-FF; [`Controller::is_exact`]), a controller for `m >= 2` replaces the
+//! clip by the box-QP minimizer, the `Q_uu`-metric projection of [`crate::projection`]:
+//!
+//! ```text
+//! u = argmin_{lower <= u <= upper} 1/2 (u - ȳ)' Q̄ (u - ȳ),
+//! ȳ = Σ_j c_j y_j / Σ_j c_j,   Q̄ = Σ_j c_j Q_uu,i_j / Σ_j c_j,
+//! ```
+//!
+//! the averaged local model solved once (with one neighbour, its own model; `u = ȳ` when `ȳ`
+//! lies in the box). Variant A proposes stored controls, which lie in the box, and keeps the
+//! clip; so do `m = 1` (where the projection is the clip) and memories without the Hessians
+//! (files of format version 3 and older).
+//!
 //! With `single_use`, the controller keeps the paper's remedy for switching ("each reference
 //! point is chosen only a single time during a single control run"): the neighbours are the
 //! `k` nearest *unused* exemplars, which are then marked used until [`Controller::reset`]
@@ -39,6 +56,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result, ensure_finite, ensure_len, parse_name};
 use crate::kdtree::{Neighbor, Scratch, UsedMask};
 use crate::memory::Memory;
+use crate::projection::{inside, project};
 use crate::value::ValueTerms;
 
 /// Which output the exemplars propose (see the module docs).
@@ -385,22 +403,75 @@ impl Controller {
         {
             check_distance(nb.dist2)?;
             self.propose(x, nb.index as usize, 1.0, u, true);
-            return self.finish(u);
+            return self.finish(u, &[nb]);
         }
         self.serve_general(x, u, scratch)
     }
 
-    /// Clips the averaged control `u` to the bounds after checking that it is finite
-    /// ([`Error::NonFinite`] otherwise, leaving `u` unclipped): `clip(NaN)` would be a bound.
+    /// Makes the averaged proposal `u` of the neighbours `found` (non-empty) a control within
+    /// the bounds after checking that it is finite ([`Error::NonFinite`] otherwise, leaving
+    /// `u` as it is: `clip(NaN)` would be a bound): the `Q̄`-metric projection of the exact
+    /// law when the controller has one ([`Controller::is_exact`]) and `u` leaves the box, the
+    /// clip otherwise.
     #[inline(always)]
-    fn finish(&self, u: &mut [f64]) -> Result<()> {
+    fn finish(&self, u: &mut [f64], found: &[Neighbor]) -> Result<()> {
         if !u.iter().all(|v| v.is_finite()) {
             return Err(Error::NonFinite(
                 "the control (the exemplars' gains or controls overflow at this state)".into(),
             ));
         }
-        self.clip(u);
-        Ok(())
+        let meta = self.memory.metadata();
+        match self.hessians() {
+            Some(q) if !inside(u, &meta.lower, &meta.upper) => {
+                let mm = u.len() * u.len();
+                let d1 = found[0].dist2;
+                let total = found.iter().map(|nb| self.weight(nb.dist2, d1)).sum();
+                let blocks = found.iter().map(|nb| {
+                    let i = nb.index as usize;
+                    (self.weight(nb.dist2, d1), &q[i * mm..i * mm + mm])
+                });
+                project(blocks, total, &meta.lower, &meta.upper, u)
+            }
+            _ => {
+                self.clip(u);
+                Ok(())
+            }
+        }
+    }
+
+    /// The stored control Hessians of the exact law (`N x m x m`): `Q_uu,i` for C-TD,
+    /// `Q^TI_uu,i` for C-TI and C-TI-FF, when the memory has them and `m >= 2`; `None` (the
+    /// clip) for variant A, `m = 1` or a memory without them.
+    #[inline(always)]
+    fn hessians(&self) -> Option<&[f64]> {
+        let data = self.memory.exemplars();
+        if data.control_dim < 2 {
+            return None;
+        }
+        match self.options.variant {
+            Variant::A => None,
+            Variant::CTd => data.quu.as_deref(),
+            Variant::CTi | Variant::CTiFf => data.ti_quu.as_deref(),
+        }
+    }
+
+    /// Whether the controller applies the exact box-QP law of the module docs (`m >= 2`, a
+    /// C variant and a memory with that variant's `Q_uu`), rather than the clip of the
+    /// averaged proposal.
+    pub fn is_exact(&self) -> bool {
+        self.hessians().is_some()
+    }
+
+    /// The averaging weight `c_j` of a neighbour at squared distance `dist2` when the nearest
+    /// is at `d1`: 1 for the mean, `exp(-(d_j² - d_1²) / 2h²)` for the Gaussian.
+    #[inline(always)]
+    fn weight(&self, dist2: f64, d1: f64) -> f64 {
+        match self.options.averaging {
+            Averaging::Mean => 1.0,
+            Averaging::Gaussian { bandwidth } => {
+                (-(dist2 - d1) / (2.0 * bandwidth * bandwidth)).exp()
+            }
+        }
     }
 
     /// The k-NN (or single-use) path of [`Controller::serve`].
@@ -458,9 +529,10 @@ impl Controller {
                 .try_for_each(|(x, u)| self.control(x, u, &mut scratch));
         }
         if self.options.k == 1
+            && !self.is_exact()
             && self.memory.tree().nearest_each(xs, m, us, |x, nb, u| {
                 self.propose(x, nb.index as usize, 1.0, u, true);
-                if check_distance(nb.dist2).is_err() || self.finish(u).is_err() {
+                if check_distance(nb.dist2).is_err() || self.finish(u, &[nb]).is_err() {
                     u.fill(f64::NAN);
                 }
             })
@@ -569,18 +641,13 @@ impl Controller {
             let d1 = found[0].dist2;
             let mut total = 0.0;
             for nb in found {
-                let c = match self.options.averaging {
-                    Averaging::Mean => 1.0,
-                    Averaging::Gaussian { bandwidth } => {
-                        (-(nb.dist2 - d1) / (2.0 * bandwidth * bandwidth)).exp()
-                    }
-                };
+                let c = self.weight(nb.dist2, d1);
                 total += c;
                 self.propose(x, nb.index as usize, c, u, false);
             }
             u.iter_mut().for_each(|v| *v /= total);
         }
-        self.finish(u)
+        self.finish(u, found)
     }
 
     /// `u <- min(max(u, lower), upper)`.
@@ -713,6 +780,8 @@ mod tests {
             ti_gains: Some(vec![-1.0, 1.0, -2.0, 1.0, -3.0, 1.0]),
             ti_controls: Some(vec![0.15, 0.25, 0.35]),
             values: None,
+            quu: None,
+            ti_quu: None,
             solution_ids: vec![0, 0, 1],
             steps: vec![0, 1, 0],
         };
@@ -787,12 +856,12 @@ mod tests {
     }
 
     /// Every variant's batch over a deep tree (n = 3, m = 2, 6,000 exemplars on smooth curves,
-    /// weighted metric) equals one `control` call per row, bit for bit.
+    /// weighted metric, the exact law) equals one `control` call per row, bit for bit.
     #[test]
     fn deep_batches_equal_single_calls() {
         let (n, m, len) = (3, 2, 6000);
         let wave = |i: usize, k: usize| ((i * 7 + k * 13) as f64 * 0.011).sin() * 2.0;
-        let data = Exemplars {
+        let mut data = Exemplars {
             state_dim: n,
             control_dim: m,
             states: (0..len * n)
@@ -807,9 +876,21 @@ mod tests {
                 gradients: (0..len * n).map(|i| wave(i, 8)).collect(),
                 hessians: (0..len * n * n).map(|i| wave(i, 9).abs()).collect(),
             }),
+            quu: None,
+            ti_quu: None,
             solution_ids: (0..len as u32).map(|i| i / 200).collect(),
             steps: (0..len as u32).map(|i| i % 200).collect(),
         };
+        // SPD control Hessians [[a, b], [b, c]] with a, c >= 1 > |b|: the exact law.
+        let hessians = |s: usize| -> Vec<f64> {
+            (0..len)
+                .flat_map(|i| {
+                    let (a, b, c) = (1.0 + wave(i, s).abs(), 0.45 * wave(i, s + 1), 1.0 + wave(i, s + 2).abs());
+                    [a, b, b, c]
+                })
+                .collect()
+        };
+        (data.quu, data.ti_quu) = (Some(hessians(10)), Some(hessians(13)));
         let mut meta = Metadata::unbounded(n, m).unwrap();
         (meta.lower, meta.upper) = (vec![-0.4, -1.0], vec![0.4, 1.0]);
         meta.weights = vec![1.0, 4.0, 0.25];
@@ -837,6 +918,7 @@ mod tests {
         for opts in options {
             let variant = opts.variant;
             let c = Controller::new(memory.clone(), opts).unwrap();
+            assert_eq!(c.is_exact(), variant != Variant::A);
             let mut us = vec![0.0; rows * m];
             c.batch(&xs, &mut us).unwrap();
             let mut s = Scratch::default();
@@ -845,6 +927,135 @@ mod tests {
                 c.control(x, &mut one, &mut s).unwrap();
                 assert_eq!(one, u, "{variant:?} at {x:?}");
             }
+        }
+    }
+
+    /// A memory of `len` exemplars with `n = 2`, `m` controls in `[-0.5, 0.5]` (so that the
+    /// proposals leave the box), random gains, TI controls and SPD `Q_uu` of both passes.
+    fn hessian_memory(m: usize, len: usize, seed: u64) -> Arc<Memory> {
+        use crate::projection::{spd, stream};
+        let (n, mut next) = (2, stream(seed));
+        let mut data = Exemplars::new(
+            n,
+            m,
+            (0..len * n).map(|_| 2.0 * next()).collect(),
+            (0..len * m).map(|_| 0.5 * next()).collect(),
+            (0..len * m * n).map(|_| 2.0 * next()).collect(),
+        );
+        data.ti_gains = Some((0..len * m * n).map(|_| 2.0 * next()).collect());
+        data.ti_controls = Some((0..len * m).map(|_| next()).collect());
+        data.quu = Some((0..len).flat_map(|_| spd(m, &mut next)).collect());
+        data.ti_quu = Some((0..len).flat_map(|_| spd(m, &mut next)).collect());
+        let mut meta = Metadata::unbounded(n, m).unwrap();
+        (meta.lower, meta.upper) = (vec![-0.5; m], vec![0.5; m]);
+        Arc::new(Memory::new(data, meta).unwrap())
+    }
+
+    /// The proposal `y_i` of exemplar `i` at `x`, and the Hessian of its law, from the arrays.
+    fn proposal(memory: &Memory, variant: Variant, i: usize, x: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let d = memory.exemplars();
+        let (n, m) = (d.state_dim, d.control_dim);
+        let (u, k, q) = match variant {
+            Variant::CTd => (&d.controls, &d.gains, d.quu.as_ref().unwrap()),
+            Variant::CTi => (&d.controls, d.ti_gains.as_ref().unwrap(), d.ti_quu.as_ref().unwrap()),
+            _ => (
+                d.ti_controls.as_ref().unwrap(),
+                d.ti_gains.as_ref().unwrap(),
+                d.ti_quu.as_ref().unwrap(),
+            ),
+        };
+        let y = (0..m)
+            .map(|r| {
+                u[i * m + r]
+                    + (0..n)
+                        .map(|j| k[(i * m + r) * n + j] * (x[j] - d.states[i * n + j]))
+                        .sum::<f64>()
+            })
+            .collect();
+        (y, q[i * m * m..(i + 1) * m * m].to_vec())
+    }
+
+    /// The exact law against the exhaustive active-set enumeration of the box-QP for m = 2, 3:
+    /// with one neighbour, the projection of its proposal in its own `Q_uu`; with the mean
+    /// and the Gaussian of 3, that of the averaged proposal in the averaged `Q_uu`. Controls
+    /// lie in the box exactly; a bound is met exactly.
+    #[test]
+    fn exact_law_is_the_box_qp_of_the_local_model() {
+        use crate::projection::{enumerate, stream};
+        let mut next = stream(5);
+        for m in [2, 3] {
+            let memory = hessian_memory(m, 40, m as u64);
+            for variant in [Variant::CTd, Variant::CTi, Variant::CTiFf] {
+                for (k, averaging) in [
+                    (1, Averaging::Mean),
+                    (3, Averaging::Mean),
+                    (3, Averaging::Gaussian { bandwidth: 0.7 }),
+                ] {
+                    let opts = ControllerOptions { variant, k, averaging, ..Default::default() };
+                    let c = Controller::new(memory.clone(), opts).unwrap();
+                    assert!(c.is_exact());
+                    let mut s = Scratch::default();
+                    let (lower, upper) = (vec![-0.5; m], vec![0.5; m]);
+                    let mut moved = 0;
+                    for _ in 0..200 {
+                        let x = [2.0 * next(), 2.0 * next()];
+                        let found = memory.tree().knn(&x, k, &mut s).unwrap().to_vec();
+                        let (mut y, mut q, mut total) = (vec![0.0; m], vec![0.0; m * m], 0.0);
+                        for nb in &found {
+                            let w = c.weight(nb.dist2, found[0].dist2);
+                            let (yi, qi) = proposal(&memory, variant, nb.index as usize, &x);
+                            y.iter_mut().zip(&yi).for_each(|(a, b)| *a += w * b);
+                            q.iter_mut().zip(&qi).for_each(|(a, b)| *a += w * b);
+                            total += w;
+                        }
+                        y.iter_mut().for_each(|v| *v /= total);
+                        q.iter_mut().for_each(|v| *v /= total);
+                        let want = enumerate(&q, &y, &lower, &upper);
+                        let mut u = vec![0.0; m];
+                        c.control(&x, &mut u, &mut s).unwrap();
+                        let clipped: Vec<f64> = y.iter().map(|v| v.clamp(-0.5, 0.5)).collect();
+                        moved += usize::from(clipped.iter().zip(&u).any(|(a, b)| (a - b).abs() > 1e-6));
+                        for r in 0..m {
+                            assert!((-0.5..=0.5).contains(&u[r]), "{variant:?} k={k}: {u:?}");
+                            assert!((u[r] - want[r]).abs() < 1e-8, "{variant:?} k={k}: {u:?} != {want:?}");
+                            if want[r].abs() == 0.5 {
+                                assert_eq!(u[r], want[r]);
+                            }
+                        }
+                    }
+                    assert!(moved > 10, "{variant:?} k={k}: the exact law differs from the clip ({moved})");
+                }
+            }
+        }
+    }
+
+    /// Where the law has no Hessians to use (variant A, m = 1, a memory without `Q_uu`), the
+    /// controller clips, as before; for m = 1 with `Q_uu` the control is the clip bit for bit.
+    #[test]
+    fn the_clip_remains_where_the_box_qp_is_the_clip_or_unknown() {
+        let memory = hessian_memory(2, 30, 11);
+        let a = ControllerOptions { variant: Variant::A, ..Default::default() };
+        assert!(!Controller::new(memory.clone(), a).unwrap().is_exact());
+        let (mut data, meta) = (*memory).clone().into_parts();
+        (data.quu, data.ti_quu) = (None, None);
+        let old = Arc::new(Memory::new(data, meta).unwrap());
+        assert!(!Controller::new(old, ControllerOptions::default()).unwrap().is_exact());
+        let one = hessian_memory(1, 30, 12);
+        let (mut data, meta) = (*one).clone().into_parts();
+        (data.quu, data.ti_quu) = (None, None);
+        let plain = Arc::new(Memory::new(data, meta).unwrap());
+        for variant in [Variant::CTd, Variant::CTi, Variant::CTiFf] {
+            let opts = ControllerOptions { variant, k: 2, ..Default::default() };
+            let (with, without) = (
+                Controller::new(one.clone(), opts).unwrap(),
+                Controller::new(plain.clone(), opts).unwrap(),
+            );
+            assert!(!with.is_exact());
+            let xs: Vec<f64> = (0..400).map(|i| (i as f64 * 0.73).sin() * 2.0).collect();
+            let (mut a, mut b) = (vec![0.0; 200], vec![0.0; 200]);
+            with.batch(&xs, &mut a).unwrap();
+            without.batch(&xs, &mut b).unwrap();
+            assert_eq!(a, b);
         }
     }
 

@@ -1,12 +1,12 @@
-//! The memory file format, version 3, and atomic saving.
+//! The memory file format, version 4, and atomic saving.
 //!
 //! All numbers are little-endian. With `N` exemplars, `n` states and `m` controls:
 //!
 //! | offset | size | field |
 //! |---|---|---|
 //! | 0 | 8 | magic `\x89MBILQR\n` |
-//! | 8 | 4 | format version (`u32`, = 3; version 1 files, which never set bits 2 and 3, and version 2 files, which never set bit 3, still read) |
-//! | 12 | 4 | flags (`u32`): bit 0 TI gains present, bit 1 goal present, bit 2 TI controls present, bit 3 value terms present; other bits 0 |
+//! | 8 | 4 | format version (`u32`, = 4; version 1 files, which never set bits 2 to 5, version 2 files, which never set bits 3 to 5, and version 3 files, which never set bits 4 and 5, still read) |
+//! | 12 | 4 | flags (`u32`): bit 0 TI gains present, bit 1 goal present, bit 2 TI controls present, bit 3 value terms present, bit 4 TD `Q_uu` present, bit 5 TI `Q_uu` present; other bits 0 |
 //! | 16 | 8 | `n` (`u64`) |
 //! | 24 | 8 | `m` (`u64`) |
 //! | 32 | 8 | `N` (`u64`) |
@@ -14,6 +14,7 @@
 //! | 48 | | states `N n`, controls `N m`, gains `N m n` (`f64`) |
 //! | | | TI gains `N m n` (`f64`, if flagged), TI controls `N m` (`f64`, if flagged) |
 //! | | | values `V_i` `N`, value gradients `V_x,i` `N n`, value Hessians `V_xx,i` `N n n` (`f64`, if flagged) |
+//! | | | TD `Q_uu,i` `N m m` (`f64`, if flagged), TI `Q_uu,i` `N m m` (`f64`, if flagged) |
 //! | | | solution ids `N`, steps `N` (`u32`) |
 //! | | | lower `m`, upper `m`, weights `n` (`f64`), goal `n` (`f64`, if flagged) |
 //! | | `J` | metadata: a UTF-8 JSON object |
@@ -47,13 +48,15 @@ use crate::value::ValueTerms;
 /// The first eight bytes of a memory file.
 pub const MAGIC: [u8; 8] = *b"\x89MBILQR\n";
 /// The format version written, and the newest one read.
-pub const VERSION: u32 = 3;
+pub const VERSION: u32 = 4;
 /// The size of the fixed header.
 const HEADER: usize = 48;
 const FLAG_TI: u32 = 1;
 const FLAG_GOAL: u32 = 2;
 const FLAG_TI_CONTROLS: u32 = 4;
 const FLAG_VALUES: u32 = 8;
+const FLAG_QUU: u32 = 16;
+const FLAG_TI_QUU: u32 = 32;
 /// The bytes read or written at a time: small enough to stay in the caches between the
 /// system call, the CRC and the conversion of the numbers.
 const CHUNK: usize = 1 << 20;
@@ -227,7 +230,9 @@ fn write_to<W: Write>(memory: &Memory, w: &mut W) -> io::Result<()> {
     let flags = u32::from(d.ti_gains.is_some()) * FLAG_TI
         + u32::from(meta.goal.is_some()) * FLAG_GOAL
         + u32::from(d.ti_controls.is_some()) * FLAG_TI_CONTROLS
-        + u32::from(d.values.is_some()) * FLAG_VALUES;
+        + u32::from(d.values.is_some()) * FLAG_VALUES
+        + u32::from(d.quu.is_some()) * FLAG_QUU
+        + u32::from(d.ti_quu.is_some()) * FLAG_TI_QUU;
     let mut out = Checked::new(w);
     let mut head = MAGIC.to_vec();
     head.extend_from_slice(&VERSION.to_le_bytes());
@@ -247,6 +252,9 @@ fn write_to<W: Write>(memory: &Memory, w: &mut W) -> io::Result<()> {
         for values in [&v.values, &v.gradients, &v.hessians] {
             out.put_numbers(values)?;
         }
+    }
+    for hessians in [d.quu.as_ref(), d.ti_quu.as_ref()] {
+        hessians.map_or(Ok(()), |v| out.put_numbers(v))?;
     }
     out.put_numbers(&d.solution_ids)?;
     out.put_numbers(&d.steps)?;
@@ -419,6 +427,8 @@ struct Shape {
     ti: bool,
     ti_controls: bool,
     values: bool,
+    quu: bool,
+    ti_quu: bool,
     goal: bool,
 }
 
@@ -443,7 +453,8 @@ impl Shape {
         let known = match version {
             1 => FLAG_TI | FLAG_GOAL,
             2 => FLAG_TI | FLAG_GOAL | FLAG_TI_CONTROLS,
-            _ => FLAG_TI | FLAG_GOAL | FLAG_TI_CONTROLS | FLAG_VALUES,
+            3 => FLAG_TI | FLAG_GOAL | FLAG_TI_CONTROLS | FLAG_VALUES,
+            _ => FLAG_TI | FLAG_GOAL | FLAG_TI_CONTROLS | FLAG_VALUES | FLAG_QUU | FLAG_TI_QUU,
         };
         if flags & !known != 0 {
             return Err(corrupt(format!("unknown flags {flags:#x}")));
@@ -456,6 +467,8 @@ impl Shape {
             ti: flags & FLAG_TI != 0,
             ti_controls: flags & FLAG_TI_CONTROLS != 0,
             values: flags & FLAG_VALUES != 0,
+            quu: flags & FLAG_QUU != 0,
+            ti_quu: flags & FLAG_TI_QUU != 0,
             goal: flags & FLAG_GOAL != 0,
         })
     }
@@ -464,6 +477,7 @@ impl Shape {
     fn file_len(&self) -> Option<u64> {
         let (n, m, len) = (self.n, self.m, self.len);
         let gain = len.checked_mul(m)?.checked_mul(n)?;
+        let hessians = len.checked_mul(m)?.checked_mul(m)?;
         let per_f64 = [
             len.checked_mul(n)?,
             len.checked_mul(m)?,
@@ -480,6 +494,8 @@ impl Shape {
             } else {
                 0
             },
+            if self.quu { hessians } else { 0 },
+            if self.ti_quu { hessians } else { 0 },
             m.checked_mul(2)?,
             n,
             if self.goal { n } else { 0 },
@@ -502,6 +518,8 @@ impl Shape {
             ti_gains: self.ti.then(|| r.numbers(len * m * n)).transpose()?,
             ti_controls: self.ti_controls.then(|| r.numbers(len * m)).transpose()?,
             values: self.values.then(|| read_values(r, len, n)).transpose()?,
+            quu: self.quu.then(|| r.numbers(len * m * m)).transpose()?,
+            ti_quu: self.ti_quu.then(|| r.numbers(len * m * m)).transpose()?,
             solution_ids: r.numbers(len)?,
             steps: r.numbers(len)?,
         };
@@ -536,6 +554,8 @@ mod tests {
                 gradients: vec![0.5, -1.0, 0.25, 2.0],
                 hessians: vec![2.0, 0.5, 0.5, 1.0, 4.0, -1.0, -1.0, 3.0],
             }),
+            quu: Some(vec![2.0, 3.0]),
+            ti_quu: Some(vec![1.5, 0.5]),
             solution_ids: vec![7, 8],
             steps: vec![0, 1],
         };
@@ -627,7 +647,7 @@ mod tests {
     #[test]
     fn version_2_files_still_read_without_value_terms() {
         let mut data = memory().exemplars().clone();
-        data.values = None;
+        (data.values, data.quu, data.ti_quu) = (None, None, None);
         let old = Memory::new(data, memory().metadata().clone()).unwrap();
         let back = from_bytes(&v2_bytes(&old)).unwrap();
         assert_eq!(back.exemplars(), old.exemplars());
@@ -637,7 +657,10 @@ mod tests {
             VERSION.to_le_bytes(),
             "rewritten as the current version"
         );
-        let v2_with_values = with_version(to_bytes(&memory()), 2);
+        let mut data = memory().exemplars().clone();
+        (data.quu, data.ti_quu) = (None, None);
+        let with_values = Memory::new(data, memory().metadata().clone()).unwrap();
+        let v2_with_values = with_version(to_bytes(&with_values), 2);
         assert!(matches!(
             from_bytes(&v2_with_values),
             Err(Error::Corrupt(_))
@@ -647,18 +670,32 @@ mod tests {
     #[test]
     fn version_1_files_still_read_but_cannot_hold_ti_controls() {
         let mut data = memory().exemplars().clone();
-        (data.ti_controls, data.values) = (None, None);
+        (data.ti_controls, data.values, data.quu, data.ti_quu) = (None, None, None, None);
         let old = Memory::new(data, memory().metadata().clone()).unwrap();
         let back = from_bytes(&with_version(to_bytes(&old), 1)).unwrap();
         assert_eq!(to_bytes(&back), to_bytes(&old));
         let mut data = memory().exemplars().clone();
-        data.values = None;
+        (data.values, data.quu, data.ti_quu) = (None, None, None);
         let with_controls = Memory::new(data, memory().metadata().clone()).unwrap();
         let v1_with_controls = with_version(to_bytes(&with_controls), 1);
         assert!(matches!(
             from_bytes(&v1_with_controls),
             Err(Error::Corrupt(_))
         ));
+    }
+
+    /// A version 3 file is a version 4 one without `Q_uu` (bits 4 and 5 unset): it reads
+    /// to the same memory; one that sets those bits is corrupt.
+    #[test]
+    fn version_3_files_still_read_without_quu() {
+        let mut data = memory().exemplars().clone();
+        (data.quu, data.ti_quu) = (None, None);
+        let old = Memory::new(data, memory().metadata().clone()).unwrap();
+        let back = from_bytes(&with_version(to_bytes(&old), 3)).unwrap();
+        assert_eq!(back.exemplars(), old.exemplars());
+        assert!(back.exemplars().quu.is_none() && back.exemplars().ti_quu.is_none());
+        let v3_with_quu = with_version(to_bytes(&memory()), 3);
+        assert!(matches!(from_bytes(&v3_with_quu), Err(Error::Corrupt(_))));
     }
 
     #[test]

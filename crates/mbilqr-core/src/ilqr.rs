@@ -189,6 +189,11 @@ pub struct Solution {
     /// [`crate::value`]): `V_i`, the cost of the solution from step `i` with the final state
     /// priced by `P_G`, and the pass's `V_x,i`, `V_xx,i`.
     pub ti_value: Option<ValueTerms>,
+    /// `Q_uu,k + μI` of the final TD pass (H x m x m), the Hessian `gains` were solved with.
+    pub quu: Vec<f64>,
+    /// `Q_uu,k + μI` of the TI pass (H x m x m), that of `ti_gains` and `ti_feedforward`,
+    /// when requested.
+    pub ti_quu: Option<Vec<f64>>,
     /// The final cost J.
     pub cost: f64,
     /// The cost after each accepted step, starting with the initial cost (never increasing).
@@ -313,12 +318,12 @@ impl Ilqr {
             }
         }
         run.linearize()?;
-        let gains = run.final_pass(None, None, None)?.gains;
-        let (ti_gains, ti_feedforward, ti_value) = if time_independent {
+        let Gains { gains, quu, .. } = run.final_pass(None, None, None)?;
+        let (ti_gains, ti_feedforward, ti_value, ti_quu) = if time_independent {
             let (ti, value) = run.ti_pass()?;
-            (Some(ti.gains), Some(ti.kff), Some(value))
+            (Some(ti.gains), Some(ti.kff), Some(value), Some(ti.quu))
         } else {
-            (None, None, None)
+            (None, None, None, None)
         };
         let terminal_distance = distance(&run.xs[run.h * n..], self.cost.goal());
         debug_assert_eq!(run.us.len(), run.h * m);
@@ -334,6 +339,8 @@ impl Ilqr {
             ti_gains,
             ti_feedforward,
             ti_value,
+            quu,
+            ti_quu,
             iterations,
             converged,
         })

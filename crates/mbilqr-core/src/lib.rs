@@ -17,6 +17,8 @@
 //! - [`controller`]: the A / C-TD / C-TI memory-based controllers, k-NN or kernel (LWL)
 //!   averaging or the value-based choice among the k nearest, clipping and the single-use
 //!   remedy;
+//! - [`projection`]: the exact box law for `m >= 2`, the `Q_uu`-metric projection of a
+//!   proposal onto the control box by the box-QP;
 //! - [`value`]: the exemplars' value terms `V_i`, `V_x,i`, `V_xx,i` and the cost-to-go they
 //!   predict;
 //! - [`format`](mod@format): the versioned, checksummed memory file format and atomic saving.
@@ -42,6 +44,7 @@ pub mod kdtree;
 pub mod memory;
 mod pages;
 pub mod pendulum;
+pub mod projection;
 pub mod value;
 
 pub use backward::{BackwardPass, Gains, PassInputs, PassOptions, ValueDerivatives};

@@ -1,8 +1,8 @@
 """Assembling a memory from kept solutions: each solution's steps become exemplars.
 
 A kept solution ``(X, U, K, K^TI, U + k^TI)`` of horizon H gives the exemplars
-``(x_k, u_k, K_k, K^TI_k, u_k + k^TI_k)`` and the TI pass's value terms ``(V_k, V_x,k, V_xx,k)``
-for ``k = 0..H-1``, with ``solution_id`` one more than the largest id so far (in order) and
+``(x_k, u_k, K_k, K^TI_k, u_k + k^TI_k)``, the TI pass's value terms ``(V_k, V_x,k, V_xx,k)``
+and the control Hessians ``Q_uu,k + mu I`` of the TD and the TI pass for ``k = 0..H-1``, with ``solution_id`` one more than the largest id so far (in order) and
 ``step = k``.
 """
 
@@ -41,11 +41,14 @@ def assemble(
 ) -> _M:
     """A ``memory_class`` of ``base``'s exemplars (none when None) followed by those of
     ``trajectories``, bounded by ``system``'s controls, with ``meta`` and the metric
-    ``weights`` (ones by default). BuildMismatchError when ``base`` predates the TI controls
-    or the value terms (an older mbilqr's memory: build it anew to extend it)."""
-    if base is not None and (base.ti_controls is None or base.values is None):
+    ``weights`` (ones by default). BuildMismatchError when ``base`` predates the TI controls,
+    the value terms or the control Hessians (an older mbilqr's memory: build it anew to extend
+    it)."""
+    if base is not None and any(
+        a is None for a in (base.ti_controls, base.values, base.quu, base.ti_quu)
+    ):
         raise BuildMismatchError(
-            "the memory predates TI controls or value terms; build it anew to extend it"
+            "the memory predates TI controls, value terms or Q_uu; build it anew to extend it"
         )
     first_id = next_solution_id(base)
     parts: dict[str, list[npt.NDArray[Any]]] = {
@@ -67,6 +70,8 @@ def assemble(
         "ti_controls": (0, m),
         "value_gradients": (0, n),
         "value_hessians": (0, n, n),
+        "quu": (0, m, m),
+        "ti_quu": (0, m, m),
     }
     arrays = {
         name: np.concatenate(part) if part else np.empty(empty.get(name, (0,)))
@@ -81,6 +86,8 @@ def assemble(
         values=arrays["values"],
         value_gradients=arrays["value_gradients"],
         value_hessians=arrays["value_hessians"],
+        quu=arrays["quu"],
+        ti_quu=arrays["ti_quu"],
         solution_ids=arrays["solution_ids"].astype(np.uint32),
         steps=arrays["steps"].astype(np.uint32),
         lower=system.lower,

@@ -7,13 +7,14 @@ files and the built-in systems.
 - :mod:`~mbilqr.systems.simulator`: batched MuJoCo steps and transition derivatives;
 - :mod:`~mbilqr.systems.system`: :class:`System`, the composition of the four, as iLQR dynamics;
 - :mod:`~mbilqr.systems.spec`: TOML spec files;
-- :mod:`~mbilqr.systems.builtin`: :func:`pendulum`, :func:`cartpole`, :func:`acrobot`;
+- :mod:`~mbilqr.systems.builtin`: :func:`pendulum`, :func:`cartpole`, :func:`acrobot`,
+  :func:`quadrotor`;
 - :mod:`~mbilqr.systems.origin`: the system a memory names, found again.
 """
 
 from __future__ import annotations
 
-from mbilqr.systems.builtin import ASSETS, BUILTIN, acrobot, cartpole, pendulum
+from mbilqr.systems.builtin import ASSETS, BUILTIN, acrobot, cartpole, pendulum, quadrotor
 from mbilqr.systems.origin import load_system
 from mbilqr.systems.system import TI_LAW, System
 
@@ -26,4 +27,5 @@ __all__ = [
     "cartpole",
     "load_system",
     "pendulum",
+    "quadrotor",
 ]

@@ -1,4 +1,5 @@
-"""The built-in systems: the paper's torque-limited pendulum, a cart-pole and an acrobot.
+"""The built-in systems: the paper's torque-limited pendulum, a cart-pole, an acrobot and a
+planar quadrotor (two controls).
 
 Each function returns a fresh :class:`mbilqr.System` over an MJCF model shipped in
 ``mbilqr/systems/assets``. docs/systems.md gives their costs, start regions, timesteps and the
@@ -12,7 +13,7 @@ from pathlib import Path
 
 from mbilqr.systems.system import System
 
-__all__ = ["ASSETS", "BUILTIN", "acrobot", "cartpole", "pendulum"]
+__all__ = ["ASSETS", "BUILTIN", "acrobot", "cartpole", "pendulum", "quadrotor"]
 
 ASSETS = Path(__file__).resolve().parent / "assets"
 """The folder of the built-in MJCF models."""
@@ -101,5 +102,41 @@ def acrobot() -> System:
     )
 
 
-BUILTIN = {"pendulum": pendulum, "cartpole": cartpole, "acrobot": acrobot}
+def quadrotor() -> System:
+    """Planar quadrotor hover, two controls: a 1 kg body (pitch inertia 0.01 kg m^2) sliding in
+    x and z and pitching about y, two rotors 0.2 m either side of the centre, each pushing along
+    the body's axis with a thrust in [0, 8] N. The control is each rotor's thrust above hover,
+    ``u_r = f_r - m g / 2`` in [-4.905, 3.095] N (the actuators' bias is the hover thrust), so
+    that ``u = 0`` hovers and the cost ``u'Ru`` prices the deviation from it.
+
+    Features ``[x, z, sin th, cos th, xdot, zdot, thdot]``, goal ``[0, 0, 0, 1, 0, 0, 0]`` (level
+    hover at the origin), ``Q = diag(1, 1, 1, 1, 0.1, 0.1, 0.1)``, ``R = 0.01 I``,
+    ``Qf = diag(100, 100, 100, 100, 10, 10, 10)``, dt = 0.02 s, H = 150 (3 s), 100 iterations;
+    starts ``x, z in [-1, 1]``, ``th in [-pi/3, pi/3]``, ``xdot, zdot, thdot in [-1, 1]``;
+    eps = 0.2.
+    """
+    return System(
+        ASSETS / "quadrotor.xml",
+        angle_joints=["pitch"],
+        goal=[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+        Q=[1.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1],
+        R=[0.01, 0.01],
+        Qf=[100.0, 100.0, 100.0, 100.0, 10.0, 10.0, 10.0],
+        horizon=150,
+        iterations=100,
+        eps=0.2,
+        start_low=[-1.0, -1.0, -math.pi / 3, -1.0, -1.0, -1.0],
+        start_high=[1.0, 1.0, math.pi / 3, 1.0, 1.0, 1.0],
+        timestep=0.02,
+        name="quadrotor",
+        origin="builtin:quadrotor",
+    )
+
+
+BUILTIN = {
+    "pendulum": pendulum,
+    "cartpole": cartpole,
+    "acrobot": acrobot,
+    "quadrotor": quadrotor,
+}
 """The built-in systems by name."""
