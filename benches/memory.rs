@@ -1,5 +1,6 @@
 //! Criterion benches of the exemplar memory: the control step (k-NN query, gain apply, clip)
-//! per dimension and size, batch throughput on 1 and 2 threads, and building a memory.
+//! per dimension and size, the two-control step with the exact box-QP law beside the clip on
+//! the same memory, batch throughput on 1 and 2 threads, and building a memory.
 //!
 //! Data are trajectory-shaped (random smooth curves, like iLQR solutions: `S` solutions of
 //! `H` steps) unless named `uniform`; queries are exemplars perturbed by up to ±0.05, as a
@@ -67,7 +68,6 @@ fn memory(n: usize, solutions: usize, steps: usize, uniform: bool) -> Memory {
         ti_gains: Some(random(len * n)),
         ti_controls: None,
         values: None,
-        quu: None,
         ti_quu: None,
         solution_ids: (0..len as u32).map(|i| i / steps as u32).collect(),
         steps: (0..len as u32).map(|i| i % steps as u32).collect(),
@@ -99,6 +99,54 @@ fn controller(memory: Memory) -> Controller {
         ..Default::default()
     };
     Controller::new(Arc::new(memory), opts).expect("non-empty memory")
+}
+
+/// A two-control memory (d = 6, `solutions x steps` exemplars) with random TI gains of the
+/// scale of the arm's, bounds ±1 and SPD TI control Hessians `[[a, b], [b, c]]` (`a, c` in
+/// [0.5, 2], `|b| < 0.45 min(a, c)`), with or without those Hessians.
+fn memory_m2(solutions: usize, steps: usize, hessians: bool) -> Memory {
+    let (n, m, len) = (6, 2, solutions * steps);
+    let mut rng = StdRng::seed_from_u64(11);
+    let mut data = Exemplars::new(
+        n,
+        m,
+        states(n, solutions, steps, false, 42),
+        (0..len * m).map(|_| rng.random_range(-0.9..0.9)).collect(),
+        vec![0.0; len * m * n],
+    );
+    data.ti_gains = Some((0..len * m * n).map(|_| rng.random_range(-8.0..8.0)).collect());
+    let blocks = (0..len).flat_map(|_| {
+        let (a, c) = (rng.random_range(0.5..2.0), rng.random_range(0.5..2.0));
+        let b = rng.random_range(-0.45..0.45) * f64::min(a, c);
+        [a, b, b, c]
+    });
+    data.ti_quu = hessians.then(|| blocks.collect());
+    let mut meta = Metadata::unbounded(n, m).expect("small dimensions");
+    (meta.lower, meta.upper) = (vec![-1.0; m], vec![1.0; m]);
+    Memory::new(data, meta).expect("valid memory")
+}
+
+/// One C-TI step of m = 2 (d = 6, N = 40,000) per iteration, cycling through 4096 queries: the
+/// exact law (a box-QP where the proposal leaves the box, about half the queries here) and the
+/// clip on the same exemplars.
+fn control_step_m2(c: &mut Criterion) {
+    let mut group = c.benchmark_group("control_step_m2_d6_N40k");
+    for (name, hessians) in [("exact", true), ("clip", false)] {
+        let ctrl = controller(memory_m2(200, 200, hessians));
+        assert_eq!(ctrl.is_exact(), hessians);
+        let qs = queries(ctrl.memory(), 4096);
+        let (mut scratch, mut u, mut at) = (Scratch::default(), [0.0; 2], 0);
+        group.bench_function(BenchmarkId::from_parameter(name), |b| {
+            b.iter(|| {
+                let x = &qs[at * 6..at * 6 + 6];
+                at = (at + 1) % 4096;
+                ctrl.control(black_box(x), &mut u, &mut scratch)
+                    .expect("valid query");
+                black_box(u[0])
+            })
+        });
+    }
+    group.finish();
 }
 
 /// One control step per iteration, cycling through 4096 queries.
@@ -215,6 +263,6 @@ criterion_group! {
         .sample_size(30)
         .warm_up_time(Duration::from_millis(500))
         .measurement_time(Duration::from_secs(3));
-    targets = control_step, batch, knn_vs_kiddo, build
+    targets = control_step, control_step_m2, batch, knn_vs_kiddo, build
 }
 criterion_main!(benches);

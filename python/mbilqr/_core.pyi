@@ -165,8 +165,8 @@ class Solution:
     (H, m) are the unclamped law ``-(Q_uu)^-1 [Q_ux, Q_u]`` of one more pass with V_H = P_G;
     V_ti (H,), Vx_ti (H, n) and Vxx_ti (H, n, n) are that pass's value terms:
     ``V_i = sum_{i<=k<H} l(x_k, u_k) + (x_H - x_G)' P_G (x_H - x_G)`` and its V_x, V_xx.
-    Quu and Quu_ti (H, m, m) are the control Hessians ``Q_uu,k + mu I`` of the final TD pass
-    and of the TI pass (what the memory's exact box law for m >= 2 projects with).
+    Quu_ti (H, m, m) is that pass's control Hessian ``Q_uu,k + mu I`` (what the memory's exact
+    box law for m >= 2 projects with).
     """
 
     def __new__(
@@ -184,7 +184,6 @@ class Solution:
         V_ti: ArrayLike | None = None,
         Vx_ti: ArrayLike | None = None,
         Vxx_ti: ArrayLike | None = None,
-        Quu: ArrayLike | None = None,
         Quu_ti: ArrayLike | None = None,
     ) -> Solution: ...
     @property
@@ -203,8 +202,6 @@ class Solution:
     def Vx_ti(self) -> FloatArray | None: ...
     @property
     def Vxx_ti(self) -> FloatArray | None: ...
-    @property
-    def Quu(self) -> FloatArray | None: ...
     @property
     def Quu_ti(self) -> FloatArray | None: ...
     @property
@@ -294,7 +291,6 @@ class Memory:
         values: ArrayLike | None = None,
         value_gradients: ArrayLike | None = None,
         value_hessians: ArrayLike | None = None,
-        quu: ArrayLike | None = None,
         ti_quu: ArrayLike | None = None,
         solution_ids: ArrayLike | None = None,
         steps: ArrayLike | None = None,
@@ -358,9 +354,6 @@ class Memory:
     @property
     def ti_controls(self) -> FloatArray | None:
         """The TI controls u_i + k^TI_i, (N, m), read-only, or None."""
-    @property
-    def quu(self) -> FloatArray | None:
-        """The TD pass's control Hessians Q_uu,i + mu I, (N, m, m), read-only, or None."""
     @property
     def ti_quu(self) -> FloatArray | None:
         """The TI pass's control Hessians Q^TI_uu,i + mu I, (N, m, m), read-only, or None."""
@@ -432,8 +425,8 @@ class Controller:
         """A new controller over the same memory with the same settings and no spent exemplars."""
     @property
     def exact(self) -> bool:
-        """Whether the controller applies the exact box-QP law (m >= 2, a C variant and a
-        memory with that variant's Q_uu) rather than the clip of the averaged proposal."""
+        """Whether the controller applies the exact box-QP law (m >= 2, C-TI or C-TI-FF, and a
+        memory with the TI pass's Q_uu) rather than the clip of the averaged proposal."""
     @property
     def stateful(self) -> bool:
         """True exactly when ``single_use``: each control run needs ``fresh()`` or ``reset()``."""

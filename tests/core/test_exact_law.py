@@ -42,33 +42,33 @@ def spd(rng: np.random.Generator, count: int, m: int) -> np.ndarray:
 
 def memory(m: int, count: int = 40, seed: int = 0, hessians: bool = True) -> mbilqr.Memory:
     """A memory of ``count`` random exemplars, n = 2, bounds [-0.5, 0.5] per control, with the
-    TD and TI control Hessians when ``hessians``."""
+    TI pass's control Hessians when ``hessians``."""
     rng = np.random.default_rng(seed)
-    extra = {"quu": spd(rng, count, m), "ti_quu": spd(rng, count, m)} if hessians else {}
-    return mbilqr.Memory.from_arrays(
+    arrays = (
         rng.uniform(-2, 2, size=(count, 2)),
         rng.uniform(-0.5, 0.5, size=(count, m)),
         rng.uniform(-2, 2, size=(count, m, 2)),
-        ti_gains=rng.uniform(-2, 2, size=(count, m, 2)),
-        ti_controls=rng.uniform(-1, 1, size=(count, m)),
-        lower=[LOWER] * m,
-        upper=[UPPER] * m,
-        **extra,
     )
+    ti = {
+        "ti_gains": rng.uniform(-2, 2, size=(count, m, 2)),
+        "ti_controls": rng.uniform(-1, 1, size=(count, m)),
+    }
+    extra = {"ti_quu": spd(rng, count, m)} if hessians else {}
+    bounds = {"lower": [LOWER] * m, "upper": [UPPER] * m}
+    return mbilqr.Memory.from_arrays(*arrays, **ti, **extra, **bounds)
 
 
 def model(mem: mbilqr.Memory, variant: str, i: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The proposal ``y_i`` of exemplar ``i`` at ``x`` and the Hessian of its variant."""
-    td = variant == "C-TD"
-    u = mem.controls if variant != "C-TI-FF" else mem.ti_controls
-    K = mem.gains if td else mem.ti_gains
-    Q = mem.quu if td else mem.ti_quu
+    """The proposal ``y_i`` of exemplar ``i`` at ``x`` under C-TI or C-TI-FF, and the TI pass's
+    Hessian."""
+    u = mem.controls if variant == "C-TI" else mem.ti_controls
+    K, Q = mem.ti_gains, mem.ti_quu
     assert u is not None and K is not None and Q is not None
     return u[i] + K[i] @ (x - mem.states[i]), Q[i]
 
 
 @pytest.mark.parametrize("m", [2, 3])
-@pytest.mark.parametrize("variant", ["C-TD", "C-TI", "C-TI-FF"])
+@pytest.mark.parametrize("variant", ["C-TI", "C-TI-FF"])
 @pytest.mark.parametrize("k", [1, 3])
 def test_exact_law_is_the_box_qp_of_the_averaged_model(m: int, variant: str, k: int) -> None:
     mem = memory(m, seed=m)
@@ -105,6 +105,7 @@ def test_memory_without_hessians_clips() -> None:
     mem = memory(2, seed=5, hessians=False)
     ctrl = mem.controller("C-TI")
     assert not ctrl.exact and not mem.controller("A").exact
+    assert not memory(2, seed=5).controller("C-TD").exact, "C-TD's gains are the clamped law"
     X = np.random.default_rng(8).uniform(-2, 2, size=(100, 2))
     near = mem.nearest(X)[0][:, 0]
     assert mem.ti_gains is not None
@@ -116,15 +117,15 @@ def test_memory_without_hessians_clips() -> None:
 
 def test_bad_hessians_are_typed() -> None:
     good = memory(2, count=3)
-    assert good.quu is not None
-    indefinite = np.array(good.quu)
+    assert good.ti_quu is not None
+    indefinite = np.array(good.ti_quu)
     indefinite[1] = [[1.0, 0.0], [0.0, -1.0]]
-    with pytest.raises(InvalidArgumentError, match="quu of exemplar 1"):
-        good.replace(quu=indefinite)
-    asymmetric = np.array(good.quu)
+    with pytest.raises(InvalidArgumentError, match="ti_quu of exemplar 1"):
+        good.replace(ti_quu=indefinite)
+    asymmetric = np.array(good.ti_quu)
     asymmetric[0, 0, 1] += 0.5
     with pytest.raises(InvalidArgumentError, match="symmetric"):
-        good.replace(quu=asymmetric)
+        good.replace(ti_quu=asymmetric)
     with pytest.raises(ShapeError):
         good.replace(ti_quu=np.zeros((3, 2, 3)))
     with pytest.raises(InvalidArgumentError, match="ti_gains"):

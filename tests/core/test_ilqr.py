@@ -105,9 +105,10 @@ def test_time_independent_gains_end_at_the_goal_lqr_gain(solver: mbilqr.ILQR) ->
 
 def test_ti_law_is_the_unclamped_minimizer_of_the_ti_pass(solver: mbilqr.ILQR) -> None:
     """k_ti = -Q_uu^-1 Q_u and K_ti = -Q_uu^-1 Q_ux of the backward pass with V_H = P_G (the DARE
-    at the goal), recomputed here in NumPy. The value recursion takes the box-QP law, which is
-    checked step by step against the separately tested ``backward_pass``: clip(U + k_ti) is its
-    step, and its gain equals K_ti where the control is free and is zero where it is clamped.
+    at the goal), and that pass's Q_uu (Quu_ti), recomputed here in NumPy. The value recursion
+    takes the box-QP law, which is checked step by step against the separately tested
+    ``backward_pass``: clip(U + k_ti) is its step, and its gain equals K_ti where the control is
+    free and is zero where it is clamped.
     ``backward_pass(..., unclamped=True)`` returns the same pass and the same unclamped law."""
     rng = np.random.default_rng(5)
     sol = solver.solve(features(0.4, 1.0), rng.uniform(-0.4, 0.4, (200, 1)), time_independent=True)
@@ -131,6 +132,7 @@ def test_ti_law_is_the_unclamped_minimizer_of_the_ti_pass(solver: mbilqr.ILQR) -
         k_free, gain_free = -np.linalg.solve(quu, qu), -np.linalg.solve(quu, qux)
         np.testing.assert_allclose(sol.k_ti[t], k_free, rtol=1e-7, atol=1e-9)
         np.testing.assert_allclose(sol.K_ti[t], gain_free, rtol=1e-7, atol=1e-9)
+        np.testing.assert_allclose(sol.Quu_ti[t], quu, rtol=1e-7, atol=1e-9)
         step = np.clip(sol.U[t] + k_free, -0.4, 0.4) - sol.U[t]
         free = bool(np.all(np.abs(sol.U[t] + k_free) < 0.4))
         gain = gain_free if free else np.zeros_like(gain_free)
@@ -147,13 +149,13 @@ def test_ti_law_is_the_unclamped_minimizer_of_the_ti_pass(solver: mbilqr.ILQR) -
     np.testing.assert_array_equal(k_free, sol.k_ti)
     np.testing.assert_array_equal(gains_free, sol.K_ti)
     plain = solver.solve(features(0.4, 1.0), np.zeros((200, 1)))
-    assert plain.k_ti is None and plain.K_ti is None
+    assert plain.k_ti is None and plain.K_ti is None and plain.Quu_ti is None
 
 
 def test_solutions_and_pendulums_pickle(solver: mbilqr.ILQR) -> None:
     sol = solver.solve(features(0.1, 0.0), np.zeros((50, 1)), time_independent=True)
     back = pickle.loads(pickle.dumps(sol))
-    for name in ["X", "U", "K", "K_ti", "k_ti", "cost_history"]:
+    for name in ["X", "U", "K", "K_ti", "k_ti", "Quu_ti", "cost_history"]:
         np.testing.assert_array_equal(getattr(back, name), getattr(sol, name))
     assert (back.cost, back.iterations, back.converged) == (sol.cost, sol.iterations, sol.converged)
     p = pickle.loads(pickle.dumps(mbilqr.AnalyticPendulum(dt=0.03, damping=0.1)))

@@ -45,7 +45,7 @@ def small_memory(count: int = 3, seed: int = 0, values: bool = True) -> mbilqr.M
 
 def assert_same(a: mbilqr.Memory, b: mbilqr.Memory) -> None:
     arrays = ("states", "controls", "gains", "ti_gains", "solution_ids", "steps")
-    for name in (*arrays, "values", "value_gradients", "value_hessians", "quu", "ti_quu"):
+    for name in (*arrays, "values", "value_gradients", "value_hessians", "ti_quu"):
         x, y = getattr(a, name), getattr(b, name)
         if x is None or y is None:
             assert x is None and y is None, name
@@ -217,7 +217,7 @@ def test_version_3_files_still_read_and_control_as_before(m: int) -> None:
     )
     back = mbilqr.Memory.from_bytes(version_3_bytes(old))
     assert_same(old, back)
-    assert back.quu is None and back.ti_quu is None
+    assert back.ti_quu is None
     X = rng.normal(size=(200, 2)) * 2
     for variant in ("A", "C-TD", "C-TI", "C-TI-FF"):
         for k in (1, 3):

@@ -13,6 +13,8 @@ import pytest
 
 import mbilqr
 from mbilqr import systems
+from mbilqr.memory.assemble import assemble
+from mbilqr.memory.attempt import Trajectory
 
 
 def replay(system: mbilqr.System, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -93,7 +95,8 @@ def test_pendulum_ilqr_step_matches_the_analytic_pendulum() -> None:
 
 
 @pytest.mark.parametrize(
-    ("make", "tries"), [(systems.pendulum, 12), (systems.cartpole, 20), (systems.acrobot, 30)]
+    ("make", "tries"),
+    [(systems.pendulum, 12), (systems.cartpole, 20), (systems.acrobot, 30), (systems.arm, 6)],
 )
 def test_kept_solution_replays_within_eps(make: Callable[[], mbilqr.System], tries: int) -> None:
     system = make()
@@ -118,3 +121,46 @@ def test_builtin_goals_are_upright_equilibria(make: Callable[[], mbilqr.System])
     system = make()
     X = system.rollout(system.goal, np.zeros((5, system.control_dim)))
     np.testing.assert_allclose(X, np.tile(system.goal, (6, 1)), atol=1e-12)
+
+
+def test_arm_is_the_acrobot_with_both_joints_driven() -> None:
+    arm, acrobot = systems.arm(), systems.acrobot()
+    assert arm.feature_names == acrobot.feature_names and arm.control_dim == 2
+    np.testing.assert_array_equal(arm.model.body_mass, acrobot.model.body_mass)
+    np.testing.assert_array_equal(arm.model.body_inertia, acrobot.model.body_inertia)
+    np.testing.assert_array_equal(arm.model.dof_damping, acrobot.model.dof_damping)
+    np.testing.assert_array_equal(arm.lower, [-10.0, -5.0])
+    np.testing.assert_array_equal(arm.upper, [10.0, 5.0])
+    np.testing.assert_array_equal(arm.model.actuator_trnid[:, 0], [0, 1])
+    # 10 N m cannot hold the arm out horizontally: m g (0.5 + 1.5) = 19.6 N m at the shoulder.
+    data = mujoco.MjData(arm.model)
+    data.qpos[:] = [math.pi / 2, 0.0]
+    mujoco.mj_forward(arm.model, data)
+    assert abs(data.qfrc_bias[0]) > 2 * arm.upper[0] * 0.95
+
+
+def test_a_tiny_arm_memory_controls_with_the_exact_law() -> None:
+    """One kept solution's memory: its C-TD and C-TI-FF controllers apply the exact law, and
+    from the solution's start and starts near it (simulated here with plain ``mj_step``) they
+    end the horizon within eps of the goal, with controls inside the torque limits."""
+    system = systems.arm()
+    x0, solution = kept_solution(system, 6)
+    trajectory = Trajectory.of(solution)
+    assert trajectory is not None
+    memory = assemble(mbilqr.Memory, system, None, [trajectory], {})
+    assert memory.quu is not None and memory.ti_quu is not None
+    assert np.all(np.linalg.eigvalsh(memory.ti_quu) > 0)
+    rng = np.random.default_rng(3)
+    for variant in ("C-TD", "C-TI-FF"):
+        ctrl = memory.controller(variant)
+        assert ctrl.exact
+        for start in (x0, *(x0 + rng.normal(scale=0.01, size=x0.shape) for _ in range(2))):
+            data = mujoco.MjData(system.model)
+            data.qpos[:], data.qvel[:] = system.from_features(start)
+            for _ in range(system.horizon):
+                u = ctrl(system.to_features(data.qpos, data.qvel))
+                assert np.all((u >= system.lower) & (u <= system.upper))
+                data.ctrl[:] = u
+                mujoco.mj_step(system.model, data)
+            final = system.to_features(data.qpos, data.qvel)
+            assert np.linalg.norm(final - system.goal) <= system.eps, variant

@@ -24,12 +24,13 @@
 //!
 //! ties broken by the lower exemplar index. [`Selection::Nearest`] is the average above.
 //!
-//! **The exact law for m >= 2.** Each proposal is the unconstrained minimizer of its
-//! exemplar's local model `1/2 du' Q_uu du + du' (Q_u + Q_ux dx)` (C-TI: with the feed-forward
-//! dropped); clipping it to the box is that model's box minimizer only when `m = 1`. When the
-//! memory stores the exemplars' control Hessians (`Q_uu,i` of the TD pass for C-TD, of the TI
-//! pass for C-TI and C-TI-FF; [`Controller::is_exact`]), a controller for `m >= 2` replaces the
-//! clip by the box-QP minimizer, the `Q_uu`-metric projection of [`crate::projection`]:
+//! **The exact law for m >= 2.** The TI proposals are the unconstrained minimizers of the TI
+//! pass's local model `1/2 du' Q_uu du + du' (Q_u + Q_ux dx)` (C-TI-FF; C-TI drops the
+//! gradient `Q_u`, as the paper does), since the TI gains are that pass's unclamped ones;
+//! clipping them to the box is the model's box minimizer only when `m = 1`. When the memory
+//! stores the TI pass's control Hessians `Q^TI_uu,i` ([`Controller::is_exact`]), C-TI and
+//! C-TI-FF for `m >= 2` replace the clip by the box-QP minimizer, the `Q_uu`-metric projection
+//! of [`crate::projection`]:
 //!
 //! ```text
 //! u = argmin_{lower <= u <= upper} 1/2 (u - ȳ)' Q̄ (u - ȳ),
@@ -37,9 +38,13 @@
 //! ```
 //!
 //! the averaged local model solved once (with one neighbour, its own model; `u = ȳ` when `ȳ`
-//! lies in the box). Variant A proposes stored controls, which lie in the box, and keeps the
-//! clip; so do `m = 1` (where the projection is the clip) and memories without the Hessians
-//! (files of format version 3 and older).
+//! lies in the box). C-TD keeps the clip: its gains are the TD box-QP pass's, with the rows of
+//! the controls clamped at the nominal zeroed, so `u_i + K_i dx` minimizes the model with those
+//! controls held at their bound, not the unconstrained model, and projecting it in `Q_uu`
+//! would move the held controls off their bound (on the two-link arm it turned a start that
+//! the clip brings home into a fall). Variant A proposes stored controls, which lie in the box,
+//! and clips; so do `m = 1` (where the projection is the clip) and memories without the
+//! Hessians (files of format version 3 and older).
 //!
 //! With `single_use`, the controller keeps the paper's remedy for switching ("each reference
 //! point is chosen only a single time during a single control run"): the neighbours are the
@@ -439,9 +444,9 @@ impl Controller {
         }
     }
 
-    /// The stored control Hessians of the exact law (`N x m x m`): `Q_uu,i` for C-TD,
-    /// `Q^TI_uu,i` for C-TI and C-TI-FF, when the memory has them and `m >= 2`; `None` (the
-    /// clip) for variant A, `m = 1` or a memory without them.
+    /// The stored control Hessians of the exact law (`N x m x m`): `Q^TI_uu,i` for C-TI and
+    /// C-TI-FF when the memory has them and `m >= 2`; `None` (the clip) for variants A and
+    /// C-TD, `m = 1` or a memory without them.
     #[inline(always)]
     fn hessians(&self) -> Option<&[f64]> {
         let data = self.memory.exemplars();
@@ -449,14 +454,13 @@ impl Controller {
             return None;
         }
         match self.options.variant {
-            Variant::A => None,
-            Variant::CTd => data.quu.as_deref(),
+            Variant::A | Variant::CTd => None,
             Variant::CTi | Variant::CTiFf => data.ti_quu.as_deref(),
         }
     }
 
-    /// Whether the controller applies the exact box-QP law of the module docs (`m >= 2`, a
-    /// C variant and a memory with that variant's `Q_uu`), rather than the clip of the
+    /// Whether the controller applies the exact box-QP law of the module docs (`m >= 2`,
+    /// C-TI or C-TI-FF, and a memory with the TI pass's `Q_uu`), rather than the clip of the
     /// averaged proposal.
     pub fn is_exact(&self) -> bool {
         self.hessians().is_some()
@@ -780,7 +784,6 @@ mod tests {
             ti_gains: Some(vec![-1.0, 1.0, -2.0, 1.0, -3.0, 1.0]),
             ti_controls: Some(vec![0.15, 0.25, 0.35]),
             values: None,
-            quu: None,
             ti_quu: None,
             solution_ids: vec![0, 0, 1],
             steps: vec![0, 1, 0],
@@ -876,7 +879,6 @@ mod tests {
                 gradients: (0..len * n).map(|i| wave(i, 8)).collect(),
                 hessians: (0..len * n * n).map(|i| wave(i, 9).abs()).collect(),
             }),
-            quu: None,
             ti_quu: None,
             solution_ids: (0..len as u32).map(|i| i / 200).collect(),
             steps: (0..len as u32).map(|i| i % 200).collect(),
@@ -885,12 +887,16 @@ mod tests {
         let hessians = |s: usize| -> Vec<f64> {
             (0..len)
                 .flat_map(|i| {
-                    let (a, b, c) = (1.0 + wave(i, s).abs(), 0.45 * wave(i, s + 1), 1.0 + wave(i, s + 2).abs());
+                    let (a, b, c) = (
+                        1.0 + wave(i, s).abs(),
+                        0.45 * wave(i, s + 1),
+                        1.0 + wave(i, s + 2).abs(),
+                    );
                     [a, b, b, c]
                 })
                 .collect()
         };
-        (data.quu, data.ti_quu) = (Some(hessians(10)), Some(hessians(13)));
+        data.ti_quu = Some(hessians(13));
         let mut meta = Metadata::unbounded(n, m).unwrap();
         (meta.lower, meta.upper) = (vec![-0.4, -1.0], vec![0.4, 1.0]);
         meta.weights = vec![1.0, 4.0, 0.25];
@@ -918,7 +924,10 @@ mod tests {
         for opts in options {
             let variant = opts.variant;
             let c = Controller::new(memory.clone(), opts).unwrap();
-            assert_eq!(c.is_exact(), variant != Variant::A);
+            assert_eq!(
+                c.is_exact(),
+                matches!(variant, Variant::CTi | Variant::CTiFf)
+            );
             let mut us = vec![0.0; rows * m];
             c.batch(&xs, &mut us).unwrap();
             let mut s = Scratch::default();
@@ -931,7 +940,7 @@ mod tests {
     }
 
     /// A memory of `len` exemplars with `n = 2`, `m` controls in `[-0.5, 0.5]` (so that the
-    /// proposals leave the box), random gains, TI controls and SPD `Q_uu` of both passes.
+    /// proposals leave the box), random gains, TI controls and SPD TI `Q_uu`.
     fn hessian_memory(m: usize, len: usize, seed: u64) -> Arc<Memory> {
         use crate::projection::{spd, stream};
         let (n, mut next) = (2, stream(seed));
@@ -944,7 +953,6 @@ mod tests {
         );
         data.ti_gains = Some((0..len * m * n).map(|_| 2.0 * next()).collect());
         data.ti_controls = Some((0..len * m).map(|_| next()).collect());
-        data.quu = Some((0..len).flat_map(|_| spd(m, &mut next)).collect());
         data.ti_quu = Some((0..len).flat_map(|_| spd(m, &mut next)).collect());
         let mut meta = Metadata::unbounded(n, m).unwrap();
         (meta.lower, meta.upper) = (vec![-0.5; m], vec![0.5; m]);
@@ -955,15 +963,11 @@ mod tests {
     fn proposal(memory: &Memory, variant: Variant, i: usize, x: &[f64]) -> (Vec<f64>, Vec<f64>) {
         let d = memory.exemplars();
         let (n, m) = (d.state_dim, d.control_dim);
-        let (u, k, q) = match variant {
-            Variant::CTd => (&d.controls, &d.gains, d.quu.as_ref().unwrap()),
-            Variant::CTi => (&d.controls, d.ti_gains.as_ref().unwrap(), d.ti_quu.as_ref().unwrap()),
-            _ => (
-                d.ti_controls.as_ref().unwrap(),
-                d.ti_gains.as_ref().unwrap(),
-                d.ti_quu.as_ref().unwrap(),
-            ),
+        let u = match variant {
+            Variant::CTi => &d.controls,
+            _ => d.ti_controls.as_ref().unwrap(),
         };
+        let (k, q) = (d.ti_gains.as_ref().unwrap(), d.ti_quu.as_ref().unwrap());
         let y = (0..m)
             .map(|r| {
                 u[i * m + r]
@@ -985,13 +989,18 @@ mod tests {
         let mut next = stream(5);
         for m in [2, 3] {
             let memory = hessian_memory(m, 40, m as u64);
-            for variant in [Variant::CTd, Variant::CTi, Variant::CTiFf] {
+            for variant in [Variant::CTi, Variant::CTiFf] {
                 for (k, averaging) in [
                     (1, Averaging::Mean),
                     (3, Averaging::Mean),
                     (3, Averaging::Gaussian { bandwidth: 0.7 }),
                 ] {
-                    let opts = ControllerOptions { variant, k, averaging, ..Default::default() };
+                    let opts = ControllerOptions {
+                        variant,
+                        k,
+                        averaging,
+                        ..Default::default()
+                    };
                     let c = Controller::new(memory.clone(), opts).unwrap();
                     assert!(c.is_exact());
                     let mut s = Scratch::default();
@@ -1014,38 +1023,59 @@ mod tests {
                         let mut u = vec![0.0; m];
                         c.control(&x, &mut u, &mut s).unwrap();
                         let clipped: Vec<f64> = y.iter().map(|v| v.clamp(-0.5, 0.5)).collect();
-                        moved += usize::from(clipped.iter().zip(&u).any(|(a, b)| (a - b).abs() > 1e-6));
+                        moved +=
+                            usize::from(clipped.iter().zip(&u).any(|(a, b)| (a - b).abs() > 1e-6));
                         for r in 0..m {
                             assert!((-0.5..=0.5).contains(&u[r]), "{variant:?} k={k}: {u:?}");
-                            assert!((u[r] - want[r]).abs() < 1e-8, "{variant:?} k={k}: {u:?} != {want:?}");
+                            assert!(
+                                (u[r] - want[r]).abs() < 1e-8,
+                                "{variant:?} k={k}: {u:?} != {want:?}"
+                            );
                             if want[r].abs() == 0.5 {
                                 assert_eq!(u[r], want[r]);
                             }
                         }
                     }
-                    assert!(moved > 10, "{variant:?} k={k}: the exact law differs from the clip ({moved})");
+                    assert!(
+                        moved > 10,
+                        "{variant:?} k={k}: the exact law differs from the clip ({moved})"
+                    );
                 }
             }
         }
     }
 
-    /// Where the law has no Hessians to use (variant A, m = 1, a memory without `Q_uu`), the
-    /// controller clips, as before; for m = 1 with `Q_uu` the control is the clip bit for bit.
+    /// Where the law has no Hessians to use (variants A and C-TD, m = 1, a memory without
+    /// `Q_uu`), the controller clips, as before; for m = 1 with `Q_uu` the control is the clip
+    /// bit for bit.
     #[test]
     fn the_clip_remains_where_the_box_qp_is_the_clip_or_unknown() {
         let memory = hessian_memory(2, 30, 11);
-        let a = ControllerOptions { variant: Variant::A, ..Default::default() };
-        assert!(!Controller::new(memory.clone(), a).unwrap().is_exact());
+        for variant in [Variant::A, Variant::CTd] {
+            let opts = ControllerOptions {
+                variant,
+                ..Default::default()
+            };
+            assert!(!Controller::new(memory.clone(), opts).unwrap().is_exact());
+        }
         let (mut data, meta) = (*memory).clone().into_parts();
-        (data.quu, data.ti_quu) = (None, None);
+        data.ti_quu = None;
         let old = Arc::new(Memory::new(data, meta).unwrap());
-        assert!(!Controller::new(old, ControllerOptions::default()).unwrap().is_exact());
+        assert!(
+            !Controller::new(old, ControllerOptions::default())
+                .unwrap()
+                .is_exact()
+        );
         let one = hessian_memory(1, 30, 12);
         let (mut data, meta) = (*one).clone().into_parts();
-        (data.quu, data.ti_quu) = (None, None);
+        data.ti_quu = None;
         let plain = Arc::new(Memory::new(data, meta).unwrap());
         for variant in [Variant::CTd, Variant::CTi, Variant::CTiFf] {
-            let opts = ControllerOptions { variant, k: 2, ..Default::default() };
+            let opts = ControllerOptions {
+                variant,
+                k: 2,
+                ..Default::default()
+            };
             let (with, without) = (
                 Controller::new(one.clone(), opts).unwrap(),
                 Controller::new(plain.clone(), opts).unwrap(),

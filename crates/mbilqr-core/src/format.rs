@@ -5,8 +5,8 @@
 //! | offset | size | field |
 //! |---|---|---|
 //! | 0 | 8 | magic `\x89MBILQR\n` |
-//! | 8 | 4 | format version (`u32`, = 4; version 1 files, which never set bits 2 to 5, version 2 files, which never set bits 3 to 5, and version 3 files, which never set bits 4 and 5, still read) |
-//! | 12 | 4 | flags (`u32`): bit 0 TI gains present, bit 1 goal present, bit 2 TI controls present, bit 3 value terms present, bit 4 TD `Q_uu` present, bit 5 TI `Q_uu` present; other bits 0 |
+//! | 8 | 4 | format version (`u32`, = 4; version 1 files, which never set bits 2 to 4, version 2 files, which never set bits 3 and 4, and version 3 files, which never set bit 4, still read) |
+//! | 12 | 4 | flags (`u32`): bit 0 TI gains present, bit 1 goal present, bit 2 TI controls present, bit 3 value terms present, bit 4 TI `Q_uu` present; other bits 0 |
 //! | 16 | 8 | `n` (`u64`) |
 //! | 24 | 8 | `m` (`u64`) |
 //! | 32 | 8 | `N` (`u64`) |
@@ -14,7 +14,7 @@
 //! | 48 | | states `N n`, controls `N m`, gains `N m n` (`f64`) |
 //! | | | TI gains `N m n` (`f64`, if flagged), TI controls `N m` (`f64`, if flagged) |
 //! | | | values `V_i` `N`, value gradients `V_x,i` `N n`, value Hessians `V_xx,i` `N n n` (`f64`, if flagged) |
-//! | | | TD `Q_uu,i` `N m m` (`f64`, if flagged), TI `Q_uu,i` `N m m` (`f64`, if flagged) |
+//! | | | TI `Q_uu,i` `N m m` (`f64`, if flagged) |
 //! | | | solution ids `N`, steps `N` (`u32`) |
 //! | | | lower `m`, upper `m`, weights `n` (`f64`), goal `n` (`f64`, if flagged) |
 //! | | `J` | metadata: a UTF-8 JSON object |
@@ -55,8 +55,7 @@ const FLAG_TI: u32 = 1;
 const FLAG_GOAL: u32 = 2;
 const FLAG_TI_CONTROLS: u32 = 4;
 const FLAG_VALUES: u32 = 8;
-const FLAG_QUU: u32 = 16;
-const FLAG_TI_QUU: u32 = 32;
+const FLAG_TI_QUU: u32 = 16;
 /// The bytes read or written at a time: small enough to stay in the caches between the
 /// system call, the CRC and the conversion of the numbers.
 const CHUNK: usize = 1 << 20;
@@ -231,7 +230,6 @@ fn write_to<W: Write>(memory: &Memory, w: &mut W) -> io::Result<()> {
         + u32::from(meta.goal.is_some()) * FLAG_GOAL
         + u32::from(d.ti_controls.is_some()) * FLAG_TI_CONTROLS
         + u32::from(d.values.is_some()) * FLAG_VALUES
-        + u32::from(d.quu.is_some()) * FLAG_QUU
         + u32::from(d.ti_quu.is_some()) * FLAG_TI_QUU;
     let mut out = Checked::new(w);
     let mut head = MAGIC.to_vec();
@@ -253,9 +251,7 @@ fn write_to<W: Write>(memory: &Memory, w: &mut W) -> io::Result<()> {
             out.put_numbers(values)?;
         }
     }
-    for hessians in [d.quu.as_ref(), d.ti_quu.as_ref()] {
-        hessians.map_or(Ok(()), |v| out.put_numbers(v))?;
-    }
+    d.ti_quu.as_ref().map_or(Ok(()), |v| out.put_numbers(v))?;
     out.put_numbers(&d.solution_ids)?;
     out.put_numbers(&d.steps)?;
     for values in [&meta.lower, &meta.upper, &meta.weights] {
@@ -427,7 +423,6 @@ struct Shape {
     ti: bool,
     ti_controls: bool,
     values: bool,
-    quu: bool,
     ti_quu: bool,
     goal: bool,
 }
@@ -454,7 +449,7 @@ impl Shape {
             1 => FLAG_TI | FLAG_GOAL,
             2 => FLAG_TI | FLAG_GOAL | FLAG_TI_CONTROLS,
             3 => FLAG_TI | FLAG_GOAL | FLAG_TI_CONTROLS | FLAG_VALUES,
-            _ => FLAG_TI | FLAG_GOAL | FLAG_TI_CONTROLS | FLAG_VALUES | FLAG_QUU | FLAG_TI_QUU,
+            _ => FLAG_TI | FLAG_GOAL | FLAG_TI_CONTROLS | FLAG_VALUES | FLAG_TI_QUU,
         };
         if flags & !known != 0 {
             return Err(corrupt(format!("unknown flags {flags:#x}")));
@@ -467,7 +462,6 @@ impl Shape {
             ti: flags & FLAG_TI != 0,
             ti_controls: flags & FLAG_TI_CONTROLS != 0,
             values: flags & FLAG_VALUES != 0,
-            quu: flags & FLAG_QUU != 0,
             ti_quu: flags & FLAG_TI_QUU != 0,
             goal: flags & FLAG_GOAL != 0,
         })
@@ -494,7 +488,6 @@ impl Shape {
             } else {
                 0
             },
-            if self.quu { hessians } else { 0 },
             if self.ti_quu { hessians } else { 0 },
             m.checked_mul(2)?,
             n,
@@ -518,7 +511,6 @@ impl Shape {
             ti_gains: self.ti.then(|| r.numbers(len * m * n)).transpose()?,
             ti_controls: self.ti_controls.then(|| r.numbers(len * m)).transpose()?,
             values: self.values.then(|| read_values(r, len, n)).transpose()?,
-            quu: self.quu.then(|| r.numbers(len * m * m)).transpose()?,
             ti_quu: self.ti_quu.then(|| r.numbers(len * m * m)).transpose()?,
             solution_ids: r.numbers(len)?,
             steps: r.numbers(len)?,
@@ -554,7 +546,6 @@ mod tests {
                 gradients: vec![0.5, -1.0, 0.25, 2.0],
                 hessians: vec![2.0, 0.5, 0.5, 1.0, 4.0, -1.0, -1.0, 3.0],
             }),
-            quu: Some(vec![2.0, 3.0]),
             ti_quu: Some(vec![1.5, 0.5]),
             solution_ids: vec![7, 8],
             steps: vec![0, 1],
@@ -647,7 +638,7 @@ mod tests {
     #[test]
     fn version_2_files_still_read_without_value_terms() {
         let mut data = memory().exemplars().clone();
-        (data.values, data.quu, data.ti_quu) = (None, None, None);
+        (data.values, data.ti_quu) = (None, None);
         let old = Memory::new(data, memory().metadata().clone()).unwrap();
         let back = from_bytes(&v2_bytes(&old)).unwrap();
         assert_eq!(back.exemplars(), old.exemplars());
@@ -658,7 +649,7 @@ mod tests {
             "rewritten as the current version"
         );
         let mut data = memory().exemplars().clone();
-        (data.quu, data.ti_quu) = (None, None);
+        data.ti_quu = None;
         let with_values = Memory::new(data, memory().metadata().clone()).unwrap();
         let v2_with_values = with_version(to_bytes(&with_values), 2);
         assert!(matches!(
@@ -670,12 +661,12 @@ mod tests {
     #[test]
     fn version_1_files_still_read_but_cannot_hold_ti_controls() {
         let mut data = memory().exemplars().clone();
-        (data.ti_controls, data.values, data.quu, data.ti_quu) = (None, None, None, None);
+        (data.ti_controls, data.values, data.ti_quu) = (None, None, None);
         let old = Memory::new(data, memory().metadata().clone()).unwrap();
         let back = from_bytes(&with_version(to_bytes(&old), 1)).unwrap();
         assert_eq!(to_bytes(&back), to_bytes(&old));
         let mut data = memory().exemplars().clone();
-        (data.values, data.quu, data.ti_quu) = (None, None, None);
+        (data.values, data.ti_quu) = (None, None);
         let with_controls = Memory::new(data, memory().metadata().clone()).unwrap();
         let v1_with_controls = with_version(to_bytes(&with_controls), 1);
         assert!(matches!(
@@ -684,16 +675,16 @@ mod tests {
         ));
     }
 
-    /// A version 3 file is a version 4 one without `Q_uu` (bits 4 and 5 unset): it reads
+    /// A version 3 file is a version 4 one without `Q_uu` (bit 4 unset): it reads
     /// to the same memory; one that sets those bits is corrupt.
     #[test]
     fn version_3_files_still_read_without_quu() {
         let mut data = memory().exemplars().clone();
-        (data.quu, data.ti_quu) = (None, None);
+        data.ti_quu = None;
         let old = Memory::new(data, memory().metadata().clone()).unwrap();
         let back = from_bytes(&with_version(to_bytes(&old), 3)).unwrap();
         assert_eq!(back.exemplars(), old.exemplars());
-        assert!(back.exemplars().quu.is_none() && back.exemplars().ti_quu.is_none());
+        assert!(back.exemplars().ti_quu.is_none());
         let v3_with_quu = with_version(to_bytes(&memory()), 3);
         assert!(matches!(from_bytes(&v3_with_quu), Err(Error::Corrupt(_))));
     }

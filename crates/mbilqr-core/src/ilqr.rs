@@ -189,8 +189,6 @@ pub struct Solution {
     /// [`crate::value`]): `V_i`, the cost of the solution from step `i` with the final state
     /// priced by `P_G`, and the pass's `V_x,i`, `V_xx,i`.
     pub ti_value: Option<ValueTerms>,
-    /// `Q_uu,k + μI` of the final TD pass (H x m x m), the Hessian `gains` were solved with.
-    pub quu: Vec<f64>,
     /// `Q_uu,k + μI` of the TI pass (H x m x m), that of `ti_gains` and `ti_feedforward`,
     /// when requested.
     pub ti_quu: Option<Vec<f64>>,
@@ -318,7 +316,7 @@ impl Ilqr {
             }
         }
         run.linearize()?;
-        let Gains { gains, quu, .. } = run.final_pass(None, None, None)?;
+        let gains = run.final_pass(None, None, None)?.gains;
         let (ti_gains, ti_feedforward, ti_value, ti_quu) = if time_independent {
             let (ti, value) = run.ti_pass()?;
             (Some(ti.gains), Some(ti.kff), Some(value), Some(ti.quu))
@@ -339,7 +337,6 @@ impl Ilqr {
             ti_gains,
             ti_feedforward,
             ti_value,
-            quu,
             ti_quu,
             iterations,
             converged,

@@ -2,9 +2,9 @@
 //!
 //! Exemplar `i` holds the state `x_i` (`n`), the control `u_i` (`m`), the time-dependent
 //! gain `K_i` (`m x n`), optionally the time-independent gain `K^TI_i` (`m x n`, section
-//! II-D), the value terms `V_i`, `V_x,i`, `V_xx,i` of [`crate::value`], the control Hessians
-//! `Q_uu,i` (`m x m`) of the TD and the TI pass that the exact box-QP law of
-//! [`crate::controller`] needs when `m >= 2`, and its provenance: the solution id and the time
+//! II-D), the value terms `V_i`, `V_x,i`, `V_xx,i` of [`crate::value`], the TI pass's control
+//! Hessian `Q^TI_uu,i` (`m x m`) that the exact box-QP law of [`crate::controller`] needs when
+//! `m >= 2`, and its provenance: the solution id and the time
 //! index within that solution. The
 //! memory also holds the control bounds, the state weights of the metric, an optional goal
 //! and a free-form JSON object (system name, `dt`, costs, ...), and a [`KdTree`] over the
@@ -48,10 +48,6 @@ pub struct Exemplars {
     /// The value terms `V_i` (`N`), `V_x,i` (`N x n`), `V_xx,i` (`N x n x n`) of
     /// [`crate::value`], if known: what [`crate::controller::Selection::Value`] needs.
     pub values: Option<ValueTerms>,
-    /// `Q_uu,i + μI`, `N x m x m` (symmetric positive definite), if known: the control Hessian
-    /// of the last TD backward pass at step `i`, the one its gain `K_i` was solved with. The
-    /// C-TD law for `m >= 2` projects onto the box in its metric.
-    pub quu: Option<Vec<f64>>,
     /// `Q^TI_uu,i + μI`, `N x m x m` (symmetric positive definite), if known (only with
     /// `ti_gains`): the control Hessian of the TI pass, that of `K^TI_i` and `k^TI_i`, the
     /// metric of the C-TI and C-TI-FF laws for `m >= 2`.
@@ -81,7 +77,6 @@ impl Exemplars {
             ti_gains: None,
             ti_controls: None,
             values: None,
-            quu: None,
             ti_quu: None,
             solution_ids: vec![0; len],
             steps: (0..len).map(|i| i as u32).collect(),
@@ -141,12 +136,10 @@ impl Exemplars {
         if self.ti_quu.is_some() && self.ti_gains.is_none() {
             return Err(Error::InvalidArgument("ti_quu needs ti_gains".into()));
         }
-        for (what, hessians) in [("quu", &self.quu), ("ti_quu", &self.ti_quu)] {
-            if let Some(hessians) = hessians {
-                ensure_len(what, hessians, buffer_len(what, &[len, m, m])?)?;
-                ensure_finite(what, hessians)?;
-                check_spd(what, hessians, m)?;
-            }
+        if let Some(hessians) = &self.ti_quu {
+            ensure_len("ti_quu", hessians, buffer_len("ti_quu", &[len, m, m])?)?;
+            ensure_finite("ti_quu", hessians)?;
+            check_spd("ti_quu", hessians, m)?;
         }
         for (what, v) in [("solution_ids", &self.solution_ids), ("steps", &self.steps)] {
             if v.len() != len {
@@ -275,7 +268,6 @@ impl Memory {
             gains: pages::huge_copy(data.gains),
             ti_gains: data.ti_gains.map(pages::huge_copy),
             ti_controls: data.ti_controls.map(pages::huge_copy),
-            quu: data.quu.map(pages::huge_copy),
             ti_quu: data.ti_quu.map(pages::huge_copy),
             ..data
         };
@@ -333,12 +325,6 @@ impl Memory {
                 .values
                 .is_some()
                 .then(|| ValueTerms::concat(parts.iter().flat_map(|p| p.data.values.as_ref()))),
-            quu: first.data.quu.is_some().then(|| {
-                parts
-                    .iter()
-                    .flat_map(|p| p.data.quu.iter().flatten().copied())
-                    .collect()
-            }),
             ti_quu: first.data.ti_quu.is_some().then(|| {
                 parts
                     .iter()
@@ -377,7 +363,6 @@ impl Memory {
             ti_gains: self.data.ti_gains.as_deref().map(|t| rows(t, m * n)),
             ti_controls: self.data.ti_controls.as_deref().map(|t| rows(t, m)),
             values: self.data.values.as_ref().map(|v| v.rows(indices, n)),
-            quu: self.data.quu.as_deref().map(|q| rows(q, m * m)),
             ti_quu: self.data.ti_quu.as_deref().map(|q| rows(q, m * m)),
             solution_ids: indices.iter().map(|&i| self.data.solution_ids[i]).collect(),
             steps: indices.iter().map(|&i| self.data.steps[i]).collect(),
@@ -446,7 +431,6 @@ fn check_compatible(first: &Memory, p: &Memory, with_ti: bool) -> Result<()> {
     if p.data.ti_gains.is_some() != with_ti
         || p.data.ti_controls.is_some() != first.data.ti_controls.is_some()
         || p.data.values.is_some() != first.data.values.is_some()
-        || p.data.quu.is_some() != first.data.quu.is_some()
         || p.data.ti_quu.is_some() != first.data.ti_quu.is_some()
     {
         return Err(Error::InvalidArgument(
@@ -464,7 +448,8 @@ fn check_spd(what: &str, hessians: &[f64], m: usize) -> Result<()> {
     let mut factor = vec![0.0; m * m];
     for (i, h) in hessians.chunks_exact(m * m).enumerate() {
         let scale = h.iter().fold(1.0, |a: f64, b| a.max(b.abs()));
-        let symmetric = (0..m).all(|r| (0..r).all(|c| (h[r * m + c] - h[c * m + r]).abs() <= 1e-10 * scale));
+        let symmetric =
+            (0..m).all(|r| (0..r).all(|c| (h[r * m + c] - h[c * m + r]).abs() <= 1e-10 * scale));
         factor.copy_from_slice(h);
         if !symmetric || !cholesky_in_place(&mut factor, m) {
             return Err(Error::InvalidArgument(format!(
@@ -489,7 +474,6 @@ mod tests {
             ti_gains: None,
             ti_controls: None,
             values: None,
-            quu: None,
             ti_quu: None,
             solution_ids: vec![ids; 2],
             steps: vec![0, 1],

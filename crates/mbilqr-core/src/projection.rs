@@ -254,8 +254,14 @@ mod tests {
         let mean: Vec<f64> = (0..4).map(|i| (h1[i] + 3.0 * h2[i]) / 4.0).collect();
         let (lower, upper) = ([-1.0, -1.0], [1.0, 1.0]);
         let (mut a, mut b) = ([2.0, 0.5], [2.0, 0.5]);
-        project([(1.0, &h1[..]), (3.0, &h2[..])].into_iter(), 4.0, &lower, &upper, &mut a)
-            .unwrap();
+        project(
+            [(1.0, &h1[..]), (3.0, &h2[..])].into_iter(),
+            4.0,
+            &lower,
+            &upper,
+            &mut a,
+        )
+        .unwrap();
         project([(1.0, &mean[..])].into_iter(), 1.0, &lower, &upper, &mut b).unwrap();
         assert!((a[0] - b[0]).abs() < 1e-14 && (a[1] - b[1]).abs() < 1e-14);
         assert_eq!(a[0], 1.0);

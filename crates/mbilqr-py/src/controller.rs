@@ -217,8 +217,8 @@ impl PyController {
 
     /// True when the controls depend on the calls before (exactly when single_use), so that
     /// each control run needs fresh() or reset().
-    /// Whether the controller applies the exact box-QP law (m >= 2, a C variant and a memory
-    /// with that variant's Q_uu) rather than the clip of the averaged proposal.
+    /// Whether the controller applies the exact box-QP law (m >= 2, C-TI or C-TI-FF, and a
+    /// memory with the TI pass's Q_uu) rather than the clip of the averaged proposal.
     #[getter]
     fn exact(&self) -> bool {
         self.inner.is_exact()

@@ -264,9 +264,6 @@ pub(crate) struct PySolution {
     /// The TI pass's value Hessians V_xx,i (H, n, n), or None.
     #[pyo3(get, name = "Vxx_ti")]
     vxx_ti: Option<Py<PyArrayDyn<f64>>>,
-    /// The final TD pass's control Hessians Q_uu,k + mu I (H, m, m), or None.
-    #[pyo3(get, name = "Quu")]
-    quu: Option<Py<PyArrayDyn<f64>>>,
     /// The TI pass's control Hessians Q_uu,k + mu I (H, m, m), or None.
     #[pyo3(get, name = "Quu_ti")]
     quu_ti: Option<Py<PyArrayDyn<f64>>>,
@@ -311,7 +308,6 @@ impl PySolution {
             None => None,
         };
         Ok(Self {
-            quu: Some(to_numpy(py, s.quu, &[h, m, m])?.unbind()),
             quu_ti,
             x: to_numpy(py, s.xs, &[h + 1, n])?.unbind(),
             u: to_numpy(py, s.us, &[h, m])?.unbind(),
@@ -333,7 +329,7 @@ impl PySolution {
 #[pymethods]
 impl PySolution {
     #[new]
-    #[pyo3(signature = (X, U, K, K_ti, cost, cost_history, iterations, converged, terminal_distance, k_ti = None, V_ti = None, Vx_ti = None, Vxx_ti = None, Quu = None, Quu_ti = None))]
+    #[pyo3(signature = (X, U, K, K_ti, cost, cost_history, iterations, converged, terminal_distance, k_ti = None, V_ti = None, Vx_ti = None, Vxx_ti = None, Quu_ti = None))]
     #[allow(non_snake_case, clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -350,7 +346,6 @@ impl PySolution {
         V_ti: Option<&Bound<'_, PyAny>>,
         Vx_ti: Option<&Bound<'_, PyAny>>,
         Vxx_ti: Option<&Bound<'_, PyAny>>,
-        Quu: Option<&Bound<'_, PyAny>>,
         Quu_ti: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let u = read(U, "U", &[None, None])?;
@@ -385,7 +380,6 @@ impl PySolution {
             v_ti: optional(V_ti, "V_ti", &[h])?,
             vx_ti: optional(Vx_ti, "Vx_ti", &[h, n])?,
             vxx_ti: optional(Vxx_ti, "Vxx_ti", &[h, n, n])?,
-            quu: optional(Quu, "Quu", &[h, m, m])?,
             quu_ti: optional(Quu_ti, "Quu_ti", &[h, m, m])?,
             x: to_numpy(py, x.data, &[h + 1, n])?.unbind(),
             u: to_numpy(py, u.data, &[h, m])?.unbind(),
@@ -425,7 +419,7 @@ impl PySolution {
             .into_pyobject(py)?;
         // Beyond the 12 fields a Rust tuple converts: the optional TI arrays, in order.
         let mut args: Vec<Bound<'py, PyAny>> = first.iter().collect();
-        for array in [&s.kff_ti, &s.v_ti, &s.vx_ti, &s.vxx_ti, &s.quu, &s.quu_ti] {
+        for array in [&s.kff_ti, &s.v_ti, &s.vx_ti, &s.vxx_ti, &s.quu_ti] {
             let array = array.as_ref().map(|a| a.clone_ref(py));
             args.push(array.into_pyobject(py)?.into_any());
         }

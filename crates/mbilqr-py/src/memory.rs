@@ -120,7 +120,7 @@ impl PyMemory {
     /// (N, n) and V_xx,i (N, n, n) (all three or none), provenance (N ints each), bounds (m),
     /// weights (n), goal (n) and a metadata JSON object (text).
     #[staticmethod]
-    #[pyo3(signature = (states, controls, gains, *, ti_gains = None, ti_controls = None, values = None, value_gradients = None, value_hessians = None, quu = None, ti_quu = None, solution_ids = None, steps = None, lower = None, upper = None, weights = None, goal = None, meta = None))]
+    #[pyo3(signature = (states, controls, gains, *, ti_gains = None, ti_controls = None, values = None, value_gradients = None, value_hessians = None, ti_quu = None, solution_ids = None, steps = None, lower = None, upper = None, weights = None, goal = None, meta = None))]
     #[allow(clippy::too_many_arguments)]
     fn from_arrays(
         py: Python<'_>,
@@ -132,7 +132,6 @@ impl PyMemory {
         values: Option<&Bound<'_, PyAny>>,
         value_gradients: Option<&Bound<'_, PyAny>>,
         value_hessians: Option<&Bound<'_, PyAny>>,
-        quu: Option<&Bound<'_, PyAny>>,
         ti_quu: Option<&Bound<'_, PyAny>>,
         solution_ids: Option<&Bound<'_, PyAny>>,
         steps: Option<&Bound<'_, PyAny>>,
@@ -158,9 +157,7 @@ impl PyMemory {
         let mut data = Exemplars::new(n, m, x.data, u.data, read(gains, "gains", &k_shape)?.data);
         (data.ti_gains, data.ti_controls) = (ti_gains, ti_controls);
         data.values = read_value_terms(values, value_gradients, value_hessians, len, n)?;
-        let hessian_shape = [Some(len), Some(m), Some(m)];
-        data.quu = read_opt(quu, "quu", &hessian_shape)?;
-        data.ti_quu = read_opt(ti_quu, "ti_quu", &hessian_shape)?;
+        data.ti_quu = read_opt(ti_quu, "ti_quu", &[Some(len), Some(m), Some(m)])?;
         if let Some(ids) = read_u32s(solution_ids, "solution_ids", len)? {
             data.solution_ids = ids;
         }
@@ -352,18 +349,6 @@ impl PyMemory {
             .ti_controls
             .as_ref()
             .map(|t| view(slf, t, shape))
-            .transpose()
-    }
-
-    /// The TD pass's control Hessians Q_uu,i + mu I, (N, m, m), read-only, or None.
-    #[getter]
-    fn quu<'py>(slf: &Bound<'py, Self>) -> PyResult<Option<Bound<'py, PyArray<f64, Ix3>>>> {
-        let m = &slf.get().inner;
-        let shape = Ix3(m.len(), m.control_dim(), m.control_dim());
-        m.exemplars()
-            .quu
-            .as_ref()
-            .map(|q| view(slf, q, shape))
             .transpose()
     }
 

@@ -2,8 +2,8 @@
 
 A kept solution ``(X, U, K, K^TI, U + k^TI)`` of horizon H gives the exemplars
 ``(x_k, u_k, K_k, K^TI_k, u_k + k^TI_k)``, the TI pass's value terms ``(V_k, V_x,k, V_xx,k)``
-and the control Hessians ``Q_uu,k + mu I`` of the TD and the TI pass for ``k = 0..H-1``, with ``solution_id`` one more than the largest id so far (in order) and
-``step = k``.
+and its control Hessians ``Q^TI_uu,k + mu I`` for ``k = 0..H-1``, with ``solution_id`` one more
+than the largest id so far (in order) and ``step = k``.
 """
 
 from __future__ import annotations
@@ -44,9 +44,7 @@ def assemble(
     ``weights`` (ones by default). BuildMismatchError when ``base`` predates the TI controls,
     the value terms or the control Hessians (an older mbilqr's memory: build it anew to extend
     it)."""
-    if base is not None and any(
-        a is None for a in (base.ti_controls, base.values, base.quu, base.ti_quu)
-    ):
+    if base is not None and any(a is None for a in (base.ti_controls, base.values, base.ti_quu)):
         raise BuildMismatchError(
             "the memory predates TI controls, value terms or Q_uu; build it anew to extend it"
         )
@@ -70,7 +68,6 @@ def assemble(
         "ti_controls": (0, m),
         "value_gradients": (0, n),
         "value_hessians": (0, n, n),
-        "quu": (0, m, m),
         "ti_quu": (0, m, m),
     }
     arrays = {
@@ -86,7 +83,6 @@ def assemble(
         values=arrays["values"],
         value_gradients=arrays["value_gradients"],
         value_hessians=arrays["value_hessians"],
-        quu=arrays["quu"],
         ti_quu=arrays["ti_quu"],
         solution_ids=arrays["solution_ids"].astype(np.uint32),
         steps=arrays["steps"].astype(np.uint32),

@@ -4,7 +4,7 @@ Attempt ``i`` of a build with seed ``s`` draws its start state and its random in
 from its own generator ``numpy.random.default_rng([s, i])`` and runs ``system.solve`` from them;
 it is *kept* when ``||x_H - x_G||_2 <= system.eps``. A kept solution ``(X, U, K, K^TI)`` gives the
 exemplars ``(x_k, u_k, K_k, K^TI_k)`` for ``k = 0..H-1``, with the TI pass's value terms
-``(V_k, V_x,k, V_xx,k)`` and the control Hessians ``Q_uu,k + mu I`` of the TD and the TI pass.
+``(V_k, V_x,k, V_xx,k)`` and control Hessians ``Q^TI_uu,k + mu I``.
 """
 
 from __future__ import annotations
@@ -33,8 +33,8 @@ FloatArray = npt.NDArray[np.float64]
 class Trajectory(NamedTuple):
     """A kept solution's exemplar arrays: ``X[:H]`` (H, n), ``U`` (H, m), ``K`` and ``K_ti``
     (H, m, n), ``U + k_ti`` (H, m), the TI pass's (unclamped) nominal controls, and that
-    pass's value terms ``V_ti`` (H,), ``Vx_ti`` (H, n) and ``Vxx_ti`` (H, n, n), and the control
-    Hessians ``Quu`` and ``Quu_ti`` (H, m, m) of the final TD pass and of the TI pass."""
+    pass's value terms ``V_ti`` (H,), ``Vx_ti`` (H, n) and ``Vxx_ti`` (H, n, n) and its control
+    Hessians ``Quu_ti`` (H, m, m)."""
 
     states: FloatArray
     controls: FloatArray
@@ -44,19 +44,18 @@ class Trajectory(NamedTuple):
     values: FloatArray
     value_gradients: FloatArray
     value_hessians: FloatArray
-    quu: FloatArray
     ti_quu: FloatArray
 
     @classmethod
     def of(cls, sol: Solution) -> Trajectory | None:
         """The exemplar arrays of ``sol`` (copies), or None when it lacks the TI pass's law,
         value terms or control Hessians (not solved with ``time_independent=True``)."""
-        ti = (sol.K_ti, sol.k_ti, sol.V_ti, sol.Vx_ti, sol.Vxx_ti, sol.Quu, sol.Quu_ti)
+        ti = (sol.K_ti, sol.k_ti, sol.V_ti, sol.Vx_ti, sol.Vxx_ti, sol.Quu_ti)
         if any(a is None for a in ti):
             return None
-        K_ti, k_ti, V, Vx, Vxx, Quu, Quu_ti = (np.array(a, dtype=np.float64) for a in ti)
+        K_ti, k_ti, V, Vx, Vxx, Quu_ti = (np.array(a, dtype=np.float64) for a in ti)
         X, U, K = sol.X[:-1].copy(), sol.U.copy(), sol.K.copy()
-        return cls(X, U, K, K_ti, sol.U + k_ti, V, Vx, Vxx, Quu, Quu_ti)
+        return cls(X, U, K, K_ti, sol.U + k_ti, V, Vx, Vxx, Quu_ti)
 
 
 @dataclass(frozen=True)
@@ -105,7 +104,7 @@ class Attempt:
         """Parses :meth:`to_bytes` (never unpickles)."""
         with np.load(io.BytesIO(data), allow_pickle=False) as archive:
             scalars = json.loads(archive["scalars"].tobytes())
-            if "states" in archive and "quu" not in archive:
+            if "states" in archive and "ti_quu" not in archive:
                 raise BuildMismatchError(
                     "the journal was written by an older mbilqr (no TI controls, value "
                     "terms or Q_uu); delete the .partial file to rebuild"

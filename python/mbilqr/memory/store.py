@@ -52,7 +52,6 @@ class MemoryStore:
         values: ArrayLike | None = None,
         value_gradients: ArrayLike | None = None,
         value_hessians: ArrayLike | None = None,
-        quu: ArrayLike | None = None,
         ti_quu: ArrayLike | None = None,
         solution_ids: ArrayLike | None = None,
         steps: ArrayLike | None = None,
@@ -67,10 +66,10 @@ class MemoryStore:
         ``ti_gains`` (N, m, n) serve the C-TI variant, and with ``ti_controls`` (N, m), the TI
         backward pass's unclamped ``u_i + k^TI_i``, the C-TI-FF variant; the value terms
         ``values`` V_i (N), ``value_gradients`` V_x,i (N, n) and ``value_hessians`` V_xx,i
-        (N, n, n), all three or none, the ``selection="value"`` controllers; ``quu`` and
-        ``ti_quu`` (N, m, m, symmetric positive definite), the control Hessians ``Q_uu,i + mu I``
-        of the TD and the TI pass, the exact box-QP law of the C variants when m >= 2 (without
-        them those controllers clip); ``solution_ids``
+        (N, n, n), all three or none, the ``selection="value"`` controllers; ``ti_quu``
+        (N, m, m, symmetric positive definite), the TI pass's control Hessians
+        ``Q^TI_uu,i + mu I``, the exact box-QP law of C-TI and C-TI-FF when m >= 2 (without them
+        those controllers clip); ``solution_ids``
         (default 0) and ``steps`` (default 0..N-1) are integers in [0, 2^32); ``lower``/``upper``
         (m) bound the controls (default unbounded); ``weights`` (n, >= 0, default ones) weight
         the metric; ``meta`` is a JSON-serializable dict (system name, dt, costs, ...). Raises
@@ -86,7 +85,6 @@ class MemoryStore:
             values=values,
             value_gradients=value_gradients,
             value_hessians=value_hessians,
-            quu=quu,
             ti_quu=ti_quu,
             solution_ids=solution_ids,
             steps=steps,
@@ -132,7 +130,6 @@ class MemoryStore:
             "values": self.values,
             "value_gradients": self.value_gradients,
             "value_hessians": self.value_hessians,
-            "quu": self.quu,
             "ti_quu": self.ti_quu,
             "solution_ids": self.solution_ids,
             "steps": self.steps,
@@ -172,10 +169,12 @@ class MemoryStore:
         (the TI gains) or ``"C-TI-FF"`` (u = u_i + k^TI_i + K^TI_i (x - x_i), the TI pass's
         whole law, not in the paper); ``k`` neighbours are averaged with ``kernel="mean"`` or
         ``"gaussian"`` (weights exp(-(d_j^2 - d_1^2) / (2 bandwidth^2))); the result is clipped
-        to the bounds, or for m >= 2 with the stored ``Q_uu`` (``ctrl.exact``) projected onto
-        them in the averaged ``Q_uu`` metric, the box-QP minimizer of the local model. ``selection="value"`` instead takes the law of the one of the ``k``
-        nearest of lowest predicted cost-to-go ``c_i(x) = V_i + V_x,i'dx + dx'V_xx,i dx / 2``
-        (ties to the lower index; it needs the value terms and ``kernel="mean"``).
+        to the bounds, or for C-TI and C-TI-FF with m >= 2 and the stored ``ti_quu``
+        (``ctrl.exact``) projected onto them in the averaged ``Q_uu`` metric, the box-QP
+        minimizer of the TI pass's local model. ``selection="value"`` instead takes the law of
+        the one of the ``k`` nearest of lowest predicted cost-to-go
+        ``c_i(x) = V_i + V_x,i'dx + dx'V_xx,i dx / 2`` (ties to the lower index; it needs the
+        value terms and ``kernel="mean"``).
         ``single_use`` serves each exemplar once per run, until ``reset()``.
         """
         return self._core.controller(
@@ -252,12 +251,6 @@ class MemoryStore:
     def value_hessians(self) -> NDArray[np.float64] | None:
         """The TI pass's value Hessians ``V_xx,i``, (N, n, n), a read-only view, or None."""
         return self._core.value_hessians
-
-    @property
-    def quu(self) -> NDArray[np.float64] | None:
-        """The TD pass's control Hessians ``Q_uu,i + mu I``, (N, m, m), a read-only view, or
-        None (a memory file of format version 3 or older)."""
-        return self._core.quu
 
     @property
     def ti_quu(self) -> NDArray[np.float64] | None:

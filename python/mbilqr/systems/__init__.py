@@ -8,13 +8,13 @@ files and the built-in systems.
 - :mod:`~mbilqr.systems.system`: :class:`System`, the composition of the four, as iLQR dynamics;
 - :mod:`~mbilqr.systems.spec`: TOML spec files;
 - :mod:`~mbilqr.systems.builtin`: :func:`pendulum`, :func:`cartpole`, :func:`acrobot`,
-  :func:`quadrotor`;
+  :func:`arm`;
 - :mod:`~mbilqr.systems.origin`: the system a memory names, found again.
 """
 
 from __future__ import annotations
 
-from mbilqr.systems.builtin import ASSETS, BUILTIN, acrobot, cartpole, pendulum, quadrotor
+from mbilqr.systems.builtin import ASSETS, BUILTIN, acrobot, arm, cartpole, pendulum
 from mbilqr.systems.origin import load_system
 from mbilqr.systems.system import TI_LAW, System
 
@@ -24,8 +24,8 @@ __all__ = [
     "TI_LAW",
     "System",
     "acrobot",
+    "arm",
     "cartpole",
     "load_system",
     "pendulum",
-    "quadrotor",
 ]

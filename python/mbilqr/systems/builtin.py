@@ -1,5 +1,5 @@
 """The built-in systems: the paper's torque-limited pendulum, a cart-pole, an acrobot and a
-planar quadrotor (two controls).
+fully actuated two-link arm (two controls).
 
 Each function returns a fresh :class:`mbilqr.System` over an MJCF model shipped in
 ``mbilqr/systems/assets``. docs/systems.md gives their costs, start regions, timesteps and the
@@ -13,7 +13,7 @@ from pathlib import Path
 
 from mbilqr.systems.system import System
 
-__all__ = ["ASSETS", "BUILTIN", "acrobot", "cartpole", "pendulum", "quadrotor"]
+__all__ = ["ASSETS", "BUILTIN", "acrobot", "arm", "cartpole", "pendulum"]
 
 ASSETS = Path(__file__).resolve().parent / "assets"
 """The folder of the built-in MJCF models."""
@@ -102,34 +102,32 @@ def acrobot() -> System:
     )
 
 
-def quadrotor() -> System:
-    """Planar quadrotor hover, two controls: a 1 kg body (pitch inertia 0.01 kg m^2) sliding in
-    x and z and pitching about y, two rotors 0.2 m either side of the centre, each pushing along
-    the body's axis with a thrust in [0, 8] N. The control is each rotor's thrust above hover,
-    ``u_r = f_r - m g / 2`` in [-4.905, 3.095] N (the actuators' bias is the hover thrust), so
-    that ``u = 0`` hovers and the cost ``u'Ru`` prices the deviation from it.
+def arm() -> System:
+    """Two-link arm swing-up with both joints driven (two controls): the acrobot's links with a
+    motor on each hinge, at most 10 N m at the shoulder and 5 N m at the elbow (holding the arm
+    horizontal takes 19.6 N m, so the swing-up pumps with saturated torques); qpos = 0 both
+    links hanging down, the elbow angle relative to the upper link.
 
-    Features ``[x, z, sin th, cos th, xdot, zdot, thdot]``, goal ``[0, 0, 0, 1, 0, 0, 0]`` (level
-    hover at the origin), ``Q = diag(1, 1, 1, 1, 0.1, 0.1, 0.1)``, ``R = 0.01 I``,
-    ``Qf = diag(100, 100, 100, 100, 10, 10, 10)``, dt = 0.02 s, H = 150 (3 s), 100 iterations;
-    starts ``x, z in [-1, 1]``, ``th in [-pi/3, pi/3]``, ``xdot, zdot, thdot in [-1, 1]``;
-    eps = 0.2.
+    Features ``[sin q1, cos q1, sin q2, cos q2, q1dot, q2dot]``, goal ``[0, -1, 0, 1, 0, 0]``
+    (both links upright, at rest), ``Q = diag(1, 1, 1, 1, 0.1, 0.1)``, ``R = 0.01 I``,
+    ``Qf = 1000 I``, dt = 0.02 s, H = 150 (3 s), 100 iterations; starts
+    ``q1, q2 in [-pi/4, pi/4]``, ``q1dot, q2dot in [-1, 1]``; eps = 0.2.
     """
     return System(
-        ASSETS / "quadrotor.xml",
-        angle_joints=["pitch"],
-        goal=[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
-        Q=[1.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1],
+        ASSETS / "arm.xml",
+        angle_joints=["shoulder", "elbow"],
+        goal=[0.0, -1.0, 0.0, 1.0, 0.0, 0.0],
+        Q=[1.0, 1.0, 1.0, 1.0, 0.1, 0.1],
         R=[0.01, 0.01],
-        Qf=[100.0, 100.0, 100.0, 100.0, 10.0, 10.0, 10.0],
+        Qf=[1000.0] * 6,
         horizon=150,
         iterations=100,
         eps=0.2,
-        start_low=[-1.0, -1.0, -math.pi / 3, -1.0, -1.0, -1.0],
-        start_high=[1.0, 1.0, math.pi / 3, 1.0, 1.0, 1.0],
+        start_low=[-math.pi / 4, -math.pi / 4, -1.0, -1.0],
+        start_high=[math.pi / 4, math.pi / 4, 1.0, 1.0],
         timestep=0.02,
-        name="quadrotor",
-        origin="builtin:quadrotor",
+        name="arm",
+        origin="builtin:arm",
     )
 
 
@@ -137,6 +135,6 @@ BUILTIN = {
     "pendulum": pendulum,
     "cartpole": cartpole,
     "acrobot": acrobot,
-    "quadrotor": quadrotor,
+    "arm": arm,
 }
 """The built-in systems by name."""
