@@ -114,7 +114,11 @@ fn memory_m2(solutions: usize, steps: usize, hessians: bool) -> Memory {
         (0..len * m).map(|_| rng.random_range(-0.9..0.9)).collect(),
         vec![0.0; len * m * n],
     );
-    data.ti_gains = Some((0..len * m * n).map(|_| rng.random_range(-8.0..8.0)).collect());
+    data.ti_gains = Some(
+        (0..len * m * n)
+            .map(|_| rng.random_range(-8.0..8.0))
+            .collect(),
+    );
     let blocks = (0..len).flat_map(|_| {
         let (a, c) = (rng.random_range(0.5..2.0), rng.random_range(0.5..2.0));
         let b = rng.random_range(-0.45..0.45) * f64::min(a, c);

@@ -246,6 +246,24 @@ mod tests {
         }
     }
 
+    /// A box-QP that stops short of a KKT point is an error, never a control: with no
+    /// iterations the solver returns its warm start, the clip, which is not the projection
+    /// here, and `u` is left as the proposal.
+    #[test]
+    fn a_qp_that_stops_short_is_an_error() {
+        let mut ws = Workspace::new(2).unwrap();
+        let stopped = BoxQpOptions {
+            max_iter: 0,
+            ..Default::default()
+        };
+        ws.qp = BoxQp::new(2, stopped).unwrap();
+        ws.hessian.copy_from_slice(&[2.0, 0.9, 0.9, 1.0]);
+        let mut u = [2.0, 0.5];
+        let err = ws.project(&[-1.0, -1.0], &[1.0, 1.0], &mut u).unwrap_err();
+        assert!(matches!(err, Error::NoConvergence(_)), "{err:?}");
+        assert_eq!(u, [2.0, 0.5]);
+    }
+
     /// The average of two blocks is the metric: projecting with `(H_1 + 3 H_2) / 4` directly
     /// gives the same control.
     #[test]

@@ -141,7 +141,7 @@ proptest! {
 
     #[test]
     fn backward_pass(n in dim(), m in dim(), h in 1usize..4, mu in mu(), v in prop::collection::vec(-3.0f64..3.0, 1..40),
-                     bad in one_bad(18), poison in poison(18), mode in 0u8..6, unclamped in any::<bool>(), values in any::<bool>()) {
+                     bad in one_bad(20), poison in poison(20), mode in 0u8..6, unclamped in any::<bool>(), values in any::<bool>()) {
         let _ = ValueDerivatives::zeros(h, n);
         let _ = Gains::zeros(h, n, m);
         let _ = StageDerivatives::zeros(h, n, m);
@@ -153,8 +153,8 @@ proptest! {
         let (a, b, vx, vxx, us) = (input(5, h * n * n), input(6, h * n * m), input(7, n), input(8, n * n), input(9, h * m));
         let (lo, hi) = bounds(mode, input(10, m), &input(11, m));
         let p = PassInputs { a: &a, b: &b, derivs: &d, vx_final: &vx, vxx_final: &vxx, us: &us, lower: &lo, upper: &hi };
-        let mut out = Gains { kff: input(12, h * m), gains: input(13, h * m * n), dv: [0.0; 2] };
-        let mut free = Gains { kff: input(14, h * m), gains: input(15, h * m * n), dv: [0.0; 2] };
+        let mut out = Gains { kff: input(12, h * m), gains: input(13, h * m * n), quu: input(18, h * m * m), dv: [0.0; 2] };
+        let mut free = Gains { kff: input(14, h * m), gains: input(15, h * m * n), quu: input(19, h * m * m), dv: [0.0; 2] };
         if values {
             let mut v = ValueDerivatives { vx: input(16, h * n), vxx: input(17, h * n * n) };
             let _ = pass.run_with_values(&p, mu, &mut out, unclamped.then_some(&mut free), &mut v);
