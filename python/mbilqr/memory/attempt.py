@@ -104,7 +104,7 @@ class Attempt:
         """Parses :meth:`to_bytes` (never unpickles)."""
         with np.load(io.BytesIO(data), allow_pickle=False) as archive:
             scalars = json.loads(archive["scalars"].tobytes())
-            if "states" in archive and "ti_quu" not in archive:
+            if "states" in archive and any(f not in archive for f in Trajectory._fields):
                 raise BuildMismatchError(
                     "the journal was written by an older mbilqr (no TI controls, value "
                     "terms or Q_uu); delete the .partial file to rebuild"
