@@ -140,21 +140,23 @@ def test_arm_is_the_acrobot_with_both_joints_driven() -> None:
 
 
 def test_a_tiny_arm_memory_controls_with_the_exact_law() -> None:
-    """One kept solution's memory: its C-TD and C-TI-FF controllers apply the exact law, and
-    from the solution's start and starts near it (simulated here with plain ``mj_step``) they
-    end the horizon within eps of the goal, with controls inside the torque limits."""
+    """One kept solution's memory: its C-TI controller applies the exact law (C-TD clips); C-TD
+    from the solution's start and C-TI from it and from starts near it (simulated here with
+    plain ``mj_step``) end the horizon within eps of the goal, with controls inside the torque
+    limits."""
     system = systems.arm()
     x0, solution = kept_solution(system, 6)
     trajectory = Trajectory.of(solution)
     assert trajectory is not None
     memory = assemble(mbilqr.Memory, system, None, [trajectory], {})
-    assert memory.quu is not None and memory.ti_quu is not None
+    assert memory.ti_quu is not None
     assert np.all(np.linalg.eigvalsh(memory.ti_quu) > 0)
     rng = np.random.default_rng(3)
-    for variant in ("C-TD", "C-TI-FF"):
+    near = [x0 + rng.normal(scale=0.01, size=x0.shape) for _ in range(2)]
+    for variant, starts in (("C-TD", [x0]), ("C-TI", [x0, *near])):
         ctrl = memory.controller(variant)
-        assert ctrl.exact
-        for start in (x0, *(x0 + rng.normal(scale=0.01, size=x0.shape) for _ in range(2))):
+        assert ctrl.exact == (variant == "C-TI"), "C-TD clips: its gains are the clamped law"
+        for start in starts:
             data = mujoco.MjData(system.model)
             data.qpos[:], data.qvel[:] = system.from_features(start)
             for _ in range(system.horizon):

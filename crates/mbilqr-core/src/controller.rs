@@ -41,9 +41,9 @@
 //! lies in the box). C-TD keeps the clip: its gains are the TD box-QP pass's, with the rows of
 //! the controls clamped at the nominal zeroed, so `u_i + K_i dx` minimizes the model with those
 //! controls held at their bound, not the unconstrained model, and projecting it in `Q_uu`
-//! would move the held controls off their bound (on the two-link arm it turned a start that
-//! the clip brings home into a fall). Variant A proposes stored controls, which lie in the box,
-//! and clips; so do `m = 1` (where the projection is the clip) and memories without the
+//! would move the held controls off their bound; its exact law would need the TD pass's
+//! unclamped law, which is not stored. Variant A proposes stored controls, which lie in the
+//! box, and clips; so do `m = 1` (where the projection is the clip) and memories without the
 //! Hessians (files of format version 3 and older).
 //!
 //! With `single_use`, the controller keeps the paper's remedy for switching ("each reference
