@@ -217,6 +217,13 @@ impl PyController {
 
     /// True when the controls depend on the calls before (exactly when single_use), so that
     /// each control run needs fresh() or reset().
+    /// Whether the controller applies the exact box-QP law (m >= 2, C-TI or C-TI-FF, and a
+    /// memory with the TI pass's Q_uu) rather than the clip of the averaged proposal.
+    #[getter]
+    fn exact(&self) -> bool {
+        self.inner.is_exact()
+    }
+
     #[getter]
     fn stateful(&self) -> bool {
         self.inner.is_stateful()

@@ -274,6 +274,9 @@ pub(crate) struct PySolution {
     /// The TI pass's value Hessians V_xx,i (H, n, n), or None.
     #[pyo3(get, name = "Vxx_ti")]
     vxx_ti: Option<Py<PyArrayDyn<f64>>>,
+    /// The TI pass's control Hessians Q_uu,k + mu I (H, m, m), or None.
+    #[pyo3(get, name = "Quu_ti")]
+    quu_ti: Option<Py<PyArrayDyn<f64>>>,
     /// The final cost J.
     #[pyo3(get)]
     cost: f64,
@@ -314,7 +317,12 @@ impl PySolution {
             ),
             None => (None, None, None),
         };
+        let quu_ti = match s.ti_quu {
+            Some(q) => Some(to_numpy(py, q, &[h, m, m])?.unbind()),
+            None => None,
+        };
         Ok(Self {
+            quu_ti,
             x: to_numpy(py, s.xs, &[h + 1, n])?.unbind(),
             u: to_numpy(py, s.us, &[h, m])?.unbind(),
             k: to_numpy(py, s.gains, &[h, m, n])?.unbind(),
@@ -336,7 +344,7 @@ impl PySolution {
 #[pymethods]
 impl PySolution {
     #[new]
-    #[pyo3(signature = (X, U, K, K_ti, cost, cost_history, iterations, converged, terminal_distance, k_ti = None, V_ti = None, Vx_ti = None, Vxx_ti = None, mu = 0.0))]
+    #[pyo3(signature = (X, U, K, K_ti, cost, cost_history, iterations, converged, terminal_distance, k_ti = None, V_ti = None, Vx_ti = None, Vxx_ti = None, Quu_ti = None, mu = 0.0))]
     #[allow(non_snake_case, clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -353,6 +361,7 @@ impl PySolution {
         V_ti: Option<&Bound<'_, PyAny>>,
         Vx_ti: Option<&Bound<'_, PyAny>>,
         Vxx_ti: Option<&Bound<'_, PyAny>>,
+        Quu_ti: Option<&Bound<'_, PyAny>>,
         mu: f64,
     ) -> PyResult<Self> {
         let u = read(U, "U", &[None, None])?;
@@ -387,6 +396,7 @@ impl PySolution {
             v_ti: optional(V_ti, "V_ti", &[h])?,
             vx_ti: optional(Vx_ti, "Vx_ti", &[h, n])?,
             vxx_ti: optional(Vxx_ti, "Vxx_ti", &[h, n, n])?,
+            quu_ti: optional(Quu_ti, "Quu_ti", &[h, m, m])?,
             x: to_numpy(py, x.data, &[h + 1, n])?.unbind(),
             u: to_numpy(py, u.data, &[h, m])?.unbind(),
             k: gains(K, "K")?,
@@ -426,7 +436,7 @@ impl PySolution {
             .into_pyobject(py)?;
         // Beyond the 12 fields a Rust tuple converts: the optional TI arrays, in order.
         let mut args: Vec<Bound<'py, PyAny>> = first.iter().collect();
-        for array in [&s.kff_ti, &s.v_ti, &s.vx_ti, &s.vxx_ti] {
+        for array in [&s.kff_ti, &s.v_ti, &s.vx_ti, &s.vxx_ti, &s.quu_ti] {
             let array = array.as_ref().map(|a| a.clone_ref(py));
             args.push(array.into_pyobject(py)?.into_any());
         }

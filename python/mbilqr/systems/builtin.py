@@ -1,4 +1,5 @@
-"""The built-in systems: the paper's torque-limited pendulum, a cart-pole and an acrobot.
+"""The built-in systems: the paper's torque-limited pendulum, a cart-pole, an acrobot and a
+fully actuated two-link arm (two controls).
 
 Each function returns a fresh :class:`mbilqr.System` over an MJCF model shipped in
 ``mbilqr/systems/assets``. docs/systems.md gives their costs, start regions, timesteps and the
@@ -12,7 +13,7 @@ from pathlib import Path
 
 from mbilqr.systems.system import System
 
-__all__ = ["ASSETS", "BUILTIN", "acrobot", "cartpole", "pendulum"]
+__all__ = ["ASSETS", "BUILTIN", "acrobot", "arm", "cartpole", "pendulum"]
 
 ASSETS = Path(__file__).resolve().parent / "assets"
 """The folder of the built-in MJCF models."""
@@ -101,5 +102,39 @@ def acrobot() -> System:
     )
 
 
-BUILTIN = {"pendulum": pendulum, "cartpole": cartpole, "acrobot": acrobot}
+def arm() -> System:
+    """Two-link arm swing-up with both joints driven (two controls): the acrobot's links with a
+    motor on each hinge, at most 10 N m at the shoulder and 5 N m at the elbow (holding the arm
+    horizontal takes 19.6 N m, so the swing-up pumps with saturated torques); qpos = 0 both
+    links hanging down, the elbow angle relative to the upper link.
+
+    Features ``[sin q1, cos q1, sin q2, cos q2, q1dot, q2dot]``, goal ``[0, -1, 0, 1, 0, 0]``
+    (both links upright, at rest), ``Q = diag(1, 1, 1, 1, 0.1, 0.1)``, ``R = 0.01 I``,
+    ``Qf = 1000 I``, dt = 0.02 s, H = 150 (3 s), 100 iterations; starts
+    ``q1, q2 in [-pi/4, pi/4]``, ``q1dot, q2dot in [-1, 1]``; eps = 0.2.
+    """
+    return System(
+        ASSETS / "arm.xml",
+        angle_joints=["shoulder", "elbow"],
+        goal=[0.0, -1.0, 0.0, 1.0, 0.0, 0.0],
+        Q=[1.0, 1.0, 1.0, 1.0, 0.1, 0.1],
+        R=[0.01, 0.01],
+        Qf=[1000.0] * 6,
+        horizon=150,
+        iterations=100,
+        eps=0.2,
+        start_low=[-math.pi / 4, -math.pi / 4, -1.0, -1.0],
+        start_high=[math.pi / 4, math.pi / 4, 1.0, 1.0],
+        timestep=0.02,
+        name="arm",
+        origin="builtin:arm",
+    )
+
+
+BUILTIN = {
+    "pendulum": pendulum,
+    "cartpole": cartpole,
+    "acrobot": acrobot,
+    "arm": arm,
+}
 """The built-in systems by name."""
