@@ -56,7 +56,7 @@ import numpy.typing as npt
 
 from mbilqr.checks import count
 from mbilqr.checks import seed as check_seed
-from mbilqr.controllers import VARIANTS, GoalLqr
+from mbilqr.controllers import VARIANTS, GoalLqr, goal_linearization
 from mbilqr.errors import InvalidArgumentError
 from mbilqr.evaluation import evaluate, verify_basin
 from mbilqr.memory.assemble import next_solution_id
@@ -306,9 +306,14 @@ def removed_exemplars(entry: dict[str, Any], source: MemoryStore) -> dict[tuple[
 
 def _goal_exemplar(system: System, memory: _M, lqr: GoalLqr) -> _M:
     """One exemplar at the goal whose every law is the goal LQR's ``u = -K (x - x_G)``, with
-    the LQR's value terms ``V = 0, V_x = 0, V_xx = 2 P``, under a new solution id."""
+    the LQR's value terms ``V = 0, V_x = 0, V_xx = 2 P`` and, when the memory stores the TI
+    pass's ``Q_uu``, that of the LQR, ``Q_uu = 2 (R + B'PB)``, under a new solution id."""
     n, m = system.state_dim, system.control_dim
     gain = -np.asarray(lqr.K, dtype=np.float64).reshape(1, m, n)
+    quu = None
+    if memory.ti_quu is not None:
+        _, B, P, _ = goal_linearization(system)
+        quu = (2 * (system.R + B.T @ P @ B))[None]
     return type(memory).from_arrays(
         system.goal[None],
         np.zeros((1, m)),
@@ -318,6 +323,7 @@ def _goal_exemplar(system: System, memory: _M, lqr: GoalLqr) -> _M:
         values=np.zeros(1),
         value_gradients=np.zeros((1, n)),
         value_hessians=2 * np.asarray(lqr.P, dtype=np.float64)[None],
+        ti_quu=quu,
         solution_ids=np.array([next_solution_id(memory)], dtype=np.uint32),
         steps=np.zeros(1, dtype=np.uint32),
         lower=memory.lower,
