@@ -350,7 +350,7 @@ class Memory:
         """m, the control dimension."""
     @property
     def states(self) -> FloatArray:
-        """The states x_i, (N, n), read-only."""
+        """The states x_i, (N, n), read-only: a new copy at each access."""
     @property
     def controls(self) -> FloatArray:
         """The controls u_i, (N, m), read-only."""

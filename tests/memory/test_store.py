@@ -169,6 +169,8 @@ def test_views_are_read_only_and_zero_copy(memory: mbilqr.Memory, arrays: dict[s
         assert not view.flags.writeable and not view.flags.owndata
         with pytest.raises(ValueError):
             view.flat[0] = 1.0
+    # The states live once, in the tree's leaf blocks: each access is a fresh copy of them.
+    assert not np.shares_memory(memory.states, memory.states)
     np.testing.assert_array_equal(memory.solution_ids, arrays["solution_ids"])
     np.testing.assert_array_equal(memory.steps, arrays["steps"])
     assert memory.goal is None

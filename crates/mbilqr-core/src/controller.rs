@@ -626,7 +626,7 @@ impl Controller {
         let data = self.memory.exemplars();
         match (self.options.selection, &data.values) {
             (Selection::Value, Some(terms)) => {
-                let j = cheapest(terms, &data.states, x, found)?;
+                let j = cheapest(&self.memory, terms, x, found)?;
                 Ok(&found[j..=j])
             }
             // Selection::Nearest; a Selection::Value controller always has its terms
@@ -678,19 +678,24 @@ impl Controller {
             ),
         };
         let ui = &controls[i * m..i * m + m];
-        let xi = &data.states[i * n..i * n + n];
-        for (r, v) in u.iter_mut().enumerate() {
-            let mut y = ui[r];
-            if let Some(g) = gains {
-                let row = &g[(i * m + r) * n..(i * m + r) * n + n];
-                y += row
-                    .iter()
-                    .zip(x.iter().zip(xi))
-                    .map(|(k, (a, b))| k * (a - b))
-                    .sum::<f64>();
+        let Some(g) = gains else {
+            for (v, y) in u.iter_mut().zip(ui) {
+                *v = if overwrite { c * y } else { *v + c * y };
             }
-            *v = if overwrite { c * y } else { *v + c * y };
-        }
+            return;
+        };
+        self.memory.with_state(i, |xi| {
+            for (r, v) in u.iter_mut().enumerate() {
+                let row = &g[(i * m + r) * n..(i * m + r) * n + n];
+                let y = ui[r]
+                    + row
+                        .iter()
+                        .zip(x.iter().zip(xi))
+                        .map(|(k, (a, b))| k * (a - b))
+                        .sum::<f64>();
+                *v = if overwrite { c * y } else { *v + c * y };
+            }
+        });
     }
 }
 
@@ -700,12 +705,11 @@ impl Controller {
 ///
 /// Errors: a `c_i(x)` that is NaN (the terms overflow at this state) ([`Error::NonFinite`]).
 #[inline]
-fn cheapest(terms: &ValueTerms, states: &[f64], x: &[f64], found: &[Neighbor]) -> Result<usize> {
-    let n = x.len();
+fn cheapest(memory: &Memory, terms: &ValueTerms, x: &[f64], found: &[Neighbor]) -> Result<usize> {
     let mut best = (f64::INFINITY, u32::MAX, 0);
     for (j, nb) in found.iter().enumerate() {
         let i = nb.index as usize;
-        let c = terms.predicted(i, x, &states[i * n..i * n + n]);
+        let c = memory.with_state(i, |xi| terms.predicted(i, x, xi));
         if c.is_nan() {
             return Err(Error::NonFinite(
                 "the predicted cost-to-go (the value terms overflow at this state)".into(),
@@ -961,7 +965,7 @@ mod tests {
 
     /// The proposal `y_i` of exemplar `i` at `x`, and the Hessian of its law, from the arrays.
     fn proposal(memory: &Memory, variant: Variant, i: usize, x: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let d = memory.exemplars();
+        let (d, states) = (memory.exemplars(), memory.states());
         let (n, m) = (d.state_dim, d.control_dim);
         let u = match variant {
             Variant::CTi => &d.controls,
@@ -972,7 +976,7 @@ mod tests {
             .map(|r| {
                 u[i * m + r]
                     + (0..n)
-                        .map(|j| k[(i * m + r) * n + j] * (x[j] - d.states[i * n + j]))
+                        .map(|j| k[(i * m + r) * n + j] * (x[j] - states[i * n + j]))
                         .sum::<f64>()
             })
             .collect();
@@ -1143,11 +1147,11 @@ mod tests {
     /// The exemplar the value choice must take at `x`: the `k` nearest by brute force (ties
     /// to the lower index), among `allowed`, then the lowest `c_i(x)` (ties to the lower index).
     fn oracle(memory: &Memory, x: &[f64], k: usize, allowed: &[bool]) -> usize {
-        let data = memory.exemplars();
+        let (data, states) = (memory.exemplars(), memory.states());
         let w = &memory.metadata().weights;
         let d2 = |i: usize| -> f64 {
             (0..2)
-                .map(|j| w[j] * (x[j] - data.states[2 * i + j]).powi(2))
+                .map(|j| w[j] * (x[j] - states[2 * i + j]).powi(2))
                 .sum()
         };
         let mut pool: Vec<usize> = (0..memory.len()).filter(|&i| allowed[i]).collect();
@@ -1155,7 +1159,7 @@ mod tests {
         let terms = data.values.as_ref().unwrap();
         let c = |i: usize| -> f64 {
             let (g, h) = (&terms.gradients[2 * i..], &terms.hessians[4 * i..]);
-            let dx = [x[0] - data.states[2 * i], x[1] - data.states[2 * i + 1]];
+            let dx = [x[0] - states[2 * i], x[1] - states[2 * i + 1]];
             let quad =
                 dx[0] * (h[0] * dx[0] + h[1] * dx[1]) + dx[1] * (h[2] * dx[0] + h[3] * dx[1]);
             terms.values[i] + g[0] * dx[0] + g[1] * dx[1] + quad / 2.0

@@ -239,8 +239,8 @@ fn write_to<W: Write>(memory: &Memory, w: &mut W) -> io::Result<()> {
         head.extend_from_slice(&(v as u64).to_le_bytes());
     }
     out.put(&head)?;
-    let body = [Some(&d.states), Some(&d.controls), Some(&d.gains)];
-    for values in body
+    put_states(&mut out, memory)?;
+    for values in [Some(&d.controls), Some(&d.gains)]
         .into_iter()
         .chain([d.ti_gains.as_ref(), d.ti_controls.as_ref()])
     {
@@ -262,6 +262,22 @@ fn write_to<W: Write>(memory: &Memory, w: &mut W) -> io::Result<()> {
     let crc = out.crc.clone().finalize();
     out.inner.write_all(&crc.to_le_bytes())?;
     out.inner.flush()
+}
+
+/// Writes the states of `memory` (`N x n`, in exemplar order) from its tree, a chunk of rows
+/// at a time.
+fn put_states<W: Write>(out: &mut Checked<W>, memory: &Memory) -> io::Result<()> {
+    let n = memory.state_dim();
+    let rows = (CHUNK / (8 * n)).max(1);
+    let mut buf = vec![0.0; rows * n];
+    for start in (0..memory.len()).step_by(rows) {
+        let chunk = &mut buf[..(memory.len() - start).min(rows) * n];
+        for (r, row) in chunk.chunks_exact_mut(n).enumerate() {
+            memory.tree().point_into(start + r, row);
+        }
+        out.put_numbers(chunk)?;
+    }
+    Ok(())
 }
 
 /// Reads a memory of `len` bytes from `r` (a file at `path`, or bytes in memory).
@@ -561,6 +577,7 @@ mod tests {
         let m = memory();
         let back = from_bytes(&to_bytes(&m)).unwrap();
         assert_eq!(back.exemplars(), m.exemplars());
+        assert_eq!(back.states(), m.states());
         assert_eq!(back.metadata(), m.metadata());
     }
 
@@ -616,7 +633,8 @@ mod tests {
         for v in [d.state_dim, d.control_dim, d.len(), json.len()] {
             out.extend((v as u64).to_le_bytes());
         }
-        let f64s = [&d.states, &d.controls, &d.gains]
+        let states = memory.states();
+        let f64s = [&states, &d.controls, &d.gains]
             .into_iter()
             .chain(d.ti_gains.iter());
         for v in f64s.chain(d.ti_controls.iter()).flatten() {
@@ -637,18 +655,19 @@ mod tests {
 
     #[test]
     fn version_2_files_still_read_without_value_terms() {
-        let mut data = memory().exemplars().clone();
+        let mut data = memory().into_parts().0;
         (data.values, data.ti_quu) = (None, None);
         let old = Memory::new(data, memory().metadata().clone()).unwrap();
         let back = from_bytes(&v2_bytes(&old)).unwrap();
         assert_eq!(back.exemplars(), old.exemplars());
+        assert_eq!(back.states(), old.states());
         assert_eq!(back.metadata(), old.metadata());
         assert_eq!(
             to_bytes(&back)[8..12],
             VERSION.to_le_bytes(),
             "rewritten as the current version"
         );
-        let mut data = memory().exemplars().clone();
+        let mut data = memory().into_parts().0;
         data.ti_quu = None;
         let with_values = Memory::new(data, memory().metadata().clone()).unwrap();
         let v2_with_values = with_version(to_bytes(&with_values), 2);
@@ -660,12 +679,12 @@ mod tests {
 
     #[test]
     fn version_1_files_still_read_but_cannot_hold_ti_controls() {
-        let mut data = memory().exemplars().clone();
+        let mut data = memory().into_parts().0;
         (data.ti_controls, data.values, data.ti_quu) = (None, None, None);
         let old = Memory::new(data, memory().metadata().clone()).unwrap();
         let back = from_bytes(&with_version(to_bytes(&old), 1)).unwrap();
         assert_eq!(to_bytes(&back), to_bytes(&old));
-        let mut data = memory().exemplars().clone();
+        let mut data = memory().into_parts().0;
         (data.values, data.ti_quu) = (None, None);
         let with_controls = Memory::new(data, memory().metadata().clone()).unwrap();
         let v1_with_controls = with_version(to_bytes(&with_controls), 1);
@@ -679,11 +698,12 @@ mod tests {
     /// to the same memory; one that sets those bits is corrupt.
     #[test]
     fn version_3_files_still_read_without_quu() {
-        let mut data = memory().exemplars().clone();
+        let mut data = memory().into_parts().0;
         data.ti_quu = None;
         let old = Memory::new(data, memory().metadata().clone()).unwrap();
         let back = from_bytes(&with_version(to_bytes(&old), 3)).unwrap();
         assert_eq!(back.exemplars(), old.exemplars());
+        assert_eq!(back.states(), old.states());
         assert!(back.exemplars().ti_quu.is_none());
         let v3_with_quu = with_version(to_bytes(&memory()), 3);
         assert!(matches!(from_bytes(&v3_with_quu), Err(Error::Corrupt(_))));

@@ -10,7 +10,10 @@
 //! and a free-form JSON object (system name, `dt`, costs, ...), and a [`KdTree`] over the
 //! states built with the weights.
 //!
-//! All arrays are row-major: `states` is `N x n`, `gains` is `N` blocks of `m x n`.
+//! All arrays are row-major: `states` is `N x n`, `gains` is `N` blocks of `m x n`. A
+//! [`Memory`] keeps the states in one place only, its [`KdTree`] (which stores them
+//! unscaled, in its leaf blocks): [`Memory::state`] and [`Memory::states`] give them back
+//! exactly, and the `states` of [`Memory::exemplars`] is empty.
 
 use serde_json::{Map, Value};
 
@@ -83,14 +86,15 @@ impl Exemplars {
         }
     }
 
-    /// The number of exemplars `N`, `states.len() / n`.
+    /// The number of exemplars `N`, the length of `steps` (`states.len() / n` where the
+    /// states are here: see [`Memory::exemplars`]).
     pub fn len(&self) -> usize {
-        self.states.len() / self.state_dim.max(1)
+        self.steps.len()
     }
 
     /// True when there are no exemplars.
     pub fn is_empty(&self) -> bool {
-        self.states.is_empty()
+        self.steps.is_empty()
     }
 
     /// Checks `n, m >= 1`, every length against `N` and that every value is finite.
@@ -107,7 +111,7 @@ impl Exemplars {
                 self.states.len()
             )));
         }
-        let len = self.len();
+        let len = self.states.len() / n;
         if len > u32::MAX as usize {
             return Err(Error::InvalidArgument(format!(
                 "{len} exemplars exceed u32::MAX"
@@ -261,9 +265,11 @@ impl Memory {
     pub fn new(data: Exemplars, meta: Metadata) -> Result<Self> {
         data.validate()?;
         meta.validate(data.state_dim, data.control_dim)?;
-        // The controllers read these at random: keep large ones on huge pages.
+        // The controllers read these at random: keep large ones on huge pages. The states
+        // go to the tree, which keeps them (the only copy) in its leaf blocks.
+        let mut data = data;
+        let states = pages::huge_copy(std::mem::take(&mut data.states));
         let data = Exemplars {
-            states: pages::huge_copy(data.states),
             controls: pages::huge_copy(data.controls),
             gains: pages::huge_copy(data.gains),
             ti_gains: data.ti_gains.map(pages::huge_copy),
@@ -272,7 +278,7 @@ impl Memory {
             ..data
         };
         let weights = (!meta.weights.iter().all(|&w| w == 1.0)).then_some(&meta.weights[..]);
-        let tree = KdTree::new(&data.states, data.state_dim, weights)?;
+        let tree = KdTree::from_rows(states, data.state_dim, weights)?;
         Ok(Memory { data, meta, tree })
     }
 
@@ -305,7 +311,7 @@ impl Memory {
         let data = Exemplars {
             state_dim: first.data.state_dim,
             control_dim: first.data.control_dim,
-            states: cat(|d| &d.states),
+            states: parts.iter().flat_map(|p| p.states()).collect(),
             controls: cat(|d| &d.controls),
             gains: cat(|d| &d.gains),
             ti_gains: with_ti.then(|| {
@@ -357,7 +363,13 @@ impl Memory {
         let data = Exemplars {
             state_dim: n,
             control_dim: m,
-            states: rows(&self.data.states, n),
+            states: {
+                let mut states = vec![0.0; indices.len() * n];
+                for (row, &i) in states.chunks_exact_mut(n).zip(indices) {
+                    self.tree.point_into(i, row);
+                }
+                states
+            },
             controls: rows(&self.data.controls, m),
             gains: rows(&self.data.gains, m * n),
             ti_gains: self.data.ti_gains.as_deref().map(|t| rows(t, m * n)),
@@ -390,9 +402,39 @@ impl Memory {
         self.data.control_dim
     }
 
-    /// The exemplar arrays.
+    /// The exemplar arrays but the states, which the tree keeps: here `states` is empty
+    /// (see [`Memory::state`], [`Memory::states`]).
     pub fn exemplars(&self) -> &Exemplars {
         &self.data
+    }
+
+    /// The state `x_i` of exemplar `i` into `out` (`n` values), exactly as it was given.
+    ///
+    /// Errors: `i >= N` or `out.len() != n` ([`Error::InvalidArgument`]).
+    pub fn state(&self, i: usize, out: &mut [f64]) -> Result<()> {
+        self.tree.point(i, out)
+    }
+
+    /// Every state, `N x n` row-major in exemplar order: a copy, exactly as given.
+    pub fn states(&self) -> Vec<f64> {
+        self.tree.points()
+    }
+
+    /// `f(x_i)` for the state `x_i` of exemplar `i < N`, read into a stack buffer where `n <=
+    /// 16` (the heap beyond): what the controllers use at every step.
+    #[inline(always)]
+    pub(crate) fn with_state<R>(&self, i: usize, f: impl FnOnce(&[f64]) -> R) -> R {
+        let n = self.state_dim();
+        let mut stack = [0.0; 16];
+        let mut heap = Vec::new();
+        let x = if n <= stack.len() {
+            &mut stack[..n]
+        } else {
+            heap.resize(n, 0.0);
+            &mut heap[..]
+        };
+        self.tree.point_into(i, x);
+        f(x)
     }
 
     /// The metadata.
@@ -407,7 +449,8 @@ impl Memory {
 
     /// Takes the memory apart into its arrays and metadata.
     pub fn into_parts(self) -> (Exemplars, Metadata) {
-        (self.data, self.meta)
+        let states = self.states();
+        (Exemplars { states, ..self.data }, self.meta)
     }
 }
 
@@ -488,7 +531,7 @@ mod tests {
         assert_eq!(ab.len(), 4);
         assert_eq!(ab.exemplars().solution_ids, vec![0, 0, 1, 1]);
         let s = ab.select(&[3, 0]).unwrap();
-        assert_eq!(s.exemplars().states, vec![1.0, 1.0, 0.0, 0.0]);
+        assert_eq!(s.states(), vec![1.0, 1.0, 0.0, 0.0]);
         assert_eq!(s.exemplars().gains, vec![3.0, 4.0, 1.0, 2.0]);
         assert!(matches!(ab.select(&[4]), Err(Error::InvalidArgument(_))));
         assert!(matches!(

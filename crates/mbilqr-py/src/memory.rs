@@ -306,11 +306,15 @@ impl PyMemory {
         self.inner.control_dim()
     }
 
-    /// The states x_i, (N, n), read-only.
+    /// The states x_i, (N, n), read-only: a new copy at each access, since the memory keeps
+    /// its states only in the k-d tree's leaf blocks.
     #[getter]
     fn states<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyArray<f64, Ix2>>> {
         let m = &slf.get().inner;
-        view(slf, &m.exemplars().states, Ix2(m.len(), m.state_dim()))
+        let states = slf.py().detach(|| m.states());
+        let arr = PyArray::from_vec(slf.py(), states).reshape([m.len(), m.state_dim()])?;
+        arr.getattr("flags")?.setattr("writeable", false)?;
+        Ok(arr)
     }
 
     /// The controls u_i, (N, m), read-only.

@@ -150,8 +150,8 @@ def _ilqr_timing(system: System, solves: int, seed: int) -> dict[str, float]:
 
 def _phase_run(system: System, memory: Memory, seed: int) -> tuple[list[Any], Any]:
     """The training trajectories of ``memory`` and one C-TI run, both as feature arrays."""
-    ids = memory.solution_ids
-    trajectories = [memory.states[ids == i] for i in np.unique(ids)]
+    ids, states = memory.solution_ids, memory.states
+    trajectories = [states[ids == i] for i in np.unique(ids)]
     run = evaluate(
         system, memory.controller("C-TI"), n_tests=1, seed=seed, keep_trajectories=True
     ).trajectories

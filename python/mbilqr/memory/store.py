@@ -214,7 +214,8 @@ class MemoryStore:
 
     @property
     def states(self) -> NDArray[np.float64]:
-        """The states x_i, (N, n), a read-only view."""
+        """The states x_i, (N, n), read-only: a new copy at each access (the memory keeps its
+        states once, in the k-d tree's leaf blocks); keep it in a variable inside loops."""
         return self._core.states
 
     @property

@@ -1,29 +1,24 @@
-//! Construction: median splits on the widest dimension, leaves ordered by index, and the
-//! cache-line layout of the nodes and the leaf blocks.
+//! Construction: median splits on the widest (scaled) dimension, leaves ordered by index,
+//! and the cache-line layout of the nodes and the leaf blocks.
 //!
-//! The build works in place in the buffer that ends up holding the leaf blocks: the scaled
-//! rows are copied to its front (`len x dim`, row-major; the blocks need at least that much
-//! room, as a leaf holds at most [`LEAF_SIZE`] rows), each node's rows are split in place by
-//! a selection that swaps whole rows, the two children of a node of at least [`PAR_ROWS`]
-//! rows are built in parallel (`rayon::join`, on disjoint rows, so that the tree does not
-//! depend on the number of threads), and the leaves are finally turned into their blocks
-//! from the last to the first (block `j` starts at or after the rows of leaf `j`, and ends at
-//! or before the rows of leaf `j + 1`). Besides the tree itself, the build allocates nothing
+//! The build works in place in the rows it is given, which end up as the leaf blocks: each
+//! node's rows are split in place by a selection that swaps whole rows (on the unscaled
+//! coordinate, whose order is that of the scaled one, `s_j >= 0`), the two children of a node
+//! of at least [`PAR_ROWS`] rows are built in parallel (`rayon::join`, on disjoint rows, so
+//! that the tree does not depend on the number of threads), and each leaf's rows are finally
+//! turned into its block where they lie. Besides the tree itself, the build allocates nothing
 //! that grows with the number of points.
 
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering::Relaxed};
 
 use rayon::prelude::*;
 
-use super::{Error, KdTree, LEAF_SIZE, Line, Node, Result, boundary, ensure_finite, scale_row};
+use super::{Error, KdTree, LEAF_SIZE, Line, Node, Result, boundary, ensure_finite};
 use crate::dense::{Dim, Dynamic, Fixed};
 use crate::pages;
 
 /// The fewest rows of a node whose two children are built in parallel.
 const PAR_ROWS: usize = 1 << 15;
-
-/// The values of the leaf-block buffer that one task fills (2 MiB, a huge page).
-const FILL_CHUNK: usize = 1 << 18;
 
 /// The most keys sampled to choose the pivots of one selection step.
 const SAMPLE: usize = 512;
@@ -33,14 +28,23 @@ const SPREAD_MIN: usize = 16;
 
 impl KdTree {
     /// Builds the tree over `points` (`len x dim`, row-major) with optional weights `w`
-    /// (`dim` values, each finite and `>= 0`; the metric of the module docs).
+    /// (`dim` values, each finite and `>= 0`; the metric of the module docs), from a copy of
+    /// the points (see [`KdTree::from_rows`], which builds in place).
+    ///
+    /// Errors: as [`KdTree::from_rows`].
+    pub fn new(points: &[f64], dim: usize, weights: Option<&[f64]>) -> Result<Self> {
+        Self::from_rows(pages::huge_copy_of(points), dim, weights)
+    }
+
+    /// Builds the tree over `points` (`len x dim`, row-major), which it keeps, reordered into
+    /// its leaf blocks: no copy of the points is made ([`KdTree::points`] gives them back).
     ///
     /// Errors: `dim == 0` or a length mismatch ([`Error::Shape`]), non-finite points or
     /// weights ([`Error::NonFinite`]), a negative weight ([`Error::InvalidArgument`]), more
     /// than `u32::MAX` points or a `dim` whose leaf blocks cannot be allocated
     /// ([`Error::InvalidArgument`]), and points whose distances could overflow
     /// ([`Error::InvalidArgument`], see [`check_extent`]).
-    pub fn new(points: &[f64], dim: usize, weights: Option<&[f64]>) -> Result<Self> {
+    pub fn from_rows(points: Vec<f64>, dim: usize, weights: Option<&[f64]>) -> Result<Self> {
         if dim == 0 || !points.len().is_multiple_of(dim) {
             return Err(Error::Shape(format!(
                 "{} point values do not form rows of dimension {dim}",
@@ -53,27 +57,35 @@ impl KdTree {
                 "{len} points exceed u32::MAX"
             )));
         }
-        ensure_finite("points", points)?;
+        // A leaf's block must be allocatable; without points, no `dim`-sized buffer is made.
+        crate::error::buffer_len("the leaf blocks", &[LEAF_SIZE, dim])?;
+        ensure_finite("points", &points)?;
         let scale = weights.map(|w| scales(w, dim)).transpose()?;
+        let factors = match (&scale, points.is_empty()) {
+            (Some(s), _) => s.clone(),
+            (None, true) => Vec::new(),
+            (None, false) => vec![1.0; dim],
+        };
+        if !points.is_empty() {
+            check_extent(&points, &factors)?;
+        }
         let depth = tree_depth(len);
-        let blocks = crate::error::buffer_len("the leaf blocks", &[LEAF_SIZE << depth, dim])?;
-        let buf = scaled_rows(points, dim, scale.as_deref(), blocks);
-        check_extent(&buf[..points.len()], dim)?;
         Ok(by_dim!(dim,
-            const D => Self::from_scaled(Fixed::<D>, buf, len, depth, scale),
-            _ => Self::from_scaled(Dynamic(dim), buf, len, depth, scale),
+            const D => Self::from_checked(Fixed::<D>, points, depth, scale, factors),
+            _ => Self::from_checked(Dynamic(dim), points, depth, scale, factors),
         ))
     }
 
-    /// Builds the tree over the scaled, validated rows at the front of `buf`, whose length is
-    /// that of the leaf blocks of a tree of depth `depth` over `len` rows.
-    fn from_scaled<D: Dim + Send + Sync>(
+    /// Builds the tree of depth `depth` over the validated rows `buf` (`len x dim`) with the
+    /// factors `s_j`.
+    fn from_checked<D: Dim + Send + Sync>(
         dim: D,
         mut buf: Vec<f64>,
-        len: usize,
         depth: u32,
         scale: Option<Vec<f64>>,
+        factors: Vec<f64>,
     ) -> Self {
+        let len = buf.len() / dim.get();
         let internal = (1usize << depth) - 1;
         let mut index: Vec<u32> = (0..len as u32).collect();
         let splits: Vec<Split> = (0..internal).map(|_| Split::default()).collect();
@@ -81,9 +93,14 @@ impl KdTree {
             dim,
             len,
             splits: &splits,
+            factors: &factors,
         };
-        builder.build(0, &mut buf[..len * dim.get()], &mut index, 0);
-        let position = into_blocks(dim, &mut buf, &mut index, depth);
+        builder.build(0, &mut buf, &mut index, 0);
+        into_blocks(dim, &mut buf, &mut index, depth);
+        let mut position = vec![0u32; len];
+        for (pos, &i) in index.iter().enumerate() {
+            position[i as usize] = pos as u32;
+        }
         let mut nodes = vec![Line::default(); (internal + 1).div_ceil(4)];
         for (i, split) in splits.into_iter().enumerate() {
             nodes[(i + 1) / 4].0[(i + 1) % 4] = Node {
@@ -96,6 +113,7 @@ impl KdTree {
             dim: dim.get(),
             depth,
             scale,
+            factors,
             internal,
             nodes,
             points: buf,
@@ -105,35 +123,29 @@ impl KdTree {
     }
 }
 
-/// The buffer of the leaf blocks (`blocks` values, in memory advised for huge pages), with
-/// the scaled rows `s_j p_ij` at its front and `+inf` after them, written by the threads of
-/// the current rayon pool in chunks of [`FILL_CHUNK`] values, so that they share its first
-/// touch (page faults and zeroing, which dominate a plain copy of fresh memory).
-fn scaled_rows(points: &[f64], dim: usize, scale: Option<&[f64]>, blocks: usize) -> Vec<f64> {
-    let mut buf = pages::huge_zeros(blocks);
-    let (front, back) = buf.split_at_mut(points.len());
-    let rows = FILL_CHUNK / dim * dim;
-    front
-        .par_chunks_mut(rows)
-        .zip(points.par_chunks(rows))
-        .for_each(|(to, from)| {
-            to.copy_from_slice(from);
-            if let Some(s) = scale {
-                to.chunks_exact_mut(dim).for_each(|row| scale_row(row, s));
-            }
+/// Checks that every scaled value `s_j p_ij` and every squared distance between the scaled
+/// points is finite: with `r_j` their spread in dimension `j`, `dim · max_j r_j²` must be
+/// finite (it bounds every `d² = Σ_j (s_j p_aj - s_j p_bj)²`), so that no distance of the
+/// memory overflows to `inf` and ties at `inf` cannot hand the query to the lowest index
+/// ([`Error::InvalidArgument`]). One pass over the (finite) points.
+fn check_extent(p: &[f64], factors: &[f64]) -> Result<()> {
+    let dim = factors.len();
+    let (mut min, mut max) = (vec![f64::INFINITY; dim], vec![f64::NEG_INFINITY; dim]);
+    for row in p.chunks_exact(dim) {
+        for (j, &v) in row.iter().enumerate() {
+            min[j] = min[j].min(v);
+            max[j] = max[j].max(v);
+        }
+    }
+    let mut widest = 0.0f64;
+    for j in (0..dim).filter(|&j| max[j] >= min[j]) {
+        let (lo, hi) = (factors[j] * min[j], factors[j] * max[j]);
+        widest = widest.max(match lo.is_finite() && hi.is_finite() {
+            true => hi - lo,
+            false => f64::INFINITY,
         });
-    back.par_chunks_mut(FILL_CHUNK)
-        .for_each(|to| to.fill(f64::INFINITY));
-    buf
-}
-
-/// Checks that every squared distance between the scaled points `p` (`len x dim`) is finite:
-/// with `r_j = max_i p_ij - min_i p_ij`, `dim · max_j r_j²` must be finite (it bounds every
-/// `d² = Σ_j (p_aj - p_bj)²`), so that no distance of the memory overflows to `inf` and ties
-/// at `inf` cannot hand the query to the lowest index ([`Error::InvalidArgument`]).
-fn check_extent(p: &[f64], dim: usize) -> Result<()> {
-    let widest = widest(Dynamic(dim), p).1.max(0.0);
-    if p.iter().all(|v| v.is_finite()) && (widest * widest * dim as f64).is_finite() {
+    }
+    if widest.is_finite() && (widest * widest * dim as f64).is_finite() {
         Ok(())
     } else {
         Err(Error::InvalidArgument(format!(
@@ -169,9 +181,10 @@ fn split_row(len: usize, node: usize) -> usize {
     boundary(len, 2 * (node + 1 - (1 << level)) + 1, level + 1)
 }
 
-/// The dimension with the largest `max - min` over the rows `rows` (`len x dim`; the first
-/// on ties), and that largest `max - min` (`-inf` without rows); one pass per 8 dimensions.
-fn widest<D: Dim>(dim: D, rows: &[f64]) -> (usize, f64) {
+/// The dimension with the largest spread `s_j max_i p_ij - s_j min_i p_ij` of the scaled
+/// rows `rows` (`len x dim`, unscaled; the first on ties), and that spread (`-inf` without
+/// rows); one pass per 8 dimensions. As `s_j >= 0`, it is the spread of the scaled values.
+fn widest<D: Dim>(dim: D, rows: &[f64], factors: &[f64]) -> (usize, f64) {
     let d = dim.get();
     let mut best = (0, f64::NEG_INFINITY);
     for j0 in (0..d).step_by(8) {
@@ -184,8 +197,9 @@ fn widest<D: Dim>(dim: D, rows: &[f64]) -> (usize, f64) {
             }
         }
         for t in 0..w {
-            if max[t] - min[t] > best.1 {
-                best = (j0 + t, max[t] - min[t]);
+            let s = factors[j0 + t];
+            if max[t] >= min[t] && s * max[t] - s * min[t] > best.1 {
+                best = (j0 + t, s * max[t] - s * min[t]);
             }
         }
     }
@@ -206,11 +220,12 @@ struct Builder<'a, D> {
     dim: D,
     len: usize,
     splits: &'a [Split],
+    factors: &'a [f64],
 }
 
 impl<D: Dim + Send + Sync> Builder<'_, D> {
     /// Splits `rows` (the tree rows `lo..`, with their original indices `index`) of node
-    /// `node` at their median on the widest dimension, then builds its children, in parallel
+    /// `node` at their median on the widest scaled dimension (split value `s_j p_mid,j`), then builds its children, in parallel
     /// for at least [`PAR_ROWS`] rows.
     fn build(&self, node: usize, rows: &mut [f64], index: &mut [u32], lo: usize) {
         if node >= self.splits.len() {
@@ -218,14 +233,14 @@ impl<D: Dim + Send + Sync> Builder<'_, D> {
         }
         let (d, n) = (self.dim.get(), index.len());
         let mid = split_row(self.len, node);
-        let sd = widest(self.dim, rows).0;
+        let sd = widest(self.dim, rows, self.factors).0;
         let mut part = Rows {
             dim: self.dim,
             v: rows,
             ix: index,
         };
         part.select(mid - lo, sd);
-        let val = part.key(mid - lo, sd);
+        let val = self.factors[sd] * part.key(mid - lo, sd);
         self.splits[node].val.store(val.to_bits(), Relaxed);
         self.splits[node].dim.store(sd as u32, Relaxed);
         let (left, right) = part.v.split_at_mut((mid - lo) * d);
@@ -397,37 +412,67 @@ impl<D: Dim> Rows<'_, D> {
     }
 }
 
-/// Turns the leaf-ordered rows at the front of `buf` (`len x dim`, `len = index.len()`) into
-/// the leaf blocks of the module docs, in place, each leaf's rows ordered by original
-/// index (and `index` with them); returns `position`, the tree row of each original index.
-///
-/// Leaf `j` holds the rows `lo_j..lo_{j+1}` with `lo_j = floor(j len / 2^depth) <=
-/// LEAF_SIZE j`, so its block, from `LEAF_SIZE j` rows' worth of values, starts at or after its
-/// rows and ends at or before the rows of the next leaf: from the last leaf to the first,
-/// each block overwrites only rows already moved.
-fn into_blocks<D: Dim>(dim: D, buf: &mut [f64], index: &mut [u32], depth: u32) -> Vec<u32> {
-    let (d, len) = (dim.get(), index.len());
-    let mut position = vec![0u32; len];
-    let mut block = vec![f64::INFINITY; LEAF_SIZE * d];
-    let mut rows = [(0u32, 0usize); LEAF_SIZE];
-    for leaf in (0..1usize << depth).rev() {
-        let (lo, hi) = (boundary(len, leaf, depth), boundary(len, leaf + 1, depth));
-        let rows = &mut rows[..hi - lo];
-        for (slot, pos) in rows.iter_mut().zip(lo..hi) {
-            *slot = (index[pos], pos);
-        }
-        rows.sort_unstable();
-        block.fill(f64::INFINITY);
-        for (r, &(i, pos)) in rows.iter().enumerate() {
-            for (j, &v) in buf[pos * d..pos * d + d].iter().enumerate() {
-                block[j * LEAF_SIZE + r] = v;
-            }
-            index[lo + r] = i;
-            position[i as usize] = (lo + r) as u32;
-        }
-        buf[leaf * LEAF_SIZE * d..(leaf + 1) * LEAF_SIZE * d].copy_from_slice(&block);
+/// Turns the leaf-ordered rows `buf` (`len x dim`, `len = index.len()`) into the leaf
+/// blocks of the module docs where they lie, each leaf's rows ordered by original index (and
+/// `index` with them): leaf `j`'s rows `lo..hi` become, in `buf[lo dim..hi dim]`, the values
+/// of coordinate 0 of its rows, then those of coordinate 1, ...; in parallel by subtree.
+fn into_blocks<D: Dim + Send + Sync>(dim: D, buf: &mut [f64], index: &mut [u32], depth: u32) {
+    let len = index.len();
+    let leaves = 1usize << depth;
+    // At most 64 parallel tasks, each a run of whole leaves.
+    let tasks = leaves.min(64);
+    let mut bounds: Vec<usize> = (0..=tasks)
+        .map(|t| boundary(len, t * leaves / tasks, depth))
+        .collect();
+    bounds.dedup();
+    let mut parts = Vec::with_capacity(tasks);
+    let (mut rest_v, mut rest_i) = (buf, index);
+    for w in bounds.windows(2) {
+        let (v, tail_v) = rest_v.split_at_mut((w[1] - w[0]) * dim.get());
+        let (i, tail_i) = rest_i.split_at_mut(w[1] - w[0]);
+        parts.push((w[0], v, i));
+        (rest_v, rest_i) = (tail_v, tail_i);
     }
-    position
+    parts.into_par_iter().for_each(|(first, v, ix)| {
+        let mut leaf = ((((first as u64 + 1) << depth) - 1) / len as u64) as usize;
+        let (mut at, end) = (first, first + ix.len());
+        let (mut rows, mut block) = ([(0u32, 0usize); LEAF_SIZE], [0.0; LEAF_SIZE * 64]);
+        while at < end {
+            let hi = boundary(len, leaf + 1, depth);
+            let (c, d) = (hi - at, dim.get());
+            let base = at - first;
+            let rows = &mut rows[..c];
+            for (r, slot) in rows.iter_mut().enumerate() {
+                *slot = (ix[base + r], base + r);
+            }
+            rows.sort_unstable();
+            transpose_leaf(d, c, rows, v, &mut block);
+            for (r, &(i, _)) in rows.iter().enumerate() {
+                ix[base + r] = i;
+            }
+            (at, leaf) = (hi, leaf + 1);
+        }
+    });
+}
+
+/// Writes the rows `rows` (`(index, row)` in index order, `c` of them, rows of `d` values in
+/// `v`) as one block by coordinate over their own span of `v`, through `scratch` (a stack
+/// buffer for `c d <= 1024` values, the heap beyond).
+fn transpose_leaf(d: usize, c: usize, rows: &[(u32, usize)], v: &mut [f64], scratch: &mut [f64]) {
+    let mut heap = Vec::new();
+    let block: &mut [f64] = if c * d <= scratch.len() {
+        &mut scratch[..c * d]
+    } else {
+        heap.resize(c * d, 0.0);
+        &mut heap
+    };
+    for (r, &(_, row)) in rows.iter().enumerate() {
+        for j in 0..d {
+            block[j * c + r] = v[row * d + j];
+        }
+    }
+    let start = rows.iter().map(|&(_, row)| row).min().unwrap_or(0);
+    v[start * d..start * d + c * d].copy_from_slice(block);
 }
 
 #[cfg(test)]

@@ -13,20 +13,23 @@
 //!
 //! **Layout.** A balanced tree of median splits on the widest dimension, stored implicitly
 //! (node `i` has children `2i + 1`, `2i + 2`, every leaf at the same depth), with all leaves
-//! holding at most [`LEAF_SIZE`] points. The scaled points are reordered by leaf, and the
-//! original index of each tree row is kept beside it. Leaf `j` of the `2^depth` leaves holds
-//! the tree rows `floor(j N / 2^depth)..floor((j + 1) N / 2^depth)` (see `boundary`), so the
-//! 1-NN hot path computes a leaf's rows without a table. Within a leaf the rows are ordered by
-//! original index, so that the first row of a leaf at a given `d²` is also the one of lowest
-//! index. Each leaf's points are one block of
-//! `LEAF_SIZE x dim` values stored by coordinate (the `LEAF_SIZE` values of coordinate 0, then
-//! those of coordinate 1, ...; unused slots hold `+inf`), so that the 1-NN distance pass
-//! computes the `d²` of all rows of a leaf with SIMD, each still summed over `j` in index
-//! order, bit for bit the formula above. Internal
-//! nodes (split value, split dimension and the first row of the right child) are stored four
-//! to a cache line in the implicit order shifted by one, so that the four grandchildren of a
-//! node share one line; the 1-NN search prefetches that line, and at the last internal level
-//! the rows of both leaves, while it works on the node.
+//! holding at most [`LEAF_SIZE`] points. Leaf `j` of the `2^depth` leaves holds the tree rows
+//! `lo_j..lo_{j+1}` with `lo_j = floor(j N / 2^depth)` (see `boundary`), so the 1-NN hot path
+//! computes a leaf's rows without a table, and the original index of each tree row is kept
+//! beside it. The tree holds the points themselves, **unscaled**, so that a
+//! [`crate::Memory`] keeps its states only here (one copy, [`KdTree::point`] and
+//! [`KdTree::points`] give them back exactly, in the original order): leaf `j`'s `c_j` rows
+//! take the `c_j x dim` values from `lo_j · dim`, stored by coordinate (the `c_j` values of
+//! coordinate 0, then those of coordinate 1, ...; no padding), and within a leaf the rows are
+//! ordered by original index, so that the first row of a leaf at a given `d²` is also the one
+//! of lowest index. The searches scale each stored value as they read it (`s_j p_j`, the
+//! product the formula above rounds), so the distances are bit for bit those of the formula;
+//! the 1-NN distance pass computes the `d²` of [`LEAF_SIZE`] lanes at once with SIMD, each
+//! still summed over `j` in index order, and discards the lanes past the leaf's rows. Internal
+//! nodes (split value `s_j p_j`, split dimension and the first row of the right child) are
+//! stored four to a cache line in the implicit order shifted by one, so that the four
+//! grandchildren of a node share one line; the 1-NN search prefetches that line, and at the
+//! last internal level the rows of both leaves, while it works on the node.
 //!
 //! **Batches.** [`KdTree::knn_batch`] with `k = 1`, and the controllers' batches, take the
 //! leaf-ordered path for at least 512 rows and `dim <= 8`. A batch of more than
@@ -43,6 +46,8 @@
 //! **Single use.** [`UsedMask`] marks exemplars as spent; [`KdTree::knn_unused`] then finds
 //! the nearest *unused* points with the same exactness, skipping spent rows and whole spent
 //! leaves.
+
+use rayon::prelude::*;
 
 use crate::error::{Error, Result, ensure_finite};
 
@@ -182,6 +187,9 @@ pub struct KdTree {
     dim: usize,
     depth: u32,
     scale: Option<Vec<f64>>,
+    /// `s_j` of every coordinate (ones without weights; none for an empty tree): the factor
+    /// of a stored value.
+    factors: Vec<f64>,
     internal: usize,
     nodes: Vec<Line>,
     points: Vec<f64>,
@@ -218,11 +226,79 @@ pub fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
 }
 
 impl KdTree {
-    /// The points of leaf `leaf`: coordinate `j` of its row `r` (tree row `lo + r`) is
-    /// `block[j * LEAF_SIZE + r]`; unused slots hold `+inf`.
+    /// The rows `lo..hi` of leaf `leaf` (see [`boundary`]).
     #[inline(always)]
-    fn block(&self, leaf: usize) -> &[f64] {
-        &self.points[leaf * LEAF_SIZE * self.dim..(leaf + 1) * LEAF_SIZE * self.dim]
+    fn leaf_rows(&self, leaf: usize) -> (usize, usize) {
+        let len = self.len();
+        (
+            boundary(len, leaf, self.depth),
+            boundary(len, leaf + 1, self.depth),
+        )
+    }
+
+    /// The points of leaf `leaf` and their count `c`: coordinate `j` of its row `r` (tree row
+    /// `lo + r`) is `block[j * c + r]`, unscaled.
+    #[inline(always)]
+    fn block(&self, leaf: usize) -> (&[f64], usize) {
+        let (lo, hi) = self.leaf_rows(leaf);
+        (&self.points[lo * self.dim..hi * self.dim], hi - lo)
+    }
+
+    /// The leaf holding tree row `pos < len`: the `j` with `lo_j <= pos < lo_{j+1}`, that is
+    /// `j = floor(((pos + 1) 2^depth - 1) / N)` (the inverse of [`boundary`]).
+    #[inline(always)]
+    fn leaf_of(&self, pos: usize) -> usize {
+        ((((pos as u64 + 1) << self.depth) - 1) / self.len() as u64) as usize
+    }
+
+    /// Point `i` (its original row), unscaled, exactly as it was given, into `out` (`dim`
+    /// values).
+    ///
+    /// Errors: `i >= len` or `out.len() != dim` ([`Error::InvalidArgument`]).
+    ///
+    /// ```
+    /// let tree = mbilqr_core::KdTree::new(&[3.0, 1.0, 0.1, 2.0], 2, Some(&[2.0, 0.5])).unwrap();
+    /// let mut x = [0.0; 2];
+    /// tree.point(1, &mut x).unwrap();
+    /// assert_eq!(x, [0.1, 2.0]);
+    /// ```
+    pub fn point(&self, i: usize, out: &mut [f64]) -> Result<()> {
+        if i >= self.len() || out.len() != self.dim {
+            return Err(Error::InvalidArgument(format!(
+                "point {i} into {} values: the tree holds {} points of dimension {}",
+                out.len(),
+                self.len(),
+                self.dim
+            )));
+        }
+        self.point_into(i, out);
+        Ok(())
+    }
+
+    /// Point `i < len` into `out` (`dim` values), unchecked but for the slice bounds.
+    #[inline(always)]
+    pub(crate) fn point_into(&self, i: usize, out: &mut [f64]) {
+        let pos = self.position[i] as usize;
+        let (lo, hi) = self.leaf_rows(self.leaf_of(pos));
+        let (block, c) = (&self.points[lo * self.dim..hi * self.dim], hi - lo);
+        for (j, x) in out.iter_mut().enumerate() {
+            *x = block[j * c + pos - lo];
+        }
+    }
+
+    /// Every point in its original order (`len x dim`, row-major), unscaled: the array the
+    /// tree was built from, bit for bit.
+    pub fn points(&self) -> Vec<f64> {
+        let d = self.dim;
+        let mut out = vec![0.0; self.len() * d];
+        out.par_chunks_mut(d.max(1) * 4096)
+            .enumerate()
+            .for_each(|(chunk, rows)| {
+                for (r, row) in rows.chunks_exact_mut(d).enumerate() {
+                    self.point_into(chunk * 4096 + r, row);
+                }
+            });
+        out
     }
 
     /// Internal node `node` (`< internal`).
@@ -306,14 +382,6 @@ impl KdTree {
         self.for_each_leaf(2 * node + 2, mid, hi, f);
     }
 
-    /// The leaf holding tree row `pos`.
-    fn leaf_of(&self, pos: usize) -> usize {
-        let mut node = 0;
-        while node < self.internal {
-            node = 2 * node + 1 + usize::from(pos >= self.split(node).mid as usize);
-        }
-        node - self.internal
-    }
 }
 
 /// `row_j <- s_j row_j`.

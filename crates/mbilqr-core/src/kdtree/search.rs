@@ -2,7 +2,7 @@
 
 use super::mask::{Mask, NoMask};
 use super::{
-    KdTree, LEAF_SIZE, Neighbor, PRUNE_SLACK, Result, Scratch, UsedMask, boundary, scale_row,
+    KdTree, LEAF_SIZE, Neighbor, PRUNE_SLACK, Result, Scratch, UsedMask, scale_row,
 };
 use crate::dense::{Dim, Dynamic, Fixed};
 
@@ -99,16 +99,16 @@ impl<D: Dim, M: Mask, C: Collector> Search<'_, D, M, C> {
             return;
         }
         let d = self.dim.get();
-        let q = &self.query[..d];
-        let block = self.tree.block(leaf);
+        let (q, s) = (&self.query[..d], &self.tree.factors[..d]);
+        let (block, c) = self.tree.block(leaf);
         for pos in lo..hi {
             if self.mask.spent(pos) {
                 continue;
             }
             let r = pos - lo;
             let mut dist2 = 0.0;
-            for (j, x) in q.iter().enumerate() {
-                let t = x - block[j * LEAF_SIZE + r];
+            for (j, (x, s)) in q.iter().zip(s).enumerate() {
+                let t = x - s * block[j * c + r];
                 dist2 += t * t;
             }
             if dist2 <= self.best.worst() {
@@ -127,6 +127,7 @@ impl<D: Dim, M: Mask, C: Collector> Search<'_, D, M, C> {
 struct Nearest<'a, const D: usize> {
     tree: &'a KdTree,
     query: [f64; D],
+    factors: [f64; D],
     offsets: [f64; D],
     best: Neighbor,
 }
@@ -142,7 +143,8 @@ impl<const D: usize> Nearest<'_, D> {
         if 2 * node + 1 >= tree.internal {
             // The children are leaves: start loading the rows of both.
             let leaf = 2 * node + 1 - tree.internal;
-            prefetch_lines(&tree.points[leaf * LEAF_SIZE * D..(leaf + 2) * LEAF_SIZE * D]);
+            let (lo, hi) = (tree.leaf_rows(leaf).0, tree.leaf_rows(leaf + 1).1);
+            prefetch_lines(&tree.points[lo * D..hi * D]);
         }
         let split = tree.split(node);
         let sd = split.dim as usize;
@@ -180,19 +182,36 @@ impl<const D: usize> Nearest<'_, D> {
         }
     }
 
-    /// Scans the rows of leaf `leaf` without a branch per row: every `d²`, their minimum and
-    /// (only when it can enter) the first row at that minimum, which has the lowest index of
-    /// them because a leaf's rows are ordered by index.
+    /// Scans the rows of leaf `leaf` without a branch per row: every `d²` over
+    /// [`LEAF_SIZE`] lanes (the lanes past the leaf's `c` rows read the values that follow
+    /// and are then set to `+inf`, except at the end of the points, where only the `c` rows
+    /// are read), their minimum and (only when it can enter) the first row at that minimum,
+    /// which has the lowest index of them because a leaf's rows are ordered by index.
     #[inline(always)]
     fn leaf(&mut self, leaf: usize) {
-        let lo = boundary(self.tree.len(), leaf, self.tree.depth);
-        let block = &self.tree.points[leaf * LEAF_SIZE * D..(leaf + 1) * LEAF_SIZE * D];
+        let (lo, hi) = self.tree.leaf_rows(leaf);
+        let (c, base, points) = (hi - lo, lo * D, &self.tree.points);
         let mut dist2 = [0.0; LEAF_SIZE];
-        for (x, column) in self.query.iter().zip(block.chunks_exact(LEAF_SIZE)) {
-            for (d, p) in dist2.iter_mut().zip(column) {
-                let t = x - p;
-                *d += t * t;
+        if base + (D - 1) * c + LEAF_SIZE <= points.len() {
+            for j in 0..D {
+                let at = base + j * c;
+                let column: &[f64; LEAF_SIZE] = points[at..at + LEAF_SIZE]
+                    .try_into()
+                    .expect("LEAF_SIZE values");
+                add_squares(&mut dist2, self.query[j], self.factors[j], column);
             }
+        } else {
+            for j in 0..D {
+                let at = base + j * c;
+                let (x, s) = (self.query[j], self.factors[j]);
+                for (d, p) in dist2.iter_mut().zip(&points[at..at + c]) {
+                    let t = x - s * p;
+                    *d += t * t;
+                }
+            }
+        }
+        for (r, d) in dist2.iter_mut().enumerate() {
+            *d = if r < c { *d } else { f64::INFINITY };
         }
         let min = lane_min(dist2);
         if min > self.best.dist2 {
@@ -206,6 +225,15 @@ impl<const D: usize> Nearest<'_, D> {
         if found.before(&self.best) {
             self.best = found;
         }
+    }
+}
+
+/// `d_r += (x - s p_r)²` for the [`LEAF_SIZE`] lanes `r` (vectorized).
+#[inline(always)]
+fn add_squares(dist2: &mut [f64; LEAF_SIZE], x: f64, s: f64, column: &[f64; LEAF_SIZE]) {
+    for (d, p) in dist2.iter_mut().zip(column) {
+        let t = x - s * p;
+        *d += t * t;
     }
 }
 
@@ -342,6 +370,7 @@ impl KdTree {
         let mut run = Nearest {
             tree: self,
             query,
+            factors: self.factors[..D].try_into().expect("D factors"),
             offsets: [0.0; D],
             best: Neighbor {
                 index: u32::MAX,

@@ -296,14 +296,16 @@ fn same_tree(a: &KdTree, b: &KdTree) -> bool {
         && nodes(a) == nodes(b)
 }
 
-/// Every row of a node's left child is `<=` its split value on its split dimension, and
-/// every row of its right child `>=` it; every leaf's rows are in index order, padded by
-/// `+inf`, and `position` inverts `index`.
-fn check_layout(tree: &KdTree) {
+/// Every row of a node's left child is `<=` its split value on its split dimension (scaled),
+/// and every row of its right child `>=` it; every leaf's rows are in index order, each tree
+/// row lies in the leaf `leaf_of` names, `position` inverts `index`, and the tree gives back
+/// the points it was built from, bit for bit (`points`, every `point`).
+fn check_layout(tree: &KdTree, given: &[f64]) {
     let (dim, len) = (tree.dim, tree.len());
     let row = |pos: usize, j: usize| {
         let leaf = tree.leaf_of(pos);
-        tree.block(leaf)[j * LEAF_SIZE + pos - boundary(len, leaf, tree.depth)]
+        let (block, c) = tree.block(leaf);
+        tree.factors[j] * block[j * c + pos - boundary(len, leaf, tree.depth)]
     };
     for node in 0..tree.internal {
         let (split, (mut lo, mut hi)) = (tree.split(node), (node, node));
@@ -324,18 +326,19 @@ fn check_layout(tree: &KdTree) {
     }
     tree.for_each_leaf(0, 0, len, &mut |leaf, lo, hi| {
         assert!(tree.index[lo..hi].is_sorted());
-        let block = tree.block(leaf);
-        for j in 0..dim {
-            assert!(
-                block[j * LEAF_SIZE + hi - lo..(j + 1) * LEAF_SIZE]
-                    .iter()
-                    .all(|v| *v == f64::INFINITY)
-            );
-        }
+        assert!((lo..hi).all(|pos| tree.leaf_of(pos) == leaf));
     });
     for (pos, &i) in tree.index.iter().enumerate() {
         assert_eq!(tree.position[i as usize] as usize, pos);
     }
+    let bits = |v: &[f64]| -> Vec<u64> { v.iter().map(|x| x.to_bits()).collect() };
+    assert_eq!(bits(&tree.points()), bits(given));
+    let mut x = vec![0.0; dim];
+    for i in (0..len).step_by(len / 97 + 1) {
+        tree.point(i, &mut x).unwrap();
+        assert_eq!(bits(&x), bits(&given[i * dim..i * dim + dim]));
+    }
+    assert!(tree.point(len, &mut x).is_err());
 }
 
 /// Builds the tree on a rayon pool of `threads` threads.
@@ -356,7 +359,7 @@ fn parallel_builds_equal_the_serial_one_bit_for_bit() {
             .collect();
         let w: Vec<f64> = (0..dim).map(|j| 0.5 + j as f64).collect();
         let serial = build_on(1, &pts, dim, Some(&w));
-        check_layout(&serial);
+        check_layout(&serial, &pts);
         for threads in [2, 3, 8] {
             assert!(
                 same_tree(&serial, &build_on(threads, &pts, dim, Some(&w))),
@@ -378,14 +381,14 @@ fn large_trees_of_duplicates_and_few_values_keep_their_layout() {
     for (len, values) in [(50_000, 1), (50_001, 2), (65_537, 3), (33_333, 40)] {
         let pts: Vec<f64> = (0..len * 2).map(|i| ((i * 31) % values) as f64).collect();
         let tree = KdTree::new(&pts, 2, None).unwrap();
-        check_layout(&tree);
+        check_layout(&tree, &pts);
         check(&pts, 2, None, &[0.0, 0.0, 0.5, 1.5, 7.0, -1.0], 4);
     }
     let sorted: Vec<f64> = (0..40_000).map(f64::from).collect();
     let reversed: Vec<f64> = sorted.iter().rev().copied().collect();
     for pts in [sorted, reversed] {
         let tree = KdTree::new(&pts, 1, None).unwrap();
-        check_layout(&tree);
+        check_layout(&tree, &pts);
         check(&pts, 1, None, &[-3.0, 17.5, 39_999.0, 5e4], 2);
     }
 }
