@@ -38,6 +38,7 @@ use std::io::{self, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use rayon::prelude::*;
 use serde_json::Value;
 
 use crate::error::{Error, Result};
@@ -264,21 +265,28 @@ fn write_to<W: Write>(memory: &Memory, w: &mut W) -> io::Result<()> {
     out.inner.flush()
 }
 
-/// Writes the states of `memory` (`N x n`, in exemplar order) from its tree, a chunk of rows
-/// at a time.
+/// Writes the states of `memory` (`N x n`, in exemplar order) from its tree, [`STATE_ROWS`]
+/// rows at a time, each batch gathered in parallel on the current rayon pool.
 fn put_states<W: Write>(out: &mut Checked<W>, memory: &Memory) -> io::Result<()> {
     let n = memory.state_dim();
-    let rows = (CHUNK / (8 * n)).max(1);
-    let mut buf = vec![0.0; rows * n];
-    for start in (0..memory.len()).step_by(rows) {
-        let chunk = &mut buf[..(memory.len() - start).min(rows) * n];
-        for (r, row) in chunk.chunks_exact_mut(n).enumerate() {
-            memory.tree().point_into(start + r, row);
-        }
+    let mut buf = vec![0.0; STATE_ROWS.min(memory.len()) * n];
+    for start in (0..memory.len()).step_by(STATE_ROWS) {
+        let chunk = &mut buf[..(memory.len() - start).min(STATE_ROWS) * n];
+        chunk
+            .par_chunks_mut(1024 * n)
+            .enumerate()
+            .for_each(|(task, rows)| {
+                for (r, row) in rows.chunks_exact_mut(n).enumerate() {
+                    memory.tree().point_into(start + task * 1024 + r, row);
+                }
+            });
         out.put_numbers(chunk)?;
     }
     Ok(())
 }
+
+/// The states gathered from the tree per write of [`put_states`].
+const STATE_ROWS: usize = 1 << 16;
 
 /// Reads a memory of `len` bytes from `r` (a file at `path`, or bytes in memory).
 fn read_from<R: Read>(r: R, len: u64, path: Option<&Path>) -> Result<Memory> {

@@ -450,7 +450,13 @@ impl Memory {
     /// Takes the memory apart into its arrays and metadata.
     pub fn into_parts(self) -> (Exemplars, Metadata) {
         let states = self.states();
-        (Exemplars { states, ..self.data }, self.meta)
+        (
+            Exemplars {
+                states,
+                ..self.data
+            },
+            self.meta,
+        )
     }
 }
 

@@ -310,9 +310,10 @@ impl PyMemory {
     /// its states only in the k-d tree's leaf blocks.
     #[getter]
     fn states<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyArray<f64, Ix2>>> {
-        let m = &slf.get().inner;
-        let states = slf.py().detach(|| m.states());
-        let arr = PyArray::from_vec(slf.py(), states).reshape([m.len(), m.state_dim()])?;
+        let m = Arc::clone(&slf.get().inner);
+        let shape = [m.len(), m.state_dim()];
+        let states = signals::detached(slf.py(), move || m.states())?;
+        let arr = PyArray::from_vec(slf.py(), states).reshape(shape)?;
         arr.getattr("flags")?.setattr("writeable", false)?;
         Ok(arr)
     }

@@ -97,6 +97,9 @@ impl KdTree {
         };
         builder.build(0, &mut buf, &mut index, 0);
         into_blocks(dim, &mut buf, &mut index, depth);
+        // The zero tail: the 1-NN pass reads LEAF_SIZE lanes of each coordinate of a leaf,
+        // up to LEAF_SIZE - c values past the c rows of the last leaf.
+        buf.resize(buf.len() + LEAF_SIZE, 0.0);
         let mut position = vec![0u32; len];
         for (pos, &i) in index.iter().enumerate() {
             position[i as usize] = pos as u32;
@@ -114,6 +117,7 @@ impl KdTree {
             depth,
             scale,
             factors,
+            leaves_per_row: (1u64 << depth) as f64 / len.max(1) as f64,
             internal,
             nodes,
             points: buf,

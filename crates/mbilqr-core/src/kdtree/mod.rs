@@ -22,7 +22,7 @@
 //! take the `c_j x dim` values from `lo_j · dim`, stored by coordinate (the `c_j` values of
 //! coordinate 0, then those of coordinate 1, ...; no padding), and within a leaf the rows are
 //! ordered by original index, so that the first row of a leaf at a given `d²` is also the one
-//! of lowest index. The searches scale each stored value as they read it (`s_j p_j`, the
+//! of lowest index; [`LEAF_SIZE`] zeros follow the last leaf. The searches scale each stored value as they read it (`s_j p_j`, the
 //! product the formula above rounds), so the distances are bit for bit those of the formula;
 //! the 1-NN distance pass computes the `d²` of [`LEAF_SIZE`] lanes at once with SIMD, each
 //! still summed over `j` in index order, and discards the lanes past the leaf's rows. Internal
@@ -190,6 +190,8 @@ pub struct KdTree {
     /// `s_j` of every coordinate (ones without weights; none for an empty tree): the factor
     /// of a stored value.
     factors: Vec<f64>,
+    /// `2^depth / N`, for [`KdTree::leaf_of`].
+    leaves_per_row: f64,
     internal: usize,
     nodes: Vec<Line>,
     points: Vec<f64>,
@@ -244,11 +246,22 @@ impl KdTree {
         (&self.points[lo * self.dim..hi * self.dim], hi - lo)
     }
 
-    /// The leaf holding tree row `pos < len`: the `j` with `lo_j <= pos < lo_{j+1}`, that is
-    /// `j = floor(((pos + 1) 2^depth - 1) / N)` (the inverse of [`boundary`]).
+    /// The leaf holding tree row `pos < len`: the `j` with `lo_j <= pos < lo_{j+1}` (the
+    /// inverse of [`boundary`]), from the estimate `floor(pos 2^depth / N)`, which rounding
+    /// leaves at most one off, corrected by comparing `pos` with the leaf's bounds: no
+    /// integer division on the controllers' path.
     #[inline(always)]
     fn leaf_of(&self, pos: usize) -> usize {
-        ((((pos as u64 + 1) << self.depth) - 1) / self.len() as u64) as usize
+        let leaves = 1usize << self.depth;
+        let guess = (pos as f64 * self.leaves_per_row) as usize;
+        let mut leaf = guess.min(leaves - 1);
+        while leaf > 0 && boundary(self.len(), leaf, self.depth) > pos {
+            leaf -= 1;
+        }
+        while leaf + 1 < leaves && boundary(self.len(), leaf + 1, self.depth) <= pos {
+            leaf += 1;
+        }
+        leaf
     }
 
     /// Point `i` (its original row), unscaled, exactly as it was given, into `out` (`dim`
@@ -381,7 +394,6 @@ impl KdTree {
         self.for_each_leaf(2 * node + 1, lo, mid, f);
         self.for_each_leaf(2 * node + 2, mid, hi, f);
     }
-
 }
 
 /// `row_j <- s_j row_j`.

@@ -1,9 +1,7 @@
 //! Single queries: the general k-NN search (any `k`, any mask) and the 1-NN hot path.
 
 use super::mask::{Mask, NoMask};
-use super::{
-    KdTree, LEAF_SIZE, Neighbor, PRUNE_SLACK, Result, Scratch, UsedMask, scale_row,
-};
+use super::{KdTree, LEAF_SIZE, Neighbor, PRUNE_SLACK, Result, Scratch, UsedMask, scale_row};
 use crate::dense::{Dim, Dynamic, Fixed};
 
 /// The best `k` candidates so far, sorted by [`Neighbor::before`].
@@ -183,35 +181,27 @@ impl<const D: usize> Nearest<'_, D> {
     }
 
     /// Scans the rows of leaf `leaf` without a branch per row: every `d²` over
-    /// [`LEAF_SIZE`] lanes (the lanes past the leaf's `c` rows read the values that follow
-    /// and are then set to `+inf`, except at the end of the points, where only the `c` rows
-    /// are read), their minimum and (only when it can enter) the first row at that minimum,
-    /// which has the lowest index of them because a leaf's rows are ordered by index.
+    /// [`LEAF_SIZE`] lanes (the lanes past the leaf's `c` rows read the values that follow,
+    /// which the tree's zero tail keeps in bounds, and are then set to `+inf`), their minimum
+    /// and (only when it can enter) the first row at that minimum, which has the lowest index
+    /// of them because a leaf's rows are ordered by index.
     #[inline(always)]
     fn leaf(&mut self, leaf: usize) {
         let (lo, hi) = self.tree.leaf_rows(leaf);
-        let (c, base, points) = (hi - lo, lo * D, &self.tree.points);
+        let c = hi - lo;
+        let block = &self.tree.points[lo * D..lo * D + (D - 1) * c + LEAF_SIZE];
         let mut dist2 = [0.0; LEAF_SIZE];
-        if base + (D - 1) * c + LEAF_SIZE <= points.len() {
-            for j in 0..D {
-                let at = base + j * c;
-                let column: &[f64; LEAF_SIZE] = points[at..at + LEAF_SIZE]
-                    .try_into()
-                    .expect("LEAF_SIZE values");
-                add_squares(&mut dist2, self.query[j], self.factors[j], column);
-            }
-        } else {
-            for j in 0..D {
-                let at = base + j * c;
-                let (x, s) = (self.query[j], self.factors[j]);
-                for (d, p) in dist2.iter_mut().zip(&points[at..at + c]) {
-                    let t = x - s * p;
-                    *d += t * t;
-                }
+        for j in 0..D {
+            let column = &block[j * c..j * c + LEAF_SIZE];
+            let (x, s) = (self.query[j], self.factors[j]);
+            for (d, p) in dist2.iter_mut().zip(column) {
+                let t = x - s * p;
+                *d += t * t;
             }
         }
-        for (r, d) in dist2.iter_mut().enumerate() {
-            *d = if r < c { *d } else { f64::INFINITY };
+        let rows = c as f64;
+        for (d, lane) in dist2.iter_mut().zip(LANES) {
+            *d = if lane < rows { *d } else { f64::INFINITY };
         }
         let min = lane_min(dist2);
         if min > self.best.dist2 {
@@ -228,14 +218,16 @@ impl<const D: usize> Nearest<'_, D> {
     }
 }
 
-/// `d_r += (x - s p_r)²` for the [`LEAF_SIZE`] lanes `r` (vectorized).
-#[inline(always)]
-fn add_squares(dist2: &mut [f64; LEAF_SIZE], x: f64, s: f64, column: &[f64; LEAF_SIZE]) {
-    for (d, p) in dist2.iter_mut().zip(column) {
-        let t = x - s * p;
-        *d += t * t;
+/// The lane numbers `0, 1, ..., LEAF_SIZE - 1`, as `f64` so that the lane mask vectorizes.
+const LANES: [f64; LEAF_SIZE] = {
+    let mut lanes = [0.0; LEAF_SIZE];
+    let mut r = 0;
+    while r < LEAF_SIZE {
+        lanes[r] = r as f64;
+        r += 1;
     }
-}
+    lanes
+};
 
 /// Asks the CPU to start loading the cache line of `data[i]` (a hint: no effect on the
 /// result, and nothing at all off x86-64 or when `i` is out of range).
