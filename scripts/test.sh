@@ -20,5 +20,8 @@ fi
 
 # The property tests draw the same cases on every run unless PROPTEST_RNG_SEED is set.
 PROPTEST_RNG_SEED="${PROPTEST_RNG_SEED:-20261212}" cargo test --workspace --release --locked
-.venv/bin/python -m pytest -q
+# pytest on both cores, one test file per worker at a time (so a file's module fixtures and
+# caches are computed once); the tests that assert a wall-clock bound run alone afterwards.
+.venv/bin/python -m pytest -q -n 2 --dist loadfile -m "not timed"
+.venv/bin/python -m pytest -q -m timed
 .venv/bin/python -m mypy.stubtest mbilqr._core --allowlist .ci/stubtest-allowlist.txt

@@ -10,7 +10,6 @@ import scipy.linalg
 import mbilqr
 from mbilqr.controllers import BasinSwitch, GoalLqr, UprightSwitch, goal_linearization, swing_up
 from mbilqr.errors import InvalidArgumentError
-from tests.pendulum import solved_memory
 
 
 @pytest.mark.parametrize("name", ["pendulum", "cartpole", "acrobot"])
@@ -34,9 +33,10 @@ def test_the_law_is_the_clipped_linear_feedback() -> None:
     np.testing.assert_allclose(lqr.value(X[3]), (X[3] - system.goal) @ lqr.P @ (X[3] - system.goal))
 
 
-def test_the_switch_uses_lqr_inside_and_the_memory_outside() -> None:
-    system = mbilqr.systems.pendulum()
-    memory = solved_memory(system, 2, seed=0)
+def test_the_switch_uses_lqr_inside_and_the_memory_outside(
+    pendulum_memory: mbilqr.Memory,
+) -> None:
+    system, memory = mbilqr.systems.pendulum(), pendulum_memory
     lqr, outer = GoalLqr(system), memory.controller("C-TI")
     X = np.vstack([system.goal + np.array([0.01, 0.0, 0.05]), system.sample_starts(20, 1)])
     rho = float(lqr.value(X[0])) * 1.01

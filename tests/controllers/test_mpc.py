@@ -10,7 +10,7 @@ import pytest
 import mbilqr
 from mbilqr.controllers import IlqrMpc, MemoryWarmMpc
 from mbilqr.errors import InvalidArgumentError
-from tests.pendulum import features, solved_memory
+from tests.pendulum import features
 
 
 @pytest.fixture(scope="module")
@@ -73,9 +73,10 @@ def test_fresh_and_reset_forget_the_plan(system: mbilqr.System) -> None:
     np.testing.assert_array_equal(mpc(x0), u)
 
 
-def test_the_warm_plan_is_the_memorys_rollout(system: mbilqr.System) -> None:
-    memory = solved_memory(system, 2, seed=0)
-    law = memory.controller("C-TI-FF")
+def test_the_warm_plan_is_the_memorys_rollout(
+    system: mbilqr.System, pendulum_memory: mbilqr.Memory
+) -> None:
+    law = pendulum_memory.controller("C-TI-FF")
     x0 = system.sample_starts(1, 4)[0]
     # the memory's closed loop over 25 steps, simulated step by step in plain MuJoCo
     data = mujoco.MjData(system.model)

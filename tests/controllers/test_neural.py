@@ -12,7 +12,6 @@ import sklearn.neural_network as sklearn_nn  # a test dependency (pyproject's te
 
 import mbilqr
 from mbilqr.controllers import MlpPolicy, dagger, fit_mlp
-from tests.pendulum import solved_memory
 
 
 @pytest.fixture(scope="module")
@@ -22,9 +21,9 @@ def system() -> mbilqr.System:
 
 
 @pytest.fixture(scope="module")
-def memory(system: mbilqr.System) -> mbilqr.Memory:
-    """Two pendulum solutions."""
-    return solved_memory(system, 2, seed=0)
+def memory(pendulum_memory: mbilqr.Memory) -> mbilqr.Memory:
+    """Two pendulum solutions (the session's)."""
+    return pendulum_memory
 
 
 def test_the_policy_is_sklearns_prediction(system: mbilqr.System, memory: mbilqr.Memory) -> None:

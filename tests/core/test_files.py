@@ -61,6 +61,7 @@ def load_in_subprocess(*paths: str) -> dict[str, list[object]]:
     return result
 
 
+@pytest.mark.timed
 def test_a_fifo_and_dev_zero_are_refused_before_reading(tmp_path: Path) -> None:
     fifo = tmp_path / "memory.mbq"
     os.mkfifo(fifo)

@@ -15,6 +15,7 @@ import pytest
 
 pytestmark = [
     pytest.mark.slow,
+    pytest.mark.timed,
     pytest.mark.skipif(sys.platform == "win32", reason="SIGINT is a POSIX signal"),
 ]
 

@@ -8,7 +8,6 @@ import pytest
 import mbilqr
 from mbilqr.controllers import BaseController
 from mbilqr.evaluation import evaluate, measure_latency
-from tests.pendulum import solved_memory
 
 
 class Zero(BaseController):
@@ -48,9 +47,9 @@ def system() -> mbilqr.System:
 
 
 @pytest.fixture(scope="module")
-def memory(system: mbilqr.System) -> mbilqr.Memory:
-    """A memory of the first two successful iLQR solutions from seed 0."""
-    return solved_memory(system, 2, seed=0)
+def memory(pendulum_memory: mbilqr.Memory) -> mbilqr.Memory:
+    """A memory of the first two successful iLQR solutions from seed 0 (the session's)."""
+    return pendulum_memory
 
 
 def test_zero_controller_at_rest_never_succeeds(system: mbilqr.System) -> None:

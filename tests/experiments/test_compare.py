@@ -16,13 +16,12 @@ from mbilqr.controllers import IlqrMpc
 from mbilqr.errors import InvalidArgumentError
 from mbilqr.evaluation import Disturbance
 from mbilqr.experiments.compare import ControllerSpec, compare
-from tests.pendulum import solved_memory
 
 
 @pytest.fixture(scope="module")
-def memory() -> mbilqr.Memory:
-    """Two pendulum solutions."""
-    return solved_memory(mbilqr.systems.pendulum(), 2, seed=0)
+def memory(pendulum_memory: mbilqr.Memory) -> mbilqr.Memory:
+    """Two pendulum solutions (the session's)."""
+    return pendulum_memory
 
 
 def test_rows_are_direct_evaluations(tmp_path: Path, memory: mbilqr.Memory) -> None:

@@ -167,6 +167,7 @@ def gone_within(parent: int, seconds: float) -> bool:
 
 
 @pytest.mark.slow
+@pytest.mark.timed
 @pytest.mark.parametrize("how", [signal.SIGTERM, signal.SIGKILL])
 def test_no_worker_outlives_a_killed_build(how: signal.Signals, tmp_path: Path) -> None:
     proc = start_long_build(tmp_path)
@@ -178,6 +179,7 @@ def test_no_worker_outlives_a_killed_build(how: signal.Signals, tmp_path: Path) 
 
 
 @pytest.mark.slow
+@pytest.mark.timed
 def test_ctrl_c_stops_a_build_and_its_workers_and_keeps_the_journal(tmp_path: Path) -> None:
     proc = start_long_build(tmp_path)
     time.sleep(1.0)  # let some attempts finish
