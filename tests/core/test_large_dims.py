@@ -4,9 +4,11 @@ against scipy's solve_discrete_are and a NumPy Riccati recursion."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.linalg import solve_discrete_are
 
 import mbilqr
+from mbilqr.errors import NonFiniteError
 
 N, M = 30, 8
 
@@ -55,10 +57,9 @@ def riccati_recursion(d: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
     return kff, gains
 
 
-def test_backward_pass_n30_m8_h200_matches_a_numpy_riccati_recursion() -> None:
-    rng = np.random.default_rng(1631)
-    h = 200
-    d = {
+def lq_problem(rng: np.random.Generator, h: int) -> dict[str, np.ndarray]:
+    """Random time-varying LQ data at n = 30, m = 8: stable A_k, SPD l_xx, l_uu, V_xx."""
+    return {
         "A": 0.5 * np.eye(N) + 0.4 * rng.normal(size=(h, N, N)) / np.sqrt(N),
         "B": rng.normal(size=(h, N, M)),
         "lx": rng.normal(size=(h, N)),
@@ -70,6 +71,13 @@ def test_backward_pass_n30_m8_h200_matches_a_numpy_riccati_recursion() -> None:
         "Vxx": spd(rng, N, 0.1),
         "U": np.zeros((h, M)),
     }
+
+
+KEYS = ("A", "B", "lx", "lu", "lxx", "luu", "lux", "Vx", "Vxx", "U")
+
+
+def test_backward_pass_n30_m8_h200_matches_a_numpy_riccati_recursion() -> None:
+    d = lq_problem(np.random.default_rng(1631), 200)
     unbounded = np.full(M, np.inf)
     kff, gains, _ = mbilqr.backward_pass(
         d["A"], d["B"], d["lx"], d["lu"], d["lxx"], d["luu"], d["lux"],
@@ -78,3 +86,17 @@ def test_backward_pass_n30_m8_h200_matches_a_numpy_riccati_recursion() -> None:
     kff_np, gains_np = riccati_recursion(d)
     assert np.linalg.norm(kff - kff_np) <= 1e-9 * np.linalg.norm(kff_np)
     assert np.linalg.norm(gains - gains_np) <= 1e-9 * np.linalg.norm(gains_np)
+
+
+@pytest.mark.parametrize(
+    ("key", "step"), [("A", 0), ("A", 150), ("lxx", 199), ("lux", 7), ("U", 42)]
+)
+def test_backward_pass_n30_names_a_non_finite_input_at_any_step(key: str, step: int) -> None:
+    """The pass checks each step's inputs as it reaches them: a NaN anywhere is still a
+    NonFiniteError naming the input (the binding's names: l_xx for lxx), never a result."""
+    d = lq_problem(np.random.default_rng(1632), 200)
+    d[key][step].flat[3 % d[key][step].size] = np.nan
+    unbounded = np.full(M, np.inf)
+    name = {"lxx": "l_xx", "lux": "l_ux"}.get(key, key)
+    with pytest.raises(NonFiniteError, match=rf"non-finite value in {name}\b"):
+        mbilqr.backward_pass(*(d[k] for k in KEYS), -unbounded, unbounded)

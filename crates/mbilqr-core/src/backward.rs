@@ -21,8 +21,10 @@
 
 use crate::boxqp::{BoxQp, BoxQpOptions, check_box};
 use crate::cost::StageDerivatives;
-use crate::dense::{Dim, Dynamic, Fixed, chol_solve, cholesky_in_place, dot, gemv_acc, gemv_t_acc};
-use crate::error::{Error, Result, buffer_len, ensure_finite, ensure_len};
+use crate::dense::{
+    Dim, Dynamic, Fixed, all_finite, chol_solve, chol_solve_rows, cholesky_in_place, dot, gemv_acc,
+};
+use crate::error::{Error, Result, buffer_len, ensure_len};
 use crate::products::{Faer, HandWritten, Kernels, Products};
 
 /// The output of a backward pass: feed-forward `k` (H x m), gains `K` (H x m x n), the
@@ -177,7 +179,7 @@ pub struct BackwardPass {
     quu_reg: Vec<f64>,
     du_lower: Vec<f64>,
     du_upper: Vec<f64>,
-    rhs: Vec<f64>,
+    rhs_rows: Vec<f64>,
     chol: Vec<f64>,
 }
 
@@ -265,7 +267,7 @@ impl BackwardPass {
             quu_reg: vec![0.0; m * m],
             du_lower: vec![0.0; m],
             du_upper: vec![0.0; m],
-            rhs: vec![0.0; m],
+            rhs_rows: vec![0.0; m * n],
             chol: vec![0.0; m * m],
         })
     }
@@ -277,9 +279,10 @@ impl BackwardPass {
     /// block, which tells the caller to raise `mu`.
     ///
     /// Errors on bad input: lengths that do not fit `n`, `m` and `H = len(us) / m`
-    /// ([`Error::Shape`]), a non-finite input or warm start ([`Error::NonFinite`]), and a `mu`
-    /// that is not finite and `>= 0` or bounds rejected by [`check_box`]
-    /// ([`Error::InvalidArgument`]).
+    /// ([`Error::Shape`]), a non-finite input or warm start ([`Error::NonFinite`]; a step's
+    /// inputs are checked when the recursion reaches that step, so the later steps' outputs
+    /// are then already written), and a `mu` that is not finite and `>= 0` or bounds rejected
+    /// by [`check_box`] ([`Error::InvalidArgument`]).
     pub fn run(&mut self, p: &PassInputs<'_>, mu: f64, out: &mut Gains) -> Result<()> {
         self.run_opt(p, mu, out, None, None)
     }
@@ -403,6 +406,7 @@ impl BackwardPass {
         self.vxx.copy_from_slice(p.vxx_final);
         out.dv = [0.0; 2];
         for k in (0..h).rev() {
+            self.check_step(p, k)?;
             let a = &p.a[k * n * n..(k + 1) * n * n];
             let b = &p.b[k * n * m..(k + 1) * n * m];
             self.q_terms::<P>(n, m, a, b, p.derivs, k);
@@ -436,23 +440,12 @@ impl BackwardPass {
     /// Checks every input (see [`BackwardPass::run`]); returns H.
     fn check(&self, p: &PassInputs<'_>, mu: f64, out: &Gains) -> Result<usize> {
         let h = self.check_lengths(p, out)?;
-        let d = p.derivs;
         let inputs = [
-            ("A", p.a),
-            ("B", p.b),
-            ("l_x", &d.lx),
-            ("l_u", &d.lu),
-            ("l_xx", &d.lxx),
-            ("l_uu", &d.luu),
-            ("l_ux", &d.lux),
             ("V_x", p.vx_final),
             ("V_xx", p.vxx_final),
-            ("U", p.us),
-            ("k (warm start)", &out.kff),
+            ("k (warm start)", &out.kff[..]),
         ];
-        for (what, values) in inputs {
-            ensure_finite(what, values)?;
-        }
+        ensure_all_finite(&inputs)?;
         if !(mu >= 0.0 && mu.is_finite()) {
             return Err(Error::InvalidArgument(format!(
                 "mu = {mu} must be finite and >= 0"
@@ -460,6 +453,26 @@ impl BackwardPass {
         }
         check_box("the control bounds", p.lower, p.upper)?;
         Ok(h)
+    }
+
+    /// Checks that step k's inputs are finite, as the recursion reaches them (each step's data
+    /// is then read once, while it is in cache, rather than once more up front).
+    #[inline(always)]
+    fn check_step(&self, p: &PassInputs<'_>, k: usize) -> Result<()> {
+        let (n, m, d) = (self.n, self.m, p.derivs);
+        fn step(v: &[f64], k: usize, len: usize) -> &[f64] {
+            &v[k * len..(k + 1) * len]
+        }
+        ensure_all_finite(&[
+            ("A", step(p.a, k, n * n)),
+            ("B", step(p.b, k, n * m)),
+            ("l_x", step(&d.lx, k, n)),
+            ("l_u", step(&d.lu, k, m)),
+            ("l_xx", step(&d.lxx, k, n * n)),
+            ("l_uu", step(&d.luu, k, m * m)),
+            ("l_ux", step(&d.lux, k, m * n)),
+            ("U", step(p.us, k, m)),
+        ])
     }
 
     /// Checks every input length against `n`, `m` and `H = len(us) / m`; returns H.
@@ -497,9 +510,9 @@ impl BackwardPass {
         k: usize,
     ) {
         self.qx.copy_from_slice(&d.lx[k * n..(k + 1) * n]);
-        gemv_t_acc(a, n, n, &self.vx, &mut self.qx);
+        P::gemv_t_acc(a, n, n, &self.vx, &mut self.qx);
         self.qu.copy_from_slice(&d.lu[k * m..(k + 1) * m]);
-        gemv_t_acc(b, n, m, &self.vx, &mut self.qu);
+        P::gemv_t_acc(b, n, m, &self.vx, &mut self.qu);
         P::gemm(&self.vxx, n, n, a, n, &mut self.vxx_a);
         P::gemm(&self.vxx, n, n, b, m, &mut self.vxx_b);
         self.qxx.copy_from_slice(&d.lxx[k * n * n..(k + 1) * n * n]);
@@ -534,15 +547,21 @@ impl BackwardPass {
             .solve_checked(&self.quu_reg, &self.qu, &self.du_lower, &self.du_upper, kff)?;
         gain.fill(0.0);
         let free = self.qp.free();
+        // The rows -Q_ux,i of the free controls, solved together: K_f = -(Q_uu + μI)_ff^-1 Q_ux,f.
+        let mut rows = self.rhs_rows.chunks_exact_mut(n);
+        for (i, _) in free.iter().enumerate().filter(|(_, f)| **f) {
+            let row = rows.next().expect("one row per control");
+            for (r, q) in row.iter_mut().zip(&self.qux[i * n..(i + 1) * n]) {
+                *r = -q;
+            }
+        }
         let nf = free.iter().filter(|&&f| f).count();
-        for j in 0..n {
-            for (a, i) in (0..m).filter(|&i| free[i]).enumerate() {
-                self.rhs[a] = -self.qux[i * n + j];
-            }
-            self.qp.solve_free_checked(&mut self.rhs[..nf]);
-            for (a, i) in (0..m).filter(|&i| free[i]).enumerate() {
-                gain[i * n + j] = self.rhs[a];
-            }
+        self.qp
+            .solve_free_rows_checked(&mut self.rhs_rows[..nf * n], n);
+        let mut solved = self.rhs_rows.chunks_exact(n);
+        for (i, _) in free.iter().enumerate().filter(|(_, f)| **f) {
+            let row = solved.next().expect("one row per free control");
+            gain[i * n..(i + 1) * n].copy_from_slice(row);
         }
         Ok(())
     }
@@ -562,15 +581,10 @@ impl BackwardPass {
         }
         chol_solve(&self.chol, m, kff);
         let gain = &mut free.gains[k * m * n..(k + 1) * m * n];
-        for j in 0..n {
-            for i in 0..m {
-                self.rhs[i] = -self.qux[i * n + j];
-            }
-            chol_solve(&self.chol, m, &mut self.rhs);
-            for i in 0..m {
-                gain[i * n + j] = self.rhs[i];
-            }
+        for (g, q) in gain.iter_mut().zip(&self.qux) {
+            *g = -q;
         }
+        chol_solve_rows(&self.chol, m, gain, n);
         Ok(())
     }
 
@@ -582,8 +596,8 @@ impl BackwardPass {
             *w += q;
         }
         self.vx.copy_from_slice(&self.qx);
-        gemv_t_acc(gain, m, n, &self.work_m, &mut self.vx);
-        gemv_t_acc(&self.qux, m, n, kff, &mut self.vx);
+        P::gemv_t_acc(gain, m, n, &self.work_m, &mut self.vx);
+        P::gemv_t_acc(&self.qux, m, n, kff, &mut self.vx);
         self.work_mn.copy_from_slice(&self.qux);
         P::gemm_acc(&self.quu, m, m, gain, n, &mut self.work_mn);
         self.vxx.copy_from_slice(&self.qxx);
@@ -596,6 +610,14 @@ impl BackwardPass {
                 self.vxx[j * n + i] = s;
             }
         }
+    }
+}
+
+/// [`Error::NonFinite`] naming the first of `inputs` with a NaN or infinite value.
+fn ensure_all_finite(inputs: &[(&str, &[f64])]) -> Result<()> {
+    match inputs.iter().find(|(_, values)| !all_finite(values)) {
+        Some((what, _)) => Err(Error::NonFinite((*what).to_owned())),
+        None => Ok(()),
     }
 }
 

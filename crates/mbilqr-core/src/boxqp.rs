@@ -13,7 +13,7 @@
 //!
 //! Matrices are flat, row-major `m x m` slices.
 
-use crate::dense::{chol_solve, cholesky_in_place};
+use crate::dense::{chol_solve, chol_solve_rows, cholesky_in_place};
 use crate::error::{Error, Result, buffer_len, ensure_finite, ensure_len};
 
 /// Tolerances of [`BoxQp::solve`].
@@ -318,6 +318,13 @@ impl BoxQp {
     /// [`BoxQp::solve_free`] for a `rhs` of the right length.
     pub(crate) fn solve_free_checked(&self, rhs: &mut [f64]) {
         chol_solve(&self.chol, self.free_idx.len(), rhs);
+    }
+
+    /// [`BoxQp::solve_free_checked`] for `cols` right-hand sides at once: `rhs` holds one row of
+    /// `cols` values per free variable, in index order (row-major), overwritten with
+    /// `H_ff^-1 rhs`.
+    pub(crate) fn solve_free_rows_checked(&self, rhs: &mut [f64], cols: usize) {
+        chol_solve_rows(&self.chol, self.free_idx.len(), rhs, cols);
     }
 
     /// Marks `i` clamped when `x_i` sits at a bound and the gradient points out of the box;

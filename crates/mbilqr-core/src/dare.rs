@@ -191,17 +191,19 @@ pub fn solve_dare_matrices(
         doubling::<HandWritten>(a, g, q.clone(), options)
     };
     let (mut p, iterations) = doubled.ok_or_else(|| diagnose(a, b, &q))?;
+    let mut residual = relative_residual(a, b, &q, &r, &p);
     for _ in 0..MAX_REFINEMENTS {
-        if relative_residual(a, b, &q, &r, &p) <= REFINE_BELOW {
+        if residual <= REFINE_BELOW {
             break;
         }
         match newton_step(a, b, &q, &r, &p) {
             Some(next) => p = next,
             None => break,
         }
+        residual = relative_residual(a, b, &q, &r, &p);
     }
     let k = gain(a, b, &r, &p)?;
-    verify(a, b, &q, &r, &p, &k, options, faer)?;
+    verify(residual, a, b, &p, &k, options, faer)?;
     debug_assert_eq!(k.shape(), (m, n));
     Ok(Dare {
         n,
@@ -293,6 +295,13 @@ pub(crate) fn symmetric_psd(
         return Err(Error::InvalidArgument(format!("{name} is not symmetric")));
     }
     let sym = (mat + mat.transpose()) * 0.5;
+    // A Cholesky factor of `sym - cI` proves every eigenvalue above c: with c at the
+    // threshold of the test below, that settles it without the eigenvalues.
+    let threshold = if definite { 1e-14 } else { -1e-12 } * scale;
+    let shifted = &sym - DMatrix::<f64>::identity(sym.nrows(), sym.ncols()) * threshold;
+    if shifted.cholesky().is_some() {
+        return Ok(sym);
+    }
     let lowest = sym.symmetric_eigenvalues().min();
     let bad = if definite {
         lowest <= 1e-14 * scale || sym.clone().cholesky().is_none()
@@ -391,20 +400,18 @@ fn gain(
     Ok(chol.solve(&(bt_p * a)))
 }
 
-/// Accepts `P` only if its relative residual is small and `A - BK` is Schur stable (its
-/// eigenvalues by `faer` when `faer`, else by nalgebra).
-#[allow(clippy::too_many_arguments)]
+/// Accepts `P` only if its relative `residual` (of [`relative_residual`]) is small and
+/// `A - BK` is Schur stable: proved by [`lyapunov_certificate`] when it holds, else by the
+/// eigenvalues (by `faer` when `faer`, else by nalgebra).
 fn verify(
+    residual: f64,
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
-    q: &DMatrix<f64>,
-    r: &DMatrix<f64>,
     p: &DMatrix<f64>,
     k: &DMatrix<f64>,
     options: &DareOptions,
     faer: bool,
 ) -> Result<()> {
-    let residual = relative_residual(a, b, q, r, p);
     if !(residual <= options.residual_tol) {
         return Err(Error::NoConvergence(format!(
             "DARE residual {residual:e} exceeds {:e}",
@@ -412,6 +419,9 @@ fn verify(
         )));
     }
     let closed_loop = a - b * k;
+    if lyapunov_certificate(&closed_loop, p) {
+        return Ok(());
+    }
     let rho = if faer {
         faer_spectral_radius(&closed_loop).unwrap_or_else(|| spectral_radius(&closed_loop))
     } else {
@@ -423,6 +433,22 @@ fn verify(
         )));
     }
     Ok(())
+}
+
+/// True when `P - ηI` and `P - Acl'P Acl - ηI` both have Cholesky factors, with the margin
+/// `η = 64 n ε ||P||_F (1 + ||Acl||_F²)` above the rounding error of `Acl'P Acl`: then `Acl` is
+/// Schur stable, since an eigenpair `Acl v = λv` gives `(1 - |λ|²) v*Pv = v*(P - Acl'P Acl)v > 0`
+/// with `v*Pv > 0`. It needs `P` positive definite (with `Q` singular it may not hold; the
+/// caller then falls back to the eigenvalues), and is far cheaper than them.
+fn lyapunov_certificate(acl: &DMatrix<f64>, p: &DMatrix<f64>) -> bool {
+    let n = p.nrows();
+    let eta = 64.0 * n as f64 * f64::EPSILON * p.norm() * (1.0 + acl.norm_squared());
+    if !eta.is_finite() {
+        return false;
+    }
+    let shift = DMatrix::<f64>::identity(n, n) * eta;
+    let decrease = p - acl.transpose() * p * acl - &shift;
+    (p - shift).cholesky().is_some() && decrease.cholesky().is_some()
 }
 
 /// The residual of the DARE relative to the size of its terms,
@@ -624,6 +650,41 @@ mod tests {
                 assert!(rel(&fast.k, &hand.k) <= 1e-9, "n = {n}, m = {m}: K");
             }
         }
+    }
+
+    /// The Lyapunov certificate agrees with the eigenvalues: it holds for the Stein solution
+    /// `P = Σ_j (A')^j A^j` of every stable closed loop drawn here, and whenever it holds, for
+    /// that `P` or for a random positive definite one, the spectral radius is below one.
+    #[test]
+    fn lyapunov_certificate_proves_stability() {
+        use rand::{Rng, SeedableRng, rngs::StdRng};
+        let mut rng = StdRng::seed_from_u64(1916);
+        let mut stable = 0;
+        for trial in 0..60 {
+            let n = 1 + trial % 12;
+            let mut gauss = |r, c| DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0));
+            let raw = gauss(n, n);
+            let l = gauss(n, n);
+            let rho_raw = spectral_radius(&raw).max(1e-3);
+            let acl = &raw * ((0.3 + 0.03 * (trial % 30) as f64) / rho_raw);
+            let rho = spectral_radius(&acl);
+            let random_p = &l * l.transpose() + DMatrix::identity(n, n) * 0.1;
+            if lyapunov_certificate(&acl, &random_p) {
+                assert!(rho < 1.0, "trial {trial}: certified with rho = {rho}");
+            }
+            if rho < 0.97 {
+                let (mut p, mut power) = (DMatrix::identity(n, n), acl.clone());
+                for _ in 0..4000 {
+                    p += power.transpose() * &power;
+                    power = &power * &acl;
+                }
+                assert!(lyapunov_certificate(&acl, &p), "trial {trial}: rho = {rho}");
+                stable += 1;
+            } else if rho >= 1.0 {
+                assert!(!lyapunov_certificate(&acl, &DMatrix::identity(n, n)));
+            }
+        }
+        assert!(stable >= 20, "only {stable} stable closed loops drawn");
     }
 
     fn arb_system()

@@ -47,6 +47,19 @@ pub(crate) fn gemv_t_acc(a: &[f64], rows: usize, cols: usize, x: &[f64], y: &mut
     }
 }
 
+/// `y += A' x` with `A` `rows x cols`, row by row: `y += Σ_i x_i A_i` (`A_i` the i-th row),
+/// whose inner loop runs along contiguous memory and vectorizes; the same sums as
+/// [`gemv_t_acc`] up to rounding, faster from a few dozen entries on.
+#[inline(always)]
+pub(crate) fn gemv_t_acc_rows(a: &[f64], rows: usize, cols: usize, x: &[f64], y: &mut [f64]) {
+    let y = &mut y[..cols];
+    for (row, xi) in a[..rows * cols].chunks_exact(cols).zip(x) {
+        for (yj, aij) in y.iter_mut().zip(row) {
+            *yj += aij * xi;
+        }
+    }
+}
+
 /// `C = A B` with `A` `r x k`, `B` `k x c`.
 #[inline(always)]
 pub(crate) fn gemm(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]) {
@@ -194,6 +207,53 @@ pub(crate) fn chol_solve(l: &[f64], n: usize, b: &mut [f64]) {
     }
 }
 
+/// Solves `L L' X = B` in place for the `n x cols` row-major `B` (`cols` right-hand sides at
+/// once), with `L` the factor written by [`cholesky_in_place`]: forward
+/// `Y_i = (B_i - Σ_{k<i} L_ik Y_k) / L_ii`, then backward `X_i = (Y_i - Σ_{k>i} L_ki X_k) / L_ii`,
+/// on whole rows (`B_i` the i-th row), so that the inner loops vectorize over the columns (the
+/// division as a product with `1 / L_ii`).
+pub(crate) fn chol_solve_rows(l: &[f64], n: usize, b: &mut [f64], cols: usize) {
+    let b = &mut b[..n * cols];
+    for i in 0..n {
+        let (done, rest) = b.split_at_mut(i * cols);
+        let row = &mut rest[..cols];
+        for (k, yk) in done.chunks_exact(cols).enumerate() {
+            axpy(-l[i * n + k], yk, row);
+        }
+        scale(row, 1.0 / l[i * n + i]);
+    }
+    for i in (0..n).rev() {
+        let (head, tail) = b.split_at_mut((i + 1) * cols);
+        let row = &mut head[i * cols..];
+        for (k, xk) in tail.chunks_exact(cols).enumerate() {
+            axpy(-l[(i + 1 + k) * n + i], xk, row);
+        }
+        scale(row, 1.0 / l[i * n + i]);
+    }
+}
+
+/// `y += alpha x`.
+#[inline(always)]
+fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+    for (yj, xj) in y.iter_mut().zip(x) {
+        *yj += alpha * xj;
+    }
+}
+
+/// `y <- s y`.
+#[inline(always)]
+fn scale(y: &mut [f64], s: f64) {
+    for yj in y.iter_mut() {
+        *yj *= s;
+    }
+}
+
+/// True when every value is finite (no NaN, no infinity); it reads all of them, without an
+/// early exit, so that the test vectorizes.
+pub(crate) fn all_finite(values: &[f64]) -> bool {
+    values.iter().fold(true, |ok, v| ok & v.is_finite())
+}
+
 /// `||M||_F`.
 pub(crate) fn frobenius(m: &[f64]) -> f64 {
     m.iter().map(|v| v * v).sum::<f64>().sqrt()
@@ -260,8 +320,44 @@ mod tests {
             let xr: Vec<f64> = (0..r).map(|i| f(i, 1, seed + 4)).collect();
             let mut yt = vec![0.0; k];
             gemv_t_acc(&rm(&a), r, k, &xr, &mut yt);
-            let expected = a.transpose() * nalgebra::DVector::from_vec(xr);
+            let expected = a.transpose() * nalgebra::DVector::from_vec(xr.clone());
             prop_assert!(yt.iter().zip(expected.iter()).all(|(p, q)| (p - q).abs() < 1e-12));
+            let mut yr = vec![0.0; k];
+            gemv_t_acc_rows(&rm(&a), r, k, &xr, &mut yr);
+            prop_assert!(yr.iter().zip(expected.iter()).all(|(p, q)| (p - q).abs() < 1e-12));
+        }
+
+        /// `chol_solve_rows` solves `S X = B` for several right-hand sides as nalgebra's
+        /// Cholesky does, and each column as `chol_solve` does, on a random SPD `S`.
+        #[test]
+        fn row_cholesky_solves_like_nalgebra(n in 1usize..10, cols in 1usize..12, seed in 0u64..1000) {
+            let f = |i: usize, j: usize, s: u64| ((i * 5 + j * 11) as f64 + s as f64 * 0.61).sin();
+            let g = DMatrix::from_fn(n, n, |i, j| f(i, j, seed));
+            let s = &g * g.transpose() + DMatrix::identity(n, n) * 0.5;
+            let b = DMatrix::from_fn(n, cols, |i, j| f(i, j, seed + 3));
+            let expected = s.clone().cholesky().unwrap().solve(&b);
+            let mut l = rm(&s);
+            prop_assert!(cholesky_in_place(&mut l, n));
+            let mut x = rm(&b);
+            chol_solve_rows(&l, n, &mut x, cols);
+            for j in 0..cols {
+                let mut col: Vec<f64> = (0..n).map(|i| b[(i, j)]).collect();
+                chol_solve(&l, n, &mut col);
+                for i in 0..n {
+                    let want = expected[(i, j)];
+                    prop_assert!((x[i * cols + j] - want).abs() < 1e-10 * (1.0 + want.abs()));
+                    prop_assert!((col[i] - want).abs() < 1e-10 * (1.0 + want.abs()));
+                }
+            }
+        }
+
+        /// `all_finite` is false exactly when some entry is NaN or infinite, wherever it is.
+        #[test]
+        fn all_finite_finds_any_bad_entry(len in 1usize..70, at in 0usize..70, kind in 0usize..3) {
+            let mut v: Vec<f64> = (0..len).map(|i| (i as f64).sin() * 1e300).collect();
+            prop_assert!(all_finite(&v));
+            v[at % len] = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY][kind];
+            prop_assert!(!all_finite(&v));
         }
 
         /// `lu_factor` + `lu_solve` solve `M X = B` as nalgebra's LU does, to a tolerance scaled

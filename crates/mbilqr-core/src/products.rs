@@ -7,6 +7,7 @@
 //! Every kernel works on flat, row-major `f64` slices, computing
 //!
 //! ```text
+//! gemv_t_acc:  y += A' x         (A r x c)
 //! gemm:        C  = A B          (A r x k, B k x c)
 //! gemm_acc:    C += A B
 //! gemm_tn_acc: C += A' B         (A k x r, B k x c)
@@ -79,6 +80,8 @@ impl Kernels {
 
 /// The products and the LU solve of one kernel family, on row-major slices (module docs).
 pub(crate) trait Products {
+    /// `y += A' x` with `A` `r x c`.
+    fn gemv_t_acc(a: &[f64], r: usize, c: usize, x: &[f64], y: &mut [f64]);
     /// `C = A B` with `A` `r x k`, `B` `k x c`.
     fn gemm(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]);
     /// `C += A B` with `A` `r x k`, `B` `k x c`.
@@ -95,6 +98,11 @@ pub(crate) trait Products {
 pub(crate) struct HandWritten;
 
 impl Products for HandWritten {
+    #[inline(always)]
+    fn gemv_t_acc(a: &[f64], r: usize, c: usize, x: &[f64], y: &mut [f64]) {
+        dense::gemv_t_acc(a, r, c, x, y);
+    }
+
     #[inline(always)]
     fn gemm(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]) {
         dense::gemm(a, r, k, b, c, out);
@@ -138,6 +146,12 @@ fn faer_matmul(
 }
 
 impl Products for Faer {
+    /// By rows (`y += Σ_i x_i A_i`), which vectorizes at the sizes that take `faer`.
+    #[inline(always)]
+    fn gemv_t_acc(a: &[f64], r: usize, c: usize, x: &[f64], y: &mut [f64]) {
+        dense::gemv_t_acc_rows(a, r, c, x, y);
+    }
+
     fn gemm(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]) {
         let (lhs, rhs) = (rows(a, r, k), rows(b, k, c));
         faer_matmul(out, r, c, Accum::Replace, lhs, rhs);
