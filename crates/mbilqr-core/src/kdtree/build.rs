@@ -99,6 +99,9 @@ impl KdTree {
         into_blocks(dim, &mut buf, &mut index, depth);
         // The zero tail: the 1-NN pass reads LEAF_SIZE lanes of each coordinate of a leaf,
         // up to LEAF_SIZE - c values past the c rows of the last leaf.
+        // `reserve_exact` first: a plain `resize` would double the capacity, and a large
+        // buffer can then be copied whole.
+        buf.reserve_exact(LEAF_SIZE);
         buf.resize(buf.len() + LEAF_SIZE, 0.0);
         let mut position = vec![0u32; len];
         for (pos, &i) in index.iter().enumerate() {
