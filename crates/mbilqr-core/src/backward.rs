@@ -174,6 +174,13 @@ pub struct BackwardPass {
     qux: Vec<f64>,
     vxx_a: Vec<f64>,
     vxx_b: Vec<f64>,
+    /// `[A B]` (`n x (n + m)`), `V_xx [A B]` and `[A B]' V_xx [A B]` (`(n + m)²`), and the
+    /// stacks `[K; Q_ux]`, `[W; K]` (`2m x n`): the fused products of the `faer` path.
+    ab: Vec<f64>,
+    vxx_ab: Vec<f64>,
+    big: Vec<f64>,
+    stack_l: Vec<f64>,
+    stack_r: Vec<f64>,
     work_m: Vec<f64>,
     work_mn: Vec<f64>,
     quu_reg: Vec<f64>,
@@ -262,6 +269,11 @@ impl BackwardPass {
             qux: vec![0.0; m * n],
             vxx_a: vec![0.0; n * n],
             vxx_b: vec![0.0; n * m],
+            ab: vec![0.0; n * (n + m)],
+            vxx_ab: vec![0.0; n * (n + m)],
+            big: vec![0.0; (n + m) * (n + m)],
+            stack_l: vec![0.0; 2 * m * n],
+            stack_r: vec![0.0; 2 * m * n],
             work_m: vec![0.0; m],
             work_mn: vec![0.0; m * n],
             quu_reg: vec![0.0; m * m],
@@ -513,6 +525,9 @@ impl BackwardPass {
         P::gemv_t_acc(a, n, n, &self.vx, &mut self.qx);
         self.qu.copy_from_slice(&d.lu[k * m..(k + 1) * m]);
         P::gemv_t_acc(b, n, m, &self.vx, &mut self.qu);
+        if P::FUSED {
+            return self.q_second_order_fused::<P>(n, m, a, b, d, k);
+        }
         P::gemm(&self.vxx, n, n, a, n, &mut self.vxx_a);
         P::gemm(&self.vxx, n, n, b, m, &mut self.vxx_b);
         self.qxx.copy_from_slice(&d.lxx[k * n * n..(k + 1) * n * n]);
@@ -521,6 +536,46 @@ impl BackwardPass {
         P::gemm_tn_acc(b, n, m, &self.vxx_b, m, &mut self.quu);
         self.qux.copy_from_slice(&d.lux[k * m * n..(k + 1) * m * n]);
         P::gemm_tn_acc(b, n, m, &self.vxx_a, n, &mut self.qux);
+    }
+
+    /// `Q_xx, Q_ux, Q_uu` at step k as the blocks of `l + [A B]' V_xx [A B]`: two products
+    /// instead of five (each `faer` call has a fixed cost that dominates at these sizes).
+    #[inline(always)]
+    fn q_second_order_fused<P: Products>(
+        &mut self,
+        n: usize,
+        m: usize,
+        a: &[f64],
+        b: &[f64],
+        d: &StageDerivatives,
+        k: usize,
+    ) {
+        let w = n + m;
+        for i in 0..n {
+            self.ab[i * w..i * w + n].copy_from_slice(&a[i * n..(i + 1) * n]);
+            self.ab[i * w + n..(i + 1) * w].copy_from_slice(&b[i * m..(i + 1) * m]);
+        }
+        P::gemm(&self.vxx, n, n, &self.ab, w, &mut self.vxx_ab);
+        self.big.fill(0.0);
+        P::gemm_tn_acc(&self.ab, n, w, &self.vxx_ab, w, &mut self.big);
+        let (lxx, lux, luu) = (
+            &d.lxx[k * n * n..(k + 1) * n * n],
+            &d.lux[k * m * n..(k + 1) * m * n],
+            &d.luu[k * m * m..(k + 1) * m * m],
+        );
+        for i in 0..n {
+            for j in 0..n {
+                self.qxx[i * n + j] = lxx[i * n + j] + self.big[i * w + j];
+            }
+        }
+        for i in 0..m {
+            for j in 0..n {
+                self.qux[i * n + j] = lux[i * n + j] + self.big[(n + i) * w + j];
+            }
+            for j in 0..m {
+                self.quu[i * m + j] = luu[i * m + j] + self.big[(n + i) * w + n + j];
+            }
+        }
     }
 
     /// Solves the box-QP for `k` (warm-started from `kff`) and the gains `K` of the free rows;
@@ -601,8 +656,18 @@ impl BackwardPass {
         self.work_mn.copy_from_slice(&self.qux);
         P::gemm_acc(&self.quu, m, m, gain, n, &mut self.work_mn);
         self.vxx.copy_from_slice(&self.qxx);
-        P::gemm_tn_acc(gain, m, n, &self.work_mn, n, &mut self.vxx);
-        P::gemm_tn_acc(&self.qux, m, n, gain, n, &mut self.vxx);
+        if P::FUSED {
+            // K'W + Q_ux'K = [K; Q_ux]' [W; K], one product.
+            let mn = m * n;
+            self.stack_l[..mn].copy_from_slice(gain);
+            self.stack_l[mn..].copy_from_slice(&self.qux);
+            self.stack_r[..mn].copy_from_slice(&self.work_mn);
+            self.stack_r[mn..].copy_from_slice(gain);
+            P::gemm_tn_acc(&self.stack_l, 2 * m, n, &self.stack_r, n, &mut self.vxx);
+        } else {
+            P::gemm_tn_acc(gain, m, n, &self.work_mn, n, &mut self.vxx);
+            P::gemm_tn_acc(&self.qux, m, n, gain, n, &mut self.vxx);
+        }
         for i in 0..n {
             for j in i + 1..n {
                 let s = 0.5 * (self.vxx[i * n + j] + self.vxx[j * n + i]);

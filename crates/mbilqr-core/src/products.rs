@@ -80,6 +80,9 @@ impl Kernels {
 
 /// The products and the LU solve of one kernel family, on row-major slices (module docs).
 pub(crate) trait Products {
+    /// Whether the backward pass fuses its products into fewer, larger calls (worth it
+    /// where each call has a fixed cost, as `faer`'s).
+    const FUSED: bool;
     /// `y += A' x` with `A` `r x c`.
     fn gemv_t_acc(a: &[f64], r: usize, c: usize, x: &[f64], y: &mut [f64]);
     /// `C = A B` with `A` `r x k`, `B` `k x c`.
@@ -98,6 +101,8 @@ pub(crate) trait Products {
 pub(crate) struct HandWritten;
 
 impl Products for HandWritten {
+    const FUSED: bool = false;
+
     #[inline(always)]
     fn gemv_t_acc(a: &[f64], r: usize, c: usize, x: &[f64], y: &mut [f64]) {
         dense::gemv_t_acc(a, r, c, x, y);
@@ -146,6 +151,8 @@ fn faer_matmul(
 }
 
 impl Products for Faer {
+    const FUSED: bool = true;
+
     /// By rows (`y += Σ_i x_i A_i`), which vectorizes at the sizes that take `faer`.
     #[inline(always)]
     fn gemv_t_acc(a: &[f64], r: usize, c: usize, x: &[f64], y: &mut [f64]) {
