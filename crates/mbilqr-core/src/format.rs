@@ -1,21 +1,22 @@
-//! The memory file format, version 4, and atomic saving.
+//! The memory file format, version 5, and atomic saving.
 //!
 //! All numbers are little-endian. With `N` exemplars, `n` states and `m` controls:
 //!
 //! | offset | size | field |
 //! |---|---|---|
 //! | 0 | 8 | magic `\x89MBILQR\n` |
-//! | 8 | 4 | format version (`u32`, = 4; version 1 files, which never set bits 2 to 4, version 2 files, which never set bits 3 and 4, and version 3 files, which never set bit 4, still read) |
+//! | 8 | 4 | format version (`u32`, = 5; version 1 files, which never set bits 2 to 4, version 2 files, which never set bits 3 and 4, version 3 files, which never set bit 4, and version 4 files still read) |
 //! | 12 | 4 | flags (`u32`): bit 0 TI gains present, bit 1 goal present, bit 2 TI controls present, bit 3 value terms present, bit 4 TI `Q_uu` present; other bits 0 |
 //! | 16 | 8 | `n` (`u64`) |
 //! | 24 | 8 | `m` (`u64`) |
 //! | 32 | 8 | `N` (`u64`) |
 //! | 40 | 8 | `J`, the length of the metadata JSON (`u64`) |
-//! | 48 | | states `N n`, controls `N m`, gains `N m n` (`f64`) |
+//! | 48 | | states `N n` (in the k-d tree's leaf blocks; in exemplar order, `N x n`, before version 5), controls `N m`, gains `N m n` (`f64`) |
 //! | | | TI gains `N m n` (`f64`, if flagged), TI controls `N m` (`f64`, if flagged) |
 //! | | | values `V_i` `N`, value gradients `V_x,i` `N n`, value Hessians `V_xx,i` `N n n` (`f64`, if flagged) |
 //! | | | TI `Q_uu,i` `N m m` (`f64`, if flagged) |
 //! | | | solution ids `N`, steps `N` (`u32`) |
+//! | | | from version 5: the tree's index `N` (`u32`), split values `I` (`f64`), split dimensions `I` (`u32`), `I = 2^depth - 1` its internal nodes |
 //! | | | lower `m`, upper `m`, weights `n` (`f64`), goal `n` (`f64`, if flagged) |
 //! | | `J` | metadata: a UTF-8 JSON object |
 //! | end - 4 | 4 | CRC-32 (IEEE) of every byte before it |
@@ -24,8 +25,16 @@
 //! is [`Error::UnsupportedVersion`]), the flags, the exact file length implied by the header
 //! (with overflow-checked arithmetic, before anything is allocated), the CRC (which detects
 //! every error burst of up to 32 bits, so every single-byte change), and finally the contents
-//! themselves through [`Memory::new`]. Every failure other than the version is
-//! [`Error::Corrupt`].
+//! themselves through [`Memory::new`] (before version 5, which builds the k-d tree) or the
+//! checks of a stored tree (from version 5: the index is a permutation, each leaf in index
+//! order, every split separates its children; `O(N n)`, see `KdTree::from_parts`), so that a
+//! file is never read into a tree whose searches are not exact. Every failure other than the
+//! version is [`Error::Corrupt`].
+//!
+//! **The stored tree.** From version 5 the states are stored as the memory's k-d tree keeps
+//! them, in its leaf blocks, with its index and splits: loading reads the tree instead of
+//! building it, and saving writes the blocks as they lie. The tree of a loaded file is the
+//! tree the saved memory had, so every answer is the same, bit for bit.
 //!
 //! [`load`] reads a file once, in chunks, straight into the memory's final arrays, updating
 //! the CRC on the way; it reads only regular files (a FIFO, a device such as `/dev/zero`, a
@@ -38,10 +47,10 @@ use std::io::{self, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use rayon::prelude::*;
 use serde_json::Value;
 
 use crate::error::{Error, Result};
+use crate::kdtree::{LEAF_SIZE, TreeParts, internal_nodes};
 use crate::memory::{Exemplars, Memory, Metadata};
 use crate::pages;
 use crate::value::ValueTerms;
@@ -49,7 +58,7 @@ use crate::value::ValueTerms;
 /// The first eight bytes of a memory file.
 pub const MAGIC: [u8; 8] = *b"\x89MBILQR\n";
 /// The format version written, and the newest one read.
-pub const VERSION: u32 = 4;
+pub const VERSION: u32 = 5;
 /// The size of the fixed header.
 const HEADER: usize = 48;
 const FLAG_TI: u32 = 1;
@@ -240,7 +249,7 @@ fn write_to<W: Write>(memory: &Memory, w: &mut W) -> io::Result<()> {
         head.extend_from_slice(&(v as u64).to_le_bytes());
     }
     out.put(&head)?;
-    put_states(&mut out, memory)?;
+    out.put_numbers(memory.tree().leaf_points())?;
     for values in [Some(&d.controls), Some(&d.gains)]
         .into_iter()
         .chain([d.ti_gains.as_ref(), d.ti_controls.as_ref()])
@@ -255,6 +264,10 @@ fn write_to<W: Write>(memory: &Memory, w: &mut W) -> io::Result<()> {
     d.ti_quu.as_ref().map_or(Ok(()), |v| out.put_numbers(v))?;
     out.put_numbers(&d.solution_ids)?;
     out.put_numbers(&d.steps)?;
+    let (split_values, split_dims) = memory.tree().splits();
+    out.put_numbers(memory.tree().tree_index())?;
+    out.put_numbers(&split_values)?;
+    out.put_numbers(&split_dims)?;
     for values in [&meta.lower, &meta.upper, &meta.weights] {
         out.put_numbers(values)?;
     }
@@ -264,29 +277,6 @@ fn write_to<W: Write>(memory: &Memory, w: &mut W) -> io::Result<()> {
     out.inner.write_all(&crc.to_le_bytes())?;
     out.inner.flush()
 }
-
-/// Writes the states of `memory` (`N x n`, in exemplar order) from its tree, [`STATE_ROWS`]
-/// rows at a time, each batch gathered in parallel on the current rayon pool.
-fn put_states<W: Write>(out: &mut Checked<W>, memory: &Memory) -> io::Result<()> {
-    let n = memory.state_dim();
-    let mut buf = vec![0.0; STATE_ROWS.min(memory.len()) * n];
-    for start in (0..memory.len()).step_by(STATE_ROWS) {
-        let chunk = &mut buf[..(memory.len() - start).min(STATE_ROWS) * n];
-        chunk
-            .par_chunks_mut(1024 * n)
-            .enumerate()
-            .for_each(|(task, rows)| {
-                for (r, row) in rows.chunks_exact_mut(n).enumerate() {
-                    memory.tree().point_into(start + task * 1024 + r, row);
-                }
-            });
-        out.put_numbers(chunk)?;
-    }
-    Ok(())
-}
-
-/// The states gathered from the tree per write of [`put_states`].
-const STATE_ROWS: usize = 1 << 16;
 
 /// Reads a memory of `len` bytes from `r` (a file at `path`, or bytes in memory).
 fn read_from<R: Read>(r: R, len: u64, path: Option<&Path>) -> Result<Memory> {
@@ -307,7 +297,7 @@ fn read_from<R: Read>(r: R, len: u64, path: Option<&Path>) -> Result<Memory> {
             "the header implies {expected} bytes, the file has {len}"
         )));
     }
-    let (data, meta, json) = shape.read_body(&mut src).map_err(|e| read_error(e, path))?;
+    let (data, tree, meta, json) = shape.read_body(&mut src).map_err(|e| read_error(e, path))?;
     let mut crc = [0u8; 4];
     src.inner
         .read_exact(&mut crc)
@@ -315,7 +305,7 @@ fn read_from<R: Read>(r: R, len: u64, path: Option<&Path>) -> Result<Memory> {
     if src.crc.finalize().to_le_bytes() != crc {
         return Err(corrupt("checksum mismatch".into()));
     }
-    build(data, meta, &json)
+    build(data, tree, meta, &json)
 }
 
 /// An I/O error while reading: a file that ends early is [`Error::Corrupt`], anything else
@@ -327,14 +317,24 @@ fn read_error(e: io::Error, path: Option<&Path>) -> Error {
     }
 }
 
-/// The memory of checked arrays and the metadata JSON text `json`.
-fn build(data: Exemplars, mut meta: Metadata, json: &[u8]) -> Result<Memory> {
+/// The memory of checked arrays, the stored tree (from version 5) and the metadata JSON
+/// text `json`.
+fn build(
+    data: Exemplars,
+    tree: Option<TreeParts>,
+    mut meta: Metadata,
+    json: &[u8],
+) -> Result<Memory> {
     meta.extra = match serde_json::from_slice(json) {
         Ok(Value::Object(map)) => map,
         Ok(_) => return Err(corrupt("the metadata is not a JSON object".into())),
         Err(e) => return Err(corrupt(format!("the metadata is not JSON: {e}"))),
     };
-    Memory::new(data, meta).map_err(|e| match e {
+    let memory = match tree {
+        Some(parts) => Memory::with_tree(data, meta, parts),
+        None => Memory::new(data, meta),
+    };
+    memory.map_err(|e| match e {
         Error::Corrupt(_) => e,
         other => corrupt(format!("invalid contents: {other}")),
     })
@@ -385,7 +385,13 @@ impl<R: Read> Checked<R> {
 
     /// Reads `count` little-endian numbers, a chunk at a time, into one new vector.
     fn numbers<T: Number>(&mut self, count: usize) -> io::Result<Vec<T>> {
-        let mut out = pages::huge_with_capacity(count);
+        self.numbers_reserving(count, 0)
+    }
+
+    /// [`Checked::numbers`] into a vector with room for `extra` more, so that the k-d tree's
+    /// zero tail does not copy the leaf blocks.
+    fn numbers_reserving<T: Number>(&mut self, count: usize, extra: usize) -> io::Result<Vec<T>> {
+        let mut out = pages::huge_with_capacity(count + extra);
         let mut buf = vec![0u8; CHUNK.min(count * T::SIZE)];
         let mut left = count;
         while left > 0 {
@@ -440,6 +446,7 @@ fn read_values<R: Read>(r: &mut Checked<R>, len: usize, n: usize) -> io::Result<
 
 /// The counts of a file, from its header.
 struct Shape {
+    version: u32,
     n: u64,
     m: u64,
     len: u64,
@@ -479,6 +486,7 @@ impl Shape {
             return Err(corrupt(format!("unknown flags {flags:#x}")));
         }
         Ok(Shape {
+            version,
             n: u64_at(16),
             m: u64_at(24),
             len: u64_at(32),
@@ -519,17 +527,38 @@ impl Shape {
         ];
         let f64s = per_f64.iter().try_fold(0u64, |a, &b| a.checked_add(b))?;
         let body = f64s.checked_mul(8)?.checked_add(len.checked_mul(8)?)?;
-        body.checked_add(self.json)?.checked_add(HEADER as u64 + 4)
+        body.checked_add(self.tree_len()?)?
+            .checked_add(self.json)?
+            .checked_add(HEADER as u64 + 4)
+    }
+
+    /// The bytes of the stored tree's index and splits (`4 N + 12 I`; none before version
+    /// 5), `None` on overflow.
+    fn tree_len(&self) -> Option<u64> {
+        if self.version < 5 {
+            return Some(0);
+        }
+        let internal = internal_nodes(usize::try_from(self.len).ok()?) as u64;
+        self.len
+            .checked_mul(4)?
+            .checked_add(internal.checked_mul(12)?)
     }
 
     /// Reads the body after the header (its length is already checked against the file's)
     /// into unchecked arrays, metadata without its free-form fields, and the JSON text.
-    fn read_body<R: Read>(&self, r: &mut Checked<R>) -> io::Result<(Exemplars, Metadata, Vec<u8>)> {
+    fn read_body<R: Read>(&self, r: &mut Checked<R>) -> io::Result<Body> {
         let (n, m, len) = (self.n as usize, self.m as usize, self.len as usize);
+        let stored_tree = self.version >= 5;
+        // The tree's zero tail (LEAF_SIZE values) follows its leaf blocks.
+        let states = r.numbers_reserving(len * n, usize::from(stored_tree) * LEAF_SIZE)?;
+        let (states, points) = match stored_tree {
+            true => (Vec::new(), Some(states)),
+            false => (states, None),
+        };
         let data = Exemplars {
             state_dim: n,
             control_dim: m,
-            states: r.numbers(len * n)?,
+            states,
             controls: r.numbers(len * m)?,
             gains: r.numbers(len * m * n)?,
             ti_gains: self.ti.then(|| r.numbers(len * m * n)).transpose()?,
@@ -538,6 +567,20 @@ impl Shape {
             ti_quu: self.ti_quu.then(|| r.numbers(len * m * m)).transpose()?,
             solution_ids: r.numbers(len)?,
             steps: r.numbers(len)?,
+        };
+        let tree = match points {
+            Some(points) => {
+                let (index, internal) = (r.numbers(len)?, internal_nodes(len));
+                let values = r.numbers(internal)?;
+                let dims = r.numbers(internal)?;
+                Some(TreeParts {
+                    points,
+                    index,
+                    values,
+                    dims,
+                })
+            }
+            None => None,
         };
         let meta = Metadata {
             lower: r.numbers(m)?,
@@ -548,9 +591,14 @@ impl Shape {
         };
         let mut json = vec![0u8; self.json as usize];
         r.take(&mut json)?;
-        Ok((data, meta, json))
+        Ok((data, tree, meta, json))
     }
 }
+
+/// What [`Shape::read_body`] reads: the unchecked arrays (without their states from version
+/// 5), the stored tree (from version 5), the metadata without its free-form fields, and the
+/// JSON text.
+type Body = (Exemplars, Option<TreeParts>, Metadata, Vec<u8>);
 
 #[cfg(test)]
 mod tests {
@@ -627,25 +675,35 @@ mod tests {
         bytes
     }
 
-    /// The bytes of `memory` (without value terms) in the layout of format version 2, written
-    /// here field by field as that version's code wrote them, independently of [`write_to`].
-    fn v2_bytes(memory: &Memory) -> Vec<u8> {
+    /// The bytes of `memory` in the layout of format versions 1 to 4 (states in exemplar
+    /// order, no stored tree), written here field by field as those versions' code wrote
+    /// them, independently of [`write_to`]; `version` goes in the header as given.
+    fn old_bytes(memory: &Memory, version: u32) -> Vec<u8> {
         let (d, meta) = (memory.exemplars(), memory.metadata());
         let json = Value::Object(meta.extra.clone()).to_string().into_bytes();
         let flags = u32::from(d.ti_gains.is_some())
             | u32::from(meta.goal.is_some()) << 1
-            | u32::from(d.ti_controls.is_some()) << 2;
+            | u32::from(d.ti_controls.is_some()) << 2
+            | u32::from(d.values.is_some()) << 3
+            | u32::from(d.ti_quu.is_some()) << 4;
         let mut out = MAGIC.to_vec();
-        out.extend(2u32.to_le_bytes());
+        out.extend(version.to_le_bytes());
         out.extend(flags.to_le_bytes());
         for v in [d.state_dim, d.control_dim, d.len(), json.len()] {
             out.extend((v as u64).to_le_bytes());
         }
         let states = memory.states();
+        let values = d
+            .values
+            .iter()
+            .flat_map(|v| [&v.values, &v.gradients, &v.hessians]);
         let f64s = [&states, &d.controls, &d.gains]
             .into_iter()
-            .chain(d.ti_gains.iter());
-        for v in f64s.chain(d.ti_controls.iter()).flatten() {
+            .chain(d.ti_gains.iter())
+            .chain(d.ti_controls.iter())
+            .chain(values)
+            .chain(d.ti_quu.iter());
+        for v in f64s.flatten() {
             out.extend(v.to_le_bytes());
         }
         for v in d.solution_ids.iter().chain(&d.steps) {
@@ -666,7 +724,7 @@ mod tests {
         let mut data = memory().into_parts().0;
         (data.values, data.ti_quu) = (None, None);
         let old = Memory::new(data, memory().metadata().clone()).unwrap();
-        let back = from_bytes(&v2_bytes(&old)).unwrap();
+        let back = from_bytes(&old_bytes(&old, 2)).unwrap();
         assert_eq!(back.exemplars(), old.exemplars());
         assert_eq!(back.states(), old.states());
         assert_eq!(back.metadata(), old.metadata());
@@ -678,7 +736,7 @@ mod tests {
         let mut data = memory().into_parts().0;
         data.ti_quu = None;
         let with_values = Memory::new(data, memory().metadata().clone()).unwrap();
-        let v2_with_values = with_version(to_bytes(&with_values), 2);
+        let v2_with_values = old_bytes(&with_values, 2);
         assert!(matches!(
             from_bytes(&v2_with_values),
             Err(Error::Corrupt(_))
@@ -690,12 +748,12 @@ mod tests {
         let mut data = memory().into_parts().0;
         (data.ti_controls, data.values, data.ti_quu) = (None, None, None);
         let old = Memory::new(data, memory().metadata().clone()).unwrap();
-        let back = from_bytes(&with_version(to_bytes(&old), 1)).unwrap();
+        let back = from_bytes(&old_bytes(&old, 1)).unwrap();
         assert_eq!(to_bytes(&back), to_bytes(&old));
         let mut data = memory().into_parts().0;
         (data.values, data.ti_quu) = (None, None);
         let with_controls = Memory::new(data, memory().metadata().clone()).unwrap();
-        let v1_with_controls = with_version(to_bytes(&with_controls), 1);
+        let v1_with_controls = old_bytes(&with_controls, 1);
         assert!(matches!(
             from_bytes(&v1_with_controls),
             Err(Error::Corrupt(_))
@@ -709,12 +767,82 @@ mod tests {
         let mut data = memory().into_parts().0;
         data.ti_quu = None;
         let old = Memory::new(data, memory().metadata().clone()).unwrap();
-        let back = from_bytes(&with_version(to_bytes(&old), 3)).unwrap();
+        let back = from_bytes(&old_bytes(&old, 3)).unwrap();
         assert_eq!(back.exemplars(), old.exemplars());
         assert_eq!(back.states(), old.states());
         assert!(back.exemplars().ti_quu.is_none());
-        let v3_with_quu = with_version(to_bytes(&memory()), 3);
+        let v3_with_quu = old_bytes(&memory(), 3);
         assert!(matches!(from_bytes(&v3_with_quu), Err(Error::Corrupt(_))));
+    }
+
+    /// A version 4 file (every field, the states in exemplar order) reads to the same memory,
+    /// with the same tree: it is rewritten as the current version byte for byte.
+    #[test]
+    fn version_4_files_still_read_to_the_same_tree() {
+        let big = wide_memory(300, None);
+        for m in [memory(), big] {
+            let back = from_bytes(&old_bytes(&m, 4)).unwrap();
+            assert_eq!(back.exemplars(), m.exemplars());
+            assert_eq!(back.states(), m.states());
+            assert_eq!(to_bytes(&back), to_bytes(&m));
+        }
+    }
+
+    /// `len` exemplars of 3 states (on a grid, so with ties) and 1 control, with `weights`.
+    fn wide_memory(len: usize, weights: Option<Vec<f64>>) -> Memory {
+        let grid = |k: usize, p: usize| (0..k).map(|i| ((i * p) % 97) as f64 / 4.0).collect();
+        let data = Exemplars::new(3, 1, grid(len * 3, 31), grid(len, 7), grid(len * 3, 11));
+        let mut meta = Metadata::unbounded(3, 1).unwrap();
+        meta.weights = weights.unwrap_or(meta.weights);
+        Memory::new(data, meta).unwrap()
+    }
+
+    /// The byte offsets of the stored tree's index, split values and split dimensions in
+    /// the file of a [`wide_memory`] of `len` exemplars.
+    fn tree_offsets(len: usize) -> (usize, usize, usize) {
+        let index = HEADER + 8 * (3 * len + len + 3 * len) + 8 * len;
+        let values = index + 4 * len;
+        (index, values, values + 8 * internal_nodes(len))
+    }
+
+    /// The stored tree round-trips bit for bit, with and without weights; a tree whose splits
+    /// or index were changed (with a valid checksum) is corrupt, never a memory whose
+    /// searches are not exact.
+    #[test]
+    fn stored_trees_are_checked() {
+        for weights in [None, Some(vec![1.0, 0.0, 9.0])] {
+            let m = wide_memory(300, weights);
+            let bytes = to_bytes(&m);
+            let back = from_bytes(&bytes).unwrap();
+            assert_eq!(
+                (back.states(), to_bytes(&back)),
+                (m.states(), bytes.clone())
+            );
+            let (index, values, dims) = tree_offsets(300);
+            let at = |offset: usize, new: &[u8]| {
+                let mut bad = bytes.clone();
+                bad[offset..offset + new.len()].copy_from_slice(new);
+                with_version(bad, VERSION)
+            };
+            let cases = [
+                (at(values, &1e9f64.to_le_bytes()), "does not separate"),
+                (at(dims + 4, &7u32.to_le_bytes()), "does not separate"),
+                (at(index, &bytes[index + 4..index + 8]), "twice"),
+                (
+                    at(
+                        index,
+                        &[&bytes[index + 4..index + 8], &bytes[index..index + 4]].concat(),
+                    ),
+                    "index order",
+                ),
+            ];
+            for (bad, why) in cases {
+                match from_bytes(&bad) {
+                    Err(Error::Corrupt(e)) => assert!(e.contains(why), "{why}: {e}"),
+                    other => panic!("{why}: {other:?}"),
+                }
+            }
+        }
     }
 
     #[test]

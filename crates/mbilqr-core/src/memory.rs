@@ -20,7 +20,7 @@ use serde_json::{Map, Value};
 use crate::boxqp::check_box;
 use crate::dense::cholesky_in_place;
 use crate::error::{Error, Result, buffer_len, ensure_finite, ensure_len};
-use crate::kdtree::KdTree;
+use crate::kdtree::{KdTree, TreeParts};
 use crate::pages;
 use crate::value::ValueTerms;
 
@@ -99,19 +99,25 @@ impl Exemplars {
 
     /// Checks `n, m >= 1`, every length against `N` and that every value is finite.
     fn validate(&self) -> Result<()> {
+        let n = self.state_dim;
+        if n > 0 && !self.states.len().is_multiple_of(n) {
+            return Err(Error::Shape(format!(
+                "{} state values are not rows of {n}",
+                self.states.len()
+            )));
+        }
+        self.validate_rows(self.states.len() / n.max(1))?;
+        ensure_finite("states", &self.states)
+    }
+
+    /// The checks of [`Exemplars::validate`] but those of the states, for `len` exemplars.
+    fn validate_rows(&self, len: usize) -> Result<()> {
         let (n, m) = (self.state_dim, self.control_dim);
         if n == 0 || m == 0 {
             return Err(Error::Shape(format!(
                 "dimensions n = {n}, m = {m} must be >= 1"
             )));
         }
-        if !self.states.len().is_multiple_of(n) {
-            return Err(Error::Shape(format!(
-                "{} state values are not rows of {n}",
-                self.states.len()
-            )));
-        }
-        let len = self.states.len() / n;
         if len > u32::MAX as usize {
             return Err(Error::InvalidArgument(format!(
                 "{len} exemplars exceed u32::MAX"
@@ -153,7 +159,6 @@ impl Exemplars {
                 )));
             }
         }
-        ensure_finite("states", &self.states)?;
         ensure_finite("controls", &self.controls)?;
         ensure_finite("gains", &self.gains)
     }
@@ -269,16 +274,24 @@ impl Memory {
         // go to the tree, which keeps them (the only copy) in its leaf blocks.
         let mut data = data;
         let states = pages::huge_copy(std::mem::take(&mut data.states));
-        let data = Exemplars {
-            controls: pages::huge_copy(data.controls),
-            gains: pages::huge_copy(data.gains),
-            ti_gains: data.ti_gains.map(pages::huge_copy),
-            ti_controls: data.ti_controls.map(pages::huge_copy),
-            ti_quu: data.ti_quu.map(pages::huge_copy),
-            ..data
-        };
-        let weights = (!meta.weights.iter().all(|&w| w == 1.0)).then_some(&meta.weights[..]);
-        let tree = KdTree::from_rows(states, data.state_dim, weights)?;
+        let data = on_huge_pages(data);
+        let tree = KdTree::from_rows(states, data.state_dim, tree_weights(&meta))?;
+        Ok(Memory { data, meta, tree })
+    }
+
+    /// The memory of `data` (whose `states` must be empty) and `meta` with the states in the
+    /// tree of `parts` (what a memory file of format version 5 stores), after the checks of
+    /// [`Memory::new`] and of the tree's parts (`KdTree::from_parts`): no tree is built.
+    pub(crate) fn with_tree(data: Exemplars, meta: Metadata, parts: TreeParts) -> Result<Self> {
+        if !data.states.is_empty() {
+            return Err(Error::InvalidArgument(
+                "a memory with its tree takes its states from the tree".into(),
+            ));
+        }
+        data.validate_rows(parts.index.len())?;
+        meta.validate(data.state_dim, data.control_dim)?;
+        let data = on_huge_pages(data);
+        let tree = KdTree::from_parts(parts, data.state_dim, tree_weights(&meta))?;
         Ok(Memory { data, meta, tree })
     }
 
@@ -458,6 +471,23 @@ impl Memory {
             self.meta,
         )
     }
+}
+
+/// `data` with its large arrays on huge pages (the controllers read them at random).
+fn on_huge_pages(data: Exemplars) -> Exemplars {
+    Exemplars {
+        controls: pages::huge_copy(data.controls),
+        gains: pages::huge_copy(data.gains),
+        ti_gains: data.ti_gains.map(pages::huge_copy),
+        ti_controls: data.ti_controls.map(pages::huge_copy),
+        ti_quu: data.ti_quu.map(pages::huge_copy),
+        ..data
+    }
+}
+
+/// The weights the tree of a memory with `meta` takes: none for the plain Euclidean metric.
+fn tree_weights(meta: &Metadata) -> Option<&[f64]> {
+    (!meta.weights.iter().all(|&w| w == 1.0)).then_some(&meta.weights[..])
 }
 
 /// Checks that `p` can be concatenated after `first`.

@@ -172,7 +172,14 @@ fn grown_len(file: &[u8]) -> usize {
         |f: usize| u64::from_le_bytes(file[16 + 8 * f..24 + 8 * f].try_into().unwrap()) as usize;
     let (n, m, len, json) = (c(0), c(1), c(2), c(3));
     let f64s = len * n + len * m * 2 + len * m * n * 2 + 2 * m + 2 * n;
-    48 + 8 * f64s + 8 * len + json + 4
+    48 + 8 * f64s + 8 * len + tree_bytes(len) + json + 4
+}
+
+/// The bytes of the stored k-d tree's index (`N` `u32`) and splits (`I` `f64` and `I`
+/// `u32`, `I = 2^depth - 1` for the smallest depth whose leaves hold at most 16 rows).
+fn tree_bytes(len: usize) -> usize {
+    let depth = (0..).find(|&d| len.div_ceil(1 << d) <= 16).unwrap();
+    4 * len + 12 * ((1usize << depth) - 1)
 }
 
 /// The cases of each property: 1,000 each, a few seconds in all.

@@ -45,28 +45,8 @@ impl KdTree {
     /// ([`Error::InvalidArgument`]), and points whose distances could overflow
     /// ([`Error::InvalidArgument`], see [`check_extent`]).
     pub fn from_rows(points: Vec<f64>, dim: usize, weights: Option<&[f64]>) -> Result<Self> {
-        if dim == 0 || !points.len().is_multiple_of(dim) {
-            return Err(Error::Shape(format!(
-                "{} point values do not form rows of dimension {dim}",
-                points.len()
-            )));
-        }
-        let len = points.len() / dim;
-        if len > u32::MAX as usize {
-            return Err(Error::InvalidArgument(format!(
-                "{len} points exceed u32::MAX"
-            )));
-        }
-        // A leaf's block must be allocatable; without points, no `dim`-sized buffer is made.
-        crate::error::buffer_len("the leaf blocks", &[LEAF_SIZE, dim])?;
-        ensure_finite("points", &points)?;
-        let scale = weights.map(|w| scales(w, dim)).transpose()?;
-        let factors = match (&scale, points.is_empty()) {
-            (Some(s), _) => s.clone(),
-            (None, true) => Vec::new(),
-            (None, false) => vec![1.0; dim],
-        };
-        if !points.is_empty() {
+        let (len, scale, factors) = check_points(&points, dim, weights)?;
+        if len > 0 {
             check_extent(&points, &factors)?;
         }
         let depth = tree_depth(len);
@@ -97,37 +77,97 @@ impl KdTree {
         };
         builder.build(0, &mut buf, &mut index, 0);
         into_blocks(dim, &mut buf, &mut index, depth);
+        let (values, dims) = splits
+            .into_iter()
+            .map(|s| (f64::from_bits(s.val.into_inner()), s.dim.into_inner()))
+            .unzip();
+        Self::assemble(
+            dim.get(),
+            depth,
+            (scale, factors),
+            buf,
+            index,
+            (values, dims),
+        )
+    }
+
+    /// The tree of depth `depth` over the checked leaf blocks `points` (`len x dim`) with the
+    /// original indices `index`, the split values and dimensions `splits` of its internal
+    /// nodes, and the scales and factors `s_j`: the zero tail, the positions and the nodes'
+    /// cache lines.
+    pub(super) fn assemble(
+        dim: usize,
+        depth: u32,
+        (scale, factors): (Option<Vec<f64>>, Vec<f64>),
+        mut points: Vec<f64>,
+        index: Vec<u32>,
+        (values, dims): (Vec<f64>, Vec<u32>),
+    ) -> Self {
+        let (len, internal) = (index.len(), (1usize << depth) - 1);
         // The zero tail: the 1-NN pass reads LEAF_SIZE lanes of each coordinate of a leaf,
         // up to LEAF_SIZE - c values past the c rows of the last leaf.
         // `reserve_exact` first: a plain `resize` would double the capacity, and a large
         // buffer can then be copied whole.
-        buf.reserve_exact(LEAF_SIZE);
-        buf.resize(buf.len() + LEAF_SIZE, 0.0);
+        points.reserve_exact(LEAF_SIZE);
+        points.resize(points.len() + LEAF_SIZE, 0.0);
         let mut position = vec![0u32; len];
         for (pos, &i) in index.iter().enumerate() {
             position[i as usize] = pos as u32;
         }
         let mut nodes = vec![Line::default(); (internal + 1).div_ceil(4)];
-        for (i, split) in splits.into_iter().enumerate() {
+        for (i, (&val, &dim)) in values.iter().zip(&dims).enumerate() {
             nodes[(i + 1) / 4].0[(i + 1) % 4] = Node {
-                val: f64::from_bits(split.val.into_inner()),
-                dim: split.dim.into_inner(),
+                val,
+                dim,
                 mid: split_row(len, i) as u32,
             };
         }
         KdTree {
-            dim: dim.get(),
+            dim,
             depth,
             scale,
             factors,
             leaves_per_row: (1u64 << depth) as f64 / len.max(1) as f64,
             internal,
             nodes,
-            points: buf,
+            points,
             index,
             position,
         }
     }
+}
+
+/// The checks of the points `p` (`len x dim`, row-major, in any order) and the weights `w`
+/// shared by a build and a tree read back ([`KdTree::from_rows`] lists the errors): `len`,
+/// the scales `s_j` (`None` without weights) and the factors (`s_j`, ones without weights,
+/// none without points).
+pub(super) fn check_points(
+    p: &[f64],
+    dim: usize,
+    w: Option<&[f64]>,
+) -> Result<(usize, Option<Vec<f64>>, Vec<f64>)> {
+    if dim == 0 || !p.len().is_multiple_of(dim) {
+        return Err(Error::Shape(format!(
+            "{} point values do not form rows of dimension {dim}",
+            p.len()
+        )));
+    }
+    let len = p.len() / dim;
+    if len > u32::MAX as usize {
+        return Err(Error::InvalidArgument(format!(
+            "{len} points exceed u32::MAX"
+        )));
+    }
+    // A leaf's block must be allocatable; without points, no `dim`-sized buffer is made.
+    crate::error::buffer_len("the leaf blocks", &[LEAF_SIZE, dim])?;
+    ensure_finite("points", p)?;
+    let scale = w.map(|w| scales(w, dim)).transpose()?;
+    let factors = match (&scale, p.is_empty()) {
+        (Some(s), _) => s.clone(),
+        (None, true) => Vec::new(),
+        (None, false) => vec![1.0; dim],
+    };
+    Ok((len, scale, factors))
 }
 
 /// Checks that every scaled value `s_j p_ij` and every squared distance between the scaled
@@ -144,6 +184,13 @@ fn check_extent(p: &[f64], factors: &[f64]) -> Result<()> {
             max[j] = max[j].max(v);
         }
     }
+    check_spread(&min, &max, factors)
+}
+
+/// The check of [`check_extent`] from the smallest and largest unscaled value `min_j`,
+/// `max_j` of every dimension (`min_j > max_j` for a dimension without points).
+pub(super) fn check_spread(min: &[f64], max: &[f64], factors: &[f64]) -> Result<()> {
+    let dim = factors.len();
     let mut widest = 0.0f64;
     for j in (0..dim).filter(|&j| max[j] >= min[j]) {
         let (lo, hi) = (factors[j] * min[j], factors[j] * max[j]);
@@ -173,7 +220,7 @@ fn scales(w: &[f64], dim: usize) -> Result<Vec<f64>> {
 }
 
 /// The smallest depth whose leaves hold at most [`LEAF_SIZE`] of `len` points.
-fn tree_depth(len: usize) -> u32 {
+pub(super) fn tree_depth(len: usize) -> u32 {
     let mut depth = 0;
     while len.div_ceil(1 << depth) > LEAF_SIZE {
         depth += 1;

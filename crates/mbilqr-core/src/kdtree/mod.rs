@@ -52,6 +52,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result, ensure_finite};
 
 pub use mask::UsedMask;
+pub(crate) use parts::{TreeParts, internal_nodes};
 
 /// Runs `$body` with the constant `$d` set to the run-time dimension `$dim` when it is 1 to 8,
 /// so that the loops over a point's coordinates unroll; any other dimension runs `$other`.
@@ -99,6 +100,7 @@ macro_rules! by_dim {
 mod batch;
 mod build;
 mod mask;
+mod parts;
 mod search;
 #[cfg(test)]
 mod tests;

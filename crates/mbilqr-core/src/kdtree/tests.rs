@@ -392,3 +392,73 @@ fn large_trees_of_duplicates_and_few_values_keep_their_layout() {
         check(&pts, 1, None, &[-3.0, 17.5, 39_999.0, 5e4], 2);
     }
 }
+
+/// The parts of `tree`, as a memory file stores them.
+fn parts_of(tree: &KdTree) -> TreeParts {
+    let (values, dims) = tree.splits();
+    TreeParts {
+        points: tree.leaf_points().to_vec(),
+        index: tree.tree_index().to_vec(),
+        values,
+        dims,
+    }
+}
+
+#[test]
+fn trees_put_back_from_their_parts_are_the_same_tree() {
+    // Empty, one leaf, past the parallel check threshold, weighted with a zero weight, wide.
+    let cases: [(usize, usize, Option<Vec<f64>>); 6] = [
+        (0, 3, None),
+        (5, 2, None),
+        (1_000, 3, Some(vec![1.0, 4.0, 0.25])),
+        (70_001, 2, Some(vec![0.0, 2.0])),
+        (333, 11, None),
+        (4_096, 1, Some(vec![9.0])),
+    ];
+    for (len, dim, w) in cases {
+        let pts: Vec<f64> = (0..len * dim)
+            .map(|i| ((i * 7919 + i / 3) % 4001) as f64 / 8.0 - 250.0)
+            .collect();
+        let tree = KdTree::new(&pts, dim, w.as_deref()).unwrap();
+        let back = KdTree::from_parts(parts_of(&tree), dim, w.as_deref()).unwrap();
+        assert!(same_tree(&tree, &back), "{len} x {dim}");
+        check_layout(&back, &pts);
+    }
+}
+
+/// Parts that do not form an exact tree are refused, each with its reason; the untouched
+/// parts are accepted (so that each refusal is the change's).
+#[test]
+fn parts_that_break_the_tree_are_refused() {
+    let (len, dim) = (500, 2);
+    let pts: Vec<f64> = (0..len * dim).map(|i| ((i * 37) % 101) as f64).collect();
+    let tree = KdTree::new(&pts, dim, None).unwrap();
+    let good = parts_of(&tree);
+    assert!(KdTree::from_parts(good.clone(), dim, None).is_ok());
+    let refused = |change: &dyn Fn(&mut TreeParts), why: &str| {
+        let mut bad = good.clone();
+        change(&mut bad);
+        match KdTree::from_parts(bad, dim, None) {
+            Err(e) => assert!(e.to_string().contains(why), "{why}: {e}"),
+            Ok(_) => panic!("accepted: {why}"),
+        }
+    };
+    refused(&|p| p.values[0] = 1e9, "does not separate");
+    refused(&|p| p.values[0] = -1e9, "does not separate");
+    refused(&|p| p.values[5] = f64::NAN, "does not separate");
+    refused(&|p| p.dims[2] = dim as u32, "does not separate");
+    refused(&|p| p.index.swap(0, 1), "not in index order");
+    refused(&|p| p.index[0] = p.index[1], "twice or out of range");
+    refused(&|p| p.index[3] = len as u32, "twice or out of range");
+    refused(
+        &|p| {
+            p.values.pop();
+        },
+        "splits",
+    );
+    refused(&|p| p.points[7] = f64::INFINITY, "points");
+    refused(&|p| p.points.truncate(len), "splits");
+    // A point moved across its leaf's split: the bounds see it.
+    let far = good.points.iter().fold(0.0f64, |a, &b| a.max(b)) + 1.0;
+    refused(&|p| p.points[0] = far, "does not separate");
+}
