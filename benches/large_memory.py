@@ -8,6 +8,9 @@ inputs is reported beside it and subtracted::
     .venv/bin/python benches/large_memory.py --gb 1.0 --batch 10000000
 
 The table gives the seconds, the peak RSS above the baseline, and that peak over the file size.
+``load`` reads the current format, which stores the k-d tree (format version 5); ``load v4``
+reads the same memory written in format version 4, which stores the states in exemplar order,
+so that the loader builds the tree: the two rows, from one run, are the stored tree's gain.
 """
 
 from __future__ import annotations
@@ -37,6 +40,25 @@ def arrays(rows):
     return dict(states=s, controls=rng.normal(size=(rows, 1)), gains=rng.normal(size=(rows, 1, 6)),
                 ti_gains=rng.normal(size=(rows, 1, 6)), ti_controls=rng.normal(size=(rows, 1)))
 
+def write_v4(memory, out):
+    # `memory` (TI gains and controls, no goal, value terms or Q_uu) in format version 4,
+    # field by field: the states in exemplar order, no stored tree.
+    import struct, zlib
+    meta = memory.meta_json.encode()
+    head = b"\x89MBILQR\n" + struct.pack("<II", 4, 0b101)
+    head += struct.pack("<4Q", memory.dim, memory.control_dim, len(memory), len(meta))
+    parts = [memory.states, memory.controls, memory.gains, memory.ti_gains, memory.ti_controls]
+    parts = [np.ascontiguousarray(a, dtype="<f8") for a in parts]
+    parts += [np.ascontiguousarray(a, dtype="<u4") for a in (memory.solution_ids, memory.steps)]
+    tail = (memory.lower, memory.upper, memory.weights)
+    parts += [np.ascontiguousarray(a, dtype="<f8") for a in tail]
+    crc = 0
+    with open(out, "wb") as f:
+        for chunk in [head, *(memoryview(a).cast("B") for a in parts), meta]:
+            crc = zlib.crc32(chunk, crc)
+            f.write(chunk)
+        f.write(struct.pack("<I", crc))
+
 def rss():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
@@ -47,7 +69,7 @@ elif what == "batch":
     memory = _core.Memory.load(path)
     inputs = np.random.default_rng(1).uniform(-3.0, 3.0, size=(batch, 6))
     controller = memory.controller("C-TD")
-elif what == "save":
+elif what in ("save", "write_v4"):
     memory = _core.Memory.load(path)
 base = rss()
 t = time.perf_counter()
@@ -61,6 +83,10 @@ elif what == "from_arrays":
                              ti_gains=a["ti_gains"], ti_controls=a["ti_controls"])
 elif what == "load":
     _core.Memory.load(path)
+elif what == "load_v4":
+    _core.Memory.load(path + ".v4")
+elif what == "write_v4":
+    write_v4(memory, path + ".v4")
 elif what == "save":
     memory.save(path + ".copy", True)
 elif what == "batch":
@@ -93,10 +119,11 @@ def main() -> None:
         print(f"{rows:,} exemplars, n = 6, m = 1, file {size / 1e9:.3f} GB")
         head = f"{'operation':<24} {'seconds':>8} {'base RSS GB':>12} {'peak - base GB':>15}"
         print(f"{head} {'/ file':>7}")
-        for what in ("save", "load", "from_arrays", "batch"):
+        run("write_v4", path, rows, 0)
+        for what in ("save", "load", "load_v4", "from_arrays", "batch"):
             r = run(what, path, rows, args.batch)
             extra = r["peak"] - r["base"]
-            label = f"batch {args.batch:,} rows" if what == "batch" else what
+            label = f"batch {args.batch:,} rows" if what == "batch" else what.replace("_", " ")
             print(
                 f"{label:<24} {r['seconds']:8.2f} {r['base'] / 1e9:12.3f} {extra / 1e9:15.3f}"
                 f" {extra / size:7.2f}"

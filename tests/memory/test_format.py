@@ -165,7 +165,7 @@ def test_version_2_files_still_read() -> None:
     back = mbilqr.Memory.from_bytes(version_2_bytes(old))
     assert_same(old, back)
     assert back.values is None
-    assert struct.unpack("<I", back.to_bytes()[8:12]) == (4,), "rewritten as version 4"
+    assert struct.unpack("<I", back.to_bytes()[8:12]) == (5,), "rewritten as version 5"
     with pytest.raises(InvalidArgumentError, match="value terms"):
         back.controller("C-TI", 2, selection="value")
 
@@ -224,3 +224,62 @@ def test_version_3_files_still_read_and_control_as_before(m: int) -> None:
             ctrl = back.controller(variant, k)
             assert not ctrl.exact
             assert ctrl.batch(X).tobytes() == old.controller(variant, k).batch(X).tobytes()
+
+
+def version_4_bytes(memory: mbilqr.Memory) -> bytes:
+    """``memory`` (every optional field) in the layout of format version 4, written field by
+    field here as that version wrote it: the states in exemplar order and no stored k-d tree."""
+    meta = json.dumps(memory.meta, separators=(",", ":")).encode()
+    n, m, count = memory.dim, memory.control_dim, len(memory)
+    head = (
+        b"\x89MBILQR\n"
+        + struct.pack("<II", 4, 0b11111)
+        + struct.pack("<4Q", n, m, count, len(meta))
+    )
+    body = [memory.states, memory.controls, memory.gains, memory.ti_gains, memory.ti_controls]
+    body += [memory.values, memory.value_gradients, memory.value_hessians, memory.ti_quu]
+    tail = [memory.lower, memory.upper, memory.weights, memory.goal]
+    assert all(a is not None for a in body + tail)
+    data = (
+        head
+        + b"".join(np.ascontiguousarray(a, dtype="<f8").tobytes() for a in body)
+        + b"".join(
+            np.asarray(a, dtype="<u4").tobytes() for a in (memory.solution_ids, memory.steps)
+        )
+        + b"".join(np.asarray(a, dtype="<f8").tobytes() for a in tail)
+        + meta
+    )
+    return data + struct.pack("<I", zlib.crc32(data))
+
+
+def test_version_4_files_still_read_to_the_same_tree() -> None:
+    """A version 4 file (the states in exemplar order) builds the tree the saved memory had:
+    the same arrays, the same version 5 bytes (which store the tree) and the same controls of
+    every variant, bit for bit, on a memory large enough for a deep tree."""
+    rng = np.random.default_rng(41)
+    count, m = 700, 2
+    quu = rng.normal(size=(count, m, m))
+    old = mbilqr.Memory.from_arrays(
+        np.round(rng.normal(size=(count, 3)), 1),
+        rng.uniform(-0.4, 0.4, size=(count, m)),
+        rng.normal(size=(count, m, 3)),
+        ti_gains=rng.normal(size=(count, m, 3)),
+        ti_controls=rng.normal(size=(count, m)),
+        values=rng.normal(size=count),
+        value_gradients=rng.normal(size=(count, 3)),
+        value_hessians=rng.normal(size=(count, 3, 3)),
+        ti_quu=quu @ quu.transpose(0, 2, 1) + np.eye(m),
+        lower=[-0.4] * m,
+        upper=[0.4] * m,
+        weights=[1.0, 0.5, 2.0],
+        goal=[0.0, -1.0, 0.0],
+        meta={"system": "test"},
+    )
+    back = mbilqr.Memory.from_bytes(version_4_bytes(old))
+    assert_same(old, back)
+    assert back.to_bytes() == old.to_bytes()
+    X = rng.normal(size=(300, 3))
+    for variant in ("A", "C-TD", "C-TI", "C-TI-FF"):
+        for k in (1, 3):
+            ours = back.controller(variant, k).batch(X)
+            assert ours.tobytes() == old.controller(variant, k).batch(X).tobytes()
