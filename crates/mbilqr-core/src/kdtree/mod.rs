@@ -249,21 +249,33 @@ impl KdTree {
     }
 
     /// The leaf holding tree row `pos < len`: the `j` with `lo_j <= pos < lo_{j+1}` (the
-    /// inverse of [`boundary`]), from the estimate `floor(pos 2^depth / N)`, which rounding
-    /// leaves at most one off, corrected by comparing `pos` with the leaf's bounds: no
-    /// integer division on the controllers' path.
+    /// inverse of [`boundary`]).
     #[inline(always)]
     fn leaf_of(&self, pos: usize) -> usize {
-        let leaves = 1usize << self.depth;
+        self.leaf_span(pos).0
+    }
+
+    /// The leaf `j` holding tree row `pos < len` and its rows `lo_j..lo_{j+1}`, from the
+    /// estimate `floor(pos 2^depth / N)`, which rounding leaves at most one off, corrected by
+    /// comparing `pos` with the leaf's bounds, which it returns: no integer division on the
+    /// controllers' path, and two bounds computed where the estimate is right. The loops end:
+    /// `lo_0 = 0 <= pos` and `lo_{2^depth} = N > pos`.
+    #[inline(always)]
+    fn leaf_span(&self, pos: usize) -> (usize, usize, usize) {
+        let (len, depth) = (self.len(), self.depth);
         let guess = (pos as f64 * self.leaves_per_row) as usize;
-        let mut leaf = guess.min(leaves - 1);
-        while leaf > 0 && boundary(self.len(), leaf, self.depth) > pos {
+        let mut leaf = guess.min((1usize << depth) - 1);
+        let mut lo = boundary(len, leaf, depth);
+        while lo > pos {
             leaf -= 1;
+            lo = boundary(len, leaf, depth);
         }
-        while leaf + 1 < leaves && boundary(self.len(), leaf + 1, self.depth) <= pos {
-            leaf += 1;
+        let mut hi = boundary(len, leaf + 1, depth);
+        while hi <= pos {
+            (leaf, lo) = (leaf + 1, hi);
+            hi = boundary(len, leaf + 1, depth);
         }
-        leaf
+        (leaf, lo, hi)
     }
 
     /// Point `i` (its original row), unscaled, exactly as it was given, into `out` (`dim`
@@ -294,7 +306,7 @@ impl KdTree {
     #[inline(always)]
     pub(crate) fn point_into(&self, i: usize, out: &mut [f64]) {
         let pos = self.position[i] as usize;
-        let (lo, hi) = self.leaf_rows(self.leaf_of(pos));
+        let (_, lo, hi) = self.leaf_span(pos);
         let (block, c) = (&self.points[lo * self.dim..hi * self.dim], hi - lo);
         for (j, x) in out.iter_mut().enumerate() {
             *x = block[j * c + pos - lo];

@@ -252,7 +252,7 @@ fn batches_of_several_blocks_match_brute_force() {
 
 #[test]
 fn leaf_rows_follow_the_boundary_formula() {
-    for len in [17, 100, 1000, 4097, 65_537, 200_003] {
+    for len in [1, 16, 17, 100, 1000, 4097, 65_537, 200_003] {
         let pts: Vec<f64> = (0..len).map(|i| ((i * 7919) % 1009) as f64).collect();
         let tree = KdTree::new(&pts, 1, None).unwrap();
         let mut next = 0;
@@ -260,7 +260,7 @@ fn leaf_rows_follow_the_boundary_formula() {
             assert_eq!((leaf, lo), (next, boundary(len, leaf, tree.depth)));
             assert_eq!(hi, boundary(len, leaf + 1, tree.depth));
             assert!(hi > lo && hi - lo <= LEAF_SIZE);
-            (lo..hi).for_each(|pos| assert_eq!(tree.leaf_of(pos), leaf));
+            (lo..hi).for_each(|pos| assert_eq!(tree.leaf_span(pos), (leaf, lo, hi)));
             next += 1;
         });
         assert_eq!(next, 1 << tree.depth);
