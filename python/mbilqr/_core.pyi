@@ -257,7 +257,10 @@ class ILQR:
         time_independent: bool = False,
         final_gains: bool | None = None,
         mu_init: _Real | None = None,
-    ) -> Solution: ...
+        terminal: tuple[_Real, ArrayLike, ArrayLike, ArrayLike] | None = None,
+    ) -> Solution:
+        """``terminal=(v, g, H, c)`` prices the final state by
+        ``V_T(x) = v + g'(x - c) + 1/2 (x - c)' H (x - c)`` instead of the Qf term."""
     def goal_riccati(self) -> FloatArray: ...
     @property
     def dynamics(self) -> Any: ...

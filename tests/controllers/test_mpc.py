@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import mbilqr
-from mbilqr.controllers import IlqrMpc, MemoryWarmMpc
+from mbilqr.controllers import IlqrMpc, MemoryWarmMpc, memory_rollout
 from mbilqr.errors import InvalidArgumentError
 from tests.pendulum import features
 
@@ -127,3 +127,75 @@ def test_the_feedback_warm_start_rolls_out_the_shifted_law(system: mbilqr.System
     twin = IlqrMpc(system, horizon=30, iterations=1, feedback=True)
     twin(x0)
     np.testing.assert_allclose(twin(exact), plain(exact), atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def valued_memory(system: mbilqr.System) -> mbilqr.Memory:
+    """A memory of one pendulum solution (ending anywhere) with the TI pass's value terms."""
+    sol = system.solve(system.sample_starts(1, 9)[0], seed=9, max_iter=10)
+    H = system.horizon
+    assert sol.K_ti is not None and sol.k_ti is not None and sol.V_ti is not None
+    return mbilqr.Memory.from_arrays(
+        sol.X[:H],
+        sol.U,
+        sol.K,
+        ti_gains=sol.K_ti,
+        ti_controls=sol.U + sol.k_ti,
+        values=sol.V_ti,
+        value_gradients=sol.Vx_ti,
+        value_hessians=sol.Vxx_ti,
+        lower=system.lower,
+        upper=system.upper,
+        goal=system.goal,
+    )
+
+
+def test_the_value_terminal_is_the_nearest_exemplars_local_value(
+    system: mbilqr.System, valued_memory: mbilqr.Memory
+) -> None:
+    law = valued_memory.controller("C-TI")
+    assert valued_memory.values is not None and valued_memory.value_gradients is not None
+    assert valued_memory.value_hessians is not None
+    warm = MemoryWarmMpc(system, law, horizon=20, iterations=2, terminal="value", memory=valued_memory)
+    x = features(np.pi - 0.5, 0.3)
+    U0, mu = memory_rollout(system, law, x, 20)[1], None
+    solver = system.ilqr(max_iter=2)
+    for _ in range(2):  # the first plan, then the shifted one
+        # the plan's end simulated in plain MuJoCo, the nearest exemplar by brute force
+        data = mujoco.MjData(system.model)
+        data.qpos[:], data.qvel[:] = system.from_features(x)
+        for u in U0:
+            data.ctrl[:] = np.clip(u, system.lower, system.upper)
+            mujoco.mj_step(system.model, data)
+        end = system.to_features(data.qpos, data.qvel)
+        d2 = ((valued_memory.states - end) ** 2 * valued_memory.weights).sum(axis=1)
+        i = int(np.argmin(d2))
+        terminal = (
+            float(valued_memory.values[i]),
+            valued_memory.value_gradients[i],
+            valued_memory.value_hessians[i],
+            valued_memory.states[i],
+        )
+        expected = solver.solve(x, U0, final_gains=False, mu_init=mu, terminal=terminal)
+        u = warm(x)
+        np.testing.assert_array_equal(u, expected.U[0])
+        plain = solver.solve(x, U0, final_gains=False, mu_init=mu)
+        assert np.abs(plain.U - expected.U).max() > 1e-9  # the terminal changes the solve
+        U0 = np.vstack((expected.U[1:], law(expected.X[-1])[None]))
+        np.testing.assert_array_equal(warm.plan, U0)
+        x, mu = system.rollout(x, u[None])[1], expected.mu
+    twin = warm.fresh()
+    assert twin.plan is None and twin.terminal == "value" and twin.memory is valued_memory
+
+
+def test_the_value_terminal_needs_value_terms(
+    system: mbilqr.System, pendulum_memory: mbilqr.Memory, valued_memory: mbilqr.Memory
+) -> None:
+    law = pendulum_memory.controller("C-TI")
+    assert pendulum_memory.values is None
+    with pytest.raises(InvalidArgumentError, match="value terms"):
+        MemoryWarmMpc(system, law, horizon=10, terminal="value", memory=pendulum_memory)
+    with pytest.raises(InvalidArgumentError, match="memory"):
+        MemoryWarmMpc(system, law, horizon=10, terminal="value")
+    with pytest.raises(InvalidArgumentError, match="terminal"):
+        MemoryWarmMpc(system, law, horizon=10, terminal="goal", memory=valued_memory)

@@ -12,10 +12,10 @@ import pytest
 
 import mbilqr
 from mbilqr.cli import main
-from mbilqr.controllers import IlqrMpc
+from mbilqr.controllers import IlqrMpc, MemoryWarmMpc, MlpPolicy
 from mbilqr.errors import InvalidArgumentError
 from mbilqr.evaluation import Disturbance
-from mbilqr.experiments.compare import ControllerSpec, compare
+from mbilqr.experiments.compare import ControllerSpec, compare, make_controller
 
 
 @pytest.fixture(scope="module")
@@ -106,6 +106,26 @@ def test_specs() -> None:
     for bad in ("nope", "mpc:depth=3", "mpc:horizon=x", "lqr:gain=1"):
         with pytest.raises(InvalidArgumentError):
             ControllerSpec.parse(bad)
+
+
+def test_the_value_terminal_and_the_ilqr_expert_specs(memory: mbilqr.Memory) -> None:
+    system = mbilqr.systems.pendulum()
+    with_values = memory.replace(
+        values=np.zeros(len(memory)),
+        value_gradients=np.zeros((len(memory), 3)),
+        value_hessians=np.repeat(np.eye(3)[None], len(memory), axis=0),
+    )
+    spec = ControllerSpec.parse("warm-mpc:horizon=8,terminal=value")
+    made = make_controller(spec, system, with_values)
+    assert isinstance(made.controller, MemoryWarmMpc)
+    assert (made.controller.terminal, made.controller.horizon) == ("value", 8)
+    with pytest.raises(InvalidArgumentError, match="value terms"):
+        make_controller(spec, system, memory)
+    tiny = "mlp-dagger:max_iter=2,starts=1,every=400,iterations=1"
+    made = make_controller(ControllerSpec.parse(tiny + ",expert=ilqr"), system, memory)
+    assert isinstance(made.controller, MlpPolicy) and made.offline_s > 0
+    with pytest.raises(InvalidArgumentError, match="expert"):
+        make_controller(ControllerSpec.parse(tiny + ",expert=oracle"), system, memory)
 
 
 def test_the_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

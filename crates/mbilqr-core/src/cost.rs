@@ -5,7 +5,8 @@
 //! ```
 //!
 //! generic over the state dimension `n` and the control dimension `m`. The paper's costs have
-//! no factor 1/2 and `u_G = 0`.
+//! no factor 1/2 and `u_G = 0`. A solve may price the final state by a [`TerminalValue`]
+//! instead of the `Qf` term: `V_T(x) = v + g'(x - c) + 1/2 (x - c)' H (x - c)`.
 
 use nalgebra::{DMatrix, DVector};
 
@@ -125,6 +126,14 @@ impl QuadraticCost {
 
     /// `J` of equation (1) for a trajectory `xs` ((H+1) x n) under controls `us` (H x m).
     pub fn total(&self, xs: &[f64], us: &[f64]) -> Result<f64> {
+        let (running, x_h) = self.running(xs, us)?;
+        Ok(running + quad(self.qf(), x_h, self.goal()))
+    }
+
+    /// The stage costs `sum_{k<H} l(x_k, u_k)` of a trajectory and its final state `x_H`.
+    ///
+    /// Errors: `us` not `H x m` or `xs` not `(H+1) x n` ([`Error::Shape`]).
+    fn running<'x>(&self, xs: &'x [f64], us: &[f64]) -> Result<(f64, &'x [f64])> {
         let (n, m) = (self.state_dim(), self.control_dim());
         let h = us.len() / m;
         ensure_len("U", us, h * m)?;
@@ -135,7 +144,7 @@ impl QuadraticCost {
                     + quad(self.r(), &us[k * m..(k + 1) * m], self.u_goal())
             })
             .sum();
-        Ok(running + quad(self.qf(), &xs[h * n..], self.goal()))
+        Ok((running, &xs[h * n..]))
     }
 
     /// The costs-to-go along a trajectory with the terminal weight `P` (n x n, symmetric,
@@ -166,6 +175,46 @@ impl QuadraticCost {
             out[k] = tail;
         }
         Ok(out)
+    }
+
+    /// `J` of equation (1) with the final state priced by `terminal` instead of the `Qf` term
+    /// when one is given: `sum_{k<H} l(x_k, u_k) + V_T(x_H)`.
+    ///
+    /// ```
+    /// use mbilqr_core::cost::{QuadraticCost, TerminalValue};
+    /// let cost = QuadraticCost::new(&[2.0], &[3.0], &[5.0], vec![1.0], None).unwrap();
+    /// // V_T(x) = 1 + 4 (x - 3) + 1/2 6 (x - 3)^2 at x_H = 2: 1 - 4 + 3 = 0.
+    /// let terminal = TerminalValue::new(1.0, vec![4.0], &[6.0], vec![3.0]).unwrap();
+    /// assert_eq!(cost.total_with(&[0.0, 2.0], &[1.0], Some(&terminal)).unwrap(), 2.0 + 3.0);
+    /// assert_eq!(cost.total_with(&[0.0, 2.0], &[1.0], None).unwrap(), 10.0);
+    /// ```
+    ///
+    /// Errors: as [`QuadraticCost::total`], and a terminal of another dimension than `n`
+    /// ([`Error::InvalidArgument`]).
+    pub fn total_with(
+        &self,
+        xs: &[f64],
+        us: &[f64],
+        terminal: Option<&TerminalValue>,
+    ) -> Result<f64> {
+        let Some(terminal) = terminal else {
+            return self.total(xs, us);
+        };
+        self.check_terminal(terminal)?;
+        let (running, x_h) = self.running(xs, us)?;
+        Ok(running + terminal.value(x_h)?)
+    }
+
+    /// [`Error::InvalidArgument`] unless `terminal` has this cost's state dimension `n`.
+    pub fn check_terminal(&self, terminal: &TerminalValue) -> Result<()> {
+        if terminal.state_dim() != self.state_dim() {
+            return Err(Error::InvalidArgument(format!(
+                "the terminal value has n = {} but the cost has n = {}",
+                terminal.state_dim(),
+                self.state_dim()
+            )));
+        }
+        Ok(())
     }
 
     /// The terminal value derivatives `V_x = 2 Qf (x_H - x_G)` and `V_xx = 2 Qf` (row-major).
@@ -232,6 +281,108 @@ impl QuadraticCost {
         fill_repeated(&mut d.luu, self.r());
         d.lux.fill(0.0);
         Ok(())
+    }
+}
+
+/// A quadratic terminal value around a centre `c`, which a solve may use in place of the
+/// `Qf` term of equation (1) ([`crate::SolveOptions::terminal`]):
+///
+/// ```text
+/// V_T(x) = v + g'(x - c) + 1/2 (x - c)' H (x - c),   V_x = g + H (x - c),   V_xx = H
+/// ```
+///
+/// with `g` an n-vector and `H` a symmetric n x n matrix (row-major; positive semidefinite for
+/// a cost bounded below, which is not checked: an indefinite `H` is met by the backward pass's
+/// regularization like any indefinite `Q_uu`). With `c = x_G`, `g = 0`, `v = 0` and `H = 2 Qf`
+/// it is the `Qf` term itself:
+///
+/// ```
+/// use mbilqr_core::cost::TerminalValue;
+/// let qf = [2.0, 1.0, 1.0, 3.0];
+/// let h: Vec<f64> = qf.iter().map(|w| 2.0 * w).collect();
+/// let terminal = TerminalValue::new(0.0, vec![0.0, 0.0], &h, vec![1.0, -1.0]).unwrap();
+/// // x - c = (1, 2): (x - c)' Qf (x - c) = 2 + 2 * 2 + 12 = 18.
+/// assert_eq!(terminal.value(&[2.0, 1.0]).unwrap(), 18.0);
+/// let (vx, vxx) = terminal.derivatives(&[2.0, 1.0]).unwrap();
+/// assert_eq!((vx, vxx), (vec![8.0, 14.0], h));
+/// assert!(TerminalValue::new(0.0, vec![0.0, 0.0], &[1.0, 2.0, 0.0, 1.0], vec![0.0, 0.0]).is_err());
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct TerminalValue {
+    value: f64,
+    gradient: Vec<f64>,
+    hessian: Vec<f64>,
+    centre: Vec<f64>,
+}
+
+impl TerminalValue {
+    /// The terminal value `v + g'(x - c) + 1/2 (x - c)' H (x - c)` with `n = len(c)`; `H` is
+    /// stored as `(H + H') / 2`.
+    ///
+    /// Errors, each an [`Error::InvalidArgument`] naming the fault: `n = 0`, `g` not of length
+    /// `n` or `H` not of `n x n` values, a non-finite `v`, `g`, `H` or `c`, an `H` that is not
+    /// symmetric (`|H - H'| > 1e-10 max(1, |H|)`, the DARE's test).
+    pub fn new(value: f64, gradient: Vec<f64>, hessian: &[f64], centre: Vec<f64>) -> Result<Self> {
+        let n = centre.len();
+        let invalid = |why: String| Err(Error::InvalidArgument(format!("terminal value: {why}")));
+        if n == 0 || gradient.len() != n || Some(hessian.len()) != n.checked_mul(n) {
+            return invalid(format!(
+                "needs c of n >= 1 values, g of n and H of n x n; got {n}, {} and {} values",
+                gradient.len(),
+                hessian.len()
+            ));
+        }
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if !(value.is_finite() && finite(&gradient) && finite(hessian) && finite(&centre)) {
+            return invalid("v, g, H and c must be finite".into());
+        }
+        let scale = hessian.iter().fold(1.0f64, |a, h| a.max(h.abs()));
+        let at = |i: usize, j: usize| hessian[i * n + j];
+        let asymmetric = (0..n).any(|i| (0..i).any(|j| (at(i, j) - at(j, i)).abs() > 1e-10 * scale));
+        if asymmetric {
+            return invalid("H is not symmetric".into());
+        }
+        let hessian = (0..n * n)
+            .map(|k| 0.5 * (at(k / n, k % n) + at(k % n, k / n)))
+            .collect();
+        Ok(Self {
+            value,
+            gradient,
+            hessian,
+            centre,
+        })
+    }
+
+    /// The state dimension `n`.
+    pub fn state_dim(&self) -> usize {
+        self.centre.len()
+    }
+
+    /// `V_T(x) = v + g'(x - c) + 1/2 (x - c)' H (x - c)`.
+    ///
+    /// Errors: `x` not of length `n` ([`Error::Shape`]).
+    pub fn value(&self, x: &[f64]) -> Result<f64> {
+        ensure_len("x_H", x, self.state_dim())?;
+        let linear: f64 = (0..x.len())
+            .map(|i| self.gradient[i] * (x[i] - self.centre[i]))
+            .sum();
+        Ok(self.value + linear + 0.5 * quad(&self.hessian, x, &self.centre))
+    }
+
+    /// `(V_x, V_xx) = (g + H (x - c), H)`, the backward pass's terminal derivatives at `x`.
+    ///
+    /// Errors: `x` not of length `n` ([`Error::Shape`]).
+    pub fn derivatives(&self, x: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
+        let n = self.state_dim();
+        ensure_len("x_H", x, n)?;
+        let vx = (0..n)
+            .map(|i| {
+                let row = &self.hessian[i * n..(i + 1) * n];
+                let hx: f64 = (0..n).map(|j| row[j] * (x[j] - self.centre[j])).sum();
+                self.gradient[i] + hx
+            })
+            .collect();
+        Ok((vx, self.hessian.clone()))
     }
 }
 

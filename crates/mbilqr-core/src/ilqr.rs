@@ -12,13 +12,18 @@
 //! belong to it (unless [`SolveOptions::final_gains`] is off, as online MPC wants). [`Ilqr::solve`] can also return the paper's time-independent gains
 //! (section II-D): the backward pass rerun with the terminal value `V_H = P_G`, the DARE
 //! solution of the dynamics linearized at the goal.
+//!
+//! A solve may price its final state by a quadratic [`TerminalValue`] around any point instead
+//! of the `Qf` term ([`SolveOptions::terminal`]): the backward pass then starts from
+//! `V_x = g + H (x_H - c)`, `V_xx = H`, and the line search compares the stage costs plus
+//! `V_T(x_H)`.
 
 use std::fmt;
 use std::str::FromStr;
 
 use crate::backward::{BackwardPass, Gains, PassInputs, ValueDerivatives};
 use crate::boxqp::check_box;
-use crate::cost::{QuadraticCost, StageDerivatives, value_derivatives};
+use crate::cost::{QuadraticCost, StageDerivatives, TerminalValue, value_derivatives};
 use crate::dare::solve_dare;
 use crate::dynamics::{AffinePolicy, Dynamics};
 use crate::error::{Error, Result, ensure_finite, ensure_len};
@@ -160,8 +165,26 @@ impl Default for IlqrOptions {
 /// assert_eq!((sol.iterations, sol.gains.len()), (1, 150));
 /// assert!(sol.mu >= 0.0 && sol.mu.is_finite());
 /// ```
+///
+/// A [`TerminalValue`] replaces the `Qf` term of this solve's cost, in the backward pass and in
+/// the costs the line search compares (the returned [`Solution::cost`] is that cost):
+///
+/// ```
+/// use mbilqr_core::{Ilqr, IlqrOptions, Pendulum, QuadraticCost, SolveOptions};
+/// use mbilqr_core::cost::TerminalValue;
+/// let eye = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+/// let cost = QuadraticCost::new(&eye, &[0.1], &eye, vec![0.0, -1.0, 0.0], None).unwrap();
+/// let ilqr = Ilqr::new(cost, Some(vec![-0.4]), Some(vec![0.4]), IlqrOptions::default()).unwrap();
+/// let h = [2.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 2.0];
+/// let terminal = TerminalValue::new(0.0, vec![0.0; 3], &h, vec![0.0, -1.0, 0.0]).unwrap();
+/// let with = SolveOptions { terminal: Some(&terminal), ..Default::default() };
+/// let (x0, u0) = ([0.3, 0.95, 0.0], [0.0; 20]);
+/// let a = ilqr.solve_with(&mut Pendulum::default(), &x0, &u0, &with).unwrap();
+/// let b = ilqr.solve(&mut Pendulum::default(), &x0, &u0, false).unwrap();
+/// assert_eq!((a.us, a.cost), (b.us, b.cost)); // H = 2 Qf around the goal: the Qf term itself
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SolveOptions {
+pub struct SolveOptions<'t> {
     /// Also compute the paper's time-independent gains (needs `final_gains`).
     pub time_independent: bool,
     /// Re-linearize at the final trajectory and run one more backward pass there, so that the
@@ -170,14 +193,18 @@ pub struct SolveOptions {
     /// The initial regularization `μ` of this solve instead of [`IlqrOptions::mu_init`]
     /// (finite, `>= 0`), e.g. the previous solve's [`Solution::mu`].
     pub mu_init: Option<f64>,
+    /// The terminal value of this solve instead of the `Qf` term (of the cost's `n`; the
+    /// time-independent pass keeps its `V_H = P_G`).
+    pub terminal: Option<&'t TerminalValue>,
 }
 
-impl Default for SolveOptions {
+impl Default for SolveOptions<'_> {
     fn default() -> Self {
         Self {
             time_independent: false,
             final_gains: true,
             mu_init: None,
+            terminal: None,
         }
     }
 }
@@ -357,8 +384,9 @@ impl Ilqr {
 
     /// [`Ilqr::solve`] with the per-solve choices of [`SolveOptions`].
     ///
-    /// Errors: those of `solve`, and `time_independent` without `final_gains` or a `mu_init`
-    /// that is negative or not finite ([`Error::InvalidArgument`]).
+    /// Errors: those of `solve`, and `time_independent` without `final_gains`, a `mu_init`
+    /// that is negative or not finite, or a `terminal` of another `n` than the cost's
+    /// ([`Error::InvalidArgument`]).
     pub fn solve_with<D: Dynamics + ?Sized>(
         &self,
         dynamics: &mut D,
@@ -367,8 +395,11 @@ impl Ilqr {
         options: &SolveOptions,
     ) -> Result<Solution> {
         check_solve_options(options)?;
+        if let Some(terminal) = options.terminal {
+            self.cost.check_terminal(terminal)?;
+        }
         let (n, m) = self.check_problem(dynamics, x0, u_init)?;
-        let mut run = Run::new(self, dynamics, x0, u_init)?;
+        let mut run = Run::new(self, dynamics, x0, u_init, options.terminal)?;
         run.mu = options.mu_init.unwrap_or(self.options.mu_init);
         let mut converged = false;
         let mut iterations = 0;
@@ -510,6 +541,7 @@ fn check_solve_options(options: &SolveOptions) -> Result<()> {
 struct Run<'p, D: ?Sized> {
     problem: &'p Ilqr,
     dynamics: &'p mut D,
+    terminal: Option<&'p TerminalValue>,
     x0: Vec<f64>,
     h: usize,
     xs: Vec<f64>,
@@ -530,8 +562,15 @@ struct Run<'p, D: ?Sized> {
 }
 
 impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
-    /// Clips `u_init`, rolls it out and evaluates its cost.
-    fn new(problem: &'p Ilqr, dynamics: &'p mut D, x0: &[f64], u_init: &[f64]) -> Result<Self> {
+    /// Clips `u_init`, rolls it out and evaluates its cost (with `terminal` for the final
+    /// state when given).
+    fn new(
+        problem: &'p Ilqr,
+        dynamics: &'p mut D,
+        x0: &[f64],
+        u_init: &[f64],
+        terminal: Option<&'p TerminalValue>,
+    ) -> Result<Self> {
         let (n, m) = (problem.cost.state_dim(), problem.cost.control_dim());
         let h = u_init.len() / m;
         let us: Vec<f64> = u_init
@@ -542,12 +581,13 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
         let mut xs = vec![0.0; (h + 1) * n];
         dynamics.rollout(x0, &us, &mut xs)?;
         ensure_finite("the initial rollout", &xs)?;
-        let cost = problem.cost.total(&xs, &us)?;
+        let cost = problem.cost.total_with(&xs, &us, terminal)?;
         let mut derivs = StageDerivatives::zeros(h, n, m)?;
         problem.cost.stage_hessians(&mut derivs)?;
         Ok(Self {
             problem,
             dynamics,
+            terminal,
             x0: x0.to_vec(),
             h,
             trial_xs: xs.clone(),
@@ -612,9 +652,10 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
             .stage_gradients(&self.xs, &self.us, &mut self.derivs)
     }
 
-    /// Runs the backward pass with terminal value `2 Qf (x_H - x_G)` (or `2 P (x_H - x_G)`
-    /// when `p_terminal` is given), raising `μ` on failure, also writing the unclamped law
-    /// into `unclamped` and the value derivatives into `values` when given. False once
+    /// Runs the backward pass with terminal value `2 P (x_H - x_G)` when `p_terminal` is
+    /// given, else the solve's [`TerminalValue`] `g + H (x_H - c)` or, without one,
+    /// `2 Qf (x_H - x_G)`, raising `μ` on failure, also writing the unclamped law into
+    /// `unclamped` and the value derivatives into `values` when given. False once
     /// `μ > μ_max`.
     fn backward(
         &mut self,
@@ -623,8 +664,12 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
         mut values: Option<&mut ValueDerivatives>,
     ) -> Result<bool> {
         let n = self.problem.cost.state_dim();
-        let weight = p_terminal.unwrap_or(self.problem.cost.qf());
-        let (vx, vxx) = value_derivatives(weight, &self.xs[self.h * n..], self.problem.cost.goal());
+        let x_h = &self.xs[self.h * n..];
+        let (vx, vxx) = match (p_terminal, self.terminal) {
+            (Some(p), _) => value_derivatives(p, x_h, self.problem.cost.goal()),
+            (None, Some(terminal)) => terminal.derivatives(x_h)?,
+            (None, None) => value_derivatives(self.problem.cost.qf(), x_h, self.problem.cost.goal()),
+        };
         loop {
             let inputs = PassInputs {
                 a: &self.a,
@@ -680,7 +725,10 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
             if !self.candidate(alpha)? || !self.trial_xs.iter().all(|v| v.is_finite()) {
                 continue;
             }
-            let trial_cost = self.problem.cost.total(&self.trial_xs, &self.trial_us)?;
+            let trial_cost =
+                self.problem
+                    .cost
+                    .total_with(&self.trial_xs, &self.trial_us, self.terminal)?;
             let improvement = self.cost - trial_cost;
             if improvement > 0.0 {
                 return Ok(Some(improvement));
@@ -1023,6 +1071,7 @@ mod tests {
                 time_independent: true,
                 final_gains: false,
                 mu_init: None,
+                terminal: None,
             },
             SolveOptions {
                 mu_init: Some(-1.0),
@@ -1044,5 +1093,101 @@ mod tests {
                 "{options:?}"
             );
         }
+    }
+
+    /// The `Qf` term as a [`TerminalValue`] around `c`: `H = 2 Qf`, `g = 2 Qf (c - x_G)`,
+    /// `v = (c - x_G)' Qf (c - x_G)`.
+    fn qf_terminal(cost: &QuadraticCost, c: &[f64]) -> TerminalValue {
+        let (n, qf, goal) = (cost.state_dim(), cost.qf(), cost.goal());
+        let d: Vec<f64> = c.iter().zip(goal).map(|(a, b)| a - b).collect();
+        let g: Vec<f64> = (0..n)
+            .map(|i| 2.0 * (0..n).map(|j| qf[i * n + j] * d[j]).sum::<f64>())
+            .collect();
+        let v = 0.5 * d.iter().zip(&g).map(|(a, b)| a * b).sum::<f64>();
+        let h: Vec<f64> = qf.iter().map(|w| 2.0 * w).collect();
+        TerminalValue::new(v, g, &h, c.to_vec()).unwrap()
+    }
+
+    #[test]
+    fn the_qf_term_as_a_terminal_value_gives_the_default_solve() {
+        let p = problem(0.5);
+        let (x0, u0) = ([1.0, -0.3], [0.1; 40]);
+        let plain = p.solve(&mut DoubleIntegrator, &x0, &u0, false).unwrap();
+        let at_goal = qf_terminal(p.cost(), p.cost().goal());
+        let with = SolveOptions {
+            terminal: Some(&at_goal),
+            ..Default::default()
+        };
+        let same = p.solve_with(&mut DoubleIntegrator, &x0, &u0, &with).unwrap();
+        assert_eq!(
+            (&same.us, &same.xs, &same.gains, &same.cost_history),
+            (&plain.us, &plain.xs, &plain.gains, &plain.cost_history)
+        );
+        let off = qf_terminal(p.cost(), &[0.7, -1.2]);
+        let with = SolveOptions {
+            terminal: Some(&off),
+            ..Default::default()
+        };
+        let near = p.solve_with(&mut DoubleIntegrator, &x0, &u0, &with).unwrap();
+        for (a, b) in near.us.iter().zip(&plain.us) {
+            assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+        }
+        assert!((near.cost - plain.cost).abs() < 1e-9 * plain.cost);
+    }
+
+    #[test]
+    fn the_total_costs_terminal_term_has_the_values_derivatives() {
+        let cost = problem(1.0).cost().clone();
+        let h = [3.0, 0.5, 0.5, 1.5];
+        let terminal = TerminalValue::new(0.25, vec![-1.0, 2.0], &h, vec![0.4, -0.2]).unwrap();
+        let (mut xs, us) = (vec![1.0, 0.5, 0.3, -0.7, -0.2, 0.9], [0.2, -0.1]);
+        let x_h = xs[4..].to_vec();
+        let (vx, vxx) = terminal.derivatives(&x_h).unwrap();
+        let step = 1e-4;
+        let mut at = |i: usize, delta: f64| {
+            xs[4 + i] = x_h[i] + delta;
+            let j = cost.total_with(&xs, &us, Some(&terminal)).unwrap();
+            xs[4 + i] = x_h[i];
+            j
+        };
+        for i in 0..2 {
+            let (up, down, mid) = (at(i, step), at(i, -step), at(i, 0.0));
+            let slope = (up - down) / (2.0 * step);
+            let curvature = (up - 2.0 * mid + down) / (step * step);
+            assert!((slope - vx[i]).abs() < 1e-7, "V_x[{i}]: {slope} vs {}", vx[i]);
+            assert!((curvature - vxx[3 * i]).abs() < 1e-4, "V_xx[{i}{i}]: {curvature}");
+        }
+        let running = cost.total(&xs, &us).unwrap() - 100.0 * (x_h[0].powi(2) + x_h[1].powi(2));
+        let d = [x_h[0] - 0.4, x_h[1] + 0.2];
+        let quadratic = h[0] * d[0] * d[0] + 2.0 * h[1] * d[0] * d[1] + h[3] * d[1] * d[1];
+        let expected = running + 0.25 - d[0] + 2.0 * d[1] + 0.5 * quadratic;
+        let total = cost.total_with(&xs, &us, Some(&terminal)).unwrap();
+        assert!((total - expected).abs() < 1e-12 * expected.abs().max(1.0));
+    }
+
+    #[test]
+    fn bad_terminal_values_are_invalid_arguments() {
+        let eye = [1.0, 0.0, 0.0, 1.0];
+        let bad = [
+            TerminalValue::new(0.0, vec![0.0, 0.0], &eye, vec![]),
+            TerminalValue::new(0.0, vec![0.0], &eye, vec![0.0, 0.0]),
+            TerminalValue::new(0.0, vec![0.0, 0.0], &eye[..3], vec![0.0, 0.0]),
+            TerminalValue::new(f64::NAN, vec![0.0, 0.0], &eye, vec![0.0, 0.0]),
+            TerminalValue::new(0.0, vec![f64::INFINITY, 0.0], &eye, vec![0.0, 0.0]),
+            TerminalValue::new(0.0, vec![0.0, 0.0], &[1.0, f64::NAN, 0.0, 1.0], vec![0.0, 0.0]),
+            TerminalValue::new(0.0, vec![0.0, 0.0], &eye, vec![0.0, f64::NAN]),
+            TerminalValue::new(0.0, vec![0.0, 0.0], &[1.0, 1e-3, 0.0, 1.0], vec![0.0, 0.0]),
+        ];
+        for result in bad {
+            assert!(matches!(result, Err(Error::InvalidArgument(_))), "{result:?}");
+        }
+        let three = TerminalValue::new(0.0, vec![0.0; 3], &[0.0; 9], vec![0.0; 3]).unwrap();
+        let options = SolveOptions {
+            terminal: Some(&three),
+            ..Default::default()
+        };
+        let result = problem(1.0).solve_with(&mut DoubleIntegrator, &[1.0, 0.0], &[0.0; 5], &options);
+        assert!(matches!(result, Err(Error::InvalidArgument(_))), "{result:?}");
+        assert!(matches!(three.value(&[0.0, 0.0]), Err(Error::Shape(_))));
     }
 }

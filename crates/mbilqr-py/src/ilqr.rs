@@ -2,7 +2,7 @@
 //! `AnalyticPendulum` (run without the GIL) or a Python dynamics object.
 
 use mbilqr_core::backward::{BackwardPass, PassInputs, PassOptions};
-use mbilqr_core::cost::{QuadraticCost, StageDerivatives};
+use mbilqr_core::cost::{QuadraticCost, StageDerivatives, TerminalValue};
 use mbilqr_core::dynamics::Dynamics;
 use mbilqr_core::ilqr::{Ilqr, IlqrOptions, Solution, SolveOptions};
 use mbilqr_core::pendulum::Pendulum;
@@ -79,6 +79,19 @@ fn bound(
     Ok(None)
 }
 
+/// The `terminal=(v, g, H, c)` argument of `ILQR.solve`.
+type Terminal<'py> = (Real, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>);
+
+/// The core's `TerminalValue` of `(v, g, H, c)`: g and c read as (n,), H as (n, n); the core
+/// checks the values.
+fn terminal_value(terminal: &Terminal<'_>, n: usize) -> PyResult<TerminalValue> {
+    let (v, g, h, c) = terminal;
+    let g = read(g, "terminal g", &[Some(n)])?.data;
+    let h = read(h, "terminal H", &[Some(n), Some(n)])?.data;
+    let c = read(c, "terminal c", &[Some(n)])?.data;
+    TerminalValue::new(v.0, g, &h, c).py()
+}
+
 #[pymethods]
 impl PyIlqr {
     #[new]
@@ -151,10 +164,12 @@ impl PyIlqr {
     /// `time_independent`, also returns the TI gains (terminal value V_H = P_G of the DARE at
     /// the goal). `final_gains=False` skips the last linearization and backward pass (K is
     /// then the last iteration's); `mu_init` overrides the solver's initial regularization for
-    /// this solve (e.g. the previous solve's `Solution.mu`). None: the core's
+    /// this solve (e.g. the previous solve's `Solution.mu`). `terminal=(v, g, H, c)` prices
+    /// the final state by `V_T(x) = v + g'(x - c) + 1/2 (x - c)' H (x - c)` instead of the Qf
+    /// term (g, c (n,), H (n, n) symmetric; the core's `TerminalValue`). None: the core's
     /// `SolveOptions::default()`.
-    #[pyo3(signature = (x0, U0, *, time_independent = false, final_gains = None, mu_init = None))]
-    #[allow(non_snake_case)]
+    #[pyo3(signature = (x0, U0, *, time_independent = false, final_gains = None, mu_init = None, terminal = None))]
+    #[allow(non_snake_case, clippy::too_many_arguments)]
     fn solve(
         &self,
         py: Python<'_>,
@@ -163,6 +178,7 @@ impl PyIlqr {
         time_independent: bool,
         final_gains: Option<bool>,
         mu_init: Option<Real>,
+        terminal: Option<Terminal<'_>>,
     ) -> PyResult<PySolution> {
         let (n, m) = (
             self.problem.cost().state_dim(),
@@ -170,11 +186,13 @@ impl PyIlqr {
         );
         let x0 = read(x0, "x0", &[Some(n)])?.data;
         let u0 = read(U0, "U0", &[None, Some(m)])?.data;
+        let terminal = terminal.map(|t| terminal_value(&t, n)).transpose()?;
         let problem = &self.problem;
         let options = SolveOptions {
             time_independent,
             final_gains: final_gains.unwrap_or(SolveOptions::default().final_gains),
             mu_init: mu_init.map(|m| m.0),
+            terminal: terminal.as_ref(),
         };
         let sol = self.with_dynamics(py, |d| problem.solve_with(d, &x0, &u0, &options))?;
         PySolution::from_core(py, sol)

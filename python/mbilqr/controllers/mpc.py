@@ -27,26 +27,68 @@ the plain solve (benches/mpc_step.py measures both).
 :class:`MemoryWarmMpc` takes its first plan, its tail and its fallback from a memory's
 controller: the first plan is the memory's closed-loop rollout over the horizon from the
 current state, the tail is the memory's control at the plan's last predicted state, and the
-fallback is the memory's control at the current state.
+fallback is the memory's control at the current state. With ``terminal="value"`` its solves
+price the final state by the memory's local value instead of ``Qf``: before each solve it
+predicts the plan's last state ``x^_h`` (the warm start ``U0`` rolled out from the current
+state), takes the exemplar ``i`` nearest to it (the memory's metric) and solves with the TI
+pass's quadratic model of the cost-to-go around ``x_i`` (``mbilqr.ILQR.solve(terminal=...)``),
+
+    V_T(x) = V_i + V_x,i'(x - x_i) + 1/2 (x - x_i)' V_xx,i (x - x_i),
+
+so that a short horizon still sees what lies beyond it (Zhong et al. 2013).
 
 Both are stateful (the plan is run state): evaluation gives each run a :meth:`fresh` copy.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
 from mbilqr.checks import count
 from mbilqr.controllers.base import BaseController, ControllerProtocol
-from mbilqr.errors import DynamicsError
+from mbilqr.errors import DynamicsError, InvalidArgumentError
 from mbilqr.systems import System
 
-__all__ = ["IlqrMpc", "MemoryWarmMpc", "memory_rollout"]
+__all__ = ["TERMINALS", "ExemplarValues", "IlqrMpc", "MemoryWarmMpc", "memory_rollout"]
 
 FloatArray = npt.NDArray[np.float64]
+Terminal = tuple[float, FloatArray, FloatArray, FloatArray]
+"""``(v, g, H, c)`` of ``mbilqr.ILQR.solve(terminal=...)``:
+``V_T(x) = v + g'(x - c) + 1/2 (x - c)' H (x - c)``."""
+
+TERMINALS = ("qf", "value")
+"""The terminal costs of :class:`MemoryWarmMpc`: the task's ``Qf`` around the goal, or the
+memory's local value around the exemplar nearest to the plan's end (module docs)."""
+
+
+class ExemplarValues(Protocol):
+    """What ``terminal="value"`` reads of a memory (a :class:`mbilqr.MemoryStore` has it): the
+    exemplar states ``x_i`` (N, n), the TI value terms ``V_i`` (N), ``V_x,i`` (N, n),
+    ``V_xx,i`` (N, n, n) or None, and the nearest exemplars of a state."""
+
+    @property
+    def states(self) -> FloatArray:
+        """``x_i``, (N, n)."""
+
+    @property
+    def values(self) -> FloatArray | None:
+        """``V_i``, (N), or None."""
+
+    @property
+    def value_gradients(self) -> FloatArray | None:
+        """``V_x,i``, (N, n), or None."""
+
+    @property
+    def value_hessians(self) -> FloatArray | None:
+        """``V_xx,i``, (N, n, n), or None."""
+
+    def nearest(
+        self, X: npt.ArrayLike, k: int = 1
+    ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+        """The indices and distances of the ``k`` exemplars nearest to ``X``."""
 
 
 class IlqrMpc(BaseController):
@@ -93,7 +135,10 @@ class IlqrMpc(BaseController):
         U0 = self._first_plan(state) if self.plan is None else self._warm_start(state, self.plan)
         solver = self._first_solver if first else self._solver
         try:
-            solution = solver.solve(state, U0, final_gains=self.final_gains, mu_init=self._mu)
+            terminal = self._terminal(state, U0)
+            solution = solver.solve(
+                state, U0, final_gains=self.final_gains, mu_init=self._mu, terminal=terminal
+            )
         except DynamicsError:
             self.plan, self._law = _shifted(U0, U0[-1]), None
             return self._fallback(state, U0)
@@ -157,10 +202,17 @@ class IlqrMpc(BaseController):
         u: FloatArray = np.clip(plan[0], self.system.lower, self.system.upper)
         return u
 
+    def _terminal(self, x: FloatArray, U0: FloatArray) -> Terminal | None:
+        """The terminal value of the solve from ``x`` warm-started by ``U0``: None, the
+        task's ``Qf`` term."""
+        return None
+
 
 class MemoryWarmMpc(IlqrMpc):
     """:class:`IlqrMpc` whose first plan, tail and fallback come from ``memory_controller``
-    (a stateless controller, e.g. :meth:`mbilqr.Memory.controller`): module docs."""
+    (a stateless controller, e.g. :meth:`mbilqr.Memory.controller`): module docs.
+    ``terminal`` is one of :data:`TERMINALS`; ``"value"`` needs ``memory``, a memory with
+    value terms (InvalidArgumentError otherwise)."""
 
     def __init__(
         self,
@@ -173,6 +225,8 @@ class MemoryWarmMpc(IlqrMpc):
         feedback: bool = False,
         final_gains: bool = False,
         carry_mu: bool = True,
+        terminal: str = "qf",
+        memory: ExemplarValues | None = None,
     ) -> None:
         super().__init__(
             system,
@@ -184,6 +238,9 @@ class MemoryWarmMpc(IlqrMpc):
             carry_mu=carry_mu,
         )
         self.memory_controller = memory_controller
+        self.terminal = terminal
+        self.memory = memory
+        self._values = _value_terms(terminal, memory)
 
     def fresh(self) -> MemoryWarmMpc:
         """A controller with the same settings and no plan."""
@@ -196,7 +253,19 @@ class MemoryWarmMpc(IlqrMpc):
             feedback=self.feedback,
             final_gains=self.final_gains,
             carry_mu=self.carry_mu,
+            terminal=self.terminal,
+            memory=self.memory,
         )
+
+    def _terminal(self, x: FloatArray, U0: FloatArray) -> Terminal | None:
+        """With ``terminal="value"``, the local value of the exemplar nearest to the last
+        state of ``U0`` rolled out from ``x`` (module docs); else None."""
+        if self._values is None or self.memory is None:
+            return None
+        end = self.system.rollout(x, U0)[-1]
+        i = int(self.memory.nearest(end, 1)[0][0])
+        V, Vx, Vxx = self._values
+        return float(V[i]), Vx[i], Vxx[i], self.memory.states[i]
 
     def _first_plan(self, x: FloatArray) -> FloatArray:
         """The memory's closed-loop controls over the horizon from ``x``:
@@ -227,6 +296,27 @@ def memory_rollout(
         physics, _ = system.simulator.step(physics, U[k][None])
         X[k + 1] = system.features.of_physics(physics)[0]
     return X, U
+
+
+def _value_terms(
+    terminal: str, memory: ExemplarValues | None
+) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+    """The memory's ``(V, V_x, V_xx)`` for ``terminal="value"``, None for ``"qf"``;
+    InvalidArgumentError for another name or a missing memory or value terms."""
+    if terminal not in TERMINALS:
+        raise InvalidArgumentError(
+            f"terminal must be one of {', '.join(TERMINALS)}, got {terminal!r}"
+        )
+    if terminal == "qf":
+        return None
+    if memory is None:
+        raise InvalidArgumentError('terminal="value" needs the memory (memory=...)')
+    V, Vx, Vxx = memory.values, memory.value_gradients, memory.value_hessians
+    if V is None or Vx is None or Vxx is None:
+        raise InvalidArgumentError(
+            'terminal="value" needs a memory with value terms (the TI pass\'s V, V_x, V_xx)'
+        )
+    return V, Vx, Vxx
 
 
 def _shifted(U: Any, tail: FloatArray) -> FloatArray:

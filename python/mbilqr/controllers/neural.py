@@ -9,7 +9,10 @@ the fit much faster on a small machine).
 
 :func:`fit_mlp` fits it to states and controls by least squares (Adam, scikit-learn's
 ``MLPRegressor``). :func:`dagger` runs the fitted policy in closed loop from given starts,
-labels every visited state with the expert's control, and refits on the old and the new pairs.
+labels every visited state (or every ``every``-th step's) with the expert's control, and refits
+on the old and the new pairs. The expert is any stateless controller: the memory's, or
+:class:`IlqrExpert`, which labels a state with the first control of an offline iLQR solve from
+it (good also off the memory's trajectories, where the memory's law extrapolates).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Sequence
+from concurrent.futures import Executor
 from typing import Any
 
 import numpy as np
@@ -25,10 +29,14 @@ import numpy.typing as npt
 from mbilqr.checks import count
 from mbilqr.checks import seed as check_seed
 from mbilqr.controllers.base import BatchController, ControllerProtocol
+from mbilqr.controllers.mpc import memory_rollout
 from mbilqr.errors import CorruptFileError, ShapeError
 from mbilqr.systems import System
 
-__all__ = ["MlpPolicy", "dagger", "fit_mlp"]
+__all__ = ["IlqrExpert", "MlpPolicy", "dagger", "fit_mlp"]
+
+SLICES = 16
+"""An :class:`IlqrExpert` with an executor solves a batch in this many slices (at most)."""
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -131,15 +139,73 @@ def fit_mlp(
     return MlpPolicy(weights, regressor.intercepts_, mean, std, lo, hi)
 
 
-def _visited(
-    system: System, policy: ControllerProtocol, starts: FloatArray, steps: int
+class IlqrExpert(BatchController):
+    """The iLQR expert: the label of a state ``x`` is the first control ``u*_0`` of the
+    offline control-limited iLQR solve of the task from ``x``,
+
+        min_U  sum_{k<H} (x_k - x_G)'Q(x_k - x_G) + u_k'R u_k + (x_H - x_G)'Qf(x_H - x_G),
+        x_0 = x,  lower <= u_k <= upper,
+
+    over the task's horizon H with ``system.ilqr(max_iter=iterations)`` (the task's cap by
+    default), from zero controls or, with ``guide`` (a stateless controller, e.g. the memory's),
+    from the guide's closed-loop controls over H (:func:`~mbilqr.controllers.mpc.memory_rollout`).
+    A batch runs row by row, or with ``executor`` in at most :data:`SLICES` slices on its
+    workers; each label depends on its state only, so the labels are the same either way."""
+
+    def __init__(
+        self,
+        system: System,
+        *,
+        guide: ControllerProtocol | None = None,
+        iterations: int | None = None,
+        executor: Executor | None = None,
+    ) -> None:
+        self.system = system
+        self.guide = guide
+        self.iterations = system.iterations if iterations is None else count("iterations", iterations)
+        self.executor = executor
+
+    def batch(self, X: npt.ArrayLike, /) -> FloatArray:
+        """The labels (B, m) of states (B, n) (class docs)."""
+        states = np.asarray(X, dtype=np.float64).reshape(-1, self.system.state_dim)
+        if self.executor is None or len(states) < 2:
+            return _ilqr_labels(self.system, self.guide, self.iterations, states)
+        slices = np.array_split(states, min(SLICES, len(states)))
+        futures = [
+            self.executor.submit(_ilqr_labels, self.system, self.guide, self.iterations, part)
+            for part in slices
+        ]
+        return np.concatenate([future.result() for future in futures])
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The settings without the executor (a worker labels its slice in its own process)."""
+        return {**self.__dict__, "executor": None}
+
+
+def _ilqr_labels(
+    system: System, guide: ControllerProtocol | None, iterations: int, states: FloatArray
 ) -> FloatArray:
-    """The states (B * steps, n) that ``policy`` visits from ``starts`` in ``steps`` steps."""
+    """``u*_0`` of the iLQR solve from each row of ``states`` (:class:`IlqrExpert`)."""
+    solver = system.ilqr(max_iter=iterations)
+    shape = (system.horizon, system.control_dim)
+    labels = np.empty((len(states), system.control_dim))
+    for row, x in enumerate(states):
+        U0 = np.zeros(shape) if guide is None else memory_rollout(system, guide, x, shape[0])[1]
+        labels[row] = solver.solve(x, U0).U[0]
+    return labels
+
+
+def _visited(
+    system: System, policy: ControllerProtocol, starts: FloatArray, steps: int, every: int = 1
+) -> FloatArray:
+    """The states (B * ceil(steps / every), n) that ``policy`` visits from ``starts`` at the
+    steps ``0, every, 2 every, ...`` of ``steps``."""
     physics = system.features.physics(starts)
     seen = []
-    for _ in range(steps):
+    for step in range(steps):
         X = system.features.of_physics(physics)
-        seen.append(X)
+        if step % every == 0:
+            seen.append(X)
         U = np.asarray(policy.batch(X), dtype=np.float64).reshape(len(X), -1)
         physics, _ = system.simulator.step(physics, np.ascontiguousarray(U))
     return np.concatenate(seen)
@@ -151,16 +217,23 @@ def dagger(
     states: npt.ArrayLike,
     starts: npt.ArrayLike,
     *,
+    labels: npt.ArrayLike | None = None,
     steps: int | None = None,
+    every: int = 1,
     **fit: Any,
 ) -> MlpPolicy:
-    """One DAgger round: fit on ``states`` (N, n) labelled by ``expert``, run that policy from
-    ``starts`` (B, n) for ``steps`` (2H by default), label the visited states by ``expert``,
-    and refit on all of them (``fit``: the options of :func:`fit_mlp`). ``expert`` must be
-    stateless (its labels are independent calls)."""
+    """One DAgger round: fit on ``states`` (N, n) with the controls ``labels`` (N, m; by
+    default ``expert``'s), run that policy from ``starts`` (B, n) for ``steps`` (2H by
+    default), label the states visited at every ``every``-th step by ``expert``, and refit on
+    all of them (``fit``: the options of :func:`fit_mlp`). ``expert`` must be stateless (its
+    labels are independent calls)."""
     X = np.asarray(states, dtype=np.float64)
-    first = fit_mlp(X, expert.batch(X), system.lower, system.upper, **fit)
+    U = expert.batch(X) if labels is None else np.asarray(labels, dtype=np.float64)
+    U = np.asarray(U, dtype=np.float64).reshape(len(X), -1)
+    first = fit_mlp(X, U, system.lower, system.upper, **fit)
     horizon = 2 * system.horizon if steps is None else count("steps", steps)
-    visited = _visited(system, first, np.asarray(starts, dtype=np.float64), horizon)
-    both = np.concatenate((X, visited))
-    return fit_mlp(both, expert.batch(both), system.lower, system.upper, **fit)
+    starts = np.asarray(starts, dtype=np.float64)
+    visited = _visited(system, first, starts, horizon, count("every", every))
+    new = np.asarray(expert.batch(visited), dtype=np.float64).reshape(len(visited), -1)
+    both, controls = np.concatenate((X, visited)), np.concatenate((U, new))
+    return fit_mlp(both, controls, system.lower, system.upper, **fit)

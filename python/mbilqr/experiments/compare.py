@@ -42,6 +42,7 @@ from mbilqr.controllers import (
     fit_mlp,
     swing_up,
 )
+from mbilqr.controllers.neural import IlqrExpert
 from mbilqr.errors import InvalidArgumentError
 from mbilqr.evaluation import KINDS, Disturbance, Evaluation, evaluate, verify_basin, wilson
 from mbilqr.experiments.compare_report import write_compare_report
@@ -124,10 +125,17 @@ _OPTIONS: dict[str, dict[str, Callable[[str], Any]]] = {
         "rate": float,
     },
     "mpc": _MPC,
-    "warm-mpc": {**_MPC, "variant": str},
+    "warm-mpc": {**_MPC, "variant": str, "terminal": str},
     "memory": {"variant": str},
     "mlp": {"max_iter": int, "variant": str},
-    "mlp-dagger": {"max_iter": int, "variant": str, "starts": int},
+    "mlp-dagger": {
+        "max_iter": int,
+        "variant": str,
+        "starts": int,
+        "expert": str,
+        "every": int,
+        "iterations": int,
+    },
 }
 _LATENCY_CALLS = {False: 1000, True: 300}
 
@@ -195,10 +203,15 @@ def _needs(memory: MemoryStore | None, name: str) -> MemoryStore:
 
 
 def make_controller(
-    spec: ControllerSpec, system: System, memory: MemoryStore | None, seed: int = 0
+    spec: ControllerSpec,
+    system: System,
+    memory: MemoryStore | None,
+    seed: int = 0,
+    executor: Executor | None = None,
 ) -> Made:
     """The controller of ``spec`` on ``system`` (module docs). MPC horizons default to H / 2
-    (plain) and H / 4 (warm-started), one iteration a step; the memory's variant is C-TI-FF."""
+    (plain) and H / 4 (warm-started), one iteration a step; the memory's variant is C-TI-FF;
+    ``executor`` runs the iLQR expert's solves of ``mlp-dagger:expert=ilqr``."""
     options = dict(spec.options)
     began = time.perf_counter()
     controller: ControllerProtocol
@@ -213,7 +226,9 @@ def make_controller(
         stored = _needs(memory, spec.name)
         variant = options.pop("variant", "C-TI-FF")
         horizon = options.pop("horizon", max(1, system.horizon // 4))
-        controller = MemoryWarmMpc(system, stored.controller(variant), horizon, **options)
+        controller = MemoryWarmMpc(
+            system, stored.controller(variant), horizon, memory=stored, **options
+        )
         offline = _memory_seconds(stored)
     elif spec.name == "memory":
         stored = _needs(memory, spec.name)
@@ -221,7 +236,7 @@ def make_controller(
         offline = _memory_seconds(stored)
     else:
         stored = _needs(memory, spec.name)
-        controller = _mlp(spec.name, system, stored, options, seed)
+        controller = _mlp(spec.name, system, stored, options, seed, executor)
         offline = _memory_seconds(stored)
     return Made(spec.label, controller, offline + time.perf_counter() - began)
 
@@ -242,10 +257,18 @@ def _energy(system: System, options: dict[str, Any], seed: int) -> BasinSwitch:
 
 
 def _mlp(
-    name: str, system: System, memory: MemoryStore, options: dict[str, Any], seed: int
+    name: str,
+    system: System,
+    memory: MemoryStore,
+    options: dict[str, Any],
+    seed: int,
+    executor: Executor | None,
 ) -> MlpPolicy:
     """The MLP fitted to the memory's controller on its exemplar states; with ``mlp-dagger``,
-    after one DAgger round from ``starts`` (default 100) starts of ``default_rng([seed, 7])``."""
+    after one DAgger round from ``starts`` (default 100) starts of ``default_rng([seed, 7])``
+    whose visited states (every ``every``-th step's, default 1) are labelled by the memory's
+    controller (``expert=memory``, the default) or by :class:`IlqrExpert` guided by it
+    (``expert=ilqr``, ``iterations`` per solve, the task's cap by default)."""
     expert = memory.controller(options.pop("variant", "C-TI-FF"))
     if name == "mlp":
         return fit_mlp(
@@ -257,7 +280,23 @@ def _mlp(
             **options,
         )
     starts = system.sample_starts(options.pop("starts", 100), np.random.default_rng([seed, 7]))
-    return dagger(system, expert, memory.states, starts, seed=seed, **options)
+    labels = expert.batch(memory.states)
+    teacher = _dagger_expert(system, expert, options, executor)
+    return dagger(system, teacher, memory.states, starts, labels=labels, seed=seed, **options)
+
+
+def _dagger_expert(
+    system: System, memory_law: ControllerProtocol, options: dict[str, Any], executor: Executor | None
+) -> ControllerProtocol:
+    """The expert of ``mlp-dagger``'s round: ``expert=memory`` (the memory's law) or
+    ``expert=ilqr`` (:class:`IlqrExpert` guided by it); InvalidArgumentError otherwise."""
+    kind = options.pop("expert", "memory")
+    iterations = options.pop("iterations", None)
+    if kind == "memory":
+        return memory_law
+    if kind != "ilqr":
+        raise InvalidArgumentError(f"mlp-dagger: expert must be memory or ilqr, got {kind!r}")
+    return IlqrExpert(system, guide=memory_law, iterations=iterations, executor=executor)
 
 
 def conditions(disturbances: Mapping[str, Sequence[float]]) -> list[tuple[str, float]]:
@@ -356,7 +395,7 @@ def compare(
     rows: list[dict[str, Any]] = []
     skipped: list[dict[str, str]] = []
     for system, memory in systems:
-        for made in _made(system, memory, controllers, seed, skipped):
+        for made in _made(system, memory, controllers, seed, skipped, executor):
             rows += _evaluate_all(
                 system, made, todo, tests, slow_tests, seed, steps, progress, executor
             )
@@ -382,11 +421,15 @@ def _made(
     controllers: Sequence[str] | None,
     seed: int,
     skipped: list[dict[str, str]],
+    executor: Executor | None = None,
 ) -> list[Made]:
     """The controllers to compare on ``system``: the requested ones, or every one that applies
     (an inapplicable default is recorded in ``skipped`` with its reason)."""
     if controllers is not None:
-        return [make_controller(ControllerSpec.parse(c), system, memory, seed) for c in controllers]
+        return [
+            make_controller(ControllerSpec.parse(c), system, memory, seed, executor)
+            for c in controllers
+        ]
     made = []
     for name in DEFAULTS:
         try:
