@@ -156,7 +156,9 @@ def test_the_value_terminal_is_the_nearest_exemplars_local_value(
     law = valued_memory.controller("C-TI")
     assert valued_memory.values is not None and valued_memory.value_gradients is not None
     assert valued_memory.value_hessians is not None
-    warm = MemoryWarmMpc(system, law, horizon=20, iterations=2, terminal="value", memory=valued_memory)
+    warm = MemoryWarmMpc(
+        system, law, horizon=20, iterations=2, terminal="value", memory=valued_memory
+    )
     x = features(np.pi - 0.5, 0.3)
     U0, mu = memory_rollout(system, law, x, 20)[1], None
     solver = system.ilqr(max_iter=2)

@@ -94,7 +94,9 @@ def test_the_ilqr_experts_label_is_the_first_control_of_a_solve(
     solver = system.ilqr(max_iter=3)
     zeros = np.zeros((system.horizon, 1))
     from_zeros = [solver.solve(x, zeros).U[0] for x in states]
-    guided = [solver.solve(x, memory_rollout(system, guide, x, system.horizon)[1]).U[0] for x in states]
+    guided = [
+        solver.solve(x, memory_rollout(system, guide, x, system.horizon)[1]).U[0] for x in states
+    ]
     np.testing.assert_array_equal(IlqrExpert(system, iterations=3).batch(states), from_zeros)
     expert = IlqrExpert(system, guide=guide, iterations=3)
     np.testing.assert_array_equal(expert.batch(states), guided)
@@ -124,7 +126,11 @@ def test_a_dagger_round_with_the_ilqr_expert(system: mbilqr.System, memory: mbil
     solver = system.ilqr(max_iter=2)
     labels = [solver.solve(x, np.zeros((system.horizon, 1))).U[0] for x in visited]
     expected = fit_mlp(
-        np.concatenate((X, visited)), np.concatenate((U, labels)), system.lower, system.upper, **options
+        np.concatenate((X, visited)),
+        np.concatenate((U, labels)),
+        system.lower,
+        system.upper,
+        **options,
     )
     expert = IlqrExpert(system, iterations=2)
     refit = dagger(system, expert, X, start, labels=U, steps=5, every=2, **options)

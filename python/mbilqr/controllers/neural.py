@@ -162,7 +162,9 @@ class IlqrExpert(BatchController):
     ) -> None:
         self.system = system
         self.guide = guide
-        self.iterations = system.iterations if iterations is None else count("iterations", iterations)
+        self.iterations = (
+            system.iterations if iterations is None else count("iterations", iterations)
+        )
         self.executor = executor
 
     def batch(self, X: npt.ArrayLike, /) -> FloatArray:

@@ -286,7 +286,10 @@ def _mlp(
 
 
 def _dagger_expert(
-    system: System, memory_law: ControllerProtocol, options: dict[str, Any], executor: Executor | None
+    system: System,
+    memory_law: ControllerProtocol,
+    options: dict[str, Any],
+    executor: Executor | None,
 ) -> ControllerProtocol:
     """The expert of ``mlp-dagger``'s round: ``expert=memory`` (the memory's law) or
     ``expert=ilqr`` (:class:`IlqrExpert` guided by it); InvalidArgumentError otherwise."""
