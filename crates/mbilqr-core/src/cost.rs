@@ -338,7 +338,8 @@ impl TerminalValue {
         }
         let scale = hessian.iter().fold(1.0f64, |a, h| a.max(h.abs()));
         let at = |i: usize, j: usize| hessian[i * n + j];
-        let asymmetric = (0..n).any(|i| (0..i).any(|j| (at(i, j) - at(j, i)).abs() > 1e-10 * scale));
+        let asymmetric =
+            (0..n).any(|i| (0..i).any(|j| (at(i, j) - at(j, i)).abs() > 1e-10 * scale));
         if asymmetric {
             return invalid("H is not symmetric".into());
         }

@@ -668,7 +668,9 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
         let (vx, vxx) = match (p_terminal, self.terminal) {
             (Some(p), _) => value_derivatives(p, x_h, self.problem.cost.goal()),
             (None, Some(terminal)) => terminal.derivatives(x_h)?,
-            (None, None) => value_derivatives(self.problem.cost.qf(), x_h, self.problem.cost.goal()),
+            (None, None) => {
+                value_derivatives(self.problem.cost.qf(), x_h, self.problem.cost.goal())
+            }
         };
         loop {
             let inputs = PassInputs {
@@ -1118,7 +1120,9 @@ mod tests {
             terminal: Some(&at_goal),
             ..Default::default()
         };
-        let same = p.solve_with(&mut DoubleIntegrator, &x0, &u0, &with).unwrap();
+        let same = p
+            .solve_with(&mut DoubleIntegrator, &x0, &u0, &with)
+            .unwrap();
         assert_eq!(
             (&same.us, &same.xs, &same.gains, &same.cost_history),
             (&plain.us, &plain.xs, &plain.gains, &plain.cost_history)
@@ -1128,7 +1132,9 @@ mod tests {
             terminal: Some(&off),
             ..Default::default()
         };
-        let near = p.solve_with(&mut DoubleIntegrator, &x0, &u0, &with).unwrap();
+        let near = p
+            .solve_with(&mut DoubleIntegrator, &x0, &u0, &with)
+            .unwrap();
         for (a, b) in near.us.iter().zip(&plain.us) {
             assert!((a - b).abs() < 1e-9, "{a} vs {b}");
         }
@@ -1154,8 +1160,15 @@ mod tests {
             let (up, down, mid) = (at(i, step), at(i, -step), at(i, 0.0));
             let slope = (up - down) / (2.0 * step);
             let curvature = (up - 2.0 * mid + down) / (step * step);
-            assert!((slope - vx[i]).abs() < 1e-7, "V_x[{i}]: {slope} vs {}", vx[i]);
-            assert!((curvature - vxx[3 * i]).abs() < 1e-4, "V_xx[{i}{i}]: {curvature}");
+            assert!(
+                (slope - vx[i]).abs() < 1e-7,
+                "V_x[{i}]: {slope} vs {}",
+                vx[i]
+            );
+            assert!(
+                (curvature - vxx[3 * i]).abs() < 1e-4,
+                "V_xx[{i}{i}]: {curvature}"
+            );
         }
         let running = cost.total(&xs, &us).unwrap() - 100.0 * (x_h[0].powi(2) + x_h[1].powi(2));
         let d = [x_h[0] - 0.4, x_h[1] + 0.2];
@@ -1174,20 +1187,32 @@ mod tests {
             TerminalValue::new(0.0, vec![0.0, 0.0], &eye[..3], vec![0.0, 0.0]),
             TerminalValue::new(f64::NAN, vec![0.0, 0.0], &eye, vec![0.0, 0.0]),
             TerminalValue::new(0.0, vec![f64::INFINITY, 0.0], &eye, vec![0.0, 0.0]),
-            TerminalValue::new(0.0, vec![0.0, 0.0], &[1.0, f64::NAN, 0.0, 1.0], vec![0.0, 0.0]),
+            TerminalValue::new(
+                0.0,
+                vec![0.0, 0.0],
+                &[1.0, f64::NAN, 0.0, 1.0],
+                vec![0.0, 0.0],
+            ),
             TerminalValue::new(0.0, vec![0.0, 0.0], &eye, vec![0.0, f64::NAN]),
             TerminalValue::new(0.0, vec![0.0, 0.0], &[1.0, 1e-3, 0.0, 1.0], vec![0.0, 0.0]),
         ];
         for result in bad {
-            assert!(matches!(result, Err(Error::InvalidArgument(_))), "{result:?}");
+            assert!(
+                matches!(result, Err(Error::InvalidArgument(_))),
+                "{result:?}"
+            );
         }
         let three = TerminalValue::new(0.0, vec![0.0; 3], &[0.0; 9], vec![0.0; 3]).unwrap();
         let options = SolveOptions {
             terminal: Some(&three),
             ..Default::default()
         };
-        let result = problem(1.0).solve_with(&mut DoubleIntegrator, &[1.0, 0.0], &[0.0; 5], &options);
-        assert!(matches!(result, Err(Error::InvalidArgument(_))), "{result:?}");
+        let result =
+            problem(1.0).solve_with(&mut DoubleIntegrator, &[1.0, 0.0], &[0.0; 5], &options);
+        assert!(
+            matches!(result, Err(Error::InvalidArgument(_))),
+            "{result:?}"
+        );
         assert!(matches!(three.value(&[0.0, 0.0]), Err(Error::Shape(_))));
     }
 }

@@ -80,7 +80,12 @@ fn bound(
 }
 
 /// The `terminal=(v, g, H, c)` argument of `ILQR.solve`.
-type Terminal<'py> = (Real, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>);
+type Terminal<'py> = (
+    Real,
+    Bound<'py, PyAny>,
+    Bound<'py, PyAny>,
+    Bound<'py, PyAny>,
+);
 
 /// The core's `TerminalValue` of `(v, g, H, c)`: g and c read as (n,), H as (n, n); the core
 /// checks the values.
