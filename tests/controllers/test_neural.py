@@ -134,5 +134,7 @@ def test_a_dagger_round_with_the_ilqr_expert(system: mbilqr.System, memory: mbil
     )
     expert = IlqrExpert(system, iterations=2)
     refit = dagger(system, expert, X, start, labels=U, steps=5, every=2, **options)
+    with pytest.raises(mbilqr.errors.ShapeError):
+        dagger(system, expert, X, start, labels=U[:-1], steps=5)
     probe = system.sample_starts(20, 9)
     np.testing.assert_allclose(refit.batch(probe), expected.batch(probe), rtol=1e-10, atol=1e-12)

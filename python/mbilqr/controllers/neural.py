@@ -12,7 +12,7 @@ the fit much faster on a small machine).
 labels every visited state (or every ``every``-th step's) with the expert's control, and refits
 on the old and the new pairs. The expert is any stateless controller: the memory's, or
 :class:`IlqrExpert`, which labels a state with the first control of an offline iLQR solve from
-it (good also off the memory's trajectories, where the memory's law extrapolates).
+it (so that a label off the memory's trajectories does not extrapolate the memory's law).
 """
 
 from __future__ import annotations
@@ -230,8 +230,10 @@ def dagger(
     all of them (``fit``: the options of :func:`fit_mlp`). ``expert`` must be stateless (its
     labels are independent calls)."""
     X = np.asarray(states, dtype=np.float64)
-    U = expert.batch(X) if labels is None else np.asarray(labels, dtype=np.float64)
-    U = np.asarray(U, dtype=np.float64).reshape(len(X), -1)
+    U = np.asarray(expert.batch(X) if labels is None else labels, dtype=np.float64)
+    if len(U) != len(X):
+        raise ShapeError(f"dagger: {len(U)} labels for {len(X)} states")
+    U = U.reshape(len(X), -1)
     first = fit_mlp(X, U, system.lower, system.upper, **fit)
     horizon = 2 * system.horizon if steps is None else count("steps", steps)
     starts = np.asarray(starts, dtype=np.float64)
