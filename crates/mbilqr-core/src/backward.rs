@@ -23,6 +23,7 @@ use crate::boxqp::{BoxQp, BoxQpOptions, check_box};
 use crate::cost::StageDerivatives;
 use crate::dense::{
     Dim, Dynamic, Fixed, all_finite, chol_solve, chol_solve_rows, cholesky_in_place, dot, gemv_acc,
+    prefetch_l2, symmetrize_in_place,
 };
 use crate::error::{Error, Result, buffer_len, ensure_len};
 use crate::products::{Faer, HandWritten, Kernels, Products};
@@ -419,6 +420,10 @@ impl BackwardPass {
         out.dv = [0.0; 2];
         for k in (0..h).rev() {
             self.check_step(p, k)?;
+            if P::FUSED && k > 0 {
+                // Step k-1's inputs (19 kB at n = 30, m = 8) stream in while step k computes.
+                self.prefetch_step(p, k - 1);
+            }
             let a = &p.a[k * n * n..(k + 1) * n * n];
             let b = &p.b[k * n * m..(k + 1) * n * m];
             self.q_terms::<P>(n, m, a, b, p.derivs, k);
@@ -487,6 +492,21 @@ impl BackwardPass {
         ])
     }
 
+    /// Prefetches step k's inputs into the second-level cache (a hint; see
+    /// [`prefetch_l2`]), for the large steps of the `faer` path.
+    #[inline(always)]
+    fn prefetch_step(&self, p: &PassInputs<'_>, k: usize) {
+        let (n, m, d) = (self.n, self.m, p.derivs);
+        prefetch_l2(&p.a[k * n * n..(k + 1) * n * n]);
+        prefetch_l2(&p.b[k * n * m..(k + 1) * n * m]);
+        prefetch_l2(&d.lxx[k * n * n..(k + 1) * n * n]);
+        prefetch_l2(&d.lux[k * m * n..(k + 1) * m * n]);
+        prefetch_l2(&d.luu[k * m * m..(k + 1) * m * m]);
+        prefetch_l2(&d.lx[k * n..(k + 1) * n]);
+        prefetch_l2(&d.lu[k * m..(k + 1) * m]);
+        prefetch_l2(&p.us[k * m..(k + 1) * m]);
+    }
+
     /// Checks every input length against `n`, `m` and `H = len(us) / m`; returns H.
     fn check_lengths(&self, p: &PassInputs<'_>, out: &Gains) -> Result<usize> {
         let (n, m) = (self.n, self.m);
@@ -540,6 +560,8 @@ impl BackwardPass {
 
     /// `Q_xx, Q_ux, Q_uu` at step k as the blocks of `l + [A B]' V_xx [A B]`: two products
     /// instead of five (each `faer` call has a fixed cost that dominates at these sizes).
+    /// `Q_xx` is written over `V_xx` (read no more at this step), where the value update
+    /// starts from it.
     #[inline(always)]
     fn q_second_order_fused<P: Products>(
         &mut self,
@@ -556,25 +578,30 @@ impl BackwardPass {
             self.ab[i * w + n..(i + 1) * w].copy_from_slice(&b[i * m..(i + 1) * m]);
         }
         P::gemm(&self.vxx, n, n, &self.ab, w, &mut self.vxx_ab);
-        self.big.fill(0.0);
-        P::gemm_tn_acc(&self.ab, n, w, &self.vxx_ab, w, &mut self.big);
+        P::gemm_tn(&self.ab, n, w, &self.vxx_ab, w, &mut self.big);
         let (lxx, lux, luu) = (
             &d.lxx[k * n * n..(k + 1) * n * n],
             &d.lux[k * m * n..(k + 1) * m * n],
             &d.luu[k * m * m..(k + 1) * m * m],
         );
-        for i in 0..n {
-            for j in 0..n {
-                self.qxx[i * n + j] = lxx[i * n + j] + self.big[i * w + j];
-            }
+        // `V_xx` of step k+1 is read no more: `Q_xx` goes straight where `update_value` starts.
+        let (xx, ux) = self.big.split_at(n * w);
+        for ((q, l), big) in self
+            .vxx
+            .chunks_exact_mut(n)
+            .zip(lxx.chunks_exact(n))
+            .zip(xx.chunks_exact(w))
+        {
+            add_into(q, l, &big[..n]);
         }
-        for i in 0..m {
-            for j in 0..n {
-                self.qux[i * n + j] = lux[i * n + j] + self.big[(n + i) * w + j];
-            }
-            for j in 0..m {
-                self.quu[i * m + j] = luu[i * m + j] + self.big[(n + i) * w + n + j];
-            }
+        let blocks = self
+            .qux
+            .chunks_exact_mut(n)
+            .zip(self.quu.chunks_exact_mut(m));
+        let l_rows = lux.chunks_exact(n).zip(luu.chunks_exact(m));
+        for (((qux, quu), (lux, luu)), big) in blocks.zip(l_rows).zip(ux.chunks_exact(w)) {
+            add_into(qux, lux, &big[..n]);
+            add_into(quu, luu, &big[n..]);
         }
     }
 
@@ -653,21 +680,24 @@ impl BackwardPass {
         self.vx.copy_from_slice(&self.qx);
         P::gemv_t_acc(gain, m, n, &self.work_m, &mut self.vx);
         P::gemv_t_acc(&self.qux, m, n, kff, &mut self.vx);
+        if P::FUSED {
+            // `V_xx` holds `Q_xx` (`q_second_order_fused`); K'W + Q_ux'K = [K; Q_ux]' [W; K],
+            // one product, with W = Q_ux + Q_uu K formed in its place in the stack.
+            let mn = m * n;
+            self.stack_r[..mn].copy_from_slice(&self.qux);
+            P::gemm_acc(&self.quu, m, m, gain, n, &mut self.stack_r[..mn]);
+            self.stack_r[mn..].copy_from_slice(gain);
+            self.stack_l[..mn].copy_from_slice(gain);
+            self.stack_l[mn..].copy_from_slice(&self.qux);
+            P::gemm_tn_acc(&self.stack_l, 2 * m, n, &self.stack_r, n, &mut self.vxx);
+            // By slices: the index loop below unrolls only at the small fixed n.
+            return symmetrize_in_place(&mut self.vxx, n);
+        }
         self.work_mn.copy_from_slice(&self.qux);
         P::gemm_acc(&self.quu, m, m, gain, n, &mut self.work_mn);
         self.vxx.copy_from_slice(&self.qxx);
-        if P::FUSED {
-            // K'W + Q_ux'K = [K; Q_ux]' [W; K], one product.
-            let mn = m * n;
-            self.stack_l[..mn].copy_from_slice(gain);
-            self.stack_l[mn..].copy_from_slice(&self.qux);
-            self.stack_r[..mn].copy_from_slice(&self.work_mn);
-            self.stack_r[mn..].copy_from_slice(gain);
-            P::gemm_tn_acc(&self.stack_l, 2 * m, n, &self.stack_r, n, &mut self.vxx);
-        } else {
-            P::gemm_tn_acc(gain, m, n, &self.work_mn, n, &mut self.vxx);
-            P::gemm_tn_acc(&self.qux, m, n, gain, n, &mut self.vxx);
-        }
+        P::gemm_tn_acc(gain, m, n, &self.work_mn, n, &mut self.vxx);
+        P::gemm_tn_acc(&self.qux, m, n, gain, n, &mut self.vxx);
         for i in 0..n {
             for j in i + 1..n {
                 let s = 0.5 * (self.vxx[i * n + j] + self.vxx[j * n + i]);
@@ -675,6 +705,14 @@ impl BackwardPass {
                 self.vxx[j * n + i] = s;
             }
         }
+    }
+}
+
+/// `out = a + b`, entry by entry.
+#[inline(always)]
+fn add_into(out: &mut [f64], a: &[f64], b: &[f64]) {
+    for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
+        *o = x + y;
     }
 }
 

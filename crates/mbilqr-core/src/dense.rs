@@ -248,10 +248,40 @@ fn scale(y: &mut [f64], s: f64) {
     }
 }
 
-/// True when every value is finite (no NaN, no infinity); it reads all of them, without an
-/// early exit, so that the test vectorizes.
+/// True when every value is finite (no NaN, no infinity): `Σ_i 0·v_i == 0`, since `0·v` is
+/// `±0` for a finite `v` and NaN for an infinite or NaN one, and a sum of zeros is exactly
+/// zero (no rounding, no overflow). It reads every value, without an early exit, summing into
+/// 8 lanes, so that the test vectorizes.
+#[inline(always)]
 pub(crate) fn all_finite(values: &[f64]) -> bool {
-    values.iter().fold(true, |ok, v| ok & v.is_finite())
+    let mut lanes = [0.0f64; 8];
+    let mut chunks = values.chunks_exact(8);
+    for chunk in &mut chunks {
+        for (lane, v) in lanes.iter_mut().zip(chunk) {
+            *lane += 0.0 * v;
+        }
+    }
+    let tail = chunks.remainder().iter().fold(0.0, |s, v| s + 0.0 * v);
+    lanes.iter().sum::<f64>() + tail == 0.0
+}
+
+/// Asks the CPU to start loading every cache line of `data` into its second-level cache: a
+/// hint, which reads nothing into the program (so it changes no result) and cannot fault.
+#[inline(always)]
+pub(crate) fn prefetch_l2(data: &[f64]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T1, _mm_prefetch};
+        let lines = data.iter().step_by(8).chain(data.last());
+        for v in lines {
+            // SAFETY: `_mm_prefetch` needs SSE, which every x86-64 CPU has (it is in the
+            // target's baseline features); a prefetch is only a hint, it reads nothing into
+            // the program and cannot fault, and the address is that of a live value anyway.
+            unsafe { _mm_prefetch::<_MM_HINT_T1>(std::ptr::from_ref(v).cast::<i8>()) };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = data;
 }
 
 /// `||M||_F`.
@@ -277,13 +307,17 @@ pub(crate) fn symmetrize_into(m: &[f64], n: usize, out: &mut [f64]) {
     }
 }
 
-/// `M <- (M + M') / 2`.
+/// `M <- (M + M') / 2`: `m_ij = m_ji = (m_ij + m_ji) / 2` for `i < j`, row i's upper part
+/// against column i of the rows below it, by slices (no index arithmetic to bounds-check).
 pub(crate) fn symmetrize_in_place(m: &mut [f64], n: usize) {
+    let m = &mut m[..n * n];
     for i in 0..n {
-        for j in i + 1..n {
-            let s = 0.5 * (m[i * n + j] + m[j * n + i]);
-            m[i * n + j] = s;
-            m[j * n + i] = s;
+        let (top, below) = m.split_at_mut((i + 1) * n);
+        let upper = &mut top[i * n + i + 1..];
+        for (mij, row_j) in upper.iter_mut().zip(below.chunks_exact_mut(n)) {
+            let s = 0.5 * (*mij + row_j[i]);
+            *mij = s;
+            row_j[i] = s;
         }
     }
 }
@@ -349,6 +383,22 @@ mod tests {
                     prop_assert!((col[i] - want).abs() < 1e-10 * (1.0 + want.abs()));
                 }
             }
+        }
+
+        /// `symmetrize_in_place` gives nalgebra's `(M + M') / 2` bit for bit (the same sum,
+        /// `m_ij + m_ji` for `i < j`, halved), and leaves the diagonal as it was.
+        #[test]
+        fn symmetrize_matches_nalgebra(n in 1usize..20, seed in 0u64..1000) {
+            let f = |i: usize, j: usize| ((i * 7 + j * 3) as f64 + seed as f64 * 0.13).sin();
+            let m = DMatrix::from_fn(n, n, f);
+            let upper_first = DMatrix::from_fn(n, n, |i, j| {
+                let (a, b) = if i <= j { (i, j) } else { (j, i) };
+                0.5 * (m[(a, b)] + m[(b, a)])
+            });
+            let mut got = rm(&m);
+            symmetrize_in_place(&mut got, n);
+            prop_assert_eq!(got, rm(&upper_first));
+            prop_assert!(((&m + m.transpose()) * 0.5 - &upper_first).abs().max() <= 1e-15);
         }
 
         /// `all_finite` is false exactly when some entry is NaN or infinite, wherever it is.

@@ -10,7 +10,8 @@
 //! gemv_t_acc:  y += A' x         (A r x c)
 //! gemm:        C  = A B          (A r x k, B k x c)
 //! gemm_acc:    C += A B
-//! gemm_tn_acc: C += A' B         (A k x r, B k x c)
+//! gemm_tn:     C  = A' B         (A k x r, B k x c)
+//! gemm_tn_acc: C += A' B
 //! lu_solve2:   W X = X0,  W Y = Y0   (W n x n, by LU with partial pivoting)
 //! ```
 
@@ -89,6 +90,8 @@ pub(crate) trait Products {
     fn gemm(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]);
     /// `C += A B` with `A` `r x k`, `B` `k x c`.
     fn gemm_acc(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]);
+    /// `C = A' B` with `A` `k x r`, `B` `k x c`.
+    fn gemm_tn(a: &[f64], k: usize, r: usize, b: &[f64], c: usize, out: &mut [f64]);
     /// `C += A' B` with `A` `k x r`, `B` `k x c`.
     fn gemm_tn_acc(a: &[f64], k: usize, r: usize, b: &[f64], c: usize, out: &mut [f64]);
     /// Factors `W` (`n x n`, overwritten) and solves `W X = X0` and `W Y = Y0` in place
@@ -116,6 +119,12 @@ impl Products for HandWritten {
     #[inline(always)]
     fn gemm_acc(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]) {
         dense::gemm_acc(a, r, k, b, c, out);
+    }
+
+    #[inline(always)]
+    fn gemm_tn(a: &[f64], k: usize, r: usize, b: &[f64], c: usize, out: &mut [f64]) {
+        out[..r * c].fill(0.0);
+        dense::gemm_tn_acc(a, k, r, b, c, out);
     }
 
     #[inline(always)]
@@ -167,6 +176,11 @@ impl Products for Faer {
     fn gemm_acc(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]) {
         let (lhs, rhs) = (rows(a, r, k), rows(b, k, c));
         faer_matmul(out, r, c, Accum::Add, lhs, rhs);
+    }
+
+    fn gemm_tn(a: &[f64], k: usize, r: usize, b: &[f64], c: usize, out: &mut [f64]) {
+        let (lhs, rhs) = (rows(a, k, r).transpose(), rows(b, k, c));
+        faer_matmul(out, r, c, Accum::Replace, lhs, rhs);
     }
 
     fn gemm_tn_acc(a: &[f64], k: usize, r: usize, b: &[f64], c: usize, out: &mut [f64]) {
@@ -248,10 +262,18 @@ mod tests {
             HandWritten::gemm_tn_acc(&a_t, k, r, &b, c, &mut hand);
             Faer::gemm_tn_acc(&a_t, k, r, &b, c, &mut fast);
             prop_assert!(rel_gap(&fast, &hand) <= tol && rel_gap(&hand, &naive) <= tol);
-            let (mut hand, mut fast) = (start.clone(), start);
+            let (mut hand, mut fast) = (start.clone(), start.clone());
             HandWritten::gemm(&a, r, k, &b, c, &mut hand);
             Faer::gemm(&a, r, k, &b, c, &mut fast);
             prop_assert!(rel_gap(&fast, &hand) <= tol);
+            // C = A' B overwrites what C held: the triple loop's sums without the start.
+            let product: Vec<f64> = (0..r * c)
+                .map(|e| (0..k).map(|p| a[(e / c) * k + p] * b[p * c + e % c]).sum::<f64>())
+                .collect();
+            let (mut hand, mut fast) = (start.clone(), start);
+            HandWritten::gemm_tn(&a_t, k, r, &b, c, &mut hand);
+            Faer::gemm_tn(&a_t, k, r, &b, c, &mut fast);
+            prop_assert!(rel_gap(&fast, &hand) <= tol && rel_gap(&hand, &product) <= tol);
         }
 
         /// Both LU solves return the same `X`, `Y` to rounding on a random,
