@@ -251,9 +251,13 @@ fn scale(y: &mut [f64], s: f64) {
 /// True when every value is finite (no NaN, no infinity): `Σ_i 0·v_i == 0`, since `0·v` is
 /// `±0` for a finite `v` and NaN for an infinite or NaN one, and a sum of zeros is exactly
 /// zero (no rounding, no overflow). It reads every value, without an early exit, summing into
-/// 8 lanes, so that the test vectorizes.
+/// 8 lanes, so that the test vectorizes; fewer than [`LANE_CHECK_FROM`] values (the small
+/// systems' steps) take a plain `is_finite` fold, which has no lanes to add up.
 #[inline(always)]
 pub(crate) fn all_finite(values: &[f64]) -> bool {
+    if values.len() < LANE_CHECK_FROM {
+        return values.iter().fold(true, |ok, v| ok & v.is_finite());
+    }
     let mut lanes = [0.0f64; 8];
     let mut chunks = values.chunks_exact(8);
     for chunk in &mut chunks {
@@ -264,6 +268,9 @@ pub(crate) fn all_finite(values: &[f64]) -> bool {
     let tail = chunks.remainder().iter().fold(0.0, |s, v| s + 0.0 * v);
     lanes.iter().sum::<f64>() + tail == 0.0
 }
+
+/// The fewest values [`all_finite`] sums in lanes.
+const LANE_CHECK_FROM: usize = 32;
 
 /// Asks the CPU to start loading every cache line of `data` into its second-level cache: a
 /// hint, which reads nothing into the program (so it changes no result) and cannot fault.
@@ -403,7 +410,7 @@ mod tests {
 
         /// `all_finite` is false exactly when some entry is NaN or infinite, wherever it is.
         #[test]
-        fn all_finite_finds_any_bad_entry(len in 1usize..70, at in 0usize..70, kind in 0usize..3) {
+        fn all_finite_finds_any_bad_entry(len in 1usize..100, at in 0usize..100, kind in 0usize..3) {
             let mut v: Vec<f64> = (0..len).map(|i| (i as f64).sin() * 1e300).collect();
             prop_assert!(all_finite(&v));
             v[at % len] = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY][kind];
