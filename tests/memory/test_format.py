@@ -6,6 +6,7 @@ import json
 import struct
 import zlib
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -137,17 +138,21 @@ def test_missing_file_and_directory(tmp_path: Path) -> None:
         small_memory().save(tmp_path / "no" / "dir.mbm")
 
 
-def version_2_bytes(memory: mbilqr.Memory) -> bytes:
-    """``memory`` (TI gains and a goal, no TI controls or value terms) in the layout of format
-    version 2, written field by field here as that version wrote it."""
+def old_version_bytes(
+    memory: mbilqr.Memory, version: int, flags: int, body: list[Any], tail: list[Any]
+) -> bytes:
+    """``memory`` in the layout of format versions 1 to 4, written field by field here as those
+    versions wrote it: the header with ``version`` and ``flags``, the f64 arrays ``body`` (the
+    states in exemplar order first), the solution ids and steps, the f64 arrays ``tail``, the
+    metadata and the CRC; no stored k-d tree."""
     meta = json.dumps(memory.meta, separators=(",", ":")).encode()
-    assert memory.goal is not None and memory.ti_gains is not None
     n, m, count = memory.dim, memory.control_dim, len(memory)
     head = (
-        b"\x89MBILQR\n" + struct.pack("<II", 2, 0b011) + struct.pack("<4Q", n, m, count, len(meta))
+        b"\x89MBILQR\n"
+        + struct.pack("<II", version, flags)
+        + struct.pack("<4Q", n, m, count, len(meta))
     )
-    body = [memory.states, memory.controls, memory.gains, memory.ti_gains]
-    tail = [memory.lower, memory.upper, memory.weights, memory.goal]
+    assert all(a is not None for a in body + tail)
     data = (
         head
         + b"".join(np.ascontiguousarray(a, dtype="<f8").tobytes() for a in body)
@@ -158,6 +163,13 @@ def version_2_bytes(memory: mbilqr.Memory) -> bytes:
         + meta
     )
     return data + struct.pack("<I", zlib.crc32(data))
+
+
+def version_2_bytes(memory: mbilqr.Memory) -> bytes:
+    """``memory`` (TI gains and a goal, no TI controls or value terms) in format version 2."""
+    body = [memory.states, memory.controls, memory.gains, memory.ti_gains]
+    tail = [memory.lower, memory.upper, memory.weights, memory.goal]
+    return old_version_bytes(memory, 2, 0b011, body, tail)
 
 
 def test_version_2_files_still_read() -> None:
@@ -171,27 +183,11 @@ def test_version_2_files_still_read() -> None:
 
 
 def version_3_bytes(memory: mbilqr.Memory) -> bytes:
-    """``memory`` (TI gains and controls, value terms, a goal; no Q_uu) in the layout of format
-    version 3, written field by field here as that version wrote it."""
-    meta = json.dumps(memory.meta, separators=(",", ":")).encode()
-    n, m, count = memory.dim, memory.control_dim, len(memory)
-    head = (
-        b"\x89MBILQR\n" + struct.pack("<II", 3, 0b1111) + struct.pack("<4Q", n, m, count, len(meta))
-    )
+    """``memory`` (TI gains and controls, value terms, a goal; no Q_uu) in format version 3."""
     body = [memory.states, memory.controls, memory.gains, memory.ti_gains, memory.ti_controls]
     body += [memory.values, memory.value_gradients, memory.value_hessians]
     tail = [memory.lower, memory.upper, memory.weights, memory.goal]
-    assert all(a is not None for a in body + tail)
-    data = (
-        head
-        + b"".join(np.ascontiguousarray(a, dtype="<f8").tobytes() for a in body)
-        + b"".join(
-            np.asarray(a, dtype="<u4").tobytes() for a in (memory.solution_ids, memory.steps)
-        )
-        + b"".join(np.asarray(a, dtype="<f8").tobytes() for a in tail)
-        + meta
-    )
-    return data + struct.pack("<I", zlib.crc32(data))
+    return old_version_bytes(memory, 3, 0b1111, body, tail)
 
 
 @pytest.mark.parametrize("m", [1, 2])
@@ -227,29 +223,12 @@ def test_version_3_files_still_read_and_control_as_before(m: int) -> None:
 
 
 def version_4_bytes(memory: mbilqr.Memory) -> bytes:
-    """``memory`` (every optional field) in the layout of format version 4, written field by
-    field here as that version wrote it: the states in exemplar order and no stored k-d tree."""
-    meta = json.dumps(memory.meta, separators=(",", ":")).encode()
-    n, m, count = memory.dim, memory.control_dim, len(memory)
-    head = (
-        b"\x89MBILQR\n"
-        + struct.pack("<II", 4, 0b11111)
-        + struct.pack("<4Q", n, m, count, len(meta))
-    )
+    """``memory`` (every optional field) in format version 4: the states in exemplar order and
+    no stored k-d tree."""
     body = [memory.states, memory.controls, memory.gains, memory.ti_gains, memory.ti_controls]
     body += [memory.values, memory.value_gradients, memory.value_hessians, memory.ti_quu]
     tail = [memory.lower, memory.upper, memory.weights, memory.goal]
-    assert all(a is not None for a in body + tail)
-    data = (
-        head
-        + b"".join(np.ascontiguousarray(a, dtype="<f8").tobytes() for a in body)
-        + b"".join(
-            np.asarray(a, dtype="<u4").tobytes() for a in (memory.solution_ids, memory.steps)
-        )
-        + b"".join(np.asarray(a, dtype="<f8").tobytes() for a in tail)
-        + meta
-    )
-    return data + struct.pack("<I", zlib.crc32(data))
+    return old_version_bytes(memory, 4, 0b11111, body, tail)
 
 
 def test_version_4_files_still_read_to_the_same_tree() -> None:
