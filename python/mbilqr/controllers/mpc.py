@@ -264,8 +264,8 @@ class MemoryWarmMpc(IlqrMpc):
             return None
         end = self.system.rollout(x, U0)[-1]
         i = int(self.memory.nearest(end, 1)[0][0])
-        V, Vx, Vxx = self._values
-        return float(V[i]), Vx[i], Vxx[i], self.memory.states[i]
+        V, Vx, Vxx, X = self._values
+        return float(V[i]), Vx[i], Vxx[i], X[i]
 
     def _first_plan(self, x: FloatArray) -> FloatArray:
         """The memory's closed-loop controls over the horizon from ``x``:
@@ -300,8 +300,9 @@ def memory_rollout(
 
 def _value_terms(
     terminal: str, memory: ExemplarValues | None
-) -> tuple[FloatArray, FloatArray, FloatArray] | None:
-    """The memory's ``(V, V_x, V_xx)`` for ``terminal="value"``, None for ``"qf"``;
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None:
+    """The memory's ``(V, V_x, V_xx, x)`` for ``terminal="value"`` (read once: the memory is
+    immutable and its ``states`` is a fresh copy per access), None for ``"qf"``;
     InvalidArgumentError for another name or a missing memory or value terms."""
     if terminal not in TERMINALS:
         raise InvalidArgumentError(
@@ -316,7 +317,7 @@ def _value_terms(
         raise InvalidArgumentError(
             'terminal="value" needs a memory with value terms (the TI pass\'s V, V_x, V_xx)'
         )
-    return V, Vx, Vxx
+    return V, Vx, Vxx, memory.states
 
 
 def _shifted(U: Any, tail: FloatArray) -> FloatArray:
