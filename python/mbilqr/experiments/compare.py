@@ -202,6 +202,11 @@ def _needs(memory: MemoryStore | None, name: str) -> MemoryStore:
     return memory
 
 
+_WARM_SHARE = {"qf": 4, "value": 16}
+"""The default horizon of ``warm-mpc`` as a share of H, by terminal: with the value terminal,
+1/16 kept plain MPC's success on both built-in systems (docs/compare.md)."""
+
+
 def make_controller(
     spec: ControllerSpec,
     system: System,
@@ -210,7 +215,9 @@ def make_controller(
     executor: Executor | None = None,
 ) -> Made:
     """The controller of ``spec`` on ``system`` (module docs). MPC horizons default to H / 2
-    (plain) and H / 4 (warm-started), one iteration a step; the memory's variant is C-TI-FF;
+    (plain) and, warm-started, to H / 16 with the memory's value as the terminal cost
+    (``terminal=value``) where the memory stores value terms, else H / 4 with the task's
+    ``Qf``; one iteration a step; the memory's variant is C-TI-FF;
     ``executor`` runs the iLQR expert's solves of ``mlp-dagger:expert=ilqr``."""
     options = dict(spec.options)
     began = time.perf_counter()
@@ -225,9 +232,10 @@ def make_controller(
     elif spec.name == "warm-mpc":
         stored = _needs(memory, spec.name)
         variant = options.pop("variant", "C-TI-FF")
-        horizon = options.pop("horizon", max(1, system.horizon // 4))
+        terminal = options.pop("terminal", "value" if stored.values is not None else "qf")
+        horizon = options.pop("horizon", max(1, system.horizon // _WARM_SHARE.get(terminal, 4)))
         controller = MemoryWarmMpc(
-            system, stored.controller(variant), horizon, memory=stored, **options
+            system, stored.controller(variant), horizon, terminal=terminal, memory=stored, **options
         )
         offline = _memory_seconds(stored)
     elif spec.name == "memory":
