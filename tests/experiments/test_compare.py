@@ -121,6 +121,12 @@ def test_the_value_terminal_and_the_ilqr_expert_specs(memory: mbilqr.Memory) -> 
     assert (made.controller.terminal, made.controller.horizon) == ("value", 8)
     with pytest.raises(InvalidArgumentError, match="value terms"):
         make_controller(spec, system, memory)
+    default = make_controller(ControllerSpec.parse("warm-mpc"), system, with_values).controller
+    plain = make_controller(ControllerSpec.parse("warm-mpc"), system, memory).controller
+    assert isinstance(default, MemoryWarmMpc) and isinstance(plain, MemoryWarmMpc)
+    H = system.horizon
+    assert (default.terminal, default.horizon) == ("value", H // 16)
+    assert (plain.terminal, plain.horizon) == ("qf", H // 4)
     tiny = "mlp-dagger:max_iter=2,starts=1,every=400,iterations=1"
     made = make_controller(ControllerSpec.parse(tiny + ",expert=ilqr"), system, memory)
     assert isinstance(made.controller, MlpPolicy) and made.offline_s > 0
