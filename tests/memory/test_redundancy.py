@@ -1,8 +1,11 @@
 """The redundancy rule of pruning against a brute-force recomputation: nearest neighbours by
 an explicit distance matrix, the law error by a loop over probe points, the greedy rule by a
-plain loop; and the coverage score of the trajectory method likewise."""
+plain loop; and the coverage score of the trajectory method likewise. The brute force reads
+the memory's arrays once (:class:`Exemplars`): ``MemoryStore.states`` copies them per access."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -44,7 +47,38 @@ def synthetic(seed: int = 0, solutions: int = 8) -> MemoryStore:
     )
 
 
-def brute_neighbours(memory: MemoryStore, C: int) -> np.ndarray:
+@dataclass(frozen=True)
+class Exemplars:
+    """A memory's arrays, read out once for the brute-force loops."""
+
+    states: np.ndarray
+    controls: np.ndarray
+    gains: np.ndarray
+    ti_gains: np.ndarray
+    ti_controls: np.ndarray
+    solution_ids: np.ndarray
+    weights: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @classmethod
+    def of(cls, memory: MemoryStore) -> Exemplars:
+        """The arrays of ``memory``."""
+        assert memory.ti_gains is not None and memory.ti_controls is not None
+        return cls(
+            memory.states,
+            memory.controls,
+            memory.gains,
+            memory.ti_gains,
+            memory.ti_controls,
+            memory.solution_ids,
+            memory.weights,
+            memory.lower,
+            memory.upper,
+        )
+
+
+def brute_neighbours(memory: Exemplars, C: int) -> np.ndarray:
     """The ``C`` nearest other exemplars of each, by the weighted distance matrix."""
     X, w = memory.states, memory.weights
     d2 = (((X[:, None, :] - X[None, :, :]) ** 2) * w).sum(axis=2)
@@ -56,7 +90,7 @@ def brute_neighbours(memory: MemoryStore, C: int) -> np.ndarray:
 
 
 def brute_law(
-    memory: MemoryStore, variant: str, j: int, x: np.ndarray, clip: bool = True
+    memory: Exemplars, variant: str, j: int, x: np.ndarray, clip: bool = True
 ) -> np.ndarray:
     """Exemplar ``j``'s law at ``x`` under ``variant``, written out, clipped when ``clip``."""
     dx = x - memory.states[j]
@@ -72,7 +106,7 @@ def brute_law(
 
 
 def brute_error(
-    memory: MemoryStore,
+    memory: Exemplars,
     variant: str,
     near: np.ndarray,
     r: int,
@@ -99,7 +133,7 @@ def brute_error(
     )
 
 
-def brute_nearest_kept(memory: MemoryStore, kept: np.ndarray, i: int) -> int:
+def brute_nearest_kept(memory: Exemplars, kept: np.ndarray, i: int) -> int:
     """The nearest kept exemplar of ``i`` by the weighted distance (ties to the lower index),
     -1 when none is kept."""
     members = np.flatnonzero(kept)
@@ -110,13 +144,13 @@ def brute_nearest_kept(memory: MemoryStore, kept: np.ndarray, i: int) -> int:
 
 
 def brute_condense(
-    memory: MemoryStore, variant: str, delta: float, seed: int, C: int, r: int, clip: bool
+    memory: Exemplars, variant: str, delta: float, seed: int, C: int, r: int, clip: bool
 ) -> tuple[np.ndarray, np.ndarray]:
     """Hart's rule written as a plain loop: the kept mask and each left-out exemplar's
     nearest kept one."""
     near = brute_neighbours(memory, C)
-    order = np.random.default_rng([seed, 6, 1]).permutation(len(memory))
-    kept = np.zeros(len(memory), dtype=bool)
+    order = np.random.default_rng([seed, 6, 1]).permutation(N)
+    kept = np.zeros(N, dtype=bool)
     added = True
     while added:
         added = False
@@ -137,9 +171,10 @@ def test_the_rule_matches_a_brute_force_recomputation(variant: str, clip: bool) 
     memory = synthetic()
     deltas = [0.0, 0.01, 0.05, 0.2]
     results = redundant(memory, variant, deltas, seed=4, candidates=6, radius=3, clip=clip)
+    arrays = Exemplars.of(memory)
     removed = []
     for delta, result in zip(deltas, results, strict=True):
-        want_kept, want_by = brute_condense(memory, variant, delta, 4, 6, 3, clip)
+        want_kept, want_by = brute_condense(arrays, variant, delta, 4, 6, 3, clip)
         np.testing.assert_array_equal(result.kept, want_kept)
         np.testing.assert_array_equal(result.by, want_by)
         kept, error = result.kept, result.error
@@ -152,11 +187,12 @@ def test_every_left_out_exemplar_is_predicted_by_its_nearest_kept_one() -> None:
     memory = synthetic(1)
     (result,) = redundant(memory, "C-TI-FF", [0.05], seed=0, candidates=8, radius=4)
     kept, by, error = result.kept, result.by, result.error
-    near = brute_neighbours(memory, 8)
+    arrays = Exemplars.of(memory)
+    near = brute_neighbours(arrays, 8)
     assert (~kept).sum() > N // 4
     for i in np.flatnonzero(~kept):
-        assert by[i] == brute_nearest_kept(memory, kept, i)
-        assert brute_error(memory, "C-TI-FF", near, 4, i, by[i]) == pytest.approx(
+        assert by[i] == brute_nearest_kept(arrays, kept, i)
+        assert brute_error(arrays, "C-TI-FF", near, 4, i, by[i]) == pytest.approx(
             error[i], abs=1e-12
         )
         assert error[i] <= 0.05
@@ -184,14 +220,15 @@ def test_the_rule_is_deterministic_given_the_seed_and_depends_on_it() -> None:
 def test_coverage_scores_match_a_brute_force_recomputation() -> None:
     memory = synthetic(4)
     got = coverage_scores(memory, "C-TI-FF", candidates=6, radius=3)
-    near = brute_neighbours(memory, 6)
-    sids = memory.solution_ids
+    arrays = Exemplars.of(memory)
+    near = brute_neighbours(arrays, 6)
+    sids = arrays.solution_ids
     for sid in np.unique(sids):
         errors = []
         for i in np.flatnonzero(sids == sid):
             others = [j for j in near[i] if sids[j] != sids[i]]
             errors.append(
-                brute_error(memory, "C-TI-FF", near, 3, i, others[0]) if others else np.inf
+                brute_error(arrays, "C-TI-FF", near, 3, i, others[0]) if others else np.inf
             )
         assert got[int(sid)] == pytest.approx(np.mean(errors), rel=1e-12)
 
