@@ -1,9 +1,11 @@
-"""The growth study at a tiny scale: files, the curves against direct evaluations, the
-coverage grid, and the CLI."""
+"""The growth study at a tiny scale, on ``tests.quick.quick_growth_pendulum`` (the growth tests'
+system and settings): files, the curves against direct evaluations, the coverage grid, and the
+CLI."""
 
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -14,33 +16,36 @@ import pytest
 import mbilqr
 from mbilqr.cli import main
 from mbilqr.experiments.growth_study import coverage_grid, growth_study, prefix
+from tests.quick import quick_growth_pendulum
 
 pytestmark = pytest.mark.slow
 
 SETTINGS: dict[str, Any] = {
-    "target": 0.98,
+    "target": 0.9,
     "variant": "C-TI",
-    "max_solutions": 4,
+    "max_solutions": 6,
     "initial": 1,
-    "failures_per_round": 2,
+    "failures_per_round": 1,
     "max_rounds": 4,
 }
 
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
-    """One tiny study of the pendulum."""
+    """One tiny study of the quick growth pendulum, its solves on one thread."""
     out = tmp_path_factory.mktemp("growth")
-    summary = growth_study(
-        mbilqr.systems.pendulum(),
-        out / "report",
-        output=out / "grown.mbq",
-        seed=3,
-        tests=150,
-        cells=4,
-        progress=False,
-        **SETTINGS,
-    )
+    with ThreadPoolExecutor(1) as pool:
+        summary = growth_study(
+            quick_growth_pendulum(),
+            out / "report",
+            output=out / "grown.mbq",
+            seed=3,
+            tests=150,
+            cells=4,
+            executor=pool,
+            progress=False,
+            **SETTINGS,
+        )
     return out, summary
 
 
@@ -57,7 +62,7 @@ def test_every_file_is_written_and_decodes(study: tuple[Path, dict[str, Any]]) -
 def test_the_curve_is_the_prefixes_scored_directly(study: tuple[Path, dict[str, Any]]) -> None:
     out, summary = study
     grown = mbilqr.Memory.load(out / "grown.mbq")
-    system = mbilqr.systems.pendulum()
+    system = quick_growth_pendulum()
     starts = system.sample_starts(150, np.random.default_rng([3, 3, 0]))
     for row in summary["growth"]:
         direct = mbilqr.evaluate(
@@ -77,7 +82,7 @@ def test_random_sampling_starts_where_growth_started(study: tuple[Path, dict[str
 
 def test_the_coverage_grid_cells_match_single_runs(study: tuple[Path, dict[str, Any]]) -> None:
     out, summary = study
-    system = mbilqr.systems.pendulum()
+    system = quick_growth_pendulum()
     grown = mbilqr.Memory.load(out / "grown.mbq")
     _, _, starts = coverage_grid(system, (0, 1), 4)
     after = np.asarray(summary["coverage"]["maps"]["after"]).ravel()
