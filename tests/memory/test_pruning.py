@@ -2,11 +2,13 @@
 validation starts (rescored here by a direct simulation), its provenance names every removed
 exemplar and why (checked against the source memory), the goal tails are those inside the
 verified basin, the result is deterministic for any executor, the file round-trips, and bad
-arguments are clear errors."""
+arguments are clear errors. The memory is built on ``tests.quick.quick_pendulum`` written as a
+spec file (its subject is the machinery; the file finds its system again)."""
 
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -24,33 +26,45 @@ from mbilqr.memory.pruning import (
     removed_exemplars,
     validation_starts,
 )
+from tests.quick import quick_pendulum_spec
 
 SMALL: dict[str, Any] = {"validation": 60, "seed": 2, "basin_samples": 100, "tolerance": 0.05}
 
 
-@functools.cache
-def system() -> mbilqr.System:
-    """The paper's pendulum."""
-    return mbilqr.systems.pendulum()
+Pruner = Callable[..., mbilqr.Memory]
 
 
-@functools.cache
-def source() -> mbilqr.Memory:
-    """Three pendulum solutions (600 exemplars)."""
+@pytest.fixture(scope="module")
+def system(tmp_path_factory: pytest.TempPathFactory) -> mbilqr.System:
+    """The quick pendulum, loaded from its spec file."""
+    return mbilqr.System.from_spec(quick_pendulum_spec(tmp_path_factory.mktemp("spec")))
+
+
+@pytest.fixture(scope="module")
+def source(system: mbilqr.System) -> mbilqr.Memory:
+    """Eight quick pendulum solutions (320 exemplars)."""
     with ThreadPoolExecutor(1) as pool:
-        return mbilqr.Memory.build(system(), 3, seed=1, executor=pool, progress=False)
+        return mbilqr.Memory.build(system, 8, seed=1, executor=pool, progress=False)
 
 
-@functools.cache
-def pruned(method: str, tails: bool = True) -> mbilqr.Memory:
-    """``source()`` pruned with ``method`` at a tolerance of 3 of the 60 validation starts."""
-    return source().prune(system(), method=method, basin_tails=tails, **SMALL)
+@pytest.fixture(scope="module")
+def pruned(system: mbilqr.System, source: mbilqr.Memory) -> Pruner:
+    """``pruned(method, tails=True)``: ``source`` pruned with ``method`` at a tolerance of 3 of
+    the 60 validation starts, computed once per module."""
+
+    @functools.cache
+    def prune(method: str, tails: bool = True) -> mbilqr.Memory:
+        return source.prune(system, method=method, basin_tails=tails, **SMALL)
+
+    return prune
 
 
-def rates(memory: mbilqr.MemoryStore, variant: str = "C-TI-FF") -> tuple[int, int]:
+def rates(
+    system: mbilqr.System, memory: mbilqr.MemoryStore, variant: str = "C-TI-FF"
+) -> tuple[int, int]:
     """Successes and held runs on the pruning's validation starts, simulated here."""
-    starts = validation_starts(system(), PruneSettings(validation=60), 2)
-    result = mbilqr.evaluate(system(), memory.controller(variant), starts=starts, latency_calls=0)
+    starts = validation_starts(system, PruneSettings(validation=60), 2)
+    result = mbilqr.evaluate(system, memory.controller(variant), starts=starts, latency_calls=0)
     return int(result.success.sum()), int(result.held.sum())
 
 
@@ -67,10 +81,12 @@ def index_of(memory: mbilqr.MemoryStore) -> dict[tuple[int, int], int]:
 
 
 @pytest.mark.parametrize("method", ["redundancy", "trajectories"])
-def test_the_pruned_memory_is_smaller_and_within_the_tolerance(method: str) -> None:
+def test_the_pruned_memory_is_smaller_and_within_the_tolerance(
+    system: mbilqr.System, source: mbilqr.Memory, pruned: Pruner, method: str
+) -> None:
     memory = pruned(method)
-    assert len(memory) < len(source()) / 2
-    (won, held), (won0, held0) = rates(memory), rates(source())
+    assert len(memory) < len(source) / 2
+    (won, held), (won0, held0) = rates(system, memory), rates(system, source)
     slack = 0.05 * 60
     assert won >= won0 - slack and held >= held0 - slack
     log = entry(memory)
@@ -87,9 +103,11 @@ def test_the_pruned_memory_is_smaller_and_within_the_tolerance(method: str) -> N
     assert (taken[-1]["success"], taken[-1]["held"]) == (won, held)
 
 
-def test_the_provenance_names_every_removed_exemplar_and_why() -> None:
+def test_the_provenance_names_every_removed_exemplar_and_why(
+    source: mbilqr.Memory, pruned: Pruner
+) -> None:
     for method in ("redundancy", "trajectories"):
-        memory, base = pruned(method), source()
+        memory, base = pruned(method), source
         log = entry(memory)
         assert log["tails"]["taken"] and log["source"]["exemplars"] == len(base)
         kept = index_of(memory)
@@ -105,8 +123,10 @@ def test_the_provenance_names_every_removed_exemplar_and_why() -> None:
         assert (log["tails"]["goal_solution_id"], 0) in kept
 
 
-def test_redundant_exemplars_are_predicted_within_delta_by_their_nearest_kept_one() -> None:
-    memory, base = pruned("redundancy", tails=False), source()
+def test_redundant_exemplars_are_predicted_within_delta_by_their_nearest_kept_one(
+    source: mbilqr.Memory, pruned: Pruner
+) -> None:
+    memory, base = pruned("redundancy", tails=False), source
     red = entry(memory)["redundancy"]
     why = removed_exemplars(entry(memory), base)
     assert red["delta"] is not None and why and set(why.values()) == {"redundant"}
@@ -128,12 +148,14 @@ def test_redundant_exemplars_are_predicted_within_delta_by_their_nearest_kept_on
     assert worst <= red["delta"] + 1e-12 and worst <= red["error_max"] + 1e-12
 
 
-def test_the_goal_tails_are_the_steps_inside_the_verified_basin() -> None:
-    memory, base = pruned("none"), source()
+def test_the_goal_tails_are_the_steps_inside_the_verified_basin(
+    system: mbilqr.System, source: mbilqr.Memory, pruned: Pruner
+) -> None:
+    memory, base = pruned("none"), source
     log = entry(memory)["tails"]
-    rho = verify_basin(system(), samples=100, seed=2).rho
+    rho = verify_basin(system, samples=100, seed=2).rho
     assert log["rho"] == rho and log["taken"]
-    lqr = GoalLqr(system())
+    lqr = GoalLqr(system)
     inside = lqr.value(base.states) <= rho
     for sid in np.unique(base.solution_ids):
         rows = base.solution_ids == sid
@@ -143,7 +165,7 @@ def test_the_goal_tails_are_the_steps_inside_the_verified_basin() -> None:
         assert first == (int(hits.min()) if hits.size else None)
     assert log["removed"] == len(base) + 1 - len(memory)
     # the goal exemplar applies the goal LQR near the goal, for every variant
-    near_goal = system().goal + 1e-3 * np.random.default_rng(0).standard_normal((5, 3))
+    near_goal = system.goal + 1e-3 * np.random.default_rng(0).standard_normal((5, 3))
     near_goal = near_goal[lqr.value(near_goal) <= rho]
     for variant in ("C-TD", "C-TI", "C-TI-FF"):
         np.testing.assert_allclose(
@@ -151,26 +173,32 @@ def test_the_goal_tails_are_the_steps_inside_the_verified_basin() -> None:
         )
 
 
-def test_pruning_is_deterministic_on_any_executor() -> None:
+def test_pruning_is_deterministic_on_any_executor(
+    system: mbilqr.System, source: mbilqr.Memory, pruned: Pruner
+) -> None:
     with ThreadPoolExecutor(2) as pool:
-        again = source().prune(system(), method="redundancy", executor=pool, **SMALL)
+        again = source.prune(system, method="redundancy", executor=pool, **SMALL)
     assert again.to_bytes() == pruned("redundancy").to_bytes()
 
 
-def test_the_pruned_file_round_trips(tmp_path: Path) -> None:
+def test_the_pruned_file_round_trips(
+    system: mbilqr.System, pruned: Pruner, tmp_path: Path
+) -> None:
     memory = pruned("trajectories")
     path = tmp_path / "pruned.mbq"
     memory.save(path)
     loaded = mbilqr.Memory.load(path)
     assert loaded.to_bytes() == memory.to_bytes()
     assert loaded.meta["pruning"] == memory.meta["pruning"]
-    assert mbilqr.memory.system_of(loaded).settings() == system().settings()
+    assert mbilqr.memory.system_of(loaded).settings() == system.settings()
     with pytest.raises(mbilqr.errors.MemoryFileExistsError):
         memory.save(path)
 
 
-def test_whole_solutions_are_dropped_by_the_trajectory_method() -> None:
-    memory, base = pruned("trajectories", tails=False), source()
+def test_whole_solutions_are_dropped_by_the_trajectory_method(
+    source: mbilqr.Memory, pruned: Pruner
+) -> None:
+    memory, base = pruned("trajectories", tails=False), source
     dropped = [
         sid for batch in entry(memory)["trajectories"]["batches"] for sid in batch["solutions"]
     ]
@@ -180,8 +208,10 @@ def test_whole_solutions_are_dropped_by_the_trajectory_method() -> None:
         assert count == (0 if sid in dropped else int((base.solution_ids == sid).sum()))
 
 
-def test_each_dropped_batch_is_the_best_covered_of_the_memory_before_it() -> None:
-    memory, current = pruned("trajectories", tails=False), source()
+def test_each_dropped_batch_is_the_best_covered_of_the_memory_before_it(
+    source: mbilqr.Memory, pruned: Pruner
+) -> None:
+    memory, current = pruned("trajectories", tails=False), source
     batches = entry(memory)["trajectories"]["batches"]
     assert batches
     for batch in batches:
@@ -195,9 +225,11 @@ def test_each_dropped_batch_is_the_best_covered_of_the_memory_before_it() -> Non
 
 
 @pytest.mark.parametrize("tolerance", [-0.01, 1.0, 1.5, float("nan"), True, "0.1"])
-def test_a_tolerance_outside_0_1_is_a_clear_error(tolerance: Any) -> None:
+def test_a_tolerance_outside_0_1_is_a_clear_error(
+    system: mbilqr.System, source: mbilqr.Memory, tolerance: Any
+) -> None:
     with pytest.raises(InvalidArgumentError, match=r"tolerance must be in \[0, 1\)"):
-        source().prune(system(), tolerance=tolerance)
+        source.prune(system, tolerance=tolerance)
 
 
 @pytest.mark.parametrize(
@@ -211,11 +243,13 @@ def test_a_tolerance_outside_0_1_is_a_clear_error(tolerance: Any) -> None:
         ({"unknown": 1}, "unexpected keyword"),
     ],
 )
-def test_bad_settings_are_clear_errors(change: dict[str, Any], message: str) -> None:
+def test_bad_settings_are_clear_errors(
+    system: mbilqr.System, source: mbilqr.Memory, change: dict[str, Any], message: str
+) -> None:
     with pytest.raises(InvalidArgumentError, match=message):
-        source().prune(system(), **change)
+        source.prune(system, **change)
 
 
-def test_a_memory_of_another_system_is_refused() -> None:
+def test_a_memory_of_another_system_is_refused(source: mbilqr.Memory) -> None:
     with pytest.raises(SystemMismatchError):
-        source().prune(mbilqr.systems.cartpole())
+        source.prune(mbilqr.systems.cartpole())
