@@ -1,23 +1,29 @@
-"""``mbilqr prune``, run in-process on a tiny pendulum memory: the pruned file, its report, and
-the refusals (an existing output, a tolerance outside [0, 1))."""
+"""``mbilqr prune``, run in-process on a tiny memory of ``tests.quick.quick_pendulum`` (from its
+spec file, which the command finds again from the memory): the pruned file, its report, and the
+refusals (an existing output, a tolerance outside [0, 1))."""
 
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
 
 import mbilqr
 from mbilqr.cli import main
+from tests.quick import quick_pendulum_spec
 
 
 @pytest.fixture(scope="module")
 def memory_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A file of two pendulum solutions."""
-    path = tmp_path_factory.mktemp("prune") / "pendulum.mbq"
-    mbilqr.Memory.build(mbilqr.systems.pendulum(), 2, seed=5, progress=False).save(path)
-    return path
+    """A file of eight quick pendulum solutions, solved on one thread."""
+    folder = tmp_path_factory.mktemp("prune")
+    system = mbilqr.System.from_spec(quick_pendulum_spec(folder))
+    with ThreadPoolExecutor(1) as pool:
+        memory = mbilqr.Memory.build(system, 8, seed=5, executor=pool, progress=False)
+    memory.save(folder / "pendulum.mbq")
+    return folder / "pendulum.mbq"
 
 
 @pytest.mark.slow
