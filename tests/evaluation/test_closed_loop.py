@@ -1,4 +1,7 @@
-"""Tests of mbilqr.evaluation: trivial controllers, lockstep equals one at a time, latency."""
+"""Tests of mbilqr.evaluation: trivial controllers, lockstep equals one at a time, latency. They
+run on ``tests.quick.quick_pendulum`` (the built-in pendulum on a short task) with a memory of
+eight of its solutions: their subject is the closed loop, not the paper task's numbers (LQR's
+convergence near the goal is checked over the paper task's 8 s)."""
 
 from __future__ import annotations
 
@@ -8,6 +11,8 @@ import pytest
 import mbilqr
 from mbilqr.controllers import BaseController
 from mbilqr.evaluation import evaluate, measure_latency
+from tests.pendulum import solved_memory
+from tests.quick import quick_pendulum
 
 
 class Zero(BaseController):
@@ -42,14 +47,15 @@ class Lqr(BaseController):
 
 @pytest.fixture(scope="module")
 def system() -> mbilqr.System:
-    """The paper's pendulum in MuJoCo."""
-    return mbilqr.systems.pendulum()
+    """The quick pendulum in MuJoCo."""
+    return quick_pendulum()
 
 
 @pytest.fixture(scope="module")
-def memory(pendulum_memory: mbilqr.Memory) -> mbilqr.Memory:
-    """A memory of the first two successful iLQR solutions from seed 0 (the session's)."""
-    return pendulum_memory
+def memory(system: mbilqr.System) -> mbilqr.Memory:
+    """A memory of the first eight iLQR solutions from seed 0 that end within eps (320
+    exemplars, 20 leaves of the k-d tree)."""
+    return solved_memory(system, 8, seed=0)
 
 
 def test_zero_controller_at_rest_never_succeeds(system: mbilqr.System) -> None:
@@ -63,7 +69,9 @@ def test_zero_controller_at_rest_never_succeeds(system: mbilqr.System) -> None:
     assert result.distances.shape == (3, 51)
 
 
-def test_lqr_near_the_goal_succeeds_and_holds(system: mbilqr.System) -> None:
+def test_lqr_near_the_goal_succeeds_and_holds() -> None:
+    """On the paper's pendulum (2H = 8 s), LQR from near upright ends within 1e-3 of it."""
+    system = mbilqr.systems.pendulum()
     th = np.pi + np.array([-0.05, 0.0, 0.1])
     starts = system.to_features(th[:, None], np.array([[0.1], [0.0], [-0.1]]))
     result = evaluate(system, Lqr(system), starts=starts, latency_calls=10)
@@ -91,11 +99,17 @@ def test_held_needs_the_whole_last_second(system: mbilqr.System) -> None:
 def test_lockstep_equals_one_at_a_time(
     system: mbilqr.System, memory: mbilqr.Memory, variant: str, single_use: bool
 ) -> None:
+    """Each of 12 runs in lockstep equals the run alone, bit for bit (latency is not timed: it
+    is not the subject)."""
     ctrl = memory.controller(variant, single_use=single_use)
-    together = evaluate(system, ctrl, n_tests=12, seed=5, steps=150, keep_trajectories=True)
+    together = evaluate(
+        system, ctrl, n_tests=12, seed=5, steps=150, keep_trajectories=True, latency_calls=0
+    )
     assert together.trajectories is not None
     for i, start in enumerate(together.starts):
-        alone = evaluate(system, ctrl, starts=start[None], steps=150, keep_trajectories=True)
+        alone = evaluate(
+            system, ctrl, starts=start[None], steps=150, keep_trajectories=True, latency_calls=0
+        )
         assert alone.trajectories is not None
         assert np.array_equal(alone.trajectories[0], together.trajectories[i])
         assert alone.time_to_goal[0] == together.time_to_goal[i] or (
@@ -106,14 +120,25 @@ def test_lockstep_equals_one_at_a_time(
 def test_lockstep_over_the_leaf_ordered_batch_equals_one_at_a_time(
     system: mbilqr.System, memory: mbilqr.Memory
 ) -> None:
-    # 600 runs: each step's batch is over 512 rows, so the core searches them in leaf order.
+    """600 runs in lockstep: each step's batch is over 512 rows, so the core searches them in
+    leaf order. Every run equals, bit for bit, the same run in a lockstep batch of 300 (below
+    512 rows the core serves row by row, as one call each), and every tenth run equals the run
+    alone."""
     ctrl = memory.controller("C-TI")
-    together = evaluate(system, ctrl, n_tests=600, seed=6, steps=40, keep_trajectories=True)
-    assert together.trajectories is not None
-    for i, start in enumerate(together.starts):
-        alone = evaluate(system, ctrl, starts=start[None], steps=40, keep_trajectories=True)
-        assert alone.trajectories is not None
-        assert np.array_equal(alone.trajectories[0], together.trajectories[i])
+
+    def runs(starts: np.ndarray) -> np.ndarray:
+        """The trajectories of ``starts`` run in lockstep, 40 steps."""
+        result = evaluate(
+            system, ctrl, starts=starts, steps=40, keep_trajectories=True, latency_calls=0
+        )
+        assert result.trajectories is not None
+        return result.trajectories
+
+    starts = system.sample_starts(600, 6)
+    together = runs(starts)
+    np.testing.assert_array_equal(np.concatenate([runs(starts[:300]), runs(starts[300:])]), together)
+    for i in range(0, 600, 10):
+        np.testing.assert_array_equal(runs(starts[i : i + 1])[0], together[i])
 
 
 def test_deterministic_given_the_seed(system: mbilqr.System, memory: mbilqr.Memory) -> None:
@@ -123,9 +148,10 @@ def test_deterministic_given_the_seed(system: mbilqr.System, memory: mbilqr.Memo
     assert first.summary()["success_rate"] == second.success_rate
 
 
-def test_single_use_copies_leave_the_callers_controller_unspent(memory: mbilqr.Memory) -> None:
+def test_single_use_copies_leave_the_callers_controller_unspent(
+    system: mbilqr.System, memory: mbilqr.Memory
+) -> None:
     ctrl = memory.controller("C-TD", single_use=True)
-    system = mbilqr.systems.pendulum()
     evaluate(system, ctrl, n_tests=3, steps=20, latency_calls=20)
     assert len(ctrl.used) == 0
 
