@@ -1,4 +1,6 @@
-"""The verified goal basin against direct simulation of fresh starts inside it."""
+"""The verified goal basin against direct simulation of fresh starts inside it, on the quick
+pendulum (``tests.quick``: the built-in pendulum's model and costs on a short task) and the
+built-in cart-pole."""
 
 from __future__ import annotations
 
@@ -9,11 +11,16 @@ import mbilqr
 from mbilqr.controllers import GoalLqr
 from mbilqr.evaluation import verify_basin
 from mbilqr.evaluation.basin import _ellipsoid
+from tests.quick import quick_pendulum
+
+SYSTEMS = {"quick-pendulum": quick_pendulum, "cartpole": mbilqr.systems.cartpole}
 
 
-@pytest.mark.parametrize("name", ["pendulum", "cartpole"])
+@pytest.mark.parametrize("name", sorted(SYSTEMS))
 def test_fresh_starts_inside_the_basin_are_caught(name: str) -> None:
-    system = mbilqr.systems.BUILTIN[name]()
+    """Fresh starts inside the verified level are all held by the goal LQR; starts of the
+    system's region are not all held."""
+    system = SYSTEMS[name]()
     basin = verify_basin(system, samples=300, seed=0)
     lqr = GoalLqr(system)
     starts = _ellipsoid(lqr, system, basin.rho, 300, np.random.default_rng(12345))
@@ -27,5 +34,5 @@ def test_fresh_starts_inside_the_basin_are_caught(name: str) -> None:
 
 
 def test_the_basin_is_deterministic() -> None:
-    system = mbilqr.systems.pendulum()
+    system = quick_pendulum()
     assert verify_basin(system, samples=100, seed=1) == verify_basin(system, samples=100, seed=1)
