@@ -136,7 +136,9 @@ def test_lockstep_over_the_leaf_ordered_batch_equals_one_at_a_time(
 
     starts = system.sample_starts(600, 6)
     together = runs(starts)
-    np.testing.assert_array_equal(np.concatenate([runs(starts[:300]), runs(starts[300:])]), together)
+    np.testing.assert_array_equal(
+        np.concatenate([runs(starts[:300]), runs(starts[300:])]), together
+    )
     for i in range(0, 600, 10):
         np.testing.assert_array_equal(runs(starts[i : i + 1])[0], together[i])
 

@@ -298,7 +298,9 @@ def test_a_value_growth_probes_with_the_value_choice() -> None:
         controller.batch(X), memory.controller("C-TI", 3, selection="value").batch(X)
     )
     with ThreadPoolExecutor(1) as pool:
-        grown = mbilqr.Memory.grow(system(), executor=pool, **{**TINY, "k": 3, "selection": "value"})
+        grown = mbilqr.Memory.grow(
+            system(), executor=pool, **{**TINY, "k": 3, "selection": "value"}
+        )
     assert grown.meta["growth"]["settings"]["selection"] == "value"
     assert grown.values is not None and len(grown.values) == len(grown)
 

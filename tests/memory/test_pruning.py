@@ -181,9 +181,7 @@ def test_pruning_is_deterministic_on_any_executor(
     assert again.to_bytes() == pruned("redundancy").to_bytes()
 
 
-def test_the_pruned_file_round_trips(
-    system: mbilqr.System, pruned: Pruner, tmp_path: Path
-) -> None:
+def test_the_pruned_file_round_trips(system: mbilqr.System, pruned: Pruner, tmp_path: Path) -> None:
     memory = pruned("trajectories")
     path = tmp_path / "pruned.mbq"
     memory.save(path)
