@@ -190,9 +190,9 @@ def test_every_left_out_exemplar_is_predicted_by_its_nearest_kept_one() -> None:
     arrays = Exemplars.of(memory)
     near = brute_neighbours(arrays, 8)
     assert (~kept).sum() > N // 4
-    for i in np.flatnonzero(~kept):
+    for i in np.flatnonzero(~kept).tolist():
         assert by[i] == brute_nearest_kept(arrays, kept, i)
-        assert brute_error(arrays, "C-TI-FF", near, 4, i, by[i]) == pytest.approx(
+        assert brute_error(arrays, "C-TI-FF", near, 4, i, int(by[i])) == pytest.approx(
             error[i], abs=1e-12
         )
         assert error[i] <= 0.05
@@ -225,10 +225,10 @@ def test_coverage_scores_match_a_brute_force_recomputation() -> None:
     sids = arrays.solution_ids
     for sid in np.unique(sids):
         errors = []
-        for i in np.flatnonzero(sids == sid):
+        for i in np.flatnonzero(sids == sid).tolist():
             others = [j for j in near[i] if sids[j] != sids[i]]
             errors.append(
-                brute_error(arrays, "C-TI-FF", near, 3, i, others[0]) if others else np.inf
+                brute_error(arrays, "C-TI-FF", near, 3, i, int(others[0])) if others else np.inf
             )
         assert got[int(sid)] == pytest.approx(np.mean(errors), rel=1e-12)
 
