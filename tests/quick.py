@@ -1,10 +1,18 @@
 """A short pendulum task for the tests of machinery (building, resuming, executors, growth,
 pruning) whose subject is not the paper's task: the built-in pendulum's model, costs and
-features, with a 40-step horizon, 30 iterations and starts near upright."""
+features, with a 40-step horizon, 30 iterations and starts near upright.
+
+``quick_pendulum()`` is the system in Python; ``quick_spec(folder)`` writes the same task as a
+TOML spec file, for the command line and for memories that must find their system again from
+the origin they record (``"spec:<path>"``)."""
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
+
+import numpy as np
 
 import mbilqr
 from mbilqr.systems import ASSETS
@@ -34,3 +42,31 @@ def quick_pendulum() -> mbilqr.System:
         name="quick-pendulum",
         origin="tests:quick-pendulum",
     )
+
+
+def quick_spec(folder: Path, *, name: str = "quick-pendulum") -> Path:
+    """Writes :func:`quick_pendulum`'s task (its constructor arguments, the model by its
+    absolute path) as the spec file ``folder/<name>.toml`` and returns its path:
+    ``System.from_spec`` of it has the settings of :func:`quick_pendulum` under ``name``, and
+    the origin ``"spec:<path>"``."""
+    args = quick_pendulum().__getstate__()
+    low, high = args["start_low"].tolist(), args["start_high"].tolist()
+
+    def entries(*keys: str) -> list[str]:
+        """``key = value`` lines (a JSON number, string or array is a TOML value)."""
+        return [f"{key} = {json.dumps(np.asarray(args[key]).tolist())}" for key in keys]
+
+    lines = [
+        f"name = {json.dumps(name)}",
+        *entries("model", "timestep", "horizon", "iterations", "eps"),
+        f"angle_joints = {json.dumps(list(args['angle_joints']))}",
+        "[cost]",
+        *entries("goal", "Q", "R", "Qf"),
+        "[start.position]",
+        f"hinge = {json.dumps([low[0], high[0]])}",
+        "[start.velocity]",
+        f"hinge = {json.dumps([low[1], high[1]])}",
+    ]
+    path = folder / f"{name}.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
