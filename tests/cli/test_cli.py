@@ -1,9 +1,14 @@
-"""The ``mbilqr build`` and ``mbilqr info`` subcommands, run in-process."""
+"""The ``mbilqr build`` and ``mbilqr info`` subcommands, run in-process.
+
+Where the subject is the command's plumbing, the memories are built on the quick pendulum's
+spec file (``tests.quick.quick_spec``: H = 40, about 0.1 s a kept solution); the oracle is the
+memory file itself, or the same build or evaluation called from Python."""
 
 from __future__ import annotations
 
 import json
 import struct
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -11,6 +16,7 @@ import pytest
 import mbilqr
 from mbilqr import memory as memory_family
 from mbilqr.cli import build_parser, main
+from tests.quick import quick_pendulum, quick_spec
 
 SUBCOMMANDS = ["build", "info"]
 
@@ -33,30 +39,40 @@ def test_every_subcommand_has_help(capsys: pytest.CaptureFixture[str]) -> None:
     assert set(SUBCOMMANDS) <= set(choices)
 
 
+def test_the_quick_spec_is_the_quick_pendulum(tmp_path: Path) -> None:
+    """The spec file the tests below build from describes ``tests.quick.quick_pendulum``."""
+    spec = quick_spec(tmp_path)
+    system = mbilqr.System.from_spec(spec)
+    assert system.settings() == quick_pendulum().settings()
+    assert system.origin == f"spec:{spec}"
+
+
 def test_build_then_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    out = tmp_path / "pendulum.mbq"
-    argv = ["build", "--system", "pendulum", "--solutions", "1", "--seed", "3", "-o", str(out)]
+    out = tmp_path / "quick.mbq"
+    spec = str(quick_spec(tmp_path))
+    H = quick_pendulum().horizon
+    argv = ["build", "--system", spec, "--solutions", "1", "--seed", "3", "-o", str(out)]
     assert main([*argv, "--workers", "1", "--no-progress"]) == 0
     captured = capsys.readouterr()
-    assert "1 pendulum solutions kept" in captured.out and captured.err == ""
+    assert "1 quick-pendulum solutions kept" in captured.out and captured.err == ""
     memory = mbilqr.Memory.load(out)
-    assert len(memory) == 200 and memory.meta["build"]["segments"][0][0] == 3
+    assert len(memory) == H and memory.meta["build"]["segments"][0][0] == 3
     assert not memory_family.journal_path(out).exists()
 
     (version,) = struct.unpack("<I", out.read_bytes()[8:12])
     assert main(["info", str(out)]) == 0
     text = capsys.readouterr().out
     assert (
-        "pendulum" in text
+        "quick-pendulum" in text
         and f"format version {version}" in text
-        and "200 from 1 solutions" in text
+        and f"{H} from 1 solutions" in text
     )
     assert "kept of" in text and "s per solve" in text
 
     assert main(["info", str(out), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     tried = memory.meta["build"]["tried"]
-    assert info["exemplars"] == 200 and info["solutions"] == 1 and info["format_version"] == version
+    assert info["exemplars"] == H and info["solutions"] == 1 and info["format_version"] == version
     assert info["state_dim"] == 3 and info["control_dim"] == 1 and info["ti_gains"] is True
     assert info["value_terms"] is True
     assert info["build"]["kept"] == 1 and info["build"]["tried"] == tried
@@ -66,15 +82,20 @@ def test_build_then_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
 
 
 def test_build_on_dask(tmp_path: Path) -> None:
+    """A build on a Dask scheduler equals the same build on one thread of this process."""
     import distributed
 
     out = tmp_path / "dask.mbq"
+    spec = quick_spec(tmp_path)
     with distributed.LocalCluster(
         n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
     ) as cluster:
-        argv = ["build", "--system", "pendulum", "--solutions", "1", "-o", str(out)]
+        argv = ["build", "--system", str(spec), "--solutions", "2", "-o", str(out)]
         assert main([*argv, "--dask", cluster.scheduler_address, "--no-progress"]) == 0
-    local = mbilqr.Memory.build(mbilqr.systems.pendulum(), 1, progress=False)
+    with ThreadPoolExecutor(1) as serial:
+        local = mbilqr.Memory.build(
+            mbilqr.System.from_spec(spec), 2, executor=serial, progress=False
+        )
     assert memory_family.strip_runtime(mbilqr.Memory.load(out)).to_bytes() == (
         memory_family.strip_runtime(local).to_bytes()
     )
@@ -166,8 +187,11 @@ def test_evaluate_a_spec_built_memory_on_its_spec(
 
 
 def test_evaluate_with_the_value_choice(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``evaluate --selection value -k 3`` scores the controller that Python makes with the
+    same choice, on the system the memory records (the quick spec)."""
     out = tmp_path / "p.mbq"
-    build = ["build", "--system", "pendulum", "--solutions", "2", "-o", str(out), "--workers", "1"]
+    spec = quick_spec(tmp_path)
+    build = ["build", "--system", str(spec), "--solutions", "2", "-o", str(out), "--workers", "1"]
     assert main([*build, "--no-progress"]) == 0
     capsys.readouterr()
     argv = ["evaluate", str(out), "--tests", "6", "--steps", "30", "--json", "-k", "3"]
@@ -176,7 +200,7 @@ def test_evaluate_with_the_value_choice(tmp_path: Path, capsys: pytest.CaptureFi
     assert (summary["selection"], summary["k"]) == ("value", 3)
     memory = mbilqr.Memory.load(out)
     controller = memory.controller("C-TI", 3, selection="value")
-    direct = mbilqr.evaluate(mbilqr.systems.pendulum(), controller, n_tests=6, steps=30)
+    direct = mbilqr.evaluate(mbilqr.System.from_spec(spec), controller, n_tests=6, steps=30)
     assert summary["success_rate"] == direct.success_rate
     assert summary["held_rate"] == direct.held_rate
 

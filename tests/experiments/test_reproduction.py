@@ -1,4 +1,8 @@
-"""Tests of mbilqr.reproduce at a tiny scale: every file is written and holds what it should."""
+"""Tests of mbilqr.reproduce at a tiny scale: every file is written and holds what it should.
+
+The subject is the experiment's machinery (its files, cache and parallel evaluation), not the
+paper's numbers, so it runs on the quick pendulum (``tests.quick``: H = 40) instead of the
+paper's task."""
 
 from __future__ import annotations
 
@@ -16,6 +20,7 @@ import mbilqr
 from mbilqr.experiments import CONTROLLERS, reproduce
 from mbilqr.experiments.report import claims
 from tests.pendulum import solved_memory
+from tests.quick import quick_pendulum, quick_spec
 
 pytestmark = pytest.mark.slow  # every test shares one small reproduction
 
@@ -43,9 +48,11 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]
 
 
 def small_reproduce(out: Path, *, workers: int, build: Any) -> dict[str, Any]:
-    """``reproduce`` with 2 seeds, memories of 1 and 2 solutions and 20 tests, into ``out``."""
+    """``reproduce`` of the quick pendulum with 2 seeds, memories of 1 and 2 solutions and 20
+    tests, into ``out``."""
     return reproduce(
         out,
+        system=quick_pendulum(),
         quick=True,
         seeds=2,
         sizes=[1, 2],
@@ -137,11 +144,15 @@ def test_cached_memories_are_reused_and_parallel_evaluation_agrees(
     assert outcome(again) == outcome(first)
 
 
-def test_cli_evaluate_prints_json(run: tuple[Path, dict[str, Any]], capsys: Any) -> None:
+def test_cli_evaluate_prints_json(
+    run: tuple[Path, dict[str, Any]], tmp_path: Path, capsys: Any
+) -> None:
+    """``mbilqr evaluate`` of a cached memory (on the quick spec: the memory names no system)."""
     from mbilqr.cli import main
 
     out, _ = run
     path = sorted((out / "cache").glob("*.mbq"))[0]
-    assert main(["evaluate", str(path), "--variant", "C-TD", "--tests", "5", "--json"]) == 0
+    argv = ["evaluate", str(path), "--system", str(quick_spec(tmp_path)), "--variant", "C-TD"]
+    assert main([*argv, "--tests", "5", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["n_tests"] == 5 and 0.0 <= data["success_rate"] <= 1.0

@@ -1,4 +1,8 @@
-"""The memory builder: contents, determinism across executors, resume, retries, growth, errors."""
+"""The memory builder: contents, determinism across executors, resume, retries, growth, errors.
+
+The subject is the build machinery, not the paper's task, so the builds run on the quick
+pendulum (``tests.quick``: H = 40, about half its attempts kept); the oracle is a serial build of
+the same system and seed, or the attempts themselves rerun one by one."""
 
 from __future__ import annotations
 
@@ -27,14 +31,16 @@ from mbilqr.errors import (
     BuildMismatchError,
     InvalidArgumentError,
 )
+from tests.quick import quick_pendulum
 
 SEED = 0
+ROOT = Path(__file__).resolve().parents[2]
 CRASH_MARKER = "MBILQR_TEST_CRASH_MARKER"
 
 
 def system() -> mbilqr.System:
-    """The paper's pendulum (a kept solution takes about four 0.1 s attempts)."""
-    return mbilqr.systems.pendulum()
+    """The quick pendulum (``tests.quick``: a kept solution takes about two 0.05 s attempts)."""
+    return quick_pendulum()
 
 
 def serial() -> ThreadPoolExecutor:
@@ -124,8 +130,8 @@ def test_metadata_describes_the_system() -> None:
     sys_ = system()
     memory = reference(2)
     meta = memory.meta
-    assert meta["system"] == "pendulum" and meta["H"] == 200 and meta["eps"] == 0.2
-    assert meta["dt"] == pytest.approx(0.02)
+    assert meta["system"] == sys_.name and meta["H"] == sys_.horizon and meta["eps"] == sys_.eps
+    assert meta["dt"] == sys_.timestep
     np.testing.assert_array_equal(meta["Q"], sys_.Q)
     np.testing.assert_array_equal(meta["Qf"], sys_.Qf)
     np.testing.assert_array_equal(memory.lower, sys_.lower)
@@ -172,7 +178,7 @@ def test_dask_local_cluster_matches_the_local_build() -> None:
 def test_ray_adapter_matches_the_local_build() -> None:
     import ray
 
-    ray.init(num_cpus=2, include_dashboard=False)
+    ray.init(num_cpus=1, include_dashboard=False)  # one worker: the adapter is the subject
     try:
         memory = mbilqr.Memory.build(
             system(), 2, seed=SEED, executor=memory_family.RayExecutor(), progress=False
@@ -186,7 +192,7 @@ def test_default_pool_and_progress_bar(capsys: pytest.CaptureFixture[str]) -> No
     memory = mbilqr.Memory.build(system(), 2, seed=SEED)
     assert same(memory, reference(2))
     err = capsys.readouterr().err
-    assert "build pendulum" in err and "tried=" in err and "2/2" in err
+    assert "build quick-pendulum" in err and "tried=" in err and "2/2" in err
 
 
 # -- failures -------------------------------------------------------------------------------
@@ -226,12 +232,17 @@ def test_a_crashed_default_worker_is_replaced(
 
 # -- resume ---------------------------------------------------------------------------------
 
+RESUMED = 10
+"""The solutions of the killed build: enough that it is still running when it is killed, about
+a second after its third attempt (a quick attempt takes about 0.05 s)."""
+
 RESUMABLE = """
 import sys
 from concurrent.futures import ThreadPoolExecutor
 import mbilqr
+from tests.quick import quick_pendulum
 with ThreadPoolExecutor(1) as pool:
-    mbilqr.Memory.build(mbilqr.systems.pendulum(), 3, seed={seed}, executor=pool,
+    mbilqr.Memory.build(quick_pendulum(), {n}, seed={seed}, executor=pool,
                         progress=False, path=sys.argv[1])
 """
 
@@ -245,7 +256,8 @@ def records(journal: Path) -> int:
 def test_resume_after_a_killed_build(tmp_path: Path) -> None:
     path = tmp_path / "pendulum.mbq"
     journal = memory_family.journal_path(path)
-    proc = subprocess.Popen([sys.executable, "-c", RESUMABLE.format(seed=SEED), str(path)])
+    script = RESUMABLE.format(n=RESUMED, seed=SEED)
+    proc = subprocess.Popen([sys.executable, "-c", script, str(path)], cwd=ROOT)
     try:
         deadline = time.monotonic() + 60
         while records(journal) < 3 and proc.poll() is None and time.monotonic() < deadline:
@@ -258,9 +270,9 @@ def test_resume_after_a_killed_build(tmp_path: Path) -> None:
     assert done >= 3
     with serial() as pool:
         memory = mbilqr.Memory.build(
-            system(), 3, seed=SEED, executor=pool, progress=False, path=path
+            system(), RESUMED, seed=SEED, executor=pool, progress=False, path=path
         )
-    assert same(memory, reference(3))
+    assert same(memory, reference(RESUMED))
     assert memory.meta["build"]["runtime"]["resumed_attempts"] >= 3
     assert same(mbilqr.Memory.load(path), memory) and not journal.exists()
 
@@ -339,8 +351,9 @@ def test_extend_with_another_seed_starts_a_segment() -> None:
     tried2 = reference(2).meta["build"]["tried"]
     segments = grown.meta["build"]["segments"]
     assert segments[0] == [SEED, 0, tried2] and segments[1][:2] == [9, tried2]
-    assert grown.meta["build"]["kept"] == 3 and len(grown) == 3 * 200
-    np.testing.assert_array_equal(grown.states[: 2 * 200], reference(2).states)
+    H = system().horizon
+    assert grown.meta["build"]["kept"] == 3 and len(grown) == 3 * H
+    np.testing.assert_array_equal(grown.states[: 2 * H], reference(2).states)
 
 
 @pytest.mark.slow
@@ -352,7 +365,7 @@ def test_max_attempts_raises_with_the_partial_memory() -> None:
     partial = info.value.memory
     assert isinstance(partial, mbilqr.Memory)
     assert partial.meta["build"]["tried"] == cap and partial.meta["build"]["kept"] == 2
-    np.testing.assert_array_equal(partial.states, reference(3).states[: 2 * 200])
+    np.testing.assert_array_equal(partial.states, reference(3).states[: 2 * system().horizon])
 
 
 def test_subclasses_are_returned() -> None:

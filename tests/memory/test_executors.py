@@ -1,8 +1,10 @@
 """The default worker pool: tasks, errors, a dead worker, shutdown, and builds from scripts that
-have no ``__main__`` guard (a file, stdin, ``python -c``)."""
+have no ``__main__`` guard (a file, stdin, ``python -c``) of the quick pendulum (``tests.quick``),
+against the same build on one thread."""
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import subprocess
@@ -16,12 +18,24 @@ import pytest
 
 import mbilqr
 from mbilqr.memory import WorkerPool, local_pool, strip_runtime
+from tests.quick import quick_pendulum
+
+ROOT = Path(__file__).resolve().parents[2]
 
 SCRIPT = """\
 import mbilqr
-memory = mbilqr.Memory.build(mbilqr.systems.pendulum(), 2, seed=4, progress=False, path={path!r})
+from tests.quick import quick_pendulum
+memory = mbilqr.Memory.build(quick_pendulum(), 2, seed=4, progress=False, path={path!r})
 print(len(memory))
 """
+
+
+@functools.cache
+def serial_build() -> bytes:
+    """SCRIPT's build on one thread of this process, without its runtime log (computed once)."""
+    with ThreadPoolExecutor(1) as serial:
+        memory = mbilqr.Memory.build(quick_pendulum(), 2, seed=4, executor=serial, progress=False)
+    return strip_runtime(memory).to_bytes()
 
 
 def square(x: int) -> int:
@@ -110,23 +124,20 @@ def test_a_script_without_a_main_guard_builds(how: str, tmp_path: Path) -> None:
     script = SCRIPT.format(path=str(out))
     (tmp_path / "build.py").write_text(script)
     argv = {"file": [str(tmp_path / "build.py")], "stdin": ["-"], "-c": ["-c", script]}[how]
+    python_path = [p for p in [os.environ.get("PYTHONPATH")] if p]  # and ROOT, for tests.quick
     done = subprocess.run(
         [sys.executable, *argv],
         input=script if how == "stdin" else None,
         capture_output=True,
         text=True,
         cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), *python_path])},
         timeout=300,
         check=False,
     )
     assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == "400"
-    with ThreadPoolExecutor(1) as serial:
-        reference = mbilqr.Memory.build(
-            mbilqr.systems.pendulum(), 2, seed=4, executor=serial, progress=False
-        )
-    built = mbilqr.Memory.load(out)
-    assert strip_runtime(built).to_bytes() == strip_runtime(reference).to_bytes()
+    assert done.stdout.strip() == str(2 * quick_pendulum().horizon)
+    assert strip_runtime(mbilqr.Memory.load(out)).to_bytes() == serial_build()
 
 
 LONG_BUILD = """\
