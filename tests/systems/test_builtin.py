@@ -29,9 +29,12 @@ def replay(system: mbilqr.System, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
     return np.array(states)
 
 
-def kept_solution(system: mbilqr.System, tries: int) -> tuple[np.ndarray, mbilqr.Solution]:
-    """The first of ``tries`` seeded random problems whose iLQR solution ends within eps."""
-    for seed in range(tries):
+def kept_solution(
+    system: mbilqr.System, tries: int, first: int = 0
+) -> tuple[np.ndarray, mbilqr.Solution]:
+    """The first of ``tries`` seeded random problems (seeds ``first``, ``first + 1``, ...) whose
+    iLQR solution ends within eps."""
+    for seed in range(first, first + tries):
         x0 = system.sample_starts(1, seed)[0]
         solution = system.solve(x0, seed=10_000 + seed)
         if solution.terminal_distance <= system.eps:
@@ -94,13 +97,25 @@ def test_pendulum_ilqr_step_matches_the_analytic_pendulum() -> None:
         np.testing.assert_allclose(ours.cost_history, theirs.cost_history, rtol=1e-6)
 
 
+# The search for a kept solution starts at the first seed whose solution is kept (the
+# pendulum's seeds 0-5 and the acrobot's 0-6 end outside eps; a rejected solve of theirs costs
+# 0.5 s and 1.5 s), so each case solves once; from there it may try as many seeds as before.
 @pytest.mark.parametrize(
-    ("make", "tries"),
-    [(systems.pendulum, 12), (systems.cartpole, 20), (systems.acrobot, 30), (systems.arm, 6)],
+    ("make", "first", "tries"),
+    [
+        (systems.pendulum, 6, 12),
+        (systems.cartpole, 0, 20),
+        (systems.acrobot, 7, 30),
+        (systems.arm, 0, 6),
+    ],
 )
-def test_kept_solution_replays_within_eps(make: Callable[[], mbilqr.System], tries: int) -> None:
+def test_kept_solution_replays_within_eps(
+    make: Callable[[], mbilqr.System], first: int, tries: int
+) -> None:
+    """A kept iLQR solution, replayed open-loop with plain ``mj_step``, gives the solution's
+    states (to 1e-9) and ends within eps of the goal; its controls lie within the bounds."""
     system = make()
-    x0, solution = kept_solution(system, tries)
+    x0, solution = kept_solution(system, tries, first)
     X = replay(system, x0, solution.U)
     np.testing.assert_allclose(X, solution.X, atol=1e-9)
     assert np.linalg.norm(X[-1] - system.goal) <= system.eps
