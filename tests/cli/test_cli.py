@@ -88,7 +88,13 @@ def test_build_on_dask(tmp_path: Path) -> None:
     out = tmp_path / "dask.mbq"
     spec = quick_spec(tmp_path)
     with distributed.LocalCluster(
-        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+        n_workers=1,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        # the scheduler's HTTP server on any free port: at its default 8787 it collides
+        # with another cluster on the machine (a warning, an error here)
+        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
     ) as cluster:
         argv = ["build", "--system", str(spec), "--solutions", "2", "-o", str(out)]
         assert main([*argv, "--dask", cluster.scheduler_address, "--no-progress"]) == 0
