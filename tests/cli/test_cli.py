@@ -152,10 +152,18 @@ def test_bad_numbers_are_one_line_errors(
     assert captured.err.startswith(f"mbilqr {argv[0]}: error: argument")
 
 
+PAPER_SEED = "2"
+"""A build seed whose first attempt on the paper's pendulum (H = 200) is kept, so that a
+one-solution build of it solves about once (from seeds 0 and 1 it takes several 0.5 s tries)."""
+
+
 def test_build_from_a_spec_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The example spec file (the paper's pendulum, its model path relative to the file)
+    builds from the command line."""
     spec = Path(__file__).resolve().parents[2] / "examples" / "pendulum_spec.toml"
     out = tmp_path / "spec.mbq"
     argv = ["build", "--system", str(spec), "--solutions", "1", "-o", str(out)]
+    argv += ["--seed", PAPER_SEED]
     assert main([*argv, "--workers", "1", "--no-progress"]) == 0
     assert mbilqr.Memory.load(out).meta["build"]["kept"] == 1
 
@@ -179,7 +187,7 @@ def test_evaluate_a_spec_built_memory_on_its_spec(
     spec = spec_named_pendulum(tmp_path, r=0.02)
     out = tmp_path / "spec.mbq"
     build = ["build", "--system", str(spec), "--solutions", "1", "-o", str(out), "--workers", "1"]
-    assert main([*build, "--no-progress"]) == 0
+    assert main([*build, "--seed", PAPER_SEED, "--no-progress"]) == 0
     capsys.readouterr()
     evaluate = ["evaluate", str(out), "--tests", "4", "--steps", "20", "--json"]
     assert main(evaluate) == 0  # no --system: the memory names its spec
