@@ -239,8 +239,8 @@ def test_a_crashed_default_worker_is_replaced(
 # -- resume ---------------------------------------------------------------------------------
 
 RESUMED = 10
-"""The solutions of the killed build: enough that it is still running when it is killed, about
-a second after its third attempt (a quick attempt takes about 0.05 s)."""
+"""The solutions of the killed build: enough that it is still running when it is killed, once
+its third attempt is journaled (it takes 16 attempts of about 0.05 s)."""
 
 RESUMABLE = """
 import sys

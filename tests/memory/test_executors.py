@@ -38,6 +38,13 @@ def serial_build() -> bytes:
     return strip_runtime(memory).to_bytes()
 
 
+def with_tests_importable() -> dict[str, str]:
+    """This process's environment with the repository root first on PYTHONPATH, so that a
+    script run from elsewhere imports ``tests.quick``."""
+    paths = [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(paths)}
+
+
 def square(x: int) -> int:
     """x squared, in a worker."""
     return x * x
@@ -124,14 +131,13 @@ def test_a_script_without_a_main_guard_builds(how: str, tmp_path: Path) -> None:
     script = SCRIPT.format(path=str(out))
     (tmp_path / "build.py").write_text(script)
     argv = {"file": [str(tmp_path / "build.py")], "stdin": ["-"], "-c": ["-c", script]}[how]
-    python_path = [p for p in [os.environ.get("PYTHONPATH")] if p]  # and ROOT, for tests.quick
     done = subprocess.run(
         [sys.executable, *argv],
         input=script if how == "stdin" else None,
         capture_output=True,
         text=True,
         cwd=tmp_path,
-        env={**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), *python_path])},
+        env=with_tests_importable(),
         timeout=300,
         check=False,
     )
