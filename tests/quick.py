@@ -1,13 +1,19 @@
 """A short pendulum task for the tests of machinery (building, resuming, executors, growth,
 pruning) whose subject is not the paper's task: the built-in pendulum's model, costs and
-features, with a 40-step horizon, 30 iterations and starts near upright; a variant with a
-narrower start box for growth, and the same task as a spec file for the tests that find a
-memory's system again from its file."""
+features, with a 40-step horizon, 30 iterations and starts near upright.
+
+``quick_pendulum()`` is the system in Python; ``quick_spec(folder)`` writes the same task as a
+TOML spec file, for the command line and for memories that must find their system again from
+the origin they record (``"spec:<path>"``); ``quick_growth_pendulum()`` is the variant with a
+narrower start box for the tests of growth."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
+
+import numpy as np
 
 import mbilqr
 from mbilqr.systems import ASSETS
@@ -21,22 +27,7 @@ def quick_pendulum() -> mbilqr.System:
     About half its attempts end within eps (the others stop in the hanging basin), so builds
     still keep and drop attempts, and a kept solution costs about 0.1 s instead of the
     paper task's 3 s."""
-    return mbilqr.System(
-        ASSETS / "pendulum.xml",
-        angle_joints=["hinge"],
-        goal=[0.0, -1.0, 0.0],
-        Q=[10.0, 100.0, 1.0],
-        R=[0.01],
-        Qf=[10.0, 1000.0, 1000.0],
-        horizon=40,
-        iterations=30,
-        eps=0.2,
-        start_low=[math.pi - 1.2, -1.0],
-        start_high=[math.pi + 1.2, 1.0],
-        timestep=0.02,
-        name="quick-pendulum",
-        origin="tests:quick-pendulum",
-    )
+    return _short_pendulum("quick-pendulum", angle=1.2, rate=1.0)
 
 
 def quick_growth_pendulum() -> mbilqr.System:
@@ -47,6 +38,13 @@ def quick_growth_pendulum() -> mbilqr.System:
     (the growth tests' settings) runs four rounds in which planned solves are both kept and
     dropped and the acceptance rule both accepts and rejects; the growth tests assert the
     branches they need. A growth costs about 1.5 s instead of the paper task's 15 s."""
+    return _short_pendulum("quick-growth-pendulum", angle=0.8, rate=0.8)
+
+
+def _short_pendulum(name: str, *, angle: float, rate: float) -> mbilqr.System:
+    """The built-in pendulum's model, costs, goal and eps with H = 40 and 30 iterations, from
+    starts ``|th - pi| <= angle``, ``|thdot| <= rate``, named ``name`` (origin
+    ``tests:<name>``)."""
     return mbilqr.System(
         ASSETS / "pendulum.xml",
         angle_joints=["hinge"],
@@ -57,48 +55,37 @@ def quick_growth_pendulum() -> mbilqr.System:
         horizon=40,
         iterations=30,
         eps=0.2,
-        start_low=[math.pi - 0.8, -0.8],
-        start_high=[math.pi + 0.8, 0.8],
+        start_low=[math.pi - angle, -rate],
+        start_high=[math.pi + angle, rate],
         timestep=0.02,
-        name="quick-growth-pendulum",
-        origin="tests:quick-growth-pendulum",
+        name=name,
+        origin=f"tests:{name}",
     )
 
 
-_QUICK_PENDULUM_SPEC = """\
-name = "quick-pendulum"
-model = "{model}"
-angle_joints = ["hinge"]
-horizon = 40
-iterations = 30
-eps = 0.2
-timestep = 0.02
+def quick_spec(folder: Path, *, name: str = "quick-pendulum") -> Path:
+    """Writes :func:`quick_pendulum`'s task (its constructor arguments, the model by its
+    absolute path) as the spec file ``folder/<name>.toml`` and returns its path:
+    ``System.from_spec`` of it has the settings of :func:`quick_pendulum` under ``name``, and
+    the origin ``"spec:<path>"``."""
+    args = quick_pendulum().__getstate__()
+    low, high = args["start_low"].tolist(), args["start_high"].tolist()
 
-[cost]
-goal = [0.0, -1.0, 0.0]
-Q = [10.0, 100.0, 1.0]
-R = [0.01]
-Qf = [10.0, 1000.0, 1000.0]
+    def entries(*keys: str) -> list[str]:
+        """``key = value`` lines (a JSON number, string or array is a TOML value)."""
+        return [f"{key} = {json.dumps(np.asarray(args[key]).tolist())}" for key in keys]
 
-[start.position]
-hinge = [{low}, {high}]
-[start.velocity]
-hinge = [-1.0, 1.0]
-"""
-"""The TOML spec of :func:`quick_pendulum`, with the model's path and the angle bounds to fill
-in (:func:`quick_pendulum_spec`)."""
-
-
-def quick_pendulum_spec(folder: Path) -> Path:
-    """Writes :func:`quick_pendulum` as a spec file ``folder/quick_pendulum.toml`` and returns
-    its path: ``System.from_spec`` of it has the same settings, and its origin
-    (``"spec:<path>"``) lets ``mbilqr.memory.system_of`` and the CLI find the system of a memory
-    built on it again."""
-    path = folder / "quick_pendulum.toml"
-    text = _QUICK_PENDULUM_SPEC.format(
-        model=(ASSETS / "pendulum.xml").as_posix(),
-        low=repr(math.pi - 1.2),
-        high=repr(math.pi + 1.2),
-    )
-    path.write_text(text)
+    lines = [
+        f"name = {json.dumps(name)}",
+        *entries("model", "timestep", "horizon", "iterations", "eps"),
+        f"angle_joints = {json.dumps(list(args['angle_joints']))}",
+        "[cost]",
+        *entries("goal", "Q", "R", "Qf"),
+        "[start.position]",
+        f"hinge = {json.dumps([low[0], high[0]])}",
+        "[start.velocity]",
+        f"hinge = {json.dumps([low[1], high[1]])}",
+    ]
+    path = folder / f"{name}.toml"
+    path.write_text("\n".join(lines) + "\n")
     return path

@@ -12,14 +12,14 @@ import pytest
 
 import mbilqr
 from mbilqr.cli import main
-from tests.quick import quick_pendulum_spec
+from tests.quick import quick_spec
 
 
 @pytest.fixture(scope="module")
 def memory_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A file of eight quick pendulum solutions, solved on one thread."""
     folder = tmp_path_factory.mktemp("prune")
-    system = mbilqr.System.from_spec(quick_pendulum_spec(folder))
+    system = mbilqr.System.from_spec(quick_spec(folder))
     with ThreadPoolExecutor(1) as pool:
         memory = mbilqr.Memory.build(system, 8, seed=5, executor=pool, progress=False)
     memory.save(folder / "pendulum.mbq")

@@ -26,7 +26,7 @@ from mbilqr.memory.pruning import (
     removed_exemplars,
     validation_starts,
 )
-from tests.quick import quick_pendulum_spec
+from tests.quick import quick_spec
 
 SMALL: dict[str, Any] = {"validation": 60, "seed": 2, "basin_samples": 100, "tolerance": 0.05}
 
@@ -37,7 +37,7 @@ Pruner = Callable[..., mbilqr.Memory]
 @pytest.fixture(scope="module")
 def system(tmp_path_factory: pytest.TempPathFactory) -> mbilqr.System:
     """The quick pendulum, loaded from its spec file."""
-    return mbilqr.System.from_spec(quick_pendulum_spec(tmp_path_factory.mktemp("spec")))
+    return mbilqr.System.from_spec(quick_spec(tmp_path_factory.mktemp("spec")))
 
 
 @pytest.fixture(scope="module")
