@@ -165,6 +165,9 @@ pub struct BackwardPass {
     n: usize,
     m: usize,
     kernels: Kernels,
+    /// Whether the `faer` path runs its AVX2 build ([`BackwardPass::run_faer`]): where the
+    /// CPU has AVX2.
+    avx2: bool,
     qp: BoxQp,
     vx: Vec<f64>,
     vxx: Vec<f64>,
@@ -260,6 +263,7 @@ impl BackwardPass {
             n,
             m,
             kernels,
+            avx2: has_avx2(),
             qp: BoxQp::new(m, BoxQpOptions::default())?,
             vx: vec![0.0; n],
             vxx: vec![0.0; n * n],
@@ -382,8 +386,7 @@ impl BackwardPass {
         // kernels unroll; any other size takes the same code with run-time dimensions, and
         // with `faer`'s products where `Kernels::faer_for_pass` says so.
         if self.kernels.faer_for_pass(self.n, self.m) {
-            let (n, m) = (Dynamic(self.n), Dynamic(self.m));
-            return self.run_dims::<Faer>(n, m, h, p, mu, o);
+            return self.run_faer(h, p, mu, o);
         }
         match (self.n, self.m) {
             (1, 1) => self.run_dims::<HandWritten>(Fixed::<1>, Fixed::<1>, h, p, mu, o),
@@ -396,6 +399,34 @@ impl BackwardPass {
             (8, 1) => self.run_dims::<HandWritten>(Fixed::<8>, Fixed::<1>, h, p, mu, o),
             (n, m) => self.run_dims::<HandWritten>(Dynamic(n), Dynamic(m), h, p, mu, o),
         }
+    }
+
+    /// The recursion with `faer`'s products, in its AVX2 build where the CPU has AVX2: the
+    /// pass's own loops between the products (the copies, sums and finiteness checks, the
+    /// symmetrization, the Cholesky solves of the gains) then run four lanes wide instead of
+    /// the x86-64 baseline's two. Rust contracts no product into an FMA and reorders no sum,
+    /// so both builds give the same bits (tested).
+    fn run_faer(&mut self, h: usize, p: &PassInputs<'_>, mu: f64, o: Outputs<'_>) -> Result<()> {
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU has AVX2 (`has_avx2`), the one feature
+            // `run_faer_avx2` is compiled for.
+            #[cfg(target_arch = "x86_64")]
+            return unsafe { self.run_faer_avx2(h, p, mu, o) };
+        }
+        self.run_dims::<Faer>(Dynamic(self.n), Dynamic(self.m), h, p, mu, o)
+    }
+
+    /// [`BackwardPass::run_faer`]'s recursion compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn run_faer_avx2(
+        &mut self,
+        h: usize,
+        p: &PassInputs<'_>,
+        mu: f64,
+        o: Outputs<'_>,
+    ) -> Result<()> {
+        self.run_dims::<Faer>(Dynamic(self.n), Dynamic(self.m), h, p, mu, o)
     }
 
     /// The recursion of [`BackwardPass::run`] with the dimensions as `Dim`s.
@@ -708,6 +739,14 @@ impl BackwardPass {
     }
 }
 
+/// Whether this CPU has AVX2 (false off x86-64).
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::arch::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
 /// `out = a + b`, entry by entry.
 #[inline(always)]
 fn add_into(out: &mut [f64], a: &[f64], b: &[f64]) {
@@ -717,6 +756,7 @@ fn add_into(out: &mut [f64], a: &[f64], b: &[f64]) {
 }
 
 /// [`Error::NonFinite`] naming the first of `inputs` with a NaN or infinite value.
+#[inline(always)]
 fn ensure_all_finite(inputs: &[(&str, &[f64])]) -> Result<()> {
     match inputs.iter().find(|(_, values)| !all_finite(values)) {
         Some((what, _)) => Err(Error::NonFinite((*what).to_owned())),
@@ -898,6 +938,35 @@ mod tests {
                 let gap = x.iter().zip(y).fold(0.0f64, |g, (p, q)| g.max((p - q).abs()));
                 prop_assert!(gap <= 1e-9 * size, "gap {gap:e} at size {size:e}");
             }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+        /// The AVX2 build of the `faer` path gives the baseline build's law, unclamped law
+        /// and value derivatives bit for bit, with bounds tight enough that controls clamp
+        /// (on a CPU without AVX2 both runs take the baseline build).
+        #[test]
+        fn the_avx2_build_gives_the_baseline_bits(
+            n in 1usize..33, m in 1usize..9, v in proptest::collection::vec(-1.0f64..1.0, 37)
+        ) {
+            let h = 4;
+            let Problem { a, b, d, vx, vxx, us } = problem(n, m, h, &v);
+            let (lower, upper) = (vec![-0.5; m], vec![0.5; m]);
+            let p = PassInputs {
+                a: &a, b: &b, derivs: &d, vx_final: &vx, vxx_final: &vxx, us: &us,
+                lower: &lower, upper: &upper,
+            };
+            let runs = [false, true].map(|avx2| {
+                let mut pass = BackwardPass::with_kernels(n, m, Kernels::Faer).unwrap();
+                pass.avx2 = avx2 && has_avx2();
+                let (mut out, mut free) = (Gains::zeros(h, n, m).unwrap(), Gains::zeros(h, n, m).unwrap());
+                let mut values = ValueDerivatives::zeros(h, n).unwrap();
+                pass.run_with_values(&p, 1e-3, &mut out, Some(&mut free), &mut values).unwrap();
+                [out.kff, out.gains, out.quu, free.kff, free.gains, values.vx, values.vxx]
+                    .map(|x| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>())
+            });
+            prop_assert_eq!(&runs[0], &runs[1]);
         }
     }
 

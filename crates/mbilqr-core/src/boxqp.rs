@@ -323,6 +323,7 @@ impl BoxQp {
     /// [`BoxQp::solve_free_checked`] for `cols` right-hand sides at once: `rhs` holds one row of
     /// `cols` values per free variable, in index order (row-major), overwritten with
     /// `H_ff^-1 rhs`.
+    #[inline(always)]
     pub(crate) fn solve_free_rows_checked(&self, rhs: &mut [f64], cols: usize) {
         chol_solve_rows(&self.chol, self.free_idx.len(), rhs, cols);
     }

@@ -212,6 +212,7 @@ pub(crate) fn chol_solve(l: &[f64], n: usize, b: &mut [f64]) {
 /// `Y_i = (B_i - Σ_{k<i} L_ik Y_k) / L_ii`, then backward `X_i = (Y_i - Σ_{k>i} L_ki X_k) / L_ii`,
 /// on whole rows (`B_i` the i-th row), so that the inner loops vectorize over the columns (the
 /// division as a product with `1 / L_ii`).
+#[inline(always)]
 pub(crate) fn chol_solve_rows(l: &[f64], n: usize, b: &mut [f64], cols: usize) {
     let b = &mut b[..n * cols];
     for i in 0..n {
@@ -316,6 +317,7 @@ pub(crate) fn symmetrize_into(m: &[f64], n: usize, out: &mut [f64]) {
 
 /// `M <- (M + M') / 2`: `m_ij = m_ji = (m_ij + m_ji) / 2` for `i < j`, row i's upper part
 /// against column i of the rows below it, by slices (no index arithmetic to bounds-check).
+#[inline(always)]
 pub(crate) fn symmetrize_in_place(m: &mut [f64], n: usize) {
     let m = &mut m[..n * n];
     for i in 0..n {
