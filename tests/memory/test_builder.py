@@ -424,7 +424,7 @@ def test_extend_needs_a_built_memory_of_the_same_system() -> None:
         old.replace(meta=meta).extend(system(), 1)
     bare = reference(2).replace(values=None, value_gradients=None, value_hessians=None)
     with pytest.raises(BuildMismatchError, match="value terms"):
-        bare.extend(system(), 1)
+        bare.extend(system(), 1, executor=NoSubmit())
     with pytest.raises(InvalidArgumentError, match="n_more"):
         reference(2).extend(system(), 0)
     with pytest.raises(InvalidArgumentError, match=r"mbilqr\.System"):

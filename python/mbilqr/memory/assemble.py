@@ -19,10 +19,19 @@ from mbilqr.memory.attempt import Trajectory
 from mbilqr.memory.store import MemoryStore
 from mbilqr.systems import System
 
-__all__ = ["assemble", "next_solution_id"]
+__all__ = ["assemble", "check_extendable", "next_solution_id"]
 
 _M = TypeVar("_M", bound=MemoryStore)
 _FIELDS = Trajectory._fields
+
+
+def check_extendable(base: MemoryStore) -> None:
+    """BuildMismatchError when ``base`` predates the TI controls, the value terms or the
+    control Hessians ``Q_uu`` (an older mbilqr's memory: build it anew to extend it)."""
+    if any(a is None for a in (base.ti_controls, base.values, base.ti_quu)):
+        raise BuildMismatchError(
+            "the memory predates TI controls, value terms or Q_uu; build it anew to extend it"
+        )
 
 
 def next_solution_id(base: MemoryStore | None) -> int:
@@ -44,10 +53,8 @@ def assemble(
     ``weights`` (ones by default). BuildMismatchError when ``base`` predates the TI controls,
     the value terms or the control Hessians (an older mbilqr's memory: build it anew to extend
     it)."""
-    if base is not None and any(a is None for a in (base.ti_controls, base.values, base.ti_quu)):
-        raise BuildMismatchError(
-            "the memory predates TI controls, value terms or Q_uu; build it anew to extend it"
-        )
+    if base is not None:
+        check_extendable(base)
     first_id = next_solution_id(base)
     parts: dict[str, list[npt.NDArray[Any]]] = {
         name: [getattr(t, name) for t in trajectories] for name in _FIELDS

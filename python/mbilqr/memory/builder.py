@@ -36,7 +36,7 @@ from mbilqr.errors import (
     FormatError,
     InvalidArgumentError,
 )
-from mbilqr.memory.assemble import assemble
+from mbilqr.memory.assemble import assemble, check_extendable
 from mbilqr.memory.attempt import Attempt, run_attempt
 from mbilqr.memory.build_log import BuildLog, Session, changed_settings
 from mbilqr.memory.journal import JOURNAL_KIND, Journal, journal_path
@@ -332,6 +332,7 @@ def extend(
     chosen = log.segments[-1][0] if seed is None and log.segments else seed
     _check_arguments(system, "n_more", n_more, chosen)
     options.check()
+    check_extendable(memory)
     changed = changed_settings(log.settings, system.settings())
     if changed == ["ti_law"]:
         raise BuildMismatchError(
