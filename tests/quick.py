@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 
 import mbilqr
-from mbilqr.systems import ASSETS
 
 
 def quick_pendulum() -> mbilqr.System:
@@ -42,25 +41,19 @@ def quick_growth_pendulum() -> mbilqr.System:
 
 
 def _short_pendulum(name: str, *, angle: float, rate: float) -> mbilqr.System:
-    """The built-in pendulum's model, costs, goal and eps with H = 40 and 30 iterations, from
-    starts ``|th - pi| <= angle``, ``|thdot| <= rate``, named ``name`` (origin
-    ``tests:<name>``)."""
-    return mbilqr.System(
-        ASSETS / "pendulum.xml",
-        angle_joints=["hinge"],
-        goal=[0.0, -1.0, 0.0],
-        Q=[10.0, 100.0, 1.0],
-        R=[0.01],
-        Qf=[10.0, 1000.0, 1000.0],
+    """``mbilqr.systems.pendulum()`` (its model, costs, goal, eps and timestep) with H = 40 and
+    30 iterations, from starts ``|th - pi| <= angle``, ``|thdot| <= rate``, named ``name``
+    (origin ``tests:<name>``)."""
+    settings = mbilqr.systems.pendulum().__getstate__()
+    settings.update(
         horizon=40,
         iterations=30,
-        eps=0.2,
         start_low=[math.pi - angle, -rate],
         start_high=[math.pi + angle, rate],
-        timestep=0.02,
         name=name,
         origin=f"tests:{name}",
     )
+    return mbilqr.System(**settings)
 
 
 def quick_spec(folder: Path, *, name: str = "quick-pendulum") -> Path:

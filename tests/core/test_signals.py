@@ -20,9 +20,13 @@ pytestmark = [
 ]
 
 WORK = """
-import sys, time
+import signal, sys, time
 import numpy as np
 from mbilqr import _core
+
+# Ctrl-C as in a foreground shell, also where the test runs in a background job (which
+# starts its children with SIGINT ignored, and Python then installs no handler for it).
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 what, path = sys.argv[1], sys.argv[2]
 rng = np.random.default_rng(0)

@@ -147,8 +147,11 @@ def test_a_script_without_a_main_guard_builds(how: str, tmp_path: Path) -> None:
 
 
 LONG_BUILD = """\
-import sys
+import signal, sys
 import mbilqr
+# Ctrl-C as in a foreground shell, also where the test runs in a background job (which
+# starts its children with SIGINT ignored, and Python then installs no handler for it).
+signal.signal(signal.SIGINT, signal.default_int_handler)
 mbilqr.Memory.build(mbilqr.systems.acrobot(), 500, seed=0, progress=False, path=sys.argv[1])
 """
 
