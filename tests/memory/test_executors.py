@@ -4,12 +4,14 @@ against the same build on one thread."""
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from concurrent.futures import CancelledError, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -165,17 +167,22 @@ def workers_of(parent: int) -> list[int]:
     return [int(line.split()[0]) for line in listing.splitlines() if marker in line]
 
 
-def start_long_build(tmp_path: Path) -> subprocess.Popen[bytes]:
-    """A build of many acrobot solutions in a child process, once its workers run."""
+@contextlib.contextmanager
+def long_build(tmp_path: Path) -> Iterator[subprocess.Popen[bytes]]:
+    """A build of many acrobot solutions in a child process, once its workers run; killed on
+    leaving (its workers then end themselves) if the test left it running."""
     proc = subprocess.Popen([sys.executable, "-c", LONG_BUILD, str(tmp_path / "a.mbq")])
-    deadline = time.monotonic() + 60
-    while len(workers_of(proc.pid)) < 2 and time.monotonic() < deadline:
-        time.sleep(0.1)
-    if len(workers_of(proc.pid)) != 2:
-        proc.kill()
-        proc.wait()
-        raise AssertionError("the workers did not start")
-    return proc
+    try:
+        deadline = time.monotonic() + 60
+        while len(workers_of(proc.pid)) < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        if len(workers_of(proc.pid)) != 2:
+            raise AssertionError("the workers did not start")
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
 
 
 def gone_within(parent: int, seconds: float) -> bool:
@@ -190,9 +197,9 @@ def gone_within(parent: int, seconds: float) -> bool:
 @pytest.mark.timed
 @pytest.mark.parametrize("how", [signal.SIGTERM, signal.SIGKILL])
 def test_no_worker_outlives_a_killed_build(how: signal.Signals, tmp_path: Path) -> None:
-    proc = start_long_build(tmp_path)
-    proc.send_signal(how)
-    proc.wait(timeout=10)
+    with long_build(tmp_path) as proc:
+        proc.send_signal(how)
+        proc.wait(timeout=10)
     # a worker's watcher polls every _WATCH_S, but at a load of 12 on 2 cores it waited 2 s for
     # the CPU; 10 s still tells a worker that ends itself from one that computes on
     assert gone_within(proc.pid, 10.0)
@@ -201,11 +208,11 @@ def test_no_worker_outlives_a_killed_build(how: signal.Signals, tmp_path: Path) 
 @pytest.mark.slow
 @pytest.mark.timed
 def test_ctrl_c_stops_a_build_and_its_workers_and_keeps_the_journal(tmp_path: Path) -> None:
-    proc = start_long_build(tmp_path)
-    time.sleep(1.0)  # let some attempts finish
-    began = time.monotonic()
-    proc.send_signal(signal.SIGINT)
-    proc.wait(timeout=10)
+    with long_build(tmp_path) as proc:
+        time.sleep(1.0)  # let some attempts finish
+        began = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=10)
     assert time.monotonic() - began < 3.0
     assert proc.returncode != 0
     assert gone_within(proc.pid, 1.0)
