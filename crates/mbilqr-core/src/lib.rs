@@ -53,7 +53,7 @@ pub mod value;
 pub use backward::{BackwardPass, Gains, PassInputs, PassOptions, ValueDerivatives};
 pub use boxqp::{BoxQp, BoxQpOptions, BoxQpStatus};
 pub use controller::{Averaging, Controller, ControllerOptions, Kernel, Selection, Variant};
-pub use cost::{QuadraticCost, StageDerivatives};
+pub use cost::{QuadraticCost, StageDerivatives, TerminalValue};
 pub use dare::{Dare, DareOptions, solve_dare, solve_dare_with};
 pub use dynamics::{AffinePolicy, Dynamics};
 pub use error::{Error, Result};

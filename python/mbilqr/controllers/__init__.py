@@ -12,7 +12,7 @@ from mbilqr.controllers.energy import CartPoleSwingUp, PendulumSwingUp, pole_par
 from mbilqr.controllers.lqr import BasinSwitch, GoalLqr, UprightSwitch, goal_linearization
 from mbilqr.controllers.memory import KERNELS, SELECTIONS, VARIANTS, MemoryController
 from mbilqr.controllers.mpc import IlqrMpc, MemoryWarmMpc, memory_rollout
-from mbilqr.controllers.neural import MlpPolicy, dagger, fit_mlp
+from mbilqr.controllers.neural import IlqrExpert, MlpPolicy, dagger, fit_mlp
 
 __all__ = [
     "KERNELS",
@@ -24,6 +24,7 @@ __all__ = [
     "CartPoleSwingUp",
     "ControllerProtocol",
     "GoalLqr",
+    "IlqrExpert",
     "IlqrMpc",
     "MemoryController",
     "MemoryWarmMpc",

@@ -34,6 +34,7 @@ from mbilqr.controllers import (
     BasinSwitch,
     ControllerProtocol,
     GoalLqr,
+    IlqrExpert,
     IlqrMpc,
     MemoryWarmMpc,
     MlpPolicy,
@@ -42,7 +43,6 @@ from mbilqr.controllers import (
     fit_mlp,
     swing_up,
 )
-from mbilqr.controllers.neural import IlqrExpert
 from mbilqr.errors import InvalidArgumentError
 from mbilqr.evaluation import KINDS, Disturbance, Evaluation, evaluate, verify_basin, wilson
 from mbilqr.experiments.compare_report import write_compare_report
