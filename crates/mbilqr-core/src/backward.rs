@@ -909,6 +909,25 @@ mod tests {
         }
     }
 
+    /// Runs `pass` over `p` (H = `h`) at `mu = 1e-3` with the unclamped law and the value
+    /// derivatives; returns `[k, K, Q_uu, k̃, K̃, V_x, V_xx]` (`Q_uu` at [`QUU`]).
+    fn every_output(pass: &mut BackwardPass, p: &PassInputs<'_>, h: usize) -> [Vec<f64>; 7] {
+        let (n, m) = (pass.n, pass.m);
+        let (mut out, mut free) = (
+            Gains::zeros(h, n, m).unwrap(),
+            Gains::zeros(h, n, m).unwrap(),
+        );
+        let mut values = ValueDerivatives::zeros(h, n).unwrap();
+        pass.run_with_values(p, 1e-3, &mut out, Some(&mut free), &mut values)
+            .unwrap();
+        [
+            out.kff, out.gains, out.quu, free.kff, free.gains, values.vx, values.vxx,
+        ]
+    }
+
+    /// The index of `Q_uu` among [`every_output`]'s outputs.
+    const QUU: usize = 2;
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(32))]
         /// Over the crossover range (n up to 32, m up to 8), the pass with `faer`'s products
@@ -925,15 +944,11 @@ mod tests {
                 a: &a, b: &b, derivs: &d, vx_final: &vx, vxx_final: &vxx, us: &us,
                 lower: &lower, upper: &upper,
             };
-            let runs = [Kernels::HandWritten, Kernels::Faer].map(|kernels| {
-                let mut pass = BackwardPass::with_kernels(n, m, kernels).unwrap();
-                let (mut out, mut free) = (Gains::zeros(h, n, m).unwrap(), Gains::zeros(h, n, m).unwrap());
-                let mut values = ValueDerivatives::zeros(h, n).unwrap();
-                pass.run_with_values(&p, 1e-3, &mut out, Some(&mut free), &mut values).unwrap();
-                [out.kff, out.gains, free.kff, free.gains, values.vx, values.vxx]
-            });
+            let runs = [Kernels::HandWritten, Kernels::Faer]
+                .map(|kernels| every_output(&mut BackwardPass::with_kernels(n, m, kernels).unwrap(), &p, h));
             let [hand, fast] = &runs;
-            for (x, y) in fast.iter().zip(hand) {
+            let laws = fast.iter().zip(hand).enumerate().filter(|(i, _)| *i != QUU);
+            for (_, (x, y)) in laws {
                 let size = y.iter().fold(1.0f64, |s, v| s.max(v.abs()));
                 let gap = x.iter().zip(y).fold(0.0f64, |g, (p, q)| g.max((p - q).abs()));
                 prop_assert!(gap <= 1e-9 * size, "gap {gap:e} at size {size:e}");
@@ -960,11 +975,7 @@ mod tests {
             let runs = [false, true].map(|avx2| {
                 let mut pass = BackwardPass::with_kernels(n, m, Kernels::Faer).unwrap();
                 pass.avx2 = avx2 && has_avx2();
-                let (mut out, mut free) = (Gains::zeros(h, n, m).unwrap(), Gains::zeros(h, n, m).unwrap());
-                let mut values = ValueDerivatives::zeros(h, n).unwrap();
-                pass.run_with_values(&p, 1e-3, &mut out, Some(&mut free), &mut values).unwrap();
-                [out.kff, out.gains, out.quu, free.kff, free.gains, values.vx, values.vxx]
-                    .map(|x| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>())
+                every_output(&mut pass, &p, h).map(|x| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>())
             });
             prop_assert_eq!(&runs[0], &runs[1]);
         }
