@@ -32,7 +32,8 @@ def test_prune_writes_the_memory_and_the_report(
 ) -> None:
     out = tmp_path / "small.mbq"
     argv = ["prune", str(memory_file), "-o", str(out), "--validation", "40", "--tests", "40"]
-    assert main([*argv, "--method", "trajectories", "--tolerance", "0.05", "--no-basin-tails"]) == 0
+    options = ["--method", "segments", "--segment-steps", "10", "--confirmation", "40"]
+    assert main([*argv, *options, "--tolerance", "0.05", "--no-basin-tails"]) == 0
     line = capsys.readouterr().out
     pruned = mbilqr.Memory.load(out)
     source = mbilqr.Memory.load(memory_file)
@@ -48,7 +49,9 @@ def test_prune_writes_the_memory_and_the_report(
     assert set(results["latency"]) == {"unpruned", "pruned"}
     assert (report / "pruning_curve.png").stat().st_size > 0
     assert "exemplars" in (report / "report.md").read_text()
-    assert pruned.meta["pruning"][-1]["settings"]["tolerance"] == 0.05
+    log = pruned.meta["pruning"][-1]
+    assert log["settings"]["tolerance"] == 0.05 and log["settings"]["segment_steps"] == 10
+    assert log["confirmation"]["tests"] == 40 and "segments" in log
 
 
 def test_an_existing_output_is_not_overwritten(

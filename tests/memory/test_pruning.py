@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 
 import mbilqr
@@ -22,13 +23,21 @@ from mbilqr.errors import InvalidArgumentError, SystemMismatchError
 from mbilqr.evaluation import verify_basin
 from mbilqr.memory.pruning import (
     PruneSettings,
+    confirmation_starts,
     coverage_scores,
     removed_exemplars,
     validation_starts,
 )
 from tests.quick import quick_spec
 
-SMALL: dict[str, Any] = {"validation": 60, "seed": 2, "basin_samples": 100, "tolerance": 0.05}
+SMALL: dict[str, Any] = {
+    "validation": 60,
+    "confirmation": 0,
+    "seed": 2,
+    "basin_samples": 100,
+    "tolerance": 0.05,
+}
+CONFIRMATION = "confirmation: "
 
 
 Pruner = Callable[..., mbilqr.Memory]
@@ -60,10 +69,15 @@ def pruned(system: mbilqr.System, source: mbilqr.Memory) -> Pruner:
 
 
 def rates(
-    system: mbilqr.System, memory: mbilqr.MemoryStore, variant: str = "C-TI-FF"
+    system: mbilqr.System,
+    memory: mbilqr.MemoryStore,
+    variant: str = "C-TI-FF",
+    starts: npt.NDArray[np.float64] | None = None,
 ) -> tuple[int, int]:
-    """Successes and held runs on the pruning's validation starts, simulated here."""
-    starts = validation_starts(system, PruneSettings(validation=60), 2)
+    """Successes and held runs on the pruning's validation starts (or ``starts``), simulated
+    here."""
+    if starts is None:
+        starts = validation_starts(system, PruneSettings(validation=60), 2)
     result = mbilqr.evaluate(system, memory.controller(variant), starts=starts, latency_calls=0)
     return int(result.success.sum()), int(result.held.sum())
 
@@ -173,6 +187,63 @@ def test_the_goal_tails_are_the_steps_inside_the_verified_basin(
         )
 
 
+def confirmed(
+    system: mbilqr.System, source: mbilqr.Memory, tolerance: float
+) -> tuple[mbilqr.Memory, dict[str, Any], list[dict[str, Any]]]:
+    """``source`` pruned by whole trajectories and confirmed on 60 starts at ``tolerance``; its
+    entry and its confirmation candidates."""
+    settings = {**SMALL, "tolerance": tolerance, "confirmation": 60}
+    memory = source.prune(system, method="trajectories", **settings)
+    log = entry(memory)
+    checked = [c for c in log["candidates"] if c["label"].startswith(CONFIRMATION)]
+    return memory, log, checked
+
+
+def confirmation_reference(
+    system: mbilqr.System, source: mbilqr.Memory, pruned: Pruner
+) -> tuple[npt.NDArray[np.float64], tuple[int, int]]:
+    """The confirmation starts and the best of the unpruned memory's and the goal tails'
+    successes and held runs there, simulated here."""
+    starts = confirmation_starts(system, PruneSettings(confirmation=60), 2)
+    unpruned = rates(system, source, starts=starts)
+    tails = rates(system, pruned("none"), starts=starts)
+    return starts, (max(unpruned[0], tails[0]), max(unpruned[1], tails[1]))
+
+
+def test_a_pruning_its_confirmation_holds_keeps_every_step(
+    system: mbilqr.System, source: mbilqr.Memory, pruned: Pruner
+) -> None:
+    memory, log, checked = confirmed(system, source, 0.1)
+    starts, (won0, held0) = confirmation_reference(system, source, pruned)
+    assert log["confirmation"]["undone"] == 0 and log["confirmation"]["tests"] == 60
+    assert log["confirmation"]["reference"] == {"success": won0, "held": held0, "tests": 60}
+    (last,) = checked
+    assert last["taken"] and last["within"] and last["exemplars"] == len(memory) < len(source)
+    won, held = rates(system, memory, starts=starts)
+    assert (last["success"], last["held"]) == (won, held)
+    assert won >= won0 - 6 and held >= held0 - 6
+    assert all(c["taken"] for c in log["candidates"] if c["within"])
+
+
+def test_the_confirmation_undoes_the_steps_its_starts_refuse(
+    system: mbilqr.System, source: mbilqr.Memory, pruned: Pruner
+) -> None:
+    memory, log, checked = confirmed(system, source, 0.08)
+    _, (won0, held0) = confirmation_reference(system, source, pruned)
+    validated = [c for c in log["candidates"] if not c["label"].startswith(CONFIRMATION)]
+    accepted = [c for c in validated if c["within"]]
+    # here every accepted step, the goal tails first, falls short of the best by more than
+    # 0.08 * 60 = 4.8 runs on the confirmation starts, so all are undone from the last
+    assert log["confirmation"]["undone"] == len(accepted) == len(checked) >= 2
+    assert [c["exemplars"] for c in checked] == [c["exemplars"] for c in reversed(accepted)]
+    for c in checked:
+        assert not c["within"] and not c["taken"]
+        assert won0 - c["success"] > 4.8 or held0 - c["held"] > 4.8
+    assert not any(c["taken"] for c in validated) and not log["tails"]["taken"]
+    assert memory.replace(meta=source.meta).to_bytes() == source.to_bytes()
+    assert removed_exemplars(log, source) == {}
+
+
 def test_pruning_is_deterministic_on_any_executor(
     system: mbilqr.System, source: mbilqr.Memory, pruned: Pruner
 ) -> None:
@@ -210,16 +281,59 @@ def test_each_dropped_batch_is_the_best_covered_of_the_memory_before_it(
     source: mbilqr.Memory, pruned: Pruner
 ) -> None:
     memory, current = pruned("trajectories", tails=False), source
-    batches = entry(memory)["trajectories"]["batches"]
+    log = entry(memory)["trajectories"]
+    batches = log["batches"]
     assert batches
-    for batch in batches:
+    for b, batch in enumerate(batches):
+        refused = {sid for sid, after in log["refused"] if after <= b}
         scores = coverage_scores(current, "C-TI-FF")  # checked by brute force elsewhere
-        ranked = sorted((score, sid) for sid, score in scores.items() if score < np.inf)
+        ranked = sorted((s, sid) for sid, s in scores.items() if s < np.inf and sid not in refused)
         lowest = [sid for _, sid in ranked[: len(batch["solutions"])]]
         assert batch["solutions"] == lowest
         assert batch["scores"] == pytest.approx([scores[sid] for sid in lowest])
         current = current.select(np.flatnonzero(~np.isin(current.solution_ids, lowest)))
     assert current.to_bytes() == memory.replace(meta=current.meta).to_bytes()
+
+
+def ranked_units(
+    memory: mbilqr.MemoryStore, labels: npt.NDArray[np.int64], kept: set[int]
+) -> list[int]:
+    """The units of ``memory`` (by ``labels``) not ``kept``, the best covered first."""
+    scores = coverage_scores(memory, "C-TI-FF", units=labels)  # checked by brute force elsewhere
+    return [u for s, u in sorted((s, u) for u, s in scores.items() if u not in kept) if s < np.inf]
+
+
+def test_the_segment_method_drops_the_best_covered_pieces_and_keeps_the_refused(
+    system: mbilqr.System, source: mbilqr.Memory
+) -> None:
+    settings = {**SMALL, "tolerance": 0.0, "basin_tails": False, "segment_steps": 10}
+    memory = source.prune(system, method="segments", **settings)
+    log = entry(memory)
+    current = source
+    for batch in log["trajectories"]["batches"]:
+        labels = current.solution_ids.astype(np.int64)
+        assert batch["solutions"] == ranked_units(current, labels, set())[: len(batch["solutions"])]
+        current = current.select(np.flatnonzero(~np.isin(labels, batch["solutions"])))
+    segments = log["segments"]
+    assert segments["segment_steps"] == 10 and segments["batches"] and segments["refused"]
+    refused: set[int] = set()
+    for b, batch in enumerate(segments["batches"]):
+        labels = current.solution_ids.astype(np.int64) * 1000 + current.steps.astype(np.int64) // 10
+        refused |= {
+            sid * 1000 + first // 10 for (sid, first, _), after in segments["refused"] if after <= b
+        }
+        best = ranked_units(current, labels, refused)[: len(batch["segments"])]
+        assert batch["segments"] == [[u // 1000, u % 1000 * 10, u % 1000 * 10 + 10] for u in best]
+        current = current.select(np.flatnonzero(~np.isin(labels, best)))
+    assert current.to_bytes() == memory.replace(meta=current.meta).to_bytes()
+    why = removed_exemplars(log, source)
+    assert set(why.values()) == {"solution dropped", "segment dropped"}
+    kept = index_of(memory)
+    assert len(kept) == len(source) - len(why)
+    for (sid, first, stop), _ in segments["refused"]:
+        assert all(
+            (sid, step) in kept for step in range(first, stop) if (sid, step) in index_of(source)
+        )
 
 
 @pytest.mark.parametrize("tolerance", [-0.01, 1.0, 1.5, float("nan"), True, "0.1"])

@@ -223,14 +223,19 @@ def test_coverage_scores_match_a_brute_force_recomputation() -> None:
     arrays = Exemplars.of(memory)
     near = brute_neighbours(arrays, 6)
     sids = arrays.solution_ids
+    errors = np.empty(len(sids))
+    for i in range(len(sids)):
+        others = [j for j in near[i] if sids[j] != sids[i]]
+        errors[i] = brute_error(arrays, "C-TI-FF", near, 3, i, int(others[0])) if others else np.inf
     for sid in np.unique(sids):
-        errors = []
-        for i in np.flatnonzero(sids == sid).tolist():
-            others = [j for j in near[i] if sids[j] != sids[i]]
-            errors.append(
-                brute_error(arrays, "C-TI-FF", near, 3, i, int(others[0])) if others else np.inf
-            )
-        assert got[int(sid)] == pytest.approx(np.mean(errors), rel=1e-12)
+        assert got[int(sid)] == pytest.approx(np.mean(errors[sids == sid]), rel=1e-12)
+    # any units (here: pieces of three steps) average the same errors, each over its exemplars,
+    # with the stand-ins still of another solution
+    pieces = sids.astype(np.int64) * 1000 + np.asarray(memory.steps, dtype=np.int64) // 3
+    by_piece = coverage_scores(memory, "C-TI-FF", candidates=6, radius=3, units=pieces)
+    assert set(by_piece) == set(np.unique(pieces).tolist())
+    for piece, score in by_piece.items():
+        assert score == pytest.approx(np.mean(errors[pieces == piece]), rel=1e-12)
 
 
 def test_an_unknown_variant_is_refused() -> None:

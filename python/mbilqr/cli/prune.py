@@ -6,7 +6,7 @@ import argparse
 import contextlib
 from pathlib import Path
 
-from mbilqr.cli.types import Subparsers, count, seed
+from mbilqr.cli.types import Subparsers, count, natural, seed
 from mbilqr.controllers import VARIANTS
 from mbilqr.errors import MemoryFileExistsError
 from mbilqr.experiments.pruning_study import pruning_study
@@ -33,6 +33,8 @@ def _prune(args: argparse.Namespace) -> int:
         basin_tails=args.basin_tails,
         validation=args.validation,
         clip=args.clip,
+        segment_steps=args.segment_steps,
+        confirmation=args.confirmation,
     )
     settings.check()
     if Path(args.output).exists() and not args.overwrite:
@@ -100,6 +102,19 @@ def add_prune(sub: Subparsers) -> None:
         help="compare the laws after the clip to the bounds (default), or before it",
     )
     p.add_argument("--validation", type=count, default=1000, help="validation starts")
+    p.add_argument(
+        "--confirmation",
+        type=natural,
+        default=PruneSettings.confirmation,
+        help="starts that confirm the method's result, undoing its last steps while it is not "
+        "within the tolerance there (0: none)",
+    )
+    p.add_argument(
+        "--segment-steps",
+        type=count,
+        default=PruneSettings.segment_steps,
+        help="steps of a piece of the segments method",
+    )
     p.add_argument("--tests", type=count, default=2000, help="held-out starts of the report")
     p.add_argument("--seed", type=seed, default=0, help="random seed (default 0)")
     p.add_argument("--workers", type=count, help="local worker processes for the evaluations")

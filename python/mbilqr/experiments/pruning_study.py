@@ -5,7 +5,8 @@ scores on held-out starts from ``default_rng([seed, 7, 0])``, a stream that neit
 the growth nor the pruning's validation uses:
 
 - success and held rate (95 % Wilson intervals) of the unpruned memory and of every candidate
-  the pruning tried, against its exemplars (the curve), all on the same starts;
+  the pruning tried, against its exemplars (the curve), all on the same starts; of more than
+  24 candidates (a long greedy), the taken ones, at most 24 evenly spaced;
 - the same rates for every memory variant of the unpruned and the pruned memory (the goal
   tails' effect on held against success);
 - the latency of one control step of the unpruned and the pruned controller, measured in the
@@ -18,7 +19,9 @@ It writes ``results.json``, ``report.md`` and ``pruning_curve.png``.
 from __future__ import annotations
 
 import json
+import pickle
 import time
+from collections.abc import Sequence
 from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
@@ -29,7 +32,7 @@ import numpy.typing as npt
 from mbilqr.controllers import VARIANTS
 from mbilqr.evaluation import evaluate, measure_latency, wilson
 from mbilqr.memory import MemoryStore
-from mbilqr.memory.pruning import PruneSettings, prune
+from mbilqr.memory.pruning import Candidate, PruneSettings, prune
 from mbilqr.systems import System
 
 __all__ = ["pruning_study", "write_pruning_report"]
@@ -37,6 +40,7 @@ __all__ = ["pruning_study", "write_pruning_report"]
 FloatArray = npt.NDArray[np.float64]
 _HELD_OUT = 7
 _LATENCY_ROUNDS = 5
+_CURVE_POINTS = 24
 
 
 def _score(
@@ -56,6 +60,47 @@ def _score(
         "held_rate": held / n,
         "held_ci95": list(wilson(held, n)),
     }
+
+
+def _score_copy(
+    blob: bytes, memory: MemoryStore, variant: str, starts: FloatArray, steps: int | None
+) -> dict[str, Any]:
+    """:func:`_score` on the pickled system ``blob`` (a task of the executor)."""
+    system: System = pickle.loads(blob)
+    return _score(system, memory, variant, starts, steps)
+
+
+def _curve_points(candidates: Sequence[Candidate]) -> list[Candidate]:
+    """The candidates on the curve: all when at most :data:`_CURVE_POINTS`, else the taken
+    ones, at most :data:`_CURVE_POINTS` evenly spaced, the first and the last among them."""
+    if len(candidates) <= _CURVE_POINTS:
+        return list(candidates)
+    taken = [c for c in candidates if c.taken]
+    if len(taken) <= _CURVE_POINTS:
+        return taken
+    picks = np.unique(np.linspace(0, len(taken) - 1, _CURVE_POINTS).round().astype(int))
+    return [taken[i] for i in picks]
+
+
+def _curve(
+    system: System,
+    candidates: Sequence[Candidate],
+    starts: FloatArray,
+    settings: PruneSettings,
+    executor: Executor | None,
+) -> list[dict[str, Any]]:
+    """The held-out rates of :func:`_curve_points`, each on the executor when given."""
+    points = _curve_points(candidates)
+    args = (settings.variant, starts, settings.steps)
+    if executor is None:
+        scores = [_score(system, c.memory, *args) for c in points]
+    else:
+        blob = pickle.dumps(system)
+        scores = [
+            f.result()
+            for f in [executor.submit(_score_copy, blob, c.memory, *args) for c in points]
+        ]
+    return [{"label": c.label, "taken": c.taken, **s} for c, s in zip(points, scores, strict=True)]
 
 
 def _latency(
@@ -111,10 +156,7 @@ def pruning_study(
     folder.mkdir(parents=True, exist_ok=True)
     held_out = system.sample_starts(tests, np.random.default_rng([seed, _HELD_OUT, 0]))
     variant, steps = settings.variant, settings.steps
-    curve = [
-        {"label": c.label, "taken": c.taken, **_score(system, c.memory, variant, held_out, steps)}
-        for c in result.candidates
-    ]
+    curve = _curve(system, result.candidates, held_out, settings, executor)
     pair = {"unpruned": memory, "pruned": result.memory}
     summary = {
         "system": system.name,

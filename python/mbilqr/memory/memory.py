@@ -190,15 +190,18 @@ class Memory(MemoryStore):
             system: the memory's :class:`mbilqr.System` (SystemMismatchError otherwise).
             tolerance: the rate the pruned memory may lose, in [0, 1).
             method: ``"redundancy"`` (the condensed-nearest-neighbour rule on the control law),
-                ``"trajectories"`` (whole solutions the rest covers, greedily in batches) or
+                ``"trajectories"`` (whole solutions the rest covers, greedily in batches),
+                ``"segments"`` (the same, then pieces of ``segment_steps`` steps) or
                 ``"none"`` (only the goal tails).
             seed: an integer >= 0: the validation starts ``default_rng([seed, 6, 0])``, the
-                order of the redundancy rule, the basin's samples.
+                confirmation starts ``default_rng([seed, 6, 3])``, the order of the redundancy
+                rule, the basin's samples.
             executor: runs the candidates' evaluations (one task each); None runs them here.
                 The result does not depend on it.
             settings: the other :class:`~mbilqr.memory.pruning.PruneSettings` (``variant``,
                 ``basin_tails``, ``validation``, ``candidates``, ``radius``, ``deltas``,
-                ``batches``, ``steps``, ``basin_samples``, ``clip``).
+                ``batches``, ``steps``, ``basin_samples``, ``clip``, ``segment_steps``,
+                ``confirmation``).
 
         ``meta["pruning"]`` records which exemplars were removed and why, and every candidate's
         validation score.

@@ -11,7 +11,7 @@ success(candidate) >= success(unpruned) - tolerance,
 held(candidate)    >= held(unpruned)    - tolerance.
 ```
 
-Three steps, each kept only when its result is within the tolerance:
+Two steps, each kept only when its result is within the tolerance, and a confirmation:
 
 1. **Goal tails** (``basin_tails``): each solution's exemplars from its first state inside the
    verified goal basin ``(x - x_G)' P (x - x_G) <= rho`` (:func:`mbilqr.evaluation.verify_basin`)
@@ -27,22 +27,35 @@ Three steps, each kept only when its result is within the tolerance:
      lowest mean law error ``e(i, j_i)`` over their exemplars, ``j_i`` the nearest exemplar of
      another solution still kept), in batches of ``ceil(solutions / batches)``, re-scored and
      re-evaluated after each batch; a batch that is not within the tolerance is refused and the
-     batch halved, until a batch of one is refused;
+     batch halved; a refused solution alone is kept from then on, and the dropping goes on
+     with the next best covered, until every solution left is kept;
+   - ``"segments"``: the whole-trajectory method, then the same greedy dropping of the pieces
+     of ``segment_steps`` consecutive steps of the solutions left (a piece is needed only where
+     no other solution's laws cover its states: the sparsification that LQR-trees imply);
    - ``"none"``: only the goal tails.
+3. **Confirmation** (``confirmation`` starts, from ``default_rng([seed, 6, 3])``; 0: none).
+   Each step accepted spends part of the tolerance on the same validation starts, so a long
+   greedy fits them: the last accepted memory is scored on the confirmation starts against the
+   best of the unpruned memory and the goal tails there, and while it is not within the
+   tolerance the accepted steps (the goal tails the first of them) are undone from the last,
+   until one is, or none is left and the memory stays unpruned.
 
 The pruned memory keeps the metadata of the unpruned one and adds ``meta["pruning"]`` (a list,
 one entry per pruning): the settings, the source's size and SHA-256, which exemplars were
 removed and why (each goal tail as its solution and first step; each dropped solution with its
-batch and score; the redundant exemplars as runs of steps, with the ``delta`` that predicted
-them: the stand-in of each is its nearest exemplar in the pruned memory, the one its controller
-applies there; :func:`removed_exemplars` lists them all), and the validation scores of every
-candidate. It is a memory file of the current format like any other. Deterministic given the
-seed, for any executor (the candidates' evaluations run there, one task each, used in order;
-the redundancy method condenses the next ``delta`` while the last one is evaluated).
+batch and score, each dropped segment as ``[solution_id, first, stop]``, and the units refused
+alone; the redundant exemplars as runs of steps, with the ``delta`` that predicted them: the
+stand-in of each is its nearest exemplar in the pruned memory, the one its controller applies
+there; :func:`removed_exemplars` lists them all), the validation and confirmation scores of
+every candidate, and how many accepted steps the confirmation undid. It is a memory file of
+the current format like any other. Deterministic given the seed, for any executor (the
+candidates' evaluations run there, one task each, used in order; the redundancy method
+condenses the next ``delta`` while the last one is evaluated).
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import pickle
@@ -81,6 +94,7 @@ __all__ = [
     "PruneSettings",
     "Pruned",
     "Score",
+    "confirmation_starts",
     "coverage_scores",
     "goal_tails",
     "prune",
@@ -96,11 +110,12 @@ BoolArray = npt.NDArray[np.bool_]
 
 PRUNING_FORMAT = 1
 """The version of the layout of a ``meta["pruning"]`` entry."""
-METHODS = ("redundancy", "trajectories", "none")
+METHODS = ("redundancy", "trajectories", "segments", "none")
 """The pruning methods (module docs)."""
 DELTAS = (0.005, 0.01, 0.02, 0.04, 0.08, 0.16, 0.32, 0.64)
 """The law tolerances the redundancy method tries, as shares of the control range."""
 _STREAM = 6
+_CONFIRMATION = 3
 
 
 @dataclass(frozen=True)
@@ -110,7 +125,9 @@ class PruneSettings:
     the ``validation`` starts, the ``candidates`` and ``radius`` of the law error, the law
     tolerances ``deltas``, the ``batches`` of the trajectory method, the closed-loop ``steps``
     (2H by default), the ``basin_samples`` of each round of the basin's verification, and
-    whether the law error compares the laws after the ``clip`` to the bounds (or before it)."""
+    whether the law error compares the laws after the ``clip`` to the bounds (or before it),
+    the ``segment_steps`` of the segment method's pieces, and the ``confirmation`` starts that
+    check the method's result (0: none)."""
 
     tolerance: float = 0.005
     method: str = "redundancy"
@@ -124,6 +141,8 @@ class PruneSettings:
     steps: int | None = None
     basin_samples: int = 500
     clip: bool = True
+    segment_steps: int = 20
+    confirmation: int = 1000
 
     def check(self) -> None:
         """InvalidArgumentError for a tolerance outside [0, 1), an unknown method or variant,
@@ -135,8 +154,16 @@ class PruneSettings:
             raise InvalidArgumentError(f"method must be one of {METHODS}, got {self.method!r}")
         if self.variant not in VARIANTS:
             raise InvalidArgumentError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
-        for name in ("validation", "candidates", "radius", "batches", "basin_samples"):
+        for name in (
+            "validation",
+            "candidates",
+            "radius",
+            "batches",
+            "basin_samples",
+            "segment_steps",
+        ):
             count(name, getattr(self, name))
+        count("confirmation", self.confirmation, minimum=0)
         if self.steps is not None:
             count("steps", self.steps)
         if self.radius > self.candidates:
@@ -295,6 +322,10 @@ def removed_exemplars(entry: dict[str, Any], source: MemoryStore) -> dict[tuple[
         for sid, step in zip(sids, steps, strict=True):
             if sid in dropped:
                 why[(sid, step)] = "solution dropped"
+    for batch in entry.get("segments", {}).get("batches", []):
+        for sid, first_step, stop in batch["segments"]:
+            for step in range(first_step, stop):
+                why.setdefault((sid, step), "segment dropped")
     for sid, first_step, stop in entry.get("redundancy", {}).get("removed", []):
         for step in range(first_step, stop):
             why[(sid, step)] = "redundant"
@@ -416,9 +447,14 @@ def redundant(
     return [rule.run(delta, mask) for delta in deltas]
 
 
-def _by_redundancy(
-    judge: _Judge, base: _M, protected: BoolArray, seed: int
-) -> tuple[_M, list[Candidate], dict[str, Any]]:
+Trail = list[tuple[MemoryStore, Candidate, dict[str, Any]]]
+"""The memories a method accepted, in order: each with its candidate and the method's logs
+(by stage) as they stood then."""
+Outcome = tuple[MemoryStore, list[Candidate], dict[str, Any], Trail]
+"""What a method returns: the memory, the candidates tried, its logs by stage, its trail."""
+
+
+def _by_redundancy(judge: _Judge, base: _M, protected: BoolArray, seed: int) -> Outcome:
     """The redundancy method on ``base`` (module docs)."""
     settings = judge.settings
     rule = _Rule.of(
@@ -435,36 +471,47 @@ def _by_redundancy(
         smaller = base.select(np.flatnonzero(result.kept))
         pending.append((float(delta), result, smaller, judge.submit(smaller)))
     tried: list[Candidate] = []
-    for delta, _, smaller, future in pending:
+    trail: Trail = []
+    for delta, result, smaller, future in pending:
         tried.append(judge.judged(f"redundancy delta={delta:g}", smaller, future.result()))
         if not tried[-1].within:
             break
-    chosen = sum(c.within for c in tried) - 1
-    if chosen < 0:
-        return base, tried, {"delta": None}
-    tried[chosen].taken = True
-    _, result, pruned, _ = pending[chosen]
+        tried[-1].taken = True
+        trail.append((smaller, tried[-1], {"redundancy": _condensed_log(base, delta, result)}))
+    if not trail:
+        return base, tried, {"redundancy": {"delta": None}}, trail
+    pruned, _, logs = trail[-1]
+    return pruned, tried, logs, trail
+
+
+def _condensed_log(base: MemoryStore, delta: float, result: Condensed) -> dict[str, Any]:
+    """The redundancy method's log of ``result``, condensed at ``delta`` from ``base``."""
     removed = np.flatnonzero(~result.kept)
     errors = result.error[removed]
-    log = {
-        "delta": float(settings.deltas[chosen]),
+    return {
+        "delta": delta,
         "passes": result.passes,
         "removed": _ranges(base, removed),
         "error_max": float(errors.max()) if errors.size else None,
         "error_median": float(np.median(errors)) if errors.size else None,
     }
-    return pruned, tried, log
 
 
-# -- whole trajectories -----------------------------------------------------------------------
+# -- whole trajectories and their segments ----------------------------------------------------
 
 
 def coverage_scores(
-    memory: MemoryStore, variant: str, candidates: int = 16, radius: int = 4, clip: bool = True
+    memory: MemoryStore,
+    variant: str,
+    candidates: int = 16,
+    radius: int = 4,
+    clip: bool = True,
+    units: npt.ArrayLike | None = None,
 ) -> dict[int, float]:
-    """Each solution's mean law error ``e(i, j_i)`` over its exemplars, ``j_i`` the nearest
+    """Each unit's mean law error ``e(i, j_i)`` over its exemplars, ``j_i`` the nearest
     exemplar of another solution among the ``candidates`` nearest of ``i`` (infinite when none
-    is): how well the rest of ``memory`` covers it (module docs)."""
+    is): how well the rest of ``memory`` covers it (module docs). The units are the solutions,
+    or the labels ``units`` (N,) of the exemplars (a segment method's pieces)."""
     size = len(memory)
     candidates = min(candidates, size - 1)
     near = neighbours(memory, candidates, min(radius, candidates))
@@ -475,43 +522,150 @@ def coverage_scores(
     law = laws(memory, variant, clip)
     errors = law_errors(law, near, np.arange(size, dtype=np.int64), by)[:, 0]
     errors[~other.any(axis=1)] = np.inf
-    ids, inverse = np.unique(sids, return_inverse=True)
+    labels = sids if units is None else np.asarray(units, dtype=np.int64)
+    ids, inverse = np.unique(labels, return_inverse=True)
     totals = np.bincount(inverse, weights=errors, minlength=len(ids))
     counts = np.bincount(inverse, minlength=len(ids))
     return {int(s): float(t / c) for s, t, c in zip(ids, totals, counts, strict=True)}
 
 
-def _by_trajectories(
-    judge: _Judge, base: _M, protected: BoolArray
-) -> tuple[_M, list[Candidate], dict[str, Any]]:
-    """The whole-trajectory method on ``base`` (module docs)."""
+_SEGMENT_BITS = 20
+"""A segment's label: ``solution_id << 20 | step // segment_steps``."""
+
+
+@dataclass(frozen=True)
+class _Units:
+    """How a greedy dropping stage cuts a memory into units: whole ``solutions`` (``steps``
+    None) or their segments of ``steps`` consecutive steps."""
+
+    name: str
+    steps: int | None = None
+
+    def of(self, memory: MemoryStore) -> IntArray:
+        """Each exemplar's unit label."""
+        sids = memory.solution_ids.astype(np.int64)
+        if self.steps is None:
+            return sids
+        return (sids << _SEGMENT_BITS) | (memory.steps.astype(np.int64) // self.steps)
+
+    def describe(self, unit: int) -> int | list[int]:
+        """A unit as logged: a solution id, or a segment ``[solution_id, first, stop]``."""
+        if self.steps is None:
+            return unit
+        first = (unit & ((1 << _SEGMENT_BITS) - 1)) * self.steps
+        return [unit >> _SEGMENT_BITS, first, first + self.steps]
+
+
+def _greedy_drop(judge: _Judge, base: _M, protected: BoolArray, units: _Units) -> Outcome:
+    """Drops the units of ``base`` greedily, the best covered first (module docs): batches of
+    ``ceil(units / batches)``, re-scored and re-evaluated after each; a refused batch is
+    halved, and a refused unit alone is kept from then on (``refused``, with the number of
+    batches dropped before it), until every unit left is kept or the memory has one."""
     settings = judge.settings
-    fixed = set(base.solution_ids[protected].astype(int).tolist())
     current = base
-    solutions = int(np.unique(base.solution_ids).size) - len(fixed)
-    batch = max(1, math.ceil(solutions / settings.batches))
+    fixed = set(units.of(base)[protected].tolist())
+    batch = max(1, math.ceil((np.unique(units.of(base)).size - len(fixed)) / settings.batches))
     tried: list[Candidate] = []
-    batches: list[dict[str, Any]] = []
-    while batch >= 1 and len(current) > 1:
+    log: dict[str, Any] = {"batches": [], "refused": []}
+    if units.steps is not None:
+        log["segment_steps"] = units.steps
+    trail: Trail = []
+    while len(current) > 1:
+        labels = units.of(current)
         scores = coverage_scores(
-            current, settings.variant, settings.candidates, settings.radius, settings.clip
+            current, settings.variant, settings.candidates, settings.radius, settings.clip, labels
         )
-        ranked = sorted(
-            (score, sid) for sid, score in scores.items() if sid not in fixed and score < np.inf
-        )
-        drop = [sid for _, sid in ranked[:batch]]
+        ranked = sorted((s, u) for u, s in scores.items() if u not in fixed and s < np.inf)
+        drop = [u for _, u in ranked[:batch]]
         if not drop or len(drop) == len(scores):
             break
-        trial = current.select(np.flatnonzero(~np.isin(current.solution_ids, drop)))
-        candidate = judge.candidate(f"trajectories -{len(drop)}", trial)
+        trial = current.select(np.flatnonzero(~np.isin(labels, drop)))
+        candidate = judge.candidate(f"{units.name} -{len(drop)}", trial)
         tried.append(candidate)
         if candidate.within:
-            candidate.taken = True
-            current = trial
-            batches.append({"solutions": drop, "scores": [scores[s] for s in drop]})
-        else:
+            candidate.taken, current = True, trial
+            dropped = {units.name: [units.describe(u) for u in drop]}
+            log["batches"].append({**dropped, "scores": [scores[u] for u in drop]})
+            trail.append((current, candidate, _snapshot(log)))
+        elif batch > 1:
             batch //= 2
-    return current, tried, {"batches": batches}
+        else:
+            fixed.add(drop[0])
+            log["refused"].append([units.describe(drop[0]), len(log["batches"])])
+    return current, tried, log, trail
+
+
+def _snapshot(log: dict[str, Any]) -> dict[str, Any]:
+    """A copy of a greedy stage's log whose lists later batches do not extend."""
+    return {key: list(value) if isinstance(value, list) else value for key, value in log.items()}
+
+
+def _by_trajectories(judge: _Judge, base: _M, protected: BoolArray) -> Outcome:
+    """The whole-trajectory method on ``base`` (module docs)."""
+    memory, tried, log, trail = _greedy_drop(judge, base, protected, _Units("solutions"))
+    return memory, tried, {"trajectories": log}, _staged(trail, "trajectories", {})
+
+
+def _by_segments(judge: _Judge, base: _M, protected: BoolArray) -> Outcome:
+    """The segment method on ``base`` (module docs): the whole-trajectory method, then the
+    same greedy dropping of the segments of ``segment_steps`` steps left."""
+    whole, tried, first, trail = _greedy_drop(judge, base, protected, _Units("solutions"))
+    kept = np.isin(whole.solution_ids, base.solution_ids[protected])
+    pieces = _Units("segments", judge.settings.segment_steps)
+    memory, more, second, trail2 = _greedy_drop(judge, whole, kept, pieces)
+    logs = {"trajectories": first, "segments": second}
+    staged = _staged(trail, "trajectories", {}) + _staged(
+        trail2, "segments", {"trajectories": first}
+    )
+    return memory, [*tried, *more], logs, staged
+
+
+def _staged(trail: Trail, stage: str, before: dict[str, Any]) -> Trail:
+    """``trail`` of one greedy stage with its logs as ``{**before, stage: log}``."""
+    return [(m, c, {**before, stage: log}) for m, c, log in trail]
+
+
+# -- confirmation -----------------------------------------------------------------------------
+
+
+def confirmation_starts(system: System, settings: PruneSettings, seed: int) -> FloatArray:
+    """The confirmation starts: ``settings.confirmation`` from ``default_rng([seed, 6, 3])``,
+    a stream apart from the validation's."""
+    return system.sample_starts(
+        settings.confirmation, np.random.default_rng([seed, _STREAM, _CONFIRMATION])
+    )
+
+
+def _confirmed(
+    judge: _Judge, references: Sequence[MemoryStore], trail: Trail
+) -> tuple[int, list[Candidate], dict[str, Any]]:
+    """How far ``trail`` holds on the confirmation starts: the last index (-1: none) whose
+    memory is within the tolerance there of the best of ``references`` (the unpruned memory,
+    and the goal tails when taken), walking back from the end two at a time; the candidates
+    scored and the log."""
+    scores = [judge.submit(m) for m in references]
+    judge.reference = functools.reduce(Score.best, (f.result() for f in scores))
+    tried: list[Candidate] = []
+    index = len(trail) - 1
+    while index >= 0:
+        pair = [(i, judge.submit(trail[i][0])) for i in (index, index - 1) if i >= 0]
+        for i, future in pair:
+            memory, accepted, _ = trail[i]
+            tried.append(judge.judged(f"confirmation: {accepted.label}", memory, future.result()))
+            if tried[-1].within:
+                tried[-1].taken = True
+                return i, tried, _confirmation_log(judge, len(trail) - 1 - i)
+        index -= 2
+    return -1, tried, _confirmation_log(judge, len(trail))
+
+
+def _confirmation_log(judge: _Judge, undone: int) -> dict[str, Any]:
+    """The confirmation's entry: its starts, reference and the accepted steps it undid."""
+    return {
+        "tests": judge.settings.confirmation,
+        "reference": judge.reference.to_dict(),
+        "undone": undone,
+    }
 
 
 # -- the driver -------------------------------------------------------------------------------
@@ -546,6 +700,7 @@ def prune(
     judge = _Judge(system, settings, validation_starts(system, settings, seed), executor)
     unpruned = judge.reference = judge.submit(memory).result()
     base, tried, tails = memory, [], None
+    references: list[MemoryStore] = [memory]
     protected = np.zeros(len(memory), dtype=bool)
     if settings.basin_tails:
         trimmed, tails = goal_tails(system, memory, seed, settings.basin_samples)
@@ -554,9 +709,23 @@ def prune(
         tails["taken"] = candidate.taken = candidate.within
         if candidate.within:
             base = trimmed
+            references.append(trimmed)
             protected = base.solution_ids == tails["goal_solution_id"]
             judge.reference = unpruned.best(candidate.score)
-    pruned, more, method_log = _method(judge, base, protected, seed)
+    pruned, more, logs, trail = _method(judge, base, protected, seed)
+    if base is not memory:
+        trail.insert(0, (base, tried[-1], {}))
+    confirmation = None
+    if settings.confirmation and trail:
+        second = _Judge(system, settings, confirmation_starts(system, settings, seed), executor)
+        index, checked, confirmation = _confirmed(second, references, trail)
+        for _, undone, _ in trail[index + 1 :]:
+            undone.taken = False
+        pruned, logs = (trail[index][0], trail[index][2]) if index >= 0 else (memory, {})
+        if tails is not None:
+            tails["taken"] = tried[0].taken
+        more += checked
+        confirmation["stream"] = [seed, _STREAM, _CONFIRMATION]
     entry = {
         "format": PRUNING_FORMAT,
         "seed": seed,
@@ -567,8 +736,9 @@ def prune(
             "reference": unpruned.to_dict(),
             "method_reference": judge.reference.to_dict(),
         },
+        "confirmation": confirmation,
         "tails": tails,
-        settings.method: method_log,
+        **logs,
         "candidates": [c.to_dict() for c in [*tried, *more]],
     }
     history = list(memory.meta.get("pruning", []))
@@ -576,12 +746,12 @@ def prune(
     return Pruned(final, judge.reference, [*tried, *more], entry)
 
 
-def _method(
-    judge: _Judge, base: _M, protected: BoolArray, seed: int
-) -> tuple[_M, list[Candidate], dict[str, Any]]:
+def _method(judge: _Judge, base: _M, protected: BoolArray, seed: int) -> Outcome:
     """The chosen method on ``base``."""
     if judge.settings.method == "redundancy":
         return _by_redundancy(judge, base, protected, seed)
     if judge.settings.method == "trajectories":
         return _by_trajectories(judge, base, protected)
-    return base, [], {}
+    if judge.settings.method == "segments":
+        return _by_segments(judge, base, protected)
+    return base, [], {}, []
