@@ -26,7 +26,7 @@ use crate::dense::{
     prefetch_l2, symmetrize_in_place,
 };
 use crate::error::{Error, Result, buffer_len, ensure_len};
-use crate::products::{Faer, HandWritten, Kernels, Products};
+use crate::products::{Block, Faer, HandWritten, Kernels, Products};
 
 /// The output of a backward pass: feed-forward `k` (H x m), gains `K` (H x m x n), the
 /// regularized control Hessians `Q_uu + μI` (H x m x m) they were solved with, and the
@@ -178,9 +178,8 @@ pub struct BackwardPass {
     qux: Vec<f64>,
     vxx_a: Vec<f64>,
     vxx_b: Vec<f64>,
-    /// `[A B]` (`n x (n + m)`), `V_xx [A B]` and `[A B]' V_xx [A B]` (`(n + m)²`), and the
-    /// stacks `[K; Q_ux]`, `[W; K]` (`2m x n`): the fused products of the `faer` path.
-    ab: Vec<f64>,
+    /// `V_xx [A B]` (`n x (n + m)`), `B' V_xx [A B]` (`m x (n + m)`), and the stacks
+    /// `[K; Q_ux]`, `[W; K]` (`2m x n`): the fused products of the `faer` path.
     vxx_ab: Vec<f64>,
     big: Vec<f64>,
     stack_l: Vec<f64>,
@@ -274,9 +273,8 @@ impl BackwardPass {
             qux: vec![0.0; m * n],
             vxx_a: vec![0.0; n * n],
             vxx_b: vec![0.0; n * m],
-            ab: vec![0.0; n * (n + m)],
             vxx_ab: vec![0.0; n * (n + m)],
-            big: vec![0.0; (n + m) * (n + m)],
+            big: vec![0.0; m * (n + m)],
             stack_l: vec![0.0; 2 * m * n],
             stack_r: vec![0.0; 2 * m * n],
             work_m: vec![0.0; m],
@@ -589,10 +587,11 @@ impl BackwardPass {
         P::gemm_tn_acc(b, n, m, &self.vxx_a, n, &mut self.qux);
     }
 
-    /// `Q_xx, Q_ux, Q_uu` at step k as the blocks of `l + [A B]' V_xx [A B]`: two products
-    /// instead of five (each `faer` call has a fixed cost that dominates at these sizes).
+    /// `Q_xx = l_xx + A'V_xx A` and `[Q_ux Q_uu] = [l_ux l_uu] + B'V_xx [A B]` at step k in
+    /// four products: `V_xx A` and `V_xx B` into the column blocks of `V_xx [A B]` (so that
+    /// `[A B]` is never assembled), then `A'(V_xx A)` added to `l_xx` and `B'(V_xx [A B])`.
     /// `Q_xx` is written over `V_xx` (read no more at this step), where the value update
-    /// starts from it.
+    /// starts from it; `A'V_xx B`, the transpose of `Q_ux`'s product, is not formed.
     #[inline(always)]
     fn q_second_order_fused<P: Products>(
         &mut self,
@@ -604,33 +603,40 @@ impl BackwardPass {
         k: usize,
     ) {
         let w = n + m;
-        for i in 0..n {
-            self.ab[i * w..i * w + n].copy_from_slice(&a[i * n..(i + 1) * n]);
-            self.ab[i * w + n..(i + 1) * w].copy_from_slice(&b[i * m..(i + 1) * m]);
-        }
-        P::gemm(&self.vxx, n, n, &self.ab, w, &mut self.vxx_ab);
-        P::gemm_tn(&self.ab, n, w, &self.vxx_ab, w, &mut self.big);
-        let (lxx, lux, luu) = (
-            &d.lxx[k * n * n..(k + 1) * n * n],
+        let plain = |r, k, c, lda, ldb, ldc| Block {
+            r,
+            k,
+            c,
+            lda,
+            ldb,
+            ldc,
+            a_t: false,
+            accum: false,
+        };
+        P::gemm_block(plain(n, n, n, n, n, w), &self.vxx, a, &mut self.vxx_ab);
+        P::gemm_block(plain(n, n, m, n, m, w), &self.vxx, b, &mut self.vxx_ab[n..]);
+        self.vxx.copy_from_slice(&d.lxx[k * n * n..(k + 1) * n * n]);
+        let a_vxx_a = Block {
+            a_t: true,
+            accum: true,
+            ..plain(n, n, n, n, w, n)
+        };
+        P::gemm_block(a_vxx_a, a, &self.vxx_ab, &mut self.vxx);
+        let b_vxx_ab = Block {
+            a_t: true,
+            ..plain(m, n, w, m, w, w)
+        };
+        P::gemm_block(b_vxx_ab, b, &self.vxx_ab, &mut self.big);
+        let (lux, luu) = (
             &d.lux[k * m * n..(k + 1) * m * n],
             &d.luu[k * m * m..(k + 1) * m * m],
         );
-        // `V_xx` of step k+1 is read no more: `Q_xx` goes straight where `update_value` starts.
-        let (xx, ux) = self.big.split_at(n * w);
-        for ((q, l), big) in self
-            .vxx
-            .chunks_exact_mut(n)
-            .zip(lxx.chunks_exact(n))
-            .zip(xx.chunks_exact(w))
-        {
-            add_into(q, l, &big[..n]);
-        }
         let blocks = self
             .qux
             .chunks_exact_mut(n)
             .zip(self.quu.chunks_exact_mut(m));
         let l_rows = lux.chunks_exact(n).zip(luu.chunks_exact(m));
-        for (((qux, quu), (lux, luu)), big) in blocks.zip(l_rows).zip(ux.chunks_exact(w)) {
+        for (((qux, quu), (lux, luu)), big) in blocks.zip(l_rows).zip(self.big.chunks_exact(w)) {
             add_into(qux, lux, &big[..n]);
             add_into(quu, luu, &big[n..]);
         }

@@ -10,9 +10,9 @@
 //! gemv_t_acc:  y += A' x         (A r x c)
 //! gemm:        C  = A B          (A r x k, B k x c)
 //! gemm_acc:    C += A B
-//! gemm_tn:     C  = A' B         (A k x r, B k x c)
 //! gemm_tn_acc: C += A' B
 //! lu_solve2:   W X = X0,  W Y = Y0   (W n x n, by LU with partial pivoting)
+//! gemm_block:  C [+]= op(A) B   (blocks of larger matrices: rows `ld` values apart)
 //! ```
 
 use faer::linalg::solvers::Solve;
@@ -79,6 +79,55 @@ impl Kernels {
     }
 }
 
+/// The shape of a product `C (r x c) = [C +] op(A) B` on blocks of row-major matrices whose
+/// consecutive rows start `lda`, `ldb`, `ldc` values apart ([`Products::gemm_block`]):
+/// `op(A) = A` (`r x k`), or with `a_t` the transpose of the stored `k x r` `A`; `B` is
+/// `k x c`; with `accum` the product is added to `C`, else it replaces it.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Block {
+    /// The rows of `C`.
+    pub r: usize,
+    /// The inner dimension.
+    pub k: usize,
+    /// The columns of `C`.
+    pub c: usize,
+    /// The row stride of `A` as stored.
+    pub lda: usize,
+    /// The row stride of `B`.
+    pub ldb: usize,
+    /// The row stride of `C`.
+    pub ldc: usize,
+    /// Whether `A` is stored `k x r` and used transposed.
+    pub a_t: bool,
+    /// Whether `C += op(A) B` (else `C = op(A) B`).
+    pub accum: bool,
+}
+
+impl Block {
+    /// The fewest values a slice holding a matrix of `rows x cols` with row stride `ld` needs.
+    fn extent(rows: usize, cols: usize, ld: usize) -> usize {
+        if rows == 0 || cols == 0 {
+            0
+        } else {
+            (rows - 1) * ld + cols
+        }
+    }
+
+    /// The extents of `A`, `B` and `C` in their slices.
+    fn extents(&self) -> [usize; 3] {
+        let (a_rows, a_cols) = if self.a_t {
+            (self.k, self.r)
+        } else {
+            (self.r, self.k)
+        };
+        [
+            Self::extent(a_rows, a_cols, self.lda),
+            Self::extent(self.k, self.c, self.ldb),
+            Self::extent(self.r, self.c, self.ldc),
+        ]
+    }
+}
+
 /// The products and the LU solve of one kernel family, on row-major slices (module docs).
 pub(crate) trait Products {
     /// Whether the backward pass fuses its products into fewer, larger calls (worth it
@@ -90,14 +139,15 @@ pub(crate) trait Products {
     fn gemm(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]);
     /// `C += A B` with `A` `r x k`, `B` `k x c`.
     fn gemm_acc(a: &[f64], r: usize, k: usize, b: &[f64], c: usize, out: &mut [f64]);
-    /// `C = A' B` with `A` `k x r`, `B` `k x c`.
-    fn gemm_tn(a: &[f64], k: usize, r: usize, b: &[f64], c: usize, out: &mut [f64]);
     /// `C += A' B` with `A` `k x r`, `B` `k x c`.
     fn gemm_tn_acc(a: &[f64], k: usize, r: usize, b: &[f64], c: usize, out: &mut [f64]);
     /// Factors `W` (`n x n`, overwritten) and solves `W X = X0` and `W Y = Y0` in place
     /// (`n x n` each); false when `W` is numerically singular (a pivot
     /// `|u_ii| <= ε max|W|`). `piv` holds n pivots.
     fn lu_solve2(w: &mut [f64], n: usize, piv: &mut [usize], x: &mut [f64], y: &mut [f64]) -> bool;
+    /// `C = [C +] op(A) B`, `c_ij = [c_ij +] Σ_p op(A)_ip b_pj`, on the blocks that `s`
+    /// describes (`a`, `b`, `out` start at the blocks' first values).
+    fn gemm_block(s: Block, a: &[f64], b: &[f64], out: &mut [f64]);
 }
 
 /// The hand-written kernels of [`crate::dense`].
@@ -122,12 +172,6 @@ impl Products for HandWritten {
     }
 
     #[inline(always)]
-    fn gemm_tn(a: &[f64], k: usize, r: usize, b: &[f64], c: usize, out: &mut [f64]) {
-        out[..r * c].fill(0.0);
-        dense::gemm_tn_acc(a, k, r, b, c, out);
-    }
-
-    #[inline(always)]
     fn gemm_tn_acc(a: &[f64], k: usize, r: usize, b: &[f64], c: usize, out: &mut [f64]) {
         dense::gemm_tn_acc(a, k, r, b, c, out);
     }
@@ -139,6 +183,24 @@ impl Products for HandWritten {
         dense::lu_solve(w, n, piv, x, n);
         dense::lu_solve(w, n, piv, y, n);
         true
+    }
+
+    /// Each entry summed in a register, over `p` in order.
+    fn gemm_block(s: Block, a: &[f64], b: &[f64], out: &mut [f64]) {
+        let a_at = |i: usize, p: usize| {
+            if s.a_t {
+                a[p * s.lda + i]
+            } else {
+                a[i * s.lda + p]
+            }
+        };
+        for i in 0..s.r {
+            for j in 0..s.c {
+                let sum = (0..s.k).map(|p| a_at(i, p) * b[p * s.ldb + j]).sum::<f64>();
+                let o = &mut out[i * s.ldc + j];
+                *o = if s.accum { *o + sum } else { sum };
+            }
+        }
     }
 }
 
@@ -178,11 +240,6 @@ impl Products for Faer {
         faer_matmul(out, r, c, Accum::Add, lhs, rhs);
     }
 
-    fn gemm_tn(a: &[f64], k: usize, r: usize, b: &[f64], c: usize, out: &mut [f64]) {
-        let (lhs, rhs) = (rows(a, k, r).transpose(), rows(b, k, c));
-        faer_matmul(out, r, c, Accum::Replace, lhs, rhs);
-    }
-
     fn gemm_tn_acc(a: &[f64], k: usize, r: usize, b: &[f64], c: usize, out: &mut [f64]) {
         let (lhs, rhs) = (rows(a, k, r).transpose(), rows(b, k, c));
         faer_matmul(out, r, c, Accum::Add, lhs, rhs);
@@ -205,6 +262,24 @@ impl Products for Faer {
             lu.solve_in_place(MatMut::from_row_major_slice_mut(&mut rhs[..n * n], n, n));
         }
         true
+    }
+
+    fn gemm_block(s: Block, a: &[f64], b: &[f64], out: &mut [f64]) {
+        let [a_len, b_len, c_len] = s.extents();
+        let lhs = if s.a_t {
+            MatRef::from_row_major_slice_with_stride(&a[..a_len], s.k, s.r, s.lda).transpose()
+        } else {
+            MatRef::from_row_major_slice_with_stride(&a[..a_len], s.r, s.k, s.lda)
+        };
+        let rhs = MatRef::from_row_major_slice_with_stride(&b[..b_len], s.k, s.c, s.ldb);
+        // `C'` as a column-major view, transposed: faer 0.24's
+        // `from_row_major_slice_with_stride_mut` builds a column-major view of the slice (row
+        // stride 1), which reaches past it (found by `block_products_match_the_triple_loop`).
+        let dst =
+            MatMut::from_column_major_slice_with_stride_mut(&mut out[..c_len], s.c, s.r, s.ldc)
+                .transpose_mut();
+        let accum = if s.accum { Accum::Add } else { Accum::Replace };
+        faer::linalg::matmul::matmul(dst, accum, lhs, rhs, 1.0, Par::Seq);
     }
 }
 
@@ -262,18 +337,45 @@ mod tests {
             HandWritten::gemm_tn_acc(&a_t, k, r, &b, c, &mut hand);
             Faer::gemm_tn_acc(&a_t, k, r, &b, c, &mut fast);
             prop_assert!(rel_gap(&fast, &hand) <= tol && rel_gap(&hand, &naive) <= tol);
-            let (mut hand, mut fast) = (start.clone(), start.clone());
+            let (mut hand, mut fast) = (start.clone(), start);
             HandWritten::gemm(&a, r, k, &b, c, &mut hand);
             Faer::gemm(&a, r, k, &b, c, &mut fast);
             prop_assert!(rel_gap(&fast, &hand) <= tol);
-            // C = A' B overwrites what C held: the triple loop's sums without the start.
-            let product: Vec<f64> = (0..r * c)
-                .map(|e| (0..k).map(|p| a[(e / c) * k + p] * b[p * c + e % c]).sum::<f64>())
-                .collect();
-            let (mut hand, mut fast) = (start.clone(), start);
-            HandWritten::gemm_tn(&a_t, k, r, &b, c, &mut hand);
-            Faer::gemm_tn(&a_t, k, r, &b, c, &mut fast);
-            prop_assert!(rel_gap(&fast, &hand) <= tol && rel_gap(&hand, &product) <= tol);
+        }
+
+        /// `gemm_block` of both families, on blocks inside larger matrices (row strides up to
+        /// 5 values wider than the blocks), `A` plain or transposed, added or replacing, gives
+        /// the plain triple loop's `C` to rounding and leaves every value outside the block as
+        /// it was.
+        #[test]
+        fn block_products_match_the_triple_loop(
+            r in 1usize..20, k in 1usize..20, c in 1usize..20, pad in 0usize..6,
+            a_t in any::<bool>(), accum in any::<bool>(),
+            v in proptest::collection::vec(-1.0f64..1.0, 64)
+        ) {
+            let at = |i: usize| v[i % 64] + 0.01 * (i / 64) as f64;
+            let (a_rows, a_cols) = if a_t { (k, r) } else { (r, k) };
+            let s = Block { r, k, c, lda: a_cols + pad, ldb: c + 2 * pad, ldc: c + pad, a_t, accum };
+            let a: Vec<f64> = (0..a_rows * s.lda).map(at).collect();
+            let b: Vec<f64> = (0..k * s.ldb).map(|i| at(i + 17)).collect();
+            let start: Vec<f64> = (0..r * s.ldc).map(|i| at(i + 5)).collect();
+            let op_a = |i: usize, p: usize| if a_t { a[p * s.lda + i] } else { a[i * s.lda + p] };
+            let mut naive = start.clone();
+            for i in 0..r {
+                for j in 0..c {
+                    let sum = (0..k).map(|p| op_a(i, p) * b[p * s.ldb + j]).sum::<f64>();
+                    let o = &mut naive[i * s.ldc + j];
+                    *o = if accum { *o + sum } else { sum };
+                }
+            }
+            let tol = 4.0 * k as f64 * f64::EPSILON;
+            let (mut hand, mut fast) = (start.clone(), start.clone());
+            HandWritten::gemm_block(s, &a, &b, &mut hand);
+            Faer::gemm_block(s, &a, &b, &mut fast);
+            prop_assert!(rel_gap(&hand, &naive) <= tol && rel_gap(&fast, &naive) <= tol);
+            for (e, x) in start.iter().enumerate().filter(|(e, _)| e % s.ldc >= c) {
+                prop_assert!(hand[e] == *x && fast[e] == *x, "outside the block at {}", e);
+            }
         }
 
         /// Both LU solves return the same `X`, `Y` to rounding on a random,
