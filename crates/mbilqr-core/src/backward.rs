@@ -23,7 +23,7 @@ use crate::boxqp::{BoxQp, BoxQpOptions, check_box};
 use crate::cost::StageDerivatives;
 use crate::dense::{
     Dim, Dynamic, Fixed, all_finite, chol_solve, chol_solve_rows, cholesky_in_place, dot, gemv_acc,
-    prefetch_l2, symmetrize_in_place,
+    mirror_lower_in_place, prefetch_l2, symmetric_part_lower,
 };
 use crate::error::{Error, Result, buffer_len, ensure_len};
 use crate::products::{Block, Faer, HandWritten, Kernels, Products};
@@ -590,8 +590,10 @@ impl BackwardPass {
     /// `Q_xx = l_xx + A'V_xx A` and `[Q_ux Q_uu] = [l_ux l_uu] + B'V_xx [A B]` at step k in
     /// four products: `V_xx A` and `V_xx B` into the column blocks of `V_xx [A B]` (so that
     /// `[A B]` is never assembled), then `A'(V_xx A)` added to `l_xx` and `B'(V_xx [A B])`.
-    /// `Q_xx` is written over `V_xx` (read no more at this step), where the value update
-    /// starts from it; `A'V_xx B`, the transpose of `Q_ux`'s product, is not formed.
+    /// `Q_xx` is symmetric, so only its lower triangle is formed, from `(l_xx + l_xx')/2` and
+    /// half of `A'(V_xx A)`'s entries; it is written over `V_xx` (read no more at this step),
+    /// where the value update starts from it. `A'V_xx B`, the transpose of `Q_ux`'s product,
+    /// is not formed.
     #[inline(always)]
     fn q_second_order_fused<P: Products>(
         &mut self,
@@ -612,13 +614,15 @@ impl BackwardPass {
             ldc,
             a_t: false,
             accum: false,
+            lower: false,
         };
         P::gemm_block(plain(n, n, n, n, n, w), &self.vxx, a, &mut self.vxx_ab);
         P::gemm_block(plain(n, n, m, n, m, w), &self.vxx, b, &mut self.vxx_ab[n..]);
-        self.vxx.copy_from_slice(&d.lxx[k * n * n..(k + 1) * n * n]);
+        symmetric_part_lower(&mut self.vxx, &d.lxx[k * n * n..(k + 1) * n * n], n);
         let a_vxx_a = Block {
             a_t: true,
             accum: true,
+            lower: true,
             ..plain(n, n, n, n, w, n)
         };
         P::gemm_block(a_vxx_a, a, &self.vxx_ab, &mut self.vxx);
@@ -708,7 +712,7 @@ impl BackwardPass {
     }
 
     /// `V_x = Q_x + K'(Q_uu k + Q_u) + Q_ux'k`, `V_xx = Q_xx + K'(Q_uu K + Q_ux) + Q_ux'K`,
-    /// symmetrized.
+    /// symmetrized (with `faer`'s products, its lower triangle mirrored; else averaged).
     #[inline(always)]
     fn update_value<P: Products>(&mut self, n: usize, m: usize, kff: &[f64], gain: &[f64]) {
         for (w, q) in self.work_m.iter_mut().zip(&self.qu) {
@@ -718,17 +722,29 @@ impl BackwardPass {
         P::gemv_t_acc(gain, m, n, &self.work_m, &mut self.vx);
         P::gemv_t_acc(&self.qux, m, n, kff, &mut self.vx);
         if P::FUSED {
-            // `V_xx` holds `Q_xx` (`q_second_order_fused`); K'W + Q_ux'K = [K; Q_ux]' [W; K],
-            // one product, with W = Q_ux + Q_uu K formed in its place in the stack.
+            // `V_xx`'s lower triangle holds `Q_xx` (`q_second_order_fused`);
+            // K'W + Q_ux'K = [K; Q_ux]' [W; K], one product, with W = Q_ux + Q_uu K formed in
+            // its place in the stack. The sum is symmetric, so only its lower triangle is
+            // added, and then mirrored.
             let mn = m * n;
             self.stack_r[..mn].copy_from_slice(&self.qux);
             P::gemm_acc(&self.quu, m, m, gain, n, &mut self.stack_r[..mn]);
             self.stack_r[mn..].copy_from_slice(gain);
             self.stack_l[..mn].copy_from_slice(gain);
             self.stack_l[mn..].copy_from_slice(&self.qux);
-            P::gemm_tn_acc(&self.stack_l, 2 * m, n, &self.stack_r, n, &mut self.vxx);
-            // By slices: the index loop below unrolls only at the small fixed n.
-            return symmetrize_in_place(&mut self.vxx, n);
+            let update = Block {
+                r: n,
+                k: 2 * m,
+                c: n,
+                lda: n,
+                ldb: n,
+                ldc: n,
+                a_t: true,
+                accum: true,
+                lower: true,
+            };
+            P::gemm_block(update, &self.stack_l, &self.stack_r, &mut self.vxx);
+            return mirror_lower_in_place(&mut self.vxx, n);
         }
         self.work_mn.copy_from_slice(&self.qux);
         P::gemm_acc(&self.quu, m, m, gain, n, &mut self.work_mn);

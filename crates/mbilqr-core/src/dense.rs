@@ -331,6 +331,32 @@ pub(crate) fn symmetrize_in_place(m: &mut [f64], n: usize) {
     }
 }
 
+/// The lower triangle of `(L + L') / 2` into `out`: `out_ij = (l_ij + l_ji) / 2` for `j < i`,
+/// `out_ii = l_ii`; `out`'s upper triangle is left as it was.
+#[inline(always)]
+pub(crate) fn symmetric_part_lower(out: &mut [f64], l: &[f64], n: usize) {
+    let (out, l) = (&mut out[..n * n], &l[..n * n]);
+    for (i, row) in out.chunks_exact_mut(n).enumerate() {
+        for (j, o) in row[..i].iter_mut().enumerate() {
+            *o = 0.5 * (l[i * n + j] + l[j * n + i]);
+        }
+        row[i] = l[i * n + i];
+    }
+}
+
+/// `m_ij <- m_ji` for `i < j`: the upper triangle becomes the transpose of the lower one.
+#[inline(always)]
+pub(crate) fn mirror_lower_in_place(m: &mut [f64], n: usize) {
+    let m = &mut m[..n * n];
+    for i in 0..n {
+        let (top, below) = m.split_at_mut((i + 1) * n);
+        let upper = &mut top[i * n + i + 1..];
+        for (mij, row_j) in upper.iter_mut().zip(below.chunks_exact(n)) {
+            *mij = row_j[i];
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -408,6 +434,26 @@ mod tests {
             symmetrize_in_place(&mut got, n);
             prop_assert_eq!(got, rm(&upper_first));
             prop_assert!(((&m + m.transpose()) * 0.5 - &upper_first).abs().max() <= 1e-15);
+        }
+
+        /// `symmetric_part_lower` writes nalgebra's `(M + M') / 2` bit for bit below and on
+        /// the diagonal and nothing above it; `mirror_lower_in_place` then gives the whole
+        /// `(M + M') / 2`, bit for bit.
+        #[test]
+        fn the_lower_symmetric_part_and_its_mirror_match_nalgebra(n in 1usize..20, seed in 0u64..1000) {
+            let f = |i: usize, j: usize| ((i * 5 + j * 11) as f64 + seed as f64 * 0.29).cos();
+            let m = DMatrix::from_fn(n, n, f);
+            let half = (&m + m.transpose()) * 0.5;
+            let before: Vec<f64> = (0..n * n).map(|e| -(e as f64)).collect();
+            let mut got = before.clone();
+            symmetric_part_lower(&mut got, &rm(&m), n);
+            let want = rm(&half);
+            for (e, (g, b)) in got.iter().zip(&before).enumerate() {
+                let expected = if e % n <= e / n { want[e] } else { *b };
+                prop_assert_eq!(g.to_bits(), expected.to_bits(), "at {}", e);
+            }
+            mirror_lower_in_place(&mut got, n);
+            prop_assert_eq!(got, want);
         }
 
         /// `all_finite` is false exactly when some entry is NaN or infinite, wherever it is.

@@ -82,7 +82,9 @@ impl Kernels {
 /// The shape of a product `C (r x c) = [C +] op(A) B` on blocks of row-major matrices whose
 /// consecutive rows start `lda`, `ldb`, `ldc` values apart ([`Products::gemm_block`]):
 /// `op(A) = A` (`r x k`), or with `a_t` the transpose of the stored `k x r` `A`; `B` is
-/// `k x c`; with `accum` the product is added to `C`, else it replaces it.
+/// `k x c`; with `accum` the product is added to `C`, else it replaces it; with `lower` (and
+/// `r = c`) only the lower triangle `j <= i` of `C` is computed and written, the rest of `C`
+/// left as it was: half the work of a product known to be symmetric.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Block {
     /// The rows of `C`.
@@ -101,6 +103,8 @@ pub(crate) struct Block {
     pub a_t: bool,
     /// Whether `C += op(A) B` (else `C = op(A) B`).
     pub accum: bool,
+    /// Whether only `c_ij` with `j <= i` are computed (needs `r = c`).
+    pub lower: bool,
 }
 
 impl Block {
@@ -145,8 +149,9 @@ pub(crate) trait Products {
     /// (`n x n` each); false when `W` is numerically singular (a pivot
     /// `|u_ii| <= ε max|W|`). `piv` holds n pivots.
     fn lu_solve2(w: &mut [f64], n: usize, piv: &mut [usize], x: &mut [f64], y: &mut [f64]) -> bool;
-    /// `C = [C +] op(A) B`, `c_ij = [c_ij +] Σ_p op(A)_ip b_pj`, on the blocks that `s`
-    /// describes (`a`, `b`, `out` start at the blocks' first values).
+    /// `C = [C +] op(A) B`, `c_ij = [c_ij +] Σ_p op(A)_ip b_pj` (for `j <= i` only, with
+    /// `s.lower`), on the blocks that `s` describes (`a`, `b`, `out` start at the blocks'
+    /// first values).
     fn gemm_block(s: Block, a: &[f64], b: &[f64], out: &mut [f64]);
 }
 
@@ -195,7 +200,7 @@ impl Products for HandWritten {
             }
         };
         for i in 0..s.r {
-            for j in 0..s.c {
+            for j in 0..if s.lower { i + 1 } else { s.c } {
                 let sum = (0..s.k).map(|p| a_at(i, p) * b[p * s.ldb + j]).sum::<f64>();
                 let o = &mut out[i * s.ldc + j];
                 *o = if s.accum { *o + sum } else { sum };
@@ -279,6 +284,12 @@ impl Products for Faer {
             MatMut::from_column_major_slice_with_stride_mut(&mut out[..c_len], s.c, s.r, s.ldc)
                 .transpose_mut();
         let accum = if s.accum { Accum::Add } else { Accum::Replace };
+        if s.lower {
+            use faer::linalg::matmul::triangular::{BlockStructure, matmul};
+            let full = BlockStructure::Rectangular;
+            let dst_lower = BlockStructure::TriangularLower;
+            return matmul(dst, dst_lower, accum, lhs, full, rhs, full, 1.0, Par::Seq);
+        }
         faer::linalg::matmul::matmul(dst, accum, lhs, rhs, 1.0, Par::Seq);
     }
 }
@@ -344,25 +355,28 @@ mod tests {
         }
 
         /// `gemm_block` of both families, on blocks inside larger matrices (row strides up to
-        /// 5 values wider than the blocks), `A` plain or transposed, added or replacing, gives
-        /// the plain triple loop's `C` to rounding and leaves every value outside the block as
-        /// it was.
+        /// 5 values wider than the blocks), `A` plain or transposed, added or replacing, whole
+        /// or its lower triangle, gives the plain triple loop's `C` to rounding where it writes
+        /// and leaves every other value (outside the block, or above its diagonal) as it was.
         #[test]
         fn block_products_match_the_triple_loop(
-            r in 1usize..20, k in 1usize..20, c in 1usize..20, pad in 0usize..6,
-            a_t in any::<bool>(), accum in any::<bool>(),
+            r in 1usize..34, k in 1usize..34, c in 1usize..34, pad in 0usize..6,
+            a_t in any::<bool>(), accum in any::<bool>(), lower in any::<bool>(),
             v in proptest::collection::vec(-1.0f64..1.0, 64)
         ) {
+            let c = if lower { r } else { c };
             let at = |i: usize| v[i % 64] + 0.01 * (i / 64) as f64;
             let (a_rows, a_cols) = if a_t { (k, r) } else { (r, k) };
-            let s = Block { r, k, c, lda: a_cols + pad, ldb: c + 2 * pad, ldc: c + pad, a_t, accum };
+            let (lda, ldb, ldc) = (a_cols + pad, c + 2 * pad, c + pad);
+            let s = Block { r, k, c, lda, ldb, ldc, a_t, accum, lower };
             let a: Vec<f64> = (0..a_rows * s.lda).map(at).collect();
             let b: Vec<f64> = (0..k * s.ldb).map(|i| at(i + 17)).collect();
             let start: Vec<f64> = (0..r * s.ldc).map(|i| at(i + 5)).collect();
             let op_a = |i: usize, p: usize| if a_t { a[p * s.lda + i] } else { a[i * s.lda + p] };
             let mut naive = start.clone();
+            let written = |i: usize, j: usize| j < c && (!lower || j <= i);
             for i in 0..r {
-                for j in 0..c {
+                for j in (0..c).filter(|&j| written(i, j)) {
                     let sum = (0..k).map(|p| op_a(i, p) * b[p * s.ldb + j]).sum::<f64>();
                     let o = &mut naive[i * s.ldc + j];
                     *o = if accum { *o + sum } else { sum };
@@ -373,8 +387,9 @@ mod tests {
             HandWritten::gemm_block(s, &a, &b, &mut hand);
             Faer::gemm_block(s, &a, &b, &mut fast);
             prop_assert!(rel_gap(&hand, &naive) <= tol && rel_gap(&fast, &naive) <= tol);
-            for (e, x) in start.iter().enumerate().filter(|(e, _)| e % s.ldc >= c) {
-                prop_assert!(hand[e] == *x && fast[e] == *x, "outside the block at {}", e);
+            let kept = start.iter().enumerate().filter(|(e, _)| !written(e / s.ldc, e % s.ldc));
+            for (e, x) in kept {
+                prop_assert!(hand[e] == *x && fast[e] == *x, "written outside at {}", e);
             }
         }
 
