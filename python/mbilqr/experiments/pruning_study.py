@@ -33,7 +33,7 @@ from mbilqr.controllers import VARIANTS
 from mbilqr.evaluation import evaluate, measure_latency, wilson
 from mbilqr.memory import MemoryStore
 from mbilqr.memory.pruning import Candidate, PruneSettings, prune
-from mbilqr.systems import System
+from mbilqr.systems import System, on_copy
 
 __all__ = ["pruning_study", "write_pruning_report"]
 
@@ -62,14 +62,6 @@ def _score(
     }
 
 
-def _score_copy(
-    blob: bytes, memory: MemoryStore, variant: str, starts: FloatArray, steps: int | None
-) -> dict[str, Any]:
-    """:func:`_score` on the pickled system ``blob`` (a task of the executor)."""
-    system: System = pickle.loads(blob)
-    return _score(system, memory, variant, starts, steps)
-
-
 def _curve_points(candidates: Sequence[Candidate]) -> list[Candidate]:
     """The candidates on the curve: all when at most :data:`_CURVE_POINTS`, else the taken
     ones, at most :data:`_CURVE_POINTS` evenly spaced, the first and the last among them."""
@@ -91,15 +83,15 @@ def _curve(
 ) -> list[dict[str, Any]]:
     """The held-out rates of :func:`_curve_points`, each on the executor when given."""
     points = _curve_points(candidates)
-    args = (settings.variant, starts, settings.steps)
+    variant, steps = settings.variant, settings.steps
     if executor is None:
-        scores = [_score(system, c.memory, *args) for c in points]
+        scores = [_score(system, c.memory, variant, starts, steps) for c in points]
     else:
         blob = pickle.dumps(system)
-        scores = [
-            f.result()
-            for f in [executor.submit(_score_copy, blob, c.memory, *args) for c in points]
+        futures = [
+            executor.submit(on_copy, blob, _score, c.memory, variant, starts, steps) for c in points
         ]
+        scores = [f.result() for f in futures]
     return [{"label": c.label, "taken": c.taken, **s} for c, s in zip(points, scores, strict=True)]
 
 

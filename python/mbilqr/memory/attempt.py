@@ -12,8 +12,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import pickle
-import threading
 import time
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -23,7 +21,7 @@ import numpy.typing as npt
 
 from mbilqr._core import Solution
 from mbilqr.errors import BuildMismatchError, MbilqrError
-from mbilqr.systems import System
+from mbilqr.systems import System, thread_copy
 
 __all__ = ["Attempt", "Trajectory", "json_float", "run_attempt", "solve_attempt"]
 
@@ -139,24 +137,11 @@ def _float(value: float | None) -> float:
     return math.nan if value is None else float(value)
 
 
-_WORKER = threading.local()
-
-
-def _worker_system(blob: bytes) -> System:
-    """The system pickled as ``blob``, unpickled once per worker thread (a System caches its
-    last trajectory, so threads must not share one)."""
-    cached: tuple[bytes, System] | None = getattr(_WORKER, "system", None)
-    if cached is None or cached[0] != blob:
-        cached = (blob, pickle.loads(blob))
-        _WORKER.system = cached
-    return cached[1]
-
-
 def run_attempt(system: System | bytes, seed: int, index: int) -> Attempt:
     """Attempt ``index`` of a build: start ``x0`` and initial controls ``U0`` from
     ``default_rng([seed, index])`` (``x0`` first), then :func:`solve_attempt`. ``system`` may be
     given pickled (as the executors receive it)."""
-    model = _worker_system(system) if isinstance(system, bytes) else system
+    model = thread_copy(system) if isinstance(system, bytes) else system
     rng = np.random.default_rng([seed, index])
     x0 = model.sample_starts(1, rng)[0]
     return solve_attempt(model, index, x0, model.random_controls(rng))
@@ -172,7 +157,7 @@ def solve_attempt(
     the start, the same on every run); any other exception propagates to the caller, which
     retries the attempt.
     """
-    model = _worker_system(system) if isinstance(system, bytes) else system
+    model = thread_copy(system) if isinstance(system, bytes) else system
     start = np.array(x0, dtype=np.float64)
     began = time.perf_counter()
     try:

@@ -84,7 +84,7 @@ from mbilqr.memory.redundancy import (
     neighbours,
 )
 from mbilqr.memory.store import MemoryStore
-from mbilqr.systems import System
+from mbilqr.systems import System, on_copy
 
 __all__ = [
     "DELTAS",
@@ -247,14 +247,6 @@ def _score(
     return Score(int(result.success.sum()), int(result.held.sum()), result.n_tests)
 
 
-def _score_copy(
-    blob: bytes, memory: MemoryStore, variant: str, starts: FloatArray, steps: int | None
-) -> Score:
-    """:func:`_score` on the pickled system ``blob`` (a task of the executor)."""
-    system: System = pickle.loads(blob)
-    return _score(system, memory, variant, starts, steps)
-
-
 class _Judge:
     """Scores candidate memories on the validation starts, on the executor when given."""
 
@@ -270,13 +262,13 @@ class _Judge:
 
     def submit(self, memory: MemoryStore) -> Future[Score]:
         """The score of ``memory``: on the executor, or computed here (then already done)."""
-        args = (self.settings.variant, self.starts, self.settings.steps)
+        variant, starts, steps = self.settings.variant, self.starts, self.settings.steps
         if self.executor is not None:
             # each task simulates its own copy of the system (a System is not thread-safe)
             blob = pickle.dumps(self.system)
-            return self.executor.submit(_score_copy, blob, memory, *args)
+            return self.executor.submit(on_copy, blob, _score, memory, variant, starts, steps)
         done: Future[Score] = Future()
-        done.set_result(_score(self.system, memory, *args))
+        done.set_result(_score(self.system, memory, variant, starts, steps))
         return done
 
     def judged(self, label: str, memory: MemoryStore, score: Score) -> Candidate:
@@ -563,8 +555,9 @@ def _greedy_drop(judge: _Judge, base: _M, protected: BoolArray, units: _Units) -
     batches dropped before it), until every unit left is kept or the memory has one."""
     settings = judge.settings
     current = base
-    fixed = set(units.of(base)[protected].tolist())
-    batch = max(1, math.ceil((np.unique(units.of(base)).size - len(fixed)) / settings.batches))
+    base_labels = units.of(base)
+    fixed = set(base_labels[protected].tolist())
+    batch = max(1, math.ceil((np.unique(base_labels).size - len(fixed)) / settings.batches))
     tried: list[Candidate] = []
     log: dict[str, Any] = {"batches": [], "refused": []}
     if units.steps is not None:

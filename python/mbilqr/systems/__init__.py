@@ -9,12 +9,14 @@ files and the built-in systems.
 - :mod:`~mbilqr.systems.spec`: TOML spec files;
 - :mod:`~mbilqr.systems.builtin`: :func:`pendulum`, :func:`cartpole`, :func:`acrobot`,
   :func:`arm`;
-- :mod:`~mbilqr.systems.origin`: the system a memory names, found again.
+- :mod:`~mbilqr.systems.origin`: the system a memory names, found again;
+- :mod:`~mbilqr.systems.copies`: a system's copies for the workers of an executor.
 """
 
 from __future__ import annotations
 
 from mbilqr.systems.builtin import ASSETS, BUILTIN, acrobot, arm, cartpole, pendulum
+from mbilqr.systems.copies import on_copy, thread_copy
 from mbilqr.systems.origin import load_system
 from mbilqr.systems.system import TI_LAW, System
 
@@ -27,5 +29,7 @@ __all__ = [
     "arm",
     "cartpole",
     "load_system",
+    "on_copy",
     "pendulum",
+    "thread_copy",
 ]
