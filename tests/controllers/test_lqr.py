@@ -3,6 +3,8 @@ controllers."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -27,9 +29,15 @@ def test_the_law_is_the_clipped_linear_feedback() -> None:
     system = mbilqr.systems.cartpole()
     lqr = GoalLqr(system)
     X = system.goal + np.random.default_rng(0).normal(0, 0.3, (50, system.state_dim))
-    expected = np.clip(-(X - system.goal) @ lqr.K.T, system.lower, system.upper)
-    np.testing.assert_array_equal(lqr.batch(X), expected)
-    np.testing.assert_array_equal(lqr(X[3]), expected[3])
+    dx = X - system.goal
+    # the products summed exactly (math.fsum), then clipped
+    exact = [[-math.fsum(dx[b] * k) for k in lqr.K] for b in range(len(X))]
+    expected = np.clip(np.array(exact), system.lower, system.upper)
+    np.testing.assert_allclose(lqr.batch(X), expected, rtol=1e-14, atol=1e-15)
+    # a single step is its batch's row, bit for bit, at any batch size
+    for b in (3, 0, 49):
+        np.testing.assert_array_equal(lqr(X[b]), lqr.batch(X)[b])
+        np.testing.assert_array_equal(lqr.batch(X[b : b + 2])[0], lqr.batch(X)[b])
     np.testing.assert_allclose(lqr.value(X[3]), (X[3] - system.goal) @ lqr.P @ (X[3] - system.goal))
 
 

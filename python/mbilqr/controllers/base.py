@@ -25,7 +25,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["BaseController", "BatchController", "ControllerProtocol", "lockstep"]
+__all__ = ["BaseController", "BatchController", "ControllerProtocol", "lockstep", "rows_times"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -94,6 +94,18 @@ class BatchController(BaseController):
         """The control (m,) of one state (n,): ``batch(x[None])[0]``."""
         u: FloatArray = self.batch(np.asarray(x, dtype=np.float64)[None])[0]
         return u
+
+
+def rows_times(X: FloatArray, W: FloatArray) -> FloatArray:
+    """``X W`` for a batch of rows ``X`` (B, k) and ``W`` (k, c), ``y_bj = sum_i x_bi w_ij``,
+    each row's result the same bits whatever the batch around it, so that a
+    :class:`BatchController`'s single step is exactly its batch's row. ``X @ W`` does not
+    promise that: BLAS picks its kernel, and with it the order of the sums, by the batch's
+    size (OpenBLAS forwards a one-row product to ``gemv``). ``np.einsum`` without ``optimize``
+    runs numpy's own loops, in an order set by the operands' layouts, not by B; ``W`` is made
+    C-contiguous so that its layout is always the same."""
+    y: FloatArray = np.einsum("bi,ij->bj", X, np.ascontiguousarray(W))
+    return y
 
 
 def lockstep(controller: ControllerProtocol, runs: int) -> Callable[[FloatArray], Any]:

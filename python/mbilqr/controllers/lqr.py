@@ -20,7 +20,7 @@ import numpy.typing as npt
 
 from mbilqr._core import solve_dare
 from mbilqr.checks import positive
-from mbilqr.controllers.base import BaseController, BatchController, ControllerProtocol
+from mbilqr.controllers.base import BaseController, BatchController, ControllerProtocol, rows_times
 from mbilqr.errors import InvalidArgumentError
 from mbilqr.systems import System
 
@@ -49,7 +49,7 @@ class GoalLqr(BatchController):
     def batch(self, X: npt.ArrayLike, /) -> FloatArray:
         """The controls (B, m) for states (B, n)."""
         dx = np.asarray(X, dtype=np.float64) - self.goal
-        U: FloatArray = np.clip(-dx @ self.K.T, self.lower, self.upper)
+        U: FloatArray = np.clip(-rows_times(dx, self.K.T), self.lower, self.upper)
         return U
 
     def value(self, X: npt.ArrayLike) -> FloatArray:

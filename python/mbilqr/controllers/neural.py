@@ -28,7 +28,7 @@ import numpy.typing as npt
 
 from mbilqr.checks import count
 from mbilqr.checks import seed as check_seed
-from mbilqr.controllers.base import BatchController, ControllerProtocol
+from mbilqr.controllers.base import BatchController, ControllerProtocol, rows_times
 from mbilqr.controllers.mpc import memory_rollout
 from mbilqr.errors import CorruptFileError, ShapeError
 from mbilqr.systems import System
@@ -65,8 +65,8 @@ class MlpPolicy(BatchController):
         """The controls (B, m) for states (B, n)."""
         h = (np.asarray(X, dtype=np.float64) - self.mean) / self.std
         for w, b in zip(self.weights[:-1], self.biases[:-1], strict=True):
-            h = np.tanh(h @ w + b)
-        y = h @ self.weights[-1] + self.biases[-1]
+            h = np.tanh(rows_times(h, w) + b)
+        y = rows_times(h, self.weights[-1]) + self.biases[-1]
         U: FloatArray = np.clip(
             self.lower + 0.5 * (self.upper - self.lower) * (1.0 + y), self.lower, self.upper
         )
