@@ -315,20 +315,27 @@ pub(crate) fn symmetrize_into(m: &[f64], n: usize, out: &mut [f64]) {
     }
 }
 
-/// `M <- (M + M') / 2`: `m_ij = m_ji = (m_ij + m_ji) / 2` for `i < j`, row i's upper part
-/// against column i of the rows below it, by slices (no index arithmetic to bounds-check).
+/// `f(&mut m_ij, &mut m_ji)` for every `i < j`: row i's upper part against column i of the
+/// rows below it, by slices (no index arithmetic to bounds-check).
 #[inline(always)]
-pub(crate) fn symmetrize_in_place(m: &mut [f64], n: usize) {
+fn for_each_mirrored_pair(m: &mut [f64], n: usize, mut f: impl FnMut(&mut f64, &mut f64)) {
     let m = &mut m[..n * n];
     for i in 0..n {
         let (top, below) = m.split_at_mut((i + 1) * n);
         let upper = &mut top[i * n + i + 1..];
         for (mij, row_j) in upper.iter_mut().zip(below.chunks_exact_mut(n)) {
-            let s = 0.5 * (*mij + row_j[i]);
-            *mij = s;
-            row_j[i] = s;
+            f(mij, &mut row_j[i]);
         }
     }
+}
+
+/// `M <- (M + M') / 2`: `m_ij = m_ji = (m_ij + m_ji) / 2` for `i < j`.
+#[inline(always)]
+pub(crate) fn symmetrize_in_place(m: &mut [f64], n: usize) {
+    for_each_mirrored_pair(m, n, |upper, lower| {
+        let s = 0.5 * (*upper + *lower);
+        (*upper, *lower) = (s, s);
+    });
 }
 
 /// The lower triangle of `(L + L') / 2` into `out`: `out_ij = (l_ij + l_ji) / 2` for `j < i`,
@@ -347,14 +354,7 @@ pub(crate) fn symmetric_part_lower(out: &mut [f64], l: &[f64], n: usize) {
 /// `m_ij <- m_ji` for `i < j`: the upper triangle becomes the transpose of the lower one.
 #[inline(always)]
 pub(crate) fn mirror_lower_in_place(m: &mut [f64], n: usize) {
-    let m = &mut m[..n * n];
-    for i in 0..n {
-        let (top, below) = m.split_at_mut((i + 1) * n);
-        let upper = &mut top[i * n + i + 1..];
-        for (mij, row_j) in upper.iter_mut().zip(below.chunks_exact(n)) {
-            *mij = row_j[i];
-        }
-    }
+    for_each_mirrored_pair(m, n, |upper, lower| *upper = *lower);
 }
 
 #[cfg(test)]
