@@ -6,7 +6,9 @@
 //! `u_k = clip(ū_k + α k_k + K_k (x_k - x̄_k))` over `α ∈ {1, ..., 10^-3}`. A step is accepted
 //! only if it lowers the true cost, so the cost never increases. `μ` follows Tassa's schedule:
 //! `δ ← max(f, δf), μ ← max(μ_min, μδ)` on failure, `δ ← min(1/f, δ/f), μ ← μδ` (or 0 below
-//! `μ_min`) on success.
+//! `μ_min`) on success. An iteration whose feed-forward `k` is zero at every step has
+//! converged without a line search: the nominal then solves every step's box-QP, whatever `μ`
+//! (online MPC meets this whenever its whole plan is saturated).
 //!
 //! After the loop, one more backward pass at the final trajectory gives the gains `K_k` that
 //! belong to it (unless [`SolveOptions::final_gains`] is off, as online MPC wants). [`Ilqr::solve`] can also return the paper's time-independent gains
@@ -113,7 +115,8 @@ pub struct IlqrOptions {
     pub max_iter: usize,
     /// Converged when an accepted step lowers the cost by less than `tol * |J|`.
     pub tol: f64,
-    /// Converged when `mean_k max_i |k_ki| / (|u_ki| + 1) < grad_tol` (and `μ < 1e-5`).
+    /// Converged when `mean_k max_i |k_ki| / (|u_ki| + 1) < grad_tol` (and `μ < 1e-5`), or
+    /// is 0 (at any `μ`: the nominal is then the box-QP's optimum at every step).
     pub grad_tol: f64,
     /// The initial regularization `μ`.
     pub mu_init: f64,
@@ -615,7 +618,11 @@ impl<'p, D: Dynamics + ?Sized> Run<'p, D> {
             return Ok(Step::PassFailed);
         }
         let opts = &self.problem.options;
-        if self.feedforward_norm() < opts.grad_tol && self.mu < 1e-5 {
+        let norm = self.feedforward_norm();
+        // `k = 0` solves the box-QP for every μ (its KKT conditions, `Q_u,i = 0` or `u_i` at a
+        // bound that `Q_u,i` pushes against, do not involve the Hessian): the line search
+        // could only roll out the nominal again, and a larger μ would change nothing.
+        if norm == 0.0 || (norm < opts.grad_tol && self.mu < 1e-5) {
             self.decrease_mu();
             return Ok(Step::Converged);
         }
@@ -978,6 +985,72 @@ mod tests {
         ) -> Result<()> {
             self.0 += 1;
             DoubleIntegrator.linearize(xs, us, a, b)
+        }
+    }
+
+    /// [`DoubleIntegrator`] counting its rollouts.
+    struct CountingRollouts(usize);
+
+    impl Dynamics for CountingRollouts {
+        fn state_dim(&self) -> usize {
+            2
+        }
+        fn control_dim(&self) -> usize {
+            1
+        }
+        fn rollout(&mut self, x0: &[f64], us: &[f64], xs: &mut [f64]) -> Result<()> {
+            self.0 += 1;
+            DoubleIntegrator.rollout(x0, us, xs)
+        }
+        fn linearize(
+            &mut self,
+            xs: &[f64],
+            us: &[f64],
+            a: &mut [f64],
+            b: &mut [f64],
+        ) -> Result<()> {
+            DoubleIntegrator.linearize(xs, us, a, b)
+        }
+    }
+
+    #[test]
+    fn a_saturated_plan_that_solves_every_box_qp_converges_without_a_line_search() {
+        // Far from a goal of position 0 and velocity -10 with |u| <= 0.1, every control of the
+        // optimum is at the lower bound, which the cost pushes against; from there k = 0,
+        // whatever mu (mu_init 1 is not below 1e-5).
+        let (x0, h) = ([10.0, 0.0], 10);
+        let eye = [1.0, 0.0, 0.0, 1.0];
+        let cost = QuadraticCost::new(
+            &eye,
+            &[0.1],
+            &[100.0, 0.0, 0.0, 100.0],
+            vec![0.0, -10.0],
+            None,
+        )
+        .unwrap();
+        let p = Ilqr::new(
+            cost,
+            Some(vec![-0.1]),
+            Some(vec![0.1]),
+            IlqrOptions::default(),
+        )
+        .unwrap();
+        let plan = vec![-0.1; h];
+        let mut dynamics = CountingRollouts(0);
+        let sol = p.solve(&mut dynamics, &x0, &plan, false).unwrap();
+        assert!(sol.converged && sol.iterations == 1 && sol.mu < 1.0);
+        assert_eq!((sol.us, dynamics.0), (plan.clone(), 1));
+        // The oracle: the KKT conditions by central differences of the simulated cost, dJ/du_k
+        // > 0 at the lower bound for every k (the cost rises into the box).
+        let cost = |us: &[f64]| {
+            let mut xs = vec![0.0; 2 * (h + 1)];
+            DoubleIntegrator.rollout(&x0, us, &mut xs).unwrap();
+            p.cost().total(&xs, us).unwrap()
+        };
+        for k in 0..h {
+            let (mut up, mut down) = (plan.clone(), plan.clone());
+            (up[k], down[k]) = (plan[k] + 1e-4, plan[k] - 1e-4);
+            assert!(cost(&up) - cost(&down) > 0.0, "step {k}");
         }
     }
 
