@@ -963,8 +963,12 @@ mod tests {
         ));
     }
 
-    /// [`DoubleIntegrator`] counting its linearizations.
-    struct Counting(usize);
+    /// [`DoubleIntegrator`] counting its linearizations and its rollouts.
+    #[derive(Default)]
+    struct Counting {
+        linearizations: usize,
+        rollouts: usize,
+    }
 
     impl Dynamics for Counting {
         fn state_dim(&self) -> usize {
@@ -974,6 +978,7 @@ mod tests {
             1
         }
         fn rollout(&mut self, x0: &[f64], us: &[f64], xs: &mut [f64]) -> Result<()> {
+            self.rollouts += 1;
             DoubleIntegrator.rollout(x0, us, xs)
         }
         fn linearize(
@@ -983,32 +988,7 @@ mod tests {
             a: &mut [f64],
             b: &mut [f64],
         ) -> Result<()> {
-            self.0 += 1;
-            DoubleIntegrator.linearize(xs, us, a, b)
-        }
-    }
-
-    /// [`DoubleIntegrator`] counting its rollouts.
-    struct CountingRollouts(usize);
-
-    impl Dynamics for CountingRollouts {
-        fn state_dim(&self) -> usize {
-            2
-        }
-        fn control_dim(&self) -> usize {
-            1
-        }
-        fn rollout(&mut self, x0: &[f64], us: &[f64], xs: &mut [f64]) -> Result<()> {
-            self.0 += 1;
-            DoubleIntegrator.rollout(x0, us, xs)
-        }
-        fn linearize(
-            &mut self,
-            xs: &[f64],
-            us: &[f64],
-            a: &mut [f64],
-            b: &mut [f64],
-        ) -> Result<()> {
+            self.linearizations += 1;
             DoubleIntegrator.linearize(xs, us, a, b)
         }
     }
@@ -1036,10 +1016,10 @@ mod tests {
         )
         .unwrap();
         let plan = vec![-0.1; h];
-        let mut dynamics = CountingRollouts(0);
+        let mut dynamics = Counting::default();
         let sol = p.solve(&mut dynamics, &x0, &plan, false).unwrap();
         assert!(sol.converged && sol.iterations == 1 && sol.mu < 1.0);
-        assert_eq!((sol.us, dynamics.0), (plan.clone(), 1));
+        assert_eq!((sol.us, dynamics.rollouts), (plan.clone(), 1));
         // The oracle: the KKT conditions by central differences of the simulated cost, dJ/du_k
         // > 0 at the lower bound for every k (the cost rises into the box).
         let cost = |us: &[f64]| {
@@ -1070,12 +1050,12 @@ mod tests {
             };
             let p =
                 Ilqr::new(p.cost().clone(), Some(vec![-1.0]), Some(vec![1.0]), options).unwrap();
-            let (mut full, mut short) = (Counting(0), Counting(0));
+            let (mut full, mut short) = (Counting::default(), Counting::default());
             let a = p.solve(&mut full, &[1.0, 0.0], &[0.0; 30], false).unwrap();
             let b = p
                 .solve_with(&mut short, &[1.0, 0.0], &[0.0; 30], &quick)
                 .unwrap();
-            assert_eq!((full.0, short.0), (k + 1, k));
+            assert_eq!((full.linearizations, short.linearizations), (k + 1, k));
             assert_eq!((a.us, a.xs, a.cost_history), (b.us, b.xs, b.cost_history));
         }
     }
