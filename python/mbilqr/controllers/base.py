@@ -100,10 +100,11 @@ def rows_times(X: FloatArray, W: FloatArray) -> FloatArray:
     """``X W`` for a batch of rows ``X`` (B, k) and ``W`` (k, c), ``y_bj = sum_i x_bi w_ij``,
     each row's result the same bits whatever the batch around it, so that a
     :class:`BatchController`'s single step is exactly its batch's row. ``X @ W`` does not
-    promise that: BLAS picks its kernel, and with it the order of the sums, by the batch's
-    size (OpenBLAS forwards a one-row product to ``gemv``). ``np.einsum`` without ``optimize``
-    runs numpy's own loops, in an order set by the operands' layouts, not by B; ``W`` is made
-    C-contiguous so that its layout is always the same."""
+    promise that: BLAS may pick its kernel, and with it the order of the sums, by the batch's
+    size (with numpy's OpenBLAS 0.3.31 on an AVX2 machine, rows of one batch differed in the
+    last bit from the same rows alone). ``np.einsum`` without ``optimize`` runs numpy's own
+    loops, in an order set by the operands' layouts, not by B; ``W`` is made C-contiguous so
+    that its layout is always the same."""
     y: FloatArray = np.einsum("bi,ij->bj", X, np.ascontiguousarray(W))
     return y
 
