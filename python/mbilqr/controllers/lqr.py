@@ -43,13 +43,14 @@ class GoalLqr(BatchController):
 
     def __init__(self, system: System) -> None:
         _, _, self.P, self.K = goal_linearization(system)
+        self._gains_t = np.ascontiguousarray(self.K.T)  # K' for rows_times, laid out once
         self.goal = system.goal.copy()
         self.lower, self.upper = system.lower.copy(), system.upper.copy()
 
     def batch(self, X: npt.ArrayLike, /) -> FloatArray:
         """The controls (B, m) for states (B, n)."""
         dx = np.asarray(X, dtype=np.float64) - self.goal
-        U: FloatArray = np.clip(-rows_times(dx, self.K.T), self.lower, self.upper)
+        U: FloatArray = np.clip(-rows_times(dx, self._gains_t), self.lower, self.upper)
         return U
 
     def value(self, X: npt.ArrayLike) -> FloatArray:
