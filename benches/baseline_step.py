@@ -44,9 +44,10 @@ def main() -> None:
             max_iter=20,
             seed=0,
         )
+    cartpole = mbilqr.systems.cartpole()
     cases = [
         ("GoalLqr, pendulum", GoalLqr(pendulum), pendulum),
-        ("GoalLqr, cartpole", GoalLqr(mbilqr.systems.cartpole()), mbilqr.systems.cartpole()),
+        ("GoalLqr, cartpole", GoalLqr(cartpole), cartpole),
         ("MLP (64, 64), pendulum", mlp, pendulum),
     ]
     for name, controller, system in cases:
