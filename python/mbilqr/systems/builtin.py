@@ -1,5 +1,6 @@
-"""The built-in systems: the paper's torque-limited pendulum, a cart-pole, an acrobot and a
-fully actuated two-link arm (two controls).
+"""The built-in systems: the paper's torque-limited pendulum, a cart-pole, an acrobot, a
+fully actuated two-link arm (two controls), and the RealAIGym benchmark's acrobot and pendubot
+(:mod:`mbilqr.systems.realaigym`).
 
 Each function returns a fresh :class:`mbilqr.System` over an MJCF model shipped in
 ``mbilqr/systems/assets``. docs/systems.md gives their costs, start regions, timesteps and the
@@ -11,6 +12,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from mbilqr.systems.realaigym import realaigym_acrobot, realaigym_pendubot
 from mbilqr.systems.system import System
 
 __all__ = ["ASSETS", "BUILTIN", "acrobot", "arm", "cartpole", "pendulum"]
@@ -136,5 +138,7 @@ BUILTIN = {
     "cartpole": cartpole,
     "acrobot": acrobot,
     "arm": arm,
+    "realaigym-acrobot": realaigym_acrobot,
+    "realaigym-pendubot": realaigym_pendubot,
 }
 """The built-in systems by name."""

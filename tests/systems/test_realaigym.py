@@ -1,0 +1,148 @@
+"""The RealAIGym double pendulum: the MuJoCo models of the acrobot and the pendubot against the
+NumPy plant of the benchmark's manipulator equations, and that plant against a per-run solve of
+the same equations written out here with the friction and motor-inertia terms."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco  # type: ignore[import-untyped]
+import numpy as np
+import pytest
+
+from mbilqr import systems
+from mbilqr.errors import InvalidArgumentError, ShapeError
+from mbilqr.systems import realaigym as rg
+
+
+def _mj_run(robot: str, x0: np.ndarray, torques: np.ndarray) -> np.ndarray:
+    """The (qpos, qvel) after each step of plain ``mj_step`` on the robot's MJCF (RK4, 2 ms)."""
+    model = mujoco.MjModel.from_xml_path(str(systems.ASSETS / f"realaigym_{robot}.xml"))
+    data = mujoco.MjData(model)
+    data.qpos[:], data.qvel[:] = x0[:2], x0[2:]
+    out = []
+    for u in torques:
+        data.ctrl[0] = u
+        mujoco.mj_step(model, data)
+        out.append(np.concatenate((data.qpos, data.qvel)))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("robot", rg.ROBOTS)
+def test_the_mjcf_is_the_benchmark_plant_to_1e_9_over_a_second(robot: str) -> None:
+    rng = np.random.default_rng(20261223)
+    starts = np.column_stack((rng.uniform(-math.pi, math.pi, (20, 2)), rng.uniform(-5, 5, (20, 2))))
+    torques = rng.uniform(-rg.TORQUE_LIMIT, rg.TORQUE_LIMIT, (20, 500))
+    plant = rg.Plant(robot, batch=20)
+    x = starts.copy()
+    worst = 0.0
+    mj = np.array([_mj_run(robot, starts[i], torques[i]) for i in range(20)])
+    for n in range(500):
+        # the passive joint's torque is given as well: the actuation matrix must drop it
+        x = plant.step(x, np.column_stack((torques[:, n], torques[:, n])))
+        worst = max(worst, float(np.abs(x - mj[:, n]).max()))
+    assert worst <= 1e-9
+
+
+def _acceleration(p: rg.Parameters, robot: str, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """qdd of one state from ``M qdd = G + D tau - C qd - F``, M, C, G, F written entry by
+    entry and solved with numpy.linalg.solve."""
+    q1, q2, v1, v2 = x
+    h = p.m2 * p.l1 * p.r2
+    M = np.array(
+        [
+            [
+                p.I1 + p.I2 + p.m2 * p.l1**2 + 2 * h * math.cos(q2) + p.gr**2 * p.Ir + p.Ir,
+                p.I2 + h * math.cos(q2) - p.gr * p.Ir,
+            ],
+            [p.I2 + h * math.cos(q2) - p.gr * p.Ir, p.I2 + p.gr**2 * p.Ir],
+        ]
+    )
+    C = np.array([[-2 * h * math.sin(q2) * v2, -h * math.sin(q2) * v2], [h * math.sin(q2) * v1, 0]])
+    G = np.array(
+        [
+            -p.m1 * p.g * p.r1 * math.sin(q1)
+            - p.m2 * p.g * (p.l1 * math.sin(q1) + p.r2 * math.sin(q1 + q2)),
+            -p.m2 * p.g * p.r2 * math.sin(q1 + q2),
+        ]
+    )
+    F = np.array([p.b1 * v1 + p.cf1 * math.atan(100 * v1), p.b2 * v2 + p.cf2 * math.atan(100 * v2)])
+    D = np.diag([0.0, 1.0]) if robot == "acrobot" else np.diag([1.0, 0.0])
+    return np.asarray(np.linalg.solve(M, G + D @ tau - C @ np.array([v1, v2]) - F))
+
+
+@pytest.mark.parametrize("robot", rg.ROBOTS)
+def test_the_plant_solves_the_manipulator_equations_with_friction_and_motor_inertia(
+    robot: str,
+) -> None:
+    rng = np.random.default_rng(7)
+    params = [
+        rg.Parameters(
+            **{
+                **rg.NOMINAL.to_dict(),
+                "b1": rng.uniform(-0.1, 0.1),
+                "b2": rng.uniform(-0.1, 0.1),
+                "cf1": rng.uniform(-0.2, 0.2),
+                "cf2": rng.uniform(-0.2, 0.2),
+                "Ir": rng.uniform(0, 1e-4),
+                "m2": rg.NOMINAL.m2 * rng.uniform(0.75, 1.25),
+            }
+        )
+        for _ in range(8)
+    ]
+    plant = rg.Plant(robot, params)
+    X = np.column_stack((rng.uniform(-4, 4, (8, 2)), rng.uniform(-8, 8, (8, 2))))
+    tau = rng.uniform(-6, 6, (8, 2))
+    expected = np.array([_acceleration(params[i], robot, X[i], tau[i]) for i in range(8)])
+    np.testing.assert_allclose(plant.acceleration(X, tau), expected, rtol=1e-12, atol=1e-12)
+
+
+def test_rk4_of_the_plant_is_the_classical_scheme() -> None:
+    plant = rg.Plant("acrobot")
+    x = np.array([[0.3, -0.2, 1.0, -2.0]])
+    tau = np.array([[0.0, 2.5]])
+    dt = 0.002
+    f = lambda s: plant.derivative(s, tau)  # noqa: E731
+    k1 = f(x)
+    k2 = f(x + dt / 2 * k1)
+    k3 = f(x + dt / 2 * k2)
+    k4 = f(x + dt * k3)
+    np.testing.assert_array_equal(plant.step(x, tau), x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+
+
+def test_the_height_is_the_end_effectors() -> None:
+    q = np.array([[math.pi, 0.0], [0.0, 0.0], [math.pi / 2, -math.pi / 2]])
+    np.testing.assert_allclose(rg.end_effector_height(q), [0.5, -0.5, -0.3], atol=1e-15)
+    np.testing.assert_allclose(
+        rg.Plant("pendubot", batch=3).height(np.column_stack((q, np.zeros((3, 2))))),
+        [0.5, -0.5, -0.3],
+        atol=1e-15,
+    )
+
+
+@pytest.mark.parametrize("robot", rg.ROBOTS)
+def test_the_builtin_systems_plan_on_the_same_model(robot: str) -> None:
+    system = systems.BUILTIN[f"realaigym-{robot}"]()
+    assert system.timestep == rg.PLANNING_DT
+    assert system.origin == f"builtin:realaigym-{robot}"
+    assert system.control_dim == 1
+    assert system.lower.tolist() == [-6.0] and system.upper.tolist() == [6.0]
+    names = system.joint_names
+    driven = int(system.model.actuator_trnid[0, 0])
+    assert names[driven] == ("elbow" if robot == "acrobot" else "shoulder")
+    np.testing.assert_allclose(
+        system.to_features(np.array([math.pi, 0.0]), np.zeros(2)), system.goal, atol=1e-15
+    )
+
+
+def test_bad_parameters_and_shapes_are_refused() -> None:
+    with pytest.raises(InvalidArgumentError):
+        rg.Parameters(**{**rg.NOMINAL.to_dict(), "m1": -1.0})
+    with pytest.raises(InvalidArgumentError):
+        rg.Parameters(**{**rg.NOMINAL.to_dict(), "b1": float("nan")})
+    with pytest.raises(InvalidArgumentError):
+        rg.Plant("cartpole")
+    with pytest.raises(ShapeError):
+        rg.Plant("acrobot", batch=2).step(np.zeros((3, 4)), np.zeros((3, 2)))
+    with pytest.raises(InvalidArgumentError):
+        rg.NOMINAL.scaled("mass", 1.1)
