@@ -20,6 +20,7 @@ from mbilqr.cli.evaluate import add_evaluate
 from mbilqr.cli.grow import add_grow
 from mbilqr.cli.info import add_info
 from mbilqr.cli.prune import add_prune
+from mbilqr.cli.realaigym import add_realaigym
 from mbilqr.cli.render import add_render
 from mbilqr.cli.reproduce import add_reproduce
 from mbilqr.cli.types import Parser, Subparsers
@@ -39,6 +40,7 @@ SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
     add_prune,
     add_compare,
     add_render,
+    add_realaigym,
     add_info,
 ]
 

@@ -8,6 +8,7 @@ memory (:mod:`~mbilqr.controllers.mpc`), and an MLP fitted to a memory, with one
 from __future__ import annotations
 
 from mbilqr.controllers.base import BaseController, BatchController, ControllerProtocol, lockstep
+from mbilqr.controllers.double_pendulum import DoublePendulumController
 from mbilqr.controllers.energy import CartPoleSwingUp, PendulumSwingUp, pole_parameters, swing_up
 from mbilqr.controllers.lqr import BasinSwitch, GoalLqr, UprightSwitch, goal_linearization
 from mbilqr.controllers.memory import KERNELS, SELECTIONS, VARIANTS, MemoryController
@@ -23,6 +24,7 @@ __all__ = [
     "BatchController",
     "CartPoleSwingUp",
     "ControllerProtocol",
+    "DoublePendulumController",
     "GoalLqr",
     "IlqrExpert",
     "IlqrMpc",

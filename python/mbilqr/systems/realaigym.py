@@ -139,6 +139,8 @@ class Plant:
         robot: ``"acrobot"`` or ``"pendubot"`` (which joint the torque reaches).
         parameters: one :class:`Parameters` for every copy, or a sequence of B of them.
         batch: the number of copies when ``parameters`` is a single value.
+        both_driven: the actuation matrix is the identity instead of the robot's (the
+            benchmark's global-policy protocol simulates its resets on such a plant).
     """
 
     def __init__(
@@ -146,6 +148,8 @@ class Plant:
         robot: str,
         parameters: Parameters | list[Parameters] | tuple[Parameters, ...] = NOMINAL,
         batch: int = 1,
+        *,
+        both_driven: bool = False,
     ) -> None:
         if robot not in ROBOTS:
             raise InvalidArgumentError(f"robot must be one of {ROBOTS}, got {robot!r}")
@@ -155,7 +159,11 @@ class Plant:
         self.robot = robot
         self.batch = len(rows)
         self.actuation: FloatArray = (
-            np.array([0.0, 1.0]) if robot == "acrobot" else np.array([1.0, 0.0])
+            np.ones(2)
+            if both_driven
+            else np.array([0.0, 1.0])
+            if robot == "acrobot"
+            else np.array([1.0, 0.0])
         )
         column = {f.name: np.array([getattr(p, f.name) for p in rows]) for f in fields(Parameters)}
         p = column
@@ -240,12 +248,12 @@ def _system(robot: str, timestep: float, **task: Any) -> System:
     settings: dict[str, Any] = {
         "angle_joints": ["shoulder", "elbow"],
         "goal": [0.0, -1.0, 0.0, 1.0, 0.0, 0.0],
-        "Q": [10.0, 10.0, 10.0, 10.0, 0.1, 0.1],
-        "R": [0.1],
-        "Qf": [1000.0, 1000.0, 1000.0, 1000.0, 10.0, 10.0],
-        "horizon": 200,
-        "iterations": 100,
-        "eps": 0.2,
+        "Q": [1.0, 1.0, 1.0, 1.0, 0.1, 0.1],
+        "R": [0.01],
+        "Qf": [1000.0] * 6,
+        "horizon": 300,
+        "iterations": 300,
+        "eps": 0.4,
         "start_low": [-math.pi, -math.pi, -1.0, -1.0],
         "start_high": [math.pi, math.pi, 1.0, 1.0],
     }
@@ -264,9 +272,10 @@ def realaigym_acrobot() -> System:
     passive) planned at :data:`PLANNING_DT` with MuJoCo's RK4.
 
     Features ``[sin q1, cos q1, sin q2, cos q2, qd1, qd2]``, goal ``[0, -1, 0, 1, 0, 0]``
-    (upright at rest), ``Q = diag(10, 10, 10, 10, 0.1, 0.1)``, ``R = 0.1``,
-    ``Qf = diag(1000, 1000, 1000, 1000, 10, 10)``, H = 200 (2 s), 100 iterations, eps = 0.2;
-    starts: both angles over the full circle, velocities in [-1, 1] rad/s. The MJCF itself
+    (upright at rest), ``Q = diag(1, 1, 1, 1, 0.1, 0.1)``, ``R = 0.01``, ``Qf = 1000 I``,
+    H = 300 (3 s), 300 iterations, eps = 0.4 (the arena hands the goal to the LQR, whose
+    basin holds these ends); starts: both angles over the full circle, velocities in
+    [-1, 1] rad/s. The MJCF itself
     runs the benchmark's RK4 at 0.002 s (``System(ASSETS / "realaigym_acrobot.xml", ...)``)."""
     return _system("acrobot", PLANNING_DT)
 

@@ -1,0 +1,237 @@
+"""A mbilqr controller behind the RealAIGym double-pendulum controller interface.
+
+The benchmark's simulator and scripts hand a controller the state ``x = [q1, q2, qd1, qd2]``
+(q1 from hanging down, q2 relative to link 1) and the time, and take two torques back. This
+adapter maps the state to the system's features ``phi(x) = [sin q1, cos q1, sin q2, cos q2,
+qd1, qd2]``, applies the feature-space law ``pi`` and returns
+
+    u_n = u_{n-1} + a (pi(phi(x_n)) - u_{n-1})      (a = 1: no filter, u_{-1} = 0)
+
+on the driven joint and exactly 0 on the passive one. The law is the arena's composition of a
+memory's controller (:func:`arena_law`): the LQR at the goal where its cost-to-go is below
+``rho``, the memory's law elsewhere.
+
+It offers both of the benchmark's call conventions, duck-typed (their package is not a
+dependency): ``get_control_output(x, t)``, ``init()``, ``reset()``, ``save(dir)`` for their
+simulator and benchmarker, the underscore forms ``get_control_output_``, ``init_``,
+``reset_``, ``save_`` and ``set_goal``, ``set_start``, ``set_parameters`` for their
+global-policy wrapper; and ``start(runs)``, ``act(X, t)`` for mbilqr's own lockstep runs of
+many episodes (:mod:`mbilqr.experiments.realaigym`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from mbilqr import _core
+from mbilqr.checks import finite, positive
+from mbilqr.controllers.base import ControllerProtocol
+from mbilqr.controllers.lqr import BasinSwitch, GoalLqr
+from mbilqr.errors import InvalidArgumentError, NonFiniteError, ShapeError, SystemMismatchError
+from mbilqr.systems import System, load_system
+
+__all__ = ["ARENA_DEFAULTS", "AngleBasinSwitch", "DoublePendulumController", "arena_law"]
+
+FloatArray = npt.NDArray[np.float64]
+
+ARENA_DEFAULTS: dict[str, Any] = {
+    "variant": "C-TI-FF",
+    "k": 1,
+    "selection": "nearest",
+    "rho": None,
+    "filter": 1.0,
+}
+"""How a memory is run in the arena unless its ``meta["realaigym"]`` says otherwise: the
+memory's ``variant``, ``k`` neighbours and ``selection``; ``rho`` the goal LQR's switching
+level (None: no switch); ``filter`` the output filter's gain ``a`` (1: none)."""
+
+
+class AngleBasinSwitch(BasinSwitch):
+    """``lqr(x)`` where the goal LQR's cost-to-go in wrapped angle coordinates,
+    ``V(d) = d' T'PT d`` with ``d = (wrap(q1 - pi), wrap(q2), qd1, qd2)`` and ``T`` the
+    features' Jacobian at the goal, is at most ``rho``; ``outer(x)`` elsewhere. (The feature
+    form ``(x - x_G)' P (x - x_G)`` sees a state hanging down as close: ``P`` is small along
+    ``cos q``, to which the linearization is blind.)"""
+
+    def __init__(self, lqr: GoalLqr, rho: float, outer: ControllerProtocol) -> None:
+        super().__init__(lqr, rho, outer)
+        jacobian = np.zeros((6, 4))
+        jacobian[0, 0], jacobian[2, 1], jacobian[4, 2], jacobian[5, 3] = -1.0, 1.0, 1.0, 1.0
+        self._p = jacobian.T @ lqr.P @ jacobian
+
+    def inside(self, X: FloatArray) -> npt.NDArray[np.bool_]:
+        """Where the LQR applies: ``V(d) <= rho`` for feature states (B, 6)."""
+        d = np.column_stack(
+            (np.arctan2(-X[:, 0], -X[:, 1]), np.arctan2(X[:, 2], X[:, 3]), X[:, 4], X[:, 5])
+        )
+        inside: npt.NDArray[np.bool_] = np.einsum("bi,ij,bj->b", d, self._p, d) <= self.rho
+        return inside
+
+    def fresh(self) -> AngleBasinSwitch:
+        """The same switch over a fresh copy of the outer controller."""
+        outer: Any = self.outer.fresh()
+        return AngleBasinSwitch(self.lqr, self.rho, outer)
+
+
+def arena_law(memory: _core.Memory, system: System, settings: dict[str, Any]) -> ControllerProtocol:
+    """The feature-space law of ``settings`` (keys of :data:`ARENA_DEFAULTS`) over ``memory``:
+    its controller, inside an :class:`AngleBasinSwitch` to the goal LQR when ``rho`` is
+    set."""
+    unknown = set(settings) - set(ARENA_DEFAULTS) - {"robot"}
+    if unknown:
+        raise InvalidArgumentError(f"unknown arena settings {sorted(unknown)}")
+    merged = {**ARENA_DEFAULTS, **settings}
+    law: ControllerProtocol = memory.controller(
+        merged["variant"], merged["k"], selection=merged["selection"]
+    )
+    if merged["rho"] is not None:
+        law = AngleBasinSwitch(GoalLqr(system), positive("rho", merged["rho"]), law)
+    return law
+
+
+class DoublePendulumController:
+    """The RealAIGym interface over a feature-space law of ``system`` (module docs).
+
+    Args:
+        law: a controller of ``system``'s features with one control (the driven torque).
+        system: the system the law was made for: a double pendulum with two angle joints and
+            one actuator (which joint it drives makes the robot).
+        filter: the output filter's gain ``a`` in (0, 1]; 1 passes the law through.
+        settings: what :meth:`save` records besides the filter (the arena settings of a
+            loaded memory).
+    """
+
+    def __init__(
+        self,
+        law: ControllerProtocol,
+        system: System,
+        *,
+        filter: float = 1.0,
+        settings: dict[str, Any] | None = None,
+    ) -> None:
+        if system.state_dim != 6 or system.control_dim != 1 or len(system.angle_joints) != 2:
+            raise InvalidArgumentError(
+                f"a double pendulum has features [sin q1, cos q1, sin q2, cos q2, qd1, qd2] and "
+                f"one control; {system.name!r} has {system.feature_names} and "
+                f"{system.control_dim} controls"
+            )
+        gain = positive("filter", filter)
+        if gain > 1:
+            raise InvalidArgumentError(f"filter must be in (0, 1], got {filter!r}")
+        self.law, self.system, self.filter = law, system, gain
+        self.driven = int(system.model.actuator_trnid[0, 0])
+        self.robot = "acrobot" if self.driven == 1 else "pendubot"
+        self.settings = dict(settings or {})
+        self.goal: FloatArray = np.array([math.pi, 0.0, 0.0, 0.0])
+        self._last = np.zeros((1, 2))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> DoublePendulumController:
+        """The controller of a memory file exactly as ``mbilqr realaigym score`` runs it: the
+        system the memory records, the variant, neighbours, goal switch and filter of its
+        ``meta["realaigym"]`` (:data:`ARENA_DEFAULTS` for a memory without it).
+        SystemMismatchError when the recorded system's settings have changed."""
+        memory = _core.Memory.load(path)
+        meta = json.loads(memory.meta_json)
+        system = load_system(str(meta.get("origin", "")))
+        recorded = meta.get("build", {}).get("settings")
+        if recorded is not None and recorded != json.loads(json.dumps(system.settings())):
+            raise SystemMismatchError(
+                f"{path} was built on another version of {system.name!r}; rebuild it"
+            )
+        settings = dict(meta.get("realaigym", {}))
+        settings.pop("robot", None)
+        gain = float(settings.pop("filter", ARENA_DEFAULTS["filter"]))
+        return cls(arena_law(memory, system, settings), system, filter=gain, settings=settings)
+
+    # -- mbilqr's lockstep runs -------------------------------------------------------------
+
+    def start(self, runs: int) -> None:
+        """Forgets the filter state and sizes it for ``runs`` runs in lockstep."""
+        self._last = np.zeros((runs, 2))
+
+    def act(self, X: npt.ArrayLike, t: float = 0.0) -> FloatArray:
+        """The torques (B, 2) for states (B, 4) of B runs in lockstep (module docs);
+        NonFiniteError when the law returns a non-finite torque."""
+        states = np.asarray(X, dtype=np.float64)
+        if states.ndim != 2 or states.shape[1] != 4 or states.shape[0] != self._last.shape[0]:
+            raise ShapeError(f"X must have shape ({self._last.shape[0]}, 4), got {states.shape}")
+        features = np.column_stack(
+            (
+                np.sin(states[:, 0]),
+                np.cos(states[:, 0]),
+                np.sin(states[:, 1]),
+                np.cos(states[:, 1]),
+                states[:, 2:],
+            )
+        )
+        wanted = np.asarray(self.law.batch(features), dtype=np.float64).reshape(-1)
+        if wanted.shape[0] != states.shape[0] or not np.all(np.isfinite(wanted)):
+            raise NonFiniteError(f"the law returned {wanted!r} for {states.shape[0]} states")
+        out = np.zeros_like(self._last)
+        out[:, self.driven] = self._last[:, self.driven] + self.filter * (
+            wanted - self._last[:, self.driven]
+        )
+        self._last = out
+        result: FloatArray = out.copy()
+        return result
+
+    # -- the benchmark's interface ------------------------------------------------------------
+
+    def get_control_output(self, x: npt.ArrayLike, t: float | None = None) -> FloatArray:
+        """The two torques for one state ``x = [q1, q2, qd1, qd2]``; the passive one is 0."""
+        state = finite("x", x).reshape(-1)
+        if state.shape != (4,):
+            raise ShapeError(f"x must have 4 entries [q1, q2, qd1, qd2], got {state.shape}")
+        if self._last.shape[0] != 1:
+            self.start(1)
+        torques: FloatArray = self.act(state[None], 0.0 if t is None else float(t))[0]
+        return torques
+
+    def init(self) -> None:
+        """Called by the benchmark before every run: forgets the filter state."""
+        self.start(1)
+
+    def reset(self) -> None:
+        """Called by the benchmark before every run: forgets the filter state."""
+        self.start(1)
+
+    def save(self, save_dir: str | os.PathLike[str]) -> None:
+        """Writes ``mbilqr_controller.json`` (the robot, the arena settings, the filter) to
+        ``save_dir``, created when missing."""
+        folder = Path(save_dir)
+        folder.mkdir(parents=True, exist_ok=True)
+        record = {"robot": self.robot, **self.settings, "filter": self.filter}
+        (folder / "mbilqr_controller.json").write_text(json.dumps(record, indent=2) + "\n")
+
+    def set_goal(self, x: npt.ArrayLike) -> None:
+        """Accepts the upright goal ``[pi, 0, 0, 0]`` (angles modulo 2 pi) only: the memory
+        was built for it. InvalidArgumentError for another goal."""
+        goal = finite("goal", x).reshape(-1)
+        if goal.shape != (4,):
+            raise ShapeError(f"the goal must have 4 entries, got {goal.shape}")
+        off = np.angle(np.exp(1j * (goal[:2] - np.array([math.pi, 0.0]))))
+        if np.abs(off).max() > 1e-9 or np.abs(goal[2:]).max() > 1e-9:
+            raise InvalidArgumentError(
+                f"this memory stabilises the upright state [pi, 0, 0, 0], not {goal.tolist()}"
+            )
+        self.goal = goal
+
+    def set_start(self, x: npt.ArrayLike) -> None:
+        """Accepted and ignored: the memory's law does not depend on the start."""
+        finite("start", x)
+
+    def set_parameters(self, *args: Any, **kwargs: Any) -> None:
+        """Accepted and ignored: the memory's settings are fixed when it is built."""
+
+    get_control_output_ = get_control_output
+    init_ = init
+    reset_ = reset
+    save_ = save

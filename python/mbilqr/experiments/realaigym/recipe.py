@@ -1,0 +1,365 @@
+"""The arena recipe: one global memory per robot, grown within a wall-time budget where the
+arena's own runs fail.
+
+1. **Anchors.** iLQR from the protocols' start ``[0, 0, 0, 0]`` from ``anchor_tries`` initial
+   control sequences (uniform random, as the paper's, and sinusoids of random frequency,
+   amplitude and phase); the kept ones become the first solutions.
+2. **Rounds**, until the budget is spent. Each round simulates ``probes`` runs of the arena
+   controller over the memory so far on the benchmark's plant (RK4 at 2 ms, the controller
+   every step, :func:`~mbilqr.experiments.realaigym.simulation.simulate`), half of them from
+   rest under a random disturbance of the robustness protocol's classes (a model parameter,
+   velocity or torque noise, a torque response, a delay, a perturbation profile) and half
+   from a random state of the *region*: both angles over the full circle, velocities within
+   ``velocity``, the states the global protocol's 0.2 s resets leave. A run fails when its
+   final state is not within the robustness protocol's box around the goal.
+3. From the first ``failures_per_round`` failures it solves iLQR (on the nominal planning
+   model) from the run's start and from its state ``replan_at`` seconds in, each warm-started
+   from the torques the controller applied there (averaged over each planning step) and from
+   random controls; the solutions that end within eps are candidates.
+4. **Acceptance**: in turn, each candidate stays when the memory with it passes at least as
+   many of a fixed set of ``validation`` runs (drawn like the probes, from their own seed) as
+   the memory without it.
+
+Round ``r`` draws from ``default_rng([seed, 11, r])``, the validation runs from
+``default_rng([seed, 12])``; the solves run on any executor and are used in task order, so the
+memory depends on the budget only through how many rounds fit in it.
+"""
+
+from __future__ import annotations
+
+import math
+import pickle
+import sys
+import time
+from concurrent.futures import Executor
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from mbilqr.controllers.double_pendulum import ARENA_DEFAULTS, DoublePendulumController, arena_law
+from mbilqr.errors import InvalidArgumentError
+from mbilqr.experiments.realaigym.protocols import (
+    MODEL_TESTS,
+    perturbation_profile,
+    robustness_success,
+)
+from mbilqr.experiments.realaigym.simulation import Conditions, simulate
+from mbilqr.memory import Memory
+from mbilqr.memory.assemble import assemble
+from mbilqr.memory.attempt import Attempt, Trajectory, solve_attempt
+from mbilqr.memory.runner import AttemptRunner
+from mbilqr.systems import System
+from mbilqr.systems.realaigym import BENCHMARK_DT, NOMINAL, robot_system
+
+__all__ = ["Recipe", "grow_arena"]
+
+FloatArray = npt.NDArray[np.float64]
+
+_ROUND, _VALIDATION = 11, 12
+
+GOAL_RHO = {"acrobot": 8.0, "pendubot": 20.0}
+"""The goal LQR's switching level ``V(x) = dx' P dx <= rho`` by robot: below the smallest
+cost-to-go of 400 states near the goal (angles within 0.6 rad, velocities within 3 rad/s)
+from which the LQR alone failed at 500 Hz (11.8 and 29.8)."""
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """The arena growth's settings (module docs)."""
+
+    minutes: float = 30.0
+    seed: int = 0
+    anchor_tries: int = 12
+    probes: int = 24
+    validation: int = 48
+    failures_per_round: int = 4
+    probe_seconds: float = 5.0
+    replan_at: float = 1.0
+    velocity: tuple[float, float] = (6.0, 6.0)
+    law: dict[str, Any] = field(default_factory=lambda: dict(ARENA_DEFAULTS))
+
+    def check(self) -> None:
+        """InvalidArgumentError for a budget or a count that is not positive."""
+        if not (math.isfinite(self.minutes) and self.minutes > 0):
+            raise InvalidArgumentError(f"minutes must be a positive number, got {self.minutes!r}")
+        for name in ("anchor_tries", "probes", "validation", "failures_per_round"):
+            if int(getattr(self, name)) < 1:
+                raise InvalidArgumentError(f"{name} must be >= 1")
+
+
+def _anchor_controls(system: System, rng: np.random.Generator, index: int) -> FloatArray:
+    """Initial controls (H, 1): uniform random for even ``index``, a sinusoid otherwise."""
+    if index % 2 == 0:
+        return system.random_controls(rng)
+    t = system.timestep * np.arange(system.horizon)
+    frequency, amplitude = rng.uniform(0.8, 2.5), rng.uniform(2.0, float(system.upper[0]))
+    wave = amplitude * np.sin(2 * np.pi * frequency * t + rng.uniform(0, 2 * np.pi))
+    out: FloatArray = wave[:, None]
+    return out
+
+
+def _probe_conditions(rng: np.random.Generator) -> Conditions:
+    """A random disturbance of one of the robustness protocol's classes."""
+    kind = int(rng.integers(6))
+    if kind == 0:
+        name = list(MODEL_TESTS)[int(rng.integers(len(MODEL_TESTS)))]
+        scale, grid = MODEL_TESTS[name]
+        value = float(rng.choice(grid))
+        params = (
+            NOMINAL.scaled(name, value)
+            if scale == "factor"
+            else type(NOMINAL)(**{**NOMINAL.to_dict(), name: value})
+        )
+        return Conditions(parameters=params)
+    seed = int(rng.integers(2**31))
+    if kind == 1:
+        return Conditions(velocity_noise=float(rng.uniform(0, 0.5)), seed=seed)
+    if kind == 2:
+        return Conditions(torque_noise=float(rng.uniform(0, 1.1)), seed=seed)
+    if kind == 3:
+        return Conditions(response=float(rng.uniform(0.1, 2.0)))
+    if kind == 4:
+        return Conditions(delay=float(rng.uniform(0, 0.04)))
+    return Conditions(perturbation=perturbation_profile(rng))
+
+
+def _probes(
+    rng: np.random.Generator, count: int, velocity: tuple[float, float]
+) -> tuple[list[Conditions], FloatArray]:
+    """``count`` probe runs: their conditions and start states (count, 4) (module docs)."""
+    conditions, starts = [], np.zeros((count, 4))
+    for i in range(count):
+        if i % 2 == 0:
+            conditions.append(_probe_conditions(rng))
+        else:
+            conditions.append(Conditions())
+            starts[i, :2] = rng.uniform(-np.pi, np.pi, 2)
+            starts[i, 2:] = rng.uniform(-1, 1, 2) * np.asarray(velocity)
+    return conditions, starts
+
+
+def _passes(
+    robot: str,
+    controller: DoublePendulumController,
+    runs: tuple[list[Conditions], FloatArray],
+    seconds: float,
+) -> tuple[npt.NDArray[np.bool_], FloatArray, FloatArray]:
+    """Which runs end within the robustness box, their states and applied torques."""
+    conditions, starts = runs
+    X, U = _simulate_from(robot, controller, conditions, starts, seconds)
+    return robustness_success(X[:, -1]), X, U
+
+
+def _simulate_from(
+    robot: str,
+    controller: DoublePendulumController,
+    conditions: list[Conditions],
+    starts: FloatArray,
+    seconds: float,
+) -> tuple[FloatArray, FloatArray]:
+    """The runs of ``conditions`` from ``starts`` (grouped by start: the simulation takes one
+    start per batch, so runs are batched by unique start)."""
+    X = np.empty((len(starts), round(seconds / BENCHMARK_DT) + 1, 4))
+    U = np.empty((len(starts), X.shape[1] - 1, 2))
+    rest = np.flatnonzero(~starts.any(axis=1))
+    if rest.size:
+        out = simulate(robot, controller, [conditions[i] for i in rest], duration=seconds)
+        X[rest], U[rest] = out.X[:, : X.shape[1]], out.U[:, : U.shape[1]]
+    for i in np.flatnonzero(starts.any(axis=1)):
+        out = simulate(robot, controller, [conditions[i]], duration=seconds, x0=starts[i])
+        X[i], U[i] = out.X[0, : X.shape[1]], out.U[0, : U.shape[1]]
+    return X, U
+
+
+def _features(system: System, x: FloatArray) -> FloatArray:
+    """The features of a benchmark state (4,)."""
+    return system.to_features(x[:2], x[2:])
+
+
+def _warm_controls(system: System, torques: FloatArray, first: int) -> FloatArray:
+    """The driven torques a run applied from 2 ms step ``first``, averaged over each planning
+    step (H, 1), the last repeated past the run's end."""
+    per = round(system.timestep / BENCHMARK_DT)
+    driven = int(system.model.actuator_trnid[0, 0])
+    part = torques[first:, driven]
+    usable = (len(part) // per) * per
+    blocks = part[:usable].reshape(-1, per).mean(axis=1)[: system.horizon]
+    if len(blocks) < system.horizon:
+        fill = blocks[-1] if len(blocks) else 0.0
+        blocks = np.concatenate((blocks, np.full(system.horizon - len(blocks), fill)))
+    out: FloatArray = blocks[:, None]
+    return out
+
+
+def _solve_all(
+    runner: AttemptRunner, tasks: dict[int, tuple[Any, ...]], plans: list[tuple[Any, ...]]
+) -> list[Attempt]:
+    """The attempts of ``plans`` (each ``(blob, x0, U0)``), run on the runner in order."""
+    first = max(tasks, default=-1) + 1
+    for j, (blob, x0, U0) in enumerate(plans):
+        tasks[first + j] = (blob, first + j, x0, U0)
+    return runner.run_all(range(first, first + len(plans)))
+
+
+def _controller(memory: Memory, system: System, law: dict[str, Any]) -> DoublePendulumController:
+    """The arena controller of ``law`` over ``memory``."""
+    settings = {k: v for k, v in law.items() if k != "filter"}
+    gain = float(law.get("filter", 1.0))
+    return DoublePendulumController(
+        arena_law(memory._core, system, settings), system, filter=gain, settings=settings
+    )
+
+
+def grow_arena(
+    robot: str,
+    path: str | Path,
+    recipe: Recipe,
+    *,
+    executor: Executor | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> Memory:
+    """The arena memory of ``robot`` grown by ``recipe`` (module docs), saved to ``path``
+    after every round with its settings in ``meta["realaigym"]`` and the rounds in
+    ``meta["realaigym_growth"]``. FileExistsError when ``path`` exists and not
+    ``overwrite`` (checked before any work)."""
+    recipe.check()
+    if recipe.law.get("rho") is None:
+        recipe = replace(recipe, law={**recipe.law, "rho": GOAL_RHO[robot]})
+    target = Path(path)
+    if target.exists() and not overwrite:
+        raise FileExistsError(f"{target} exists; pass --overwrite to replace it")
+    if not target.resolve().parent.is_dir():
+        raise FileNotFoundError(f"the folder {target.resolve().parent} does not exist")
+    began = time.perf_counter()
+    deadline = began + 60.0 * recipe.minutes
+    system = robot_system(robot)
+    blob = pickle.dumps(system)
+    tasks: dict[int, tuple[Any, ...]] = {}
+    runner = AttemptRunner(lambda i: (solve_attempt, tasks[i]), executor, None)
+    log: list[dict[str, Any]] = []
+    meta = {"origin": system.origin, "realaigym": {"robot": robot, **recipe.law}}
+    try:
+        rng = np.random.default_rng([recipe.seed, 10])
+        rest = _features(system, np.zeros(4))
+        plans = [(blob, rest, _anchor_controls(system, rng, j)) for j in range(recipe.anchor_tries)]
+        anchors = [a.trajectory for a in _solve_all(runner, tasks, plans) if a.kept]
+        kept: list[Trajectory] = [t for t in anchors if t is not None][:2]
+        memory = _with_meta(assemble(Memory, system, None, kept, meta), system, recipe, log, began)
+        validation = _probes(
+            np.random.default_rng([recipe.seed, _VALIDATION]), recipe.validation, recipe.velocity
+        )
+        passed = int(
+            _passes(
+                robot, _controller(memory, system, recipe.law), validation, recipe.probe_seconds
+            )[0].sum()
+        )
+        _say(
+            progress,
+            f"anchors: {len(kept)} of {recipe.anchor_tries} kept; "
+            f"validation {passed}/{recipe.validation}",
+        )
+        round_index = 0
+        while time.perf_counter() < deadline:
+            memory, passed, entry = _round(
+                robot, system, blob, memory, runner, tasks, recipe, round_index, validation, passed
+            )
+            entry["seconds"] = time.perf_counter() - began
+            log.append(entry)
+            memory = _with_meta(memory, system, recipe, log, began)
+            memory.save(target, overwrite=True)
+            _say(
+                progress,
+                f"round {round_index}: {entry['failures']} of {recipe.probes} probes failed, "
+                f"{entry['kept']} kept, {entry['added']} added; validation {passed}/"
+                f"{recipe.validation}; {_solutions(memory)} solutions, {entry['seconds']:.0f} s",
+            )
+            round_index += 1
+    finally:
+        runner.close()
+    memory = _with_meta(memory, system, recipe, log, began)
+    memory.save(target, overwrite=True)
+    return memory
+
+
+def _round(
+    robot: str,
+    system: System,
+    blob: bytes,
+    memory: Memory,
+    runner: AttemptRunner,
+    tasks: dict[int, tuple[Any, ...]],
+    recipe: Recipe,
+    round_index: int,
+    validation: tuple[list[Conditions], FloatArray],
+    passed: int,
+) -> tuple[Memory, int, dict[str, Any]]:
+    """One round (module docs): the memory after it, its validation passes, its log entry."""
+    rng = np.random.default_rng([recipe.seed, _ROUND, round_index])
+    probes = _probes(rng, recipe.probes, recipe.velocity)
+    ok, X, U = _passes(robot, _controller(memory, system, recipe.law), probes, recipe.probe_seconds)
+    failed = np.flatnonzero(~ok)[: recipe.failures_per_round]
+    later = round(recipe.replan_at / BENCHMARK_DT)
+    plans = []
+    for i in failed:
+        for first in (0, later):
+            x0 = _features(system, X[i, first])
+            plans.append((blob, x0, _warm_controls(system, U[i], first)))
+            plans.append((blob, x0, system.random_controls(rng)))
+    attempts = _solve_all(runner, tasks, plans) if plans else []
+    candidates = [a.trajectory for a in attempts if a.kept and a.trajectory is not None]
+    added = 0
+    for trajectory in candidates:
+        candidate = assemble(Memory, system, memory, [trajectory], memory.meta, memory.weights)
+        score = int(
+            _passes(
+                robot, _controller(candidate, system, recipe.law), validation, recipe.probe_seconds
+            )[0].sum()
+        )
+        if score >= passed:
+            memory, passed, added = candidate, score, added + 1
+    entry = {
+        "round": round_index,
+        "failures": int(np.count_nonzero(~ok)),
+        "solves": len(plans),
+        "kept": len(candidates),
+        "added": added,
+        "validation": passed,
+    }
+    return memory, passed, entry
+
+
+def _solutions(memory: Memory) -> int:
+    """The number of distinct solutions in ``memory``."""
+    return int(np.unique(memory.solution_ids).size) if len(memory) else 0
+
+
+def _with_meta(
+    memory: Memory, system: System, recipe: Recipe, log: list[dict[str, Any]], began: float
+) -> Memory:
+    """``memory`` with its arena settings, recipe and rounds in its metadata."""
+    recipe_json = {k: v for k, v in asdict(recipe).items() if k != "minutes"}
+    meta = {
+        **memory.meta,
+        "origin": system.origin,
+        "realaigym": {
+            "robot": "acrobot" if int(system.model.actuator_trnid[0, 0]) == 1 else "pendubot",
+            **recipe.law,
+        },
+        "realaigym_growth": {
+            "recipe": recipe_json,
+            "minutes": recipe.minutes,
+            "rounds": log,
+            "seconds": time.perf_counter() - began,
+        },
+    }
+    return memory.replace(meta=meta)
+
+
+def _say(progress: bool, line: str) -> None:
+    """One progress line on stderr."""
+    if progress:
+        print(f"realaigym grow: {line}", file=sys.stderr, flush=True)
