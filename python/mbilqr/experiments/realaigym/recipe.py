@@ -49,6 +49,7 @@ from mbilqr.experiments.realaigym.protocols import (
 from mbilqr.experiments.realaigym.simulation import Conditions, simulate
 from mbilqr.memory import Memory
 from mbilqr.memory.assemble import assemble
+from mbilqr.memory.build_log import BuildLog
 from mbilqr.memory.attempt import Attempt, Trajectory, solve_attempt
 from mbilqr.memory.runner import AttemptRunner
 from mbilqr.systems import System
@@ -345,6 +346,7 @@ def _with_meta(
     meta = {
         **memory.meta,
         "origin": system.origin,
+        "build": BuildLog(settings=system.settings()).to_json(),
         "realaigym": {
             "robot": "acrobot" if int(system.model.actuator_trnid[0, 0]) == 1 else "pendubot",
             **recipe.law,
