@@ -49,8 +49,8 @@ from mbilqr.experiments.realaigym.protocols import (
 from mbilqr.experiments.realaigym.simulation import Conditions, simulate
 from mbilqr.memory import Memory
 from mbilqr.memory.assemble import assemble
-from mbilqr.memory.build_log import BuildLog
 from mbilqr.memory.attempt import Attempt, Trajectory, solve_attempt
+from mbilqr.memory.build_log import BuildLog
 from mbilqr.memory.runner import AttemptRunner
 from mbilqr.systems import System
 from mbilqr.systems.realaigym import BENCHMARK_DT, NOMINAL, robot_system
