@@ -176,8 +176,9 @@ class DoublePendulumController:
         if wanted.shape[0] != states.shape[0] or not np.all(np.isfinite(wanted)):
             raise NonFiniteError(f"the law returned {wanted!r} for {states.shape[0]} states")
         out = np.zeros_like(self._last)
-        out[:, self.driven] = self._last[:, self.driven] + self.filter * (
-            wanted - self._last[:, self.driven]
+        previous = self._last[:, self.driven]
+        out[:, self.driven] = (
+            wanted if self.filter == 1.0 else previous + self.filter * (wanted - previous)
         )
         self._last = out
         result: FloatArray = out.copy()

@@ -1,0 +1,118 @@
+"""DoublePendulumController: the benchmark's interface over a feature-space law, checked against
+the law applied by hand, and the goal switch in wrapped angle coordinates against its
+formula."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mbilqr import systems
+from mbilqr.controllers import BatchController, DoublePendulumController, GoalLqr
+from mbilqr.controllers.double_pendulum import AngleBasinSwitch
+from mbilqr.errors import InvalidArgumentError, NonFiniteError, ShapeError
+
+
+class Linear(BatchController):
+    """``u = w'x`` on features, a law whose every output is known."""
+
+    def __init__(self, w: np.ndarray) -> None:
+        self.w = w
+
+    def batch(self, X: np.ndarray, /) -> np.ndarray:
+        return np.asarray(X) @ self.w[:, None]
+
+
+def _features(x: np.ndarray) -> np.ndarray:
+    return np.array([math.sin(x[0]), math.cos(x[0]), math.sin(x[1]), math.cos(x[1]), x[2], x[3]])
+
+
+W = np.array([0.5, -1.0, 2.0, 0.3, -0.2, 0.1])
+
+
+@pytest.mark.parametrize(("robot", "driven"), [("acrobot", 1), ("pendubot", 0)])
+def test_the_torques_are_the_law_on_the_features_with_the_passive_joint_at_zero(
+    robot: str, driven: int
+) -> None:
+    system = systems.BUILTIN[f"realaigym-{robot}"]()
+    ctrl = DoublePendulumController(Linear(W), system)
+    assert ctrl.robot == robot
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        x = rng.uniform(-4, 4, 4)
+        u = ctrl.get_control_output(x=x, t=0.3)
+        assert u.shape == (2,)
+        assert u[1 - driven] == 0.0
+        assert u[driven] == pytest.approx(float(_features(x) @ W), rel=1e-14)
+        np.testing.assert_array_equal(ctrl.get_control_output_(x, 0.3), u)
+
+
+def test_the_filter_is_first_order_and_forgotten_by_reset() -> None:
+    system = systems.BUILTIN["realaigym-acrobot"]()
+    ctrl = DoublePendulumController(Linear(W), system, filter=0.25)
+    xs = np.random.default_rng(2).uniform(-2, 2, (6, 4))
+    last = 0.0
+    for x in xs:
+        last = last + 0.25 * (float(_features(x) @ W) - last)
+        assert ctrl.get_control_output(x, 0.0)[1] == pytest.approx(last, rel=1e-12)
+    ctrl.reset_()
+    assert ctrl.get_control_output(xs[0], 0.0)[1] == pytest.approx(0.25 * _features(xs[0]) @ W)
+    batch = DoublePendulumController(Linear(W), system, filter=0.25)
+    batch.start(6)
+    np.testing.assert_allclose(
+        batch.act(xs)[:, 1], 0.25 * (np.array([_features(x) for x in xs]) @ W)
+    )
+
+
+def test_the_goal_switch_measures_the_wrapped_angles() -> None:
+    system = systems.BUILTIN["realaigym-pendubot"]()
+    lqr = GoalLqr(system)
+    switch = AngleBasinSwitch(lqr, 20.0, Linear(W))
+    states = np.array(
+        [[math.pi + 0.05, -0.03, 0.2, -0.1], [3 * math.pi - 0.05, 2 * math.pi, 0, 0], [0, 0, 0, 0]]
+    )
+    X = np.array([_features(x) for x in states])
+    d = np.column_stack(
+        (
+            np.angle(np.exp(1j * (states[:, 0] - math.pi))),
+            np.angle(np.exp(1j * states[:, 1])),
+            states[:, 2:],
+        )
+    )
+    T = np.zeros((6, 4))
+    T[0, 0], T[2, 1], T[4, 2], T[5, 3] = -1, 1, 1, 1
+    V = np.einsum("bi,ij,bj->b", d, T.T @ lqr.P @ T, d)
+    assert switch.inside(X).tolist() == (V <= 20.0).tolist() == [True, True, False]
+    # the feature form sees the hanging state as close: the reason for the angle form
+    assert lqr.value(X[2:]) < 20.0
+    np.testing.assert_array_equal(switch.batch(X)[:2], lqr.batch(X[:2]))
+    np.testing.assert_array_equal(switch.batch(X)[2:], Linear(W).batch(X[2:]))
+
+
+def test_the_interface_refuses_what_it_cannot_serve(tmp_path: Path) -> None:
+    system = systems.BUILTIN["realaigym-acrobot"]()
+    ctrl = DoublePendulumController(Linear(W), system, settings={"variant": "C-TI-FF"})
+    ctrl.set_goal([3 * math.pi, 0, 0, 0])
+    ctrl.set_start([0, 0, 0, 0])
+    ctrl.set_parameters(1, 2, three=3)
+    with pytest.raises(InvalidArgumentError):
+        ctrl.set_goal([0, 0, 0, 0])
+    with pytest.raises(ShapeError):
+        ctrl.get_control_output([0.0, 0.0, 0.0])
+    with pytest.raises(NonFiniteError):
+        ctrl.get_control_output([math.nan, 0, 0, 0])
+    nan_law = Linear(W)
+    nan_law.batch = lambda X: np.full((len(X), 1), math.nan)  # type: ignore[method-assign]
+    with pytest.raises(NonFiniteError):
+        DoublePendulumController(nan_law, system).get_control_output([1.0, 0, 0, 0])
+    with pytest.raises(InvalidArgumentError):
+        DoublePendulumController(Linear(W), systems.pendulum())
+    with pytest.raises(InvalidArgumentError):
+        DoublePendulumController(Linear(W), system, filter=1.5)
+    ctrl.save_(tmp_path / "run")
+    record = json.loads((tmp_path / "run" / "mbilqr_controller.json").read_text())
+    assert record == {"robot": "acrobot", "variant": "C-TI-FF", "filter": 1.0}
