@@ -91,6 +91,8 @@ def test_the_goal_switch_measures_the_wrapped_angles() -> None:
     assert lqr.value(X[2:]) < 20.0
     np.testing.assert_array_equal(switch.batch(X)[:2], lqr.batch(X[:2]))
     np.testing.assert_array_equal(switch.batch(X)[2:], Linear(W).batch(X[2:]))
+    for i in range(3):  # the single-state path is the batch's row
+        np.testing.assert_allclose(switch(X[i]), switch.batch(X)[i], rtol=1e-14, atol=1e-14)
 
 
 def test_the_interface_refuses_what_it_cannot_serve(tmp_path: Path) -> None:

@@ -46,11 +46,13 @@ ARENA_DEFAULTS: dict[str, Any] = {
     "k": 1,
     "selection": "nearest",
     "rho": None,
+    "lqr_R": None,
     "filter": 1.0,
 }
 """How a memory is run in the arena unless its ``meta["realaigym"]`` says otherwise: the
 memory's ``variant``, ``k`` neighbours and ``selection``; ``rho`` the goal LQR's switching
-level (None: no switch); ``filter`` the output filter's gain ``a`` (1: none)."""
+level (None: no switch) and ``lqr_R`` its control weight (None: the system's ``R``);
+``filter`` the output filter's gain ``a`` (1: none)."""
 
 
 class AngleBasinSwitch(BasinSwitch):
@@ -65,6 +67,39 @@ class AngleBasinSwitch(BasinSwitch):
         jacobian = np.zeros((6, 4))
         jacobian[0, 0], jacobian[2, 1], jacobian[4, 2], jacobian[5, 3] = -1.0, 1.0, 1.0, 1.0
         self._p = jacobian.T @ lqr.P @ jacobian
+        self._rows = tuple(tuple(row) for row in self._p.tolist())
+        if lqr.K.shape[0] != 1:
+            raise InvalidArgumentError("the angle switch serves one control")
+        self._gain = tuple(lqr.K[0].tolist())
+        self._goal = tuple(lqr.goal.tolist())
+        self._low, self._high = float(lqr.lower[0]), float(lqr.upper[0])
+
+    def __call__(self, x: npt.ArrayLike, /) -> FloatArray:
+        """The control for one feature state (6,)."""
+        values = np.asarray(x, dtype=np.float64)
+        s1, c1, s2, c2, v1, v2 = values.tolist()
+        a, b = math.atan2(-s1, -c1), math.atan2(s2, c2)
+        p = self._rows
+        value = (
+            p[0][0] * a * a
+            + p[1][1] * b * b
+            + p[2][2] * v1 * v1
+            + p[3][3] * v2 * v2
+            + 2.0 * (p[0][1] * a * b + p[0][2] * a * v1 + p[0][3] * a * v2)
+            + 2.0 * (p[1][2] * b * v1 + p[1][3] * b * v2 + p[2][3] * v1 * v2)
+        )
+        if value <= self.rho:
+            k, g = self._gain, self._goal
+            feedback = -(
+                k[0] * (s1 - g[0])
+                + k[1] * (c1 - g[1])
+                + k[2] * (s2 - g[2])
+                + k[3] * (c2 - g[3])
+                + k[4] * (v1 - g[4])
+                + k[5] * (v2 - g[5])
+            )
+            return np.array((min(max(feedback, self._low), self._high),))
+        return np.asarray(self.outer(values), dtype=np.float64)
 
     def inside(self, X: FloatArray) -> npt.NDArray[np.bool_]:
         """Where the LQR applies: ``V(d) <= rho`` for feature states (B, 6)."""
@@ -92,7 +127,8 @@ def arena_law(memory: _core.Memory, system: System, settings: dict[str, Any]) ->
         merged["variant"], merged["k"], selection=merged["selection"]
     )
     if merged["rho"] is not None:
-        law = AngleBasinSwitch(GoalLqr(system), positive("rho", merged["rho"]), law)
+        lqr = GoalLqr(system, None if merged["lqr_R"] is None else [[merged["lqr_R"]]])
+        law = AngleBasinSwitch(lqr, positive("rho", merged["rho"]), law)
     return law
 
 
@@ -188,12 +224,27 @@ class DoublePendulumController:
 
     def get_control_output(self, x: npt.ArrayLike, t: float | None = None) -> FloatArray:
         """The two torques for one state ``x = [q1, q2, qd1, qd2]``; the passive one is 0."""
-        state = finite("x", x).reshape(-1)
+        state = np.asarray(x, dtype=np.float64).reshape(-1)
         if state.shape != (4,):
             raise ShapeError(f"x must have 4 entries [q1, q2, qd1, qd2], got {state.shape}")
+        q1, q2, v1, v2 = state.tolist()
+        if not all(map(math.isfinite, (q1, q2, v1, v2))):
+            raise NonFiniteError(f"x must be finite, got {state.tolist()}")
         if self._last.shape[0] != 1:
             self.start(1)
-        torques: FloatArray = self.act(state[None], 0.0 if t is None else float(t))[0]
+        features = np.array((math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2), v1, v2))
+        wanted = np.asarray(self.law(features), dtype=np.float64).reshape(-1)
+        if wanted.shape != (1,) or not math.isfinite(wanted[0]):
+            raise NonFiniteError(f"the law returned {wanted!r} for {state.tolist()}")
+        previous = float(self._last[0, self.driven])
+        u = (
+            float(wanted[0])
+            if self.filter == 1.0
+            else previous + self.filter * (wanted[0] - previous)
+        )
+        torques = np.zeros(2)
+        torques[self.driven] = u
+        self._last[0] = torques
         return torques
 
     def init(self) -> None:

@@ -29,20 +29,26 @@ __all__ = ["BasinSwitch", "GoalLqr", "UprightSwitch", "goal_linearization"]
 FloatArray = npt.NDArray[np.float64]
 
 
-def goal_linearization(system: System) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+def goal_linearization(
+    system: System, R: npt.ArrayLike | None = None
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """``(A, B, P, K)``: the one-step Jacobians of ``system`` at its goal with zero control,
-    the stabilizing DARE solution for its ``Q`` and ``R``, and the LQR gain."""
+    the stabilizing DARE solution for its ``Q`` and ``R`` (or the ``R`` given), and the LQR
+    gain."""
     X = np.array([system.goal, system.goal])
     A, B = system.linearize(X, np.zeros((1, system.control_dim)))
-    P, K = solve_dare(A[0], B[0], system.Q, system.R)
+    weight = system.R if R is None else np.atleast_2d(np.asarray(R, dtype=np.float64))
+    P, K = solve_dare(A[0], B[0], system.Q, weight)
     return A[0], B[0], np.asarray(P), np.asarray(K)
 
 
 class GoalLqr(BatchController):
-    """``u = clip(-K (x - x_G), lower, upper)`` with the DARE gain at the goal."""
+    """``u = clip(-K (x - x_G), lower, upper)`` with the DARE gain at the goal, for the
+    system's ``R`` or the ``R`` given (a larger one gives a gentler, less noise-sensitive
+    law)."""
 
-    def __init__(self, system: System) -> None:
-        _, _, self.P, self.K = goal_linearization(system)
+    def __init__(self, system: System, R: npt.ArrayLike | None = None) -> None:
+        _, _, self.P, self.K = goal_linearization(system, R)
         self._gains_t = np.ascontiguousarray(self.K.T)  # K' for rows_times, laid out once
         self.goal = system.goal.copy()
         self.lower, self.upper = system.lower.copy(), system.upper.copy()
