@@ -4,7 +4,7 @@ arena's own runs fail.
 1. **Anchors.** iLQR from the protocols' start ``[0, 0, 0, 0]`` from ``anchor_tries`` initial
    control sequences (uniform random, as the paper's, and sinusoids of random frequency,
    amplitude and phase); the kept ones become the first solutions.
-2. **Rounds**, until the budget is spent. Each round simulates ``probes`` runs of the arena
+2. **Rounds**, while the longest round so far still fits in the budget. Each round simulates ``probes`` runs of the arena
    controller over the memory so far on the benchmark's plant (RK4 at 2 ms, the controller
    every step, :func:`~mbilqr.experiments.realaigym.simulation.simulate`), half of them from
    rest under a random disturbance of the robustness protocol's classes (a model parameter,
@@ -264,11 +264,14 @@ def grow_arena(
             f"validation {passed}/{recipe.validation}",
         )
         round_index = 0
-        while time.perf_counter() < deadline:
+        longest = 0.0
+        while time.perf_counter() + longest < deadline:
+            started = time.perf_counter()
             memory, passed, entry = _round(
                 robot, system, blob, memory, runner, tasks, recipe, round_index, validation, passed
             )
             entry["seconds"] = time.perf_counter() - began
+            longest = max(longest, time.perf_counter() - started)
             log.append(entry)
             memory = _with_meta(memory, system, recipe, log, began)
             memory.save(target, overwrite=True)
