@@ -4,9 +4,10 @@ arena's own runs fail.
 1. **Anchors.** iLQR from the protocols' start ``[0, 0, 0, 0]`` from ``anchor_tries`` initial
    control sequences (uniform random, as the paper's, and sinusoids of random frequency,
    amplitude and phase); the kept ones become the first solutions.
-2. **Rounds**, while the longest round so far still fits in the budget. Each round simulates ``probes`` runs of the arena
-   controller over the memory so far on the benchmark's plant (RK4 at 2 ms, the controller
-   every step, :func:`~mbilqr.experiments.realaigym.simulation.simulate`), half of them from
+2. **Rounds**, while the longest round so far still fits in the budget. Each round
+   simulates ``probes`` runs of the arena controller over the memory so far on the
+   benchmark's plant (RK4 at 2 ms, the controller every step,
+   :func:`~mbilqr.experiments.realaigym.simulation.simulate`), half of them from
    rest under a random disturbance of the robustness protocol's classes (a model parameter,
    velocity or torque noise, a torque response, a delay, a perturbation profile) and half
    from a random state of the *region*: both angles over the full circle, velocities within
