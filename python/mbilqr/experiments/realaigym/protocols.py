@@ -45,6 +45,7 @@ __all__ = [
     "MODEL_TESTS",
     "NORMALIZATION",
     "PID_GAINS",
+    "RESET_LENGTH",
     "ResetWrapper",
     "global_policy",
     "perf_metrics",
@@ -101,8 +102,13 @@ PID_GAINS = (10.0, 0.1, 1.0)
 """The reset PID's ``(kp, ki, kd)``."""
 
 RESETS = 15
+"""Resets of a global-protocol run."""
+
 RESET_LENGTH = 0.2
+"""How long a reset drives the pendulum (s)."""
+
 PID_DT = 0.001
+"""The reset PID's integration step per call (s), not the simulation's."""
 
 
 # -- v2 performance ---------------------------------------------------------------------------

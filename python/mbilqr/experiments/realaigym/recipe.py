@@ -10,8 +10,9 @@ arena's own runs fail.
    :func:`~mbilqr.experiments.realaigym.simulation.simulate`), half of them from
    rest under a random disturbance of the robustness protocol's classes (a model parameter,
    velocity or torque noise, a torque response, a delay, a perturbation profile) and half
-   from a random state of the *region*: both angles over the full circle, velocities within
-   ``velocity``, the states the global protocol's 0.2 s resets leave. A run fails when its
+   from where a reset of the global protocol leaves the pendulum: its PID, 0.2 s towards
+   random target angles, from upright at rest or from a random state (both angles over the
+   circle, velocities within ``velocity``). A run fails when its
    final state is not within the robustness protocol's box around the goal.
 3. From the first ``failures_per_round`` failures it solves iLQR (on the nominal planning
    model) from the run's start and from its state ``replan_at`` seconds in, each warm-started
@@ -44,6 +45,8 @@ from mbilqr.controllers.double_pendulum import ARENA_DEFAULTS, DoublePendulumCon
 from mbilqr.errors import InvalidArgumentError
 from mbilqr.experiments.realaigym.protocols import (
     MODEL_TESTS,
+    RESET_LENGTH,
+    ResetWrapper,
     perturbation_profile,
     robustness_success,
 )
@@ -78,7 +81,7 @@ class Recipe:
     probes: int = 24
     validation: int = 48
     failures_per_round: int = 4
-    probe_seconds: float = 5.0
+    probe_seconds: float = 3.0
     replan_at: float = 1.0
     velocity: tuple[float, float] = (6.0, 6.0)
     law: dict[str, Any] = field(default_factory=lambda: dict(ARENA_DEFAULTS))
@@ -128,8 +131,39 @@ def _probe_conditions(rng: np.random.Generator) -> Conditions:
     return Conditions(perturbation=perturbation_profile(rng))
 
 
+class _Idle:
+    """The inner policy of a reset alone: no torque (it is called at most once, after)."""
+
+    def start(self, runs: int) -> None:
+        """Nothing to forget."""
+
+    def act(self, X: FloatArray, t: float) -> FloatArray:
+        """Zero torques."""
+        return np.zeros((len(X), 2))
+
+
+def _after_reset(robot: str, rng: np.random.Generator, velocity: tuple[float, float]) -> FloatArray:
+    """Where one of the global protocol's resets leaves the pendulum: from upright at rest
+    (half the draws) or a random state of the box (both angles over the circle, velocities
+    within ``velocity``), the protocol's PID drives both joints for 0.2 s towards random
+    target angles (:class:`~mbilqr.experiments.realaigym.protocols.ResetWrapper`)."""
+    if rng.random() < 0.5:
+        before = np.array([np.pi, 0.0, 0.0, 0.0])
+    else:
+        before = np.concatenate(
+            (rng.uniform(-np.pi, np.pi, 2), rng.uniform(-1, 1, 2) * np.asarray(velocity))
+        )
+    targets = np.zeros((1, 4))
+    targets[0, :2] = rng.uniform(-np.pi, np.pi, 2)
+    wrapper = ResetWrapper(_Idle(), targets, np.array([0.0]))
+    duration = RESET_LENGTH + 2 * BENCHMARK_DT
+    runs = simulate(robot, wrapper, [Conditions()], duration=duration, x0=before, both_driven=True)
+    end: FloatArray = runs.X[0, -1]
+    return end
+
+
 def _probes(
-    rng: np.random.Generator, count: int, velocity: tuple[float, float]
+    robot: str, rng: np.random.Generator, count: int, velocity: tuple[float, float]
 ) -> tuple[list[Conditions], FloatArray]:
     """``count`` probe runs: their conditions and start states (count, 4) (module docs)."""
     conditions, starts = [], np.zeros((count, 4))
@@ -138,8 +172,7 @@ def _probes(
             conditions.append(_probe_conditions(rng))
         else:
             conditions.append(Conditions())
-            starts[i, :2] = rng.uniform(-np.pi, np.pi, 2)
-            starts[i, 2:] = rng.uniform(-1, 1, 2) * np.asarray(velocity)
+            starts[i] = _after_reset(robot, rng, velocity)
     return conditions, starts
 
 
@@ -252,7 +285,10 @@ def grow_arena(
         kept: list[Trajectory] = [t for t in anchors if t is not None][:2]
         memory = _with_meta(assemble(Memory, system, None, kept, meta), system, recipe, log, began)
         validation = _probes(
-            np.random.default_rng([recipe.seed, _VALIDATION]), recipe.validation, recipe.velocity
+            robot,
+            np.random.default_rng([recipe.seed, _VALIDATION]),
+            recipe.validation,
+            recipe.velocity,
         )
         passed = int(
             _passes(
@@ -304,7 +340,7 @@ def _round(
 ) -> tuple[Memory, int, dict[str, Any]]:
     """One round (module docs): the memory after it, its validation passes, its log entry."""
     rng = np.random.default_rng([recipe.seed, _ROUND, round_index])
-    probes = _probes(rng, recipe.probes, recipe.velocity)
+    probes = _probes(robot, rng, recipe.probes, recipe.velocity)
     ok, X, U = _passes(robot, _controller(memory, system, recipe.law), probes, recipe.probe_seconds)
     failed = np.flatnonzero(~ok)[: recipe.failures_per_round]
     later = round(recipe.replan_at / BENCHMARK_DT)
