@@ -12,11 +12,13 @@ import numpy as np
 import pytest
 
 from mbilqr.cli import main
+from mbilqr.controllers import DoublePendulumController
 from mbilqr.errors import InvalidArgumentError, NonFiniteError
 from mbilqr.experiments.realaigym import protocols as P
-from mbilqr.experiments.realaigym.recipe import Recipe, grow_arena
+from mbilqr.experiments.realaigym.recipe import Recipe, grow_arena, warm_controls
 from mbilqr.experiments.realaigym.report import PUBLISHED_PERFORMANCE_TVLQR, check_output
 from mbilqr.experiments.realaigym.simulation import Conditions, simulate, time_grid
+from mbilqr.memory import local_pool
 from mbilqr.systems import realaigym as rg
 
 
@@ -310,3 +312,32 @@ def test_the_score_command_writes_the_report(tmp_path: Path, arena_memory: Path)
         )
         == 2
     )
+
+
+def testwarm_controls_average_each_planning_step() -> None:
+    system = rg.robot_system("acrobot")
+    torques = np.column_stack((np.zeros(2003), np.arange(2003.0)))
+    U = warm_controls(system, torques, 3)
+    assert U.shape == (system.horizon, 1)
+    # 2,000 steps of 2 ms from step 3: 400 planning steps of five, the last held to H = 300
+    expected = [np.mean(np.arange(3 + 5 * j, 8 + 5 * j)) for j in range(300)]
+    np.testing.assert_allclose(U[:, 0], expected)
+    short = warm_controls(system, torques[:13], 3)
+    np.testing.assert_allclose(short[:, 0], [5.0, 10.0] + [10.0] * 298)
+
+
+@pytest.mark.slow
+def test_the_arena_growth_is_the_same_on_any_executor(tmp_path: Path) -> None:
+    recipe = Recipe(
+        minutes=30, anchor_tries=2, probes=2, validation=2, failures_per_round=1, max_rounds=1
+    )
+    serial = grow_arena("pendubot", tmp_path / "a.mbq", recipe, progress=False)
+    with local_pool(2) as pool:
+        pooled = grow_arena("pendubot", tmp_path / "b.mbq", recipe, executor=pool, progress=False)
+    for name in ("states", "controls", "ti_gains", "ti_controls", "solution_ids"):
+        np.testing.assert_array_equal(getattr(serial, name), getattr(pooled, name))
+    rounds = serial.meta["realaigym_growth"]["rounds"]
+    assert len(rounds) == 1 and rounds[0]["solves"] == 4 * min(1, rounds[0]["failures"])
+    assert DoublePendulumController.load(tmp_path / "a.mbq").robot == "pendubot"
+    with pytest.raises(FileExistsError):
+        grow_arena("pendubot", tmp_path / "a.mbq", recipe, progress=False)

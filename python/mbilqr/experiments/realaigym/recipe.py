@@ -59,7 +59,7 @@ from mbilqr.memory.runner import AttemptRunner
 from mbilqr.systems import System
 from mbilqr.systems.realaigym import BENCHMARK_DT, NOMINAL, robot_system
 
-__all__ = ["Recipe", "grow_arena"]
+__all__ = ["GOAL_RHO", "Recipe", "grow_arena", "warm_controls"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -73,7 +73,11 @@ from which the LQR alone failed at 500 Hz (11.8 and 29.8)."""
 
 @dataclass(frozen=True)
 class Recipe:
-    """The arena growth's settings (module docs)."""
+    """The arena growth's settings (module docs): the wall-time budget in ``minutes`` (and
+    at most ``max_rounds`` rounds when given), the seed, the anchor solves, the probes and
+    validation runs per round and their length, the failures planned from per round, when
+    into a failed run to plan again, the velocity box of the random states that resets
+    start from, and the arena law grown for (:data:`ARENA_DEFAULTS` keys)."""
 
     minutes: float = 30.0
     seed: int = 0
@@ -84,6 +88,7 @@ class Recipe:
     probe_seconds: float = 3.0
     replan_at: float = 1.0
     velocity: tuple[float, float] = (6.0, 6.0)
+    max_rounds: int | None = None
     law: dict[str, Any] = field(default_factory=lambda: dict(ARENA_DEFAULTS))
 
     def check(self) -> None:
@@ -214,7 +219,7 @@ def _features(system: System, x: FloatArray) -> FloatArray:
     return system.to_features(x[:2], x[2:])
 
 
-def _warm_controls(system: System, torques: FloatArray, first: int) -> FloatArray:
+def warm_controls(system: System, torques: FloatArray, first: int) -> FloatArray:
     """The driven torques a run applied from 2 ms step ``first``, averaged over each planning
     step (H, 1), the last repeated past the run's end."""
     per = round(system.timestep / BENCHMARK_DT)
@@ -302,7 +307,9 @@ def grow_arena(
         )
         round_index = 0
         longest = 0.0
-        while time.perf_counter() + longest < deadline:
+        while time.perf_counter() + longest < deadline and (
+            recipe.max_rounds is None or round_index < recipe.max_rounds
+        ):
             started = time.perf_counter()
             memory, passed, entry = _round(
                 robot, system, blob, memory, runner, tasks, recipe, round_index, validation, passed
@@ -348,7 +355,7 @@ def _round(
     for i in failed:
         for first in (0, later):
             x0 = _features(system, X[i, first])
-            plans.append((blob, x0, _warm_controls(system, U[i], first)))
+            plans.append((blob, x0, warm_controls(system, U[i], first)))
             plans.append((blob, x0, system.random_controls(rng)))
     attempts = _solve_all(runner, tasks, plans) if plans else []
     candidates = [a.trajectory for a in attempts if a.kept and a.trajectory is not None]
