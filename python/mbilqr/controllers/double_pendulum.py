@@ -115,8 +115,9 @@ class AngleBasinSwitch(BasinSwitch):
         return AngleBasinSwitch(self.lqr, self.rho, outer)
 
 
-def arena_law(memory: _core.Memory, system: System, settings: dict[str, Any]) -> ControllerProtocol:
-    """The feature-space law of ``settings`` (keys of :data:`ARENA_DEFAULTS`) over ``memory``:
+def arena_law(memory: Any, system: System, settings: dict[str, Any]) -> ControllerProtocol:
+    """The feature-space law of ``settings`` (keys of :data:`ARENA_DEFAULTS`) over ``memory``
+    (an :class:`mbilqr.Memory` or the core's, anything with their ``controller`` method):
     its controller, inside an :class:`AngleBasinSwitch` to the goal LQR when ``rho`` is
     set."""
     unknown = set(settings) - set(ARENA_DEFAULTS) - {"robot"}

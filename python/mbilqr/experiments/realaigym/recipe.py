@@ -249,7 +249,7 @@ def _controller(memory: Memory, system: System, law: dict[str, Any]) -> DoublePe
     settings = {k: v for k, v in law.items() if k != "filter"}
     gain = float(law.get("filter", 1.0))
     return DoublePendulumController(
-        arena_law(memory._core, system, settings), system, filter=gain, settings=settings
+        arena_law(memory, system, settings), system, filter=gain, settings=settings
     )
 
 
