@@ -13,7 +13,7 @@ import pytest
 
 from mbilqr.cli import main
 from mbilqr.controllers import DoublePendulumController
-from mbilqr.errors import InvalidArgumentError, NonFiniteError
+from mbilqr.errors import InvalidArgumentError, NonFiniteError, ShapeError
 from mbilqr.experiments.realaigym import protocols as P
 from mbilqr.experiments.realaigym.recipe import Recipe, grow_arena, warm_controls
 from mbilqr.experiments.realaigym.report import PUBLISHED_PERFORMANCE_TVLQR, check_output
@@ -341,3 +341,22 @@ def test_the_arena_growth_is_the_same_on_any_executor(tmp_path: Path) -> None:
     assert DoublePendulumController.load(tmp_path / "a.mbq").robot == "pendubot"
     with pytest.raises(FileExistsError):
         grow_arena("pendubot", tmp_path / "a.mbq", recipe, progress=False)
+
+
+class Elementwise(Recorder):
+    """A feedback law of elementwise products only (a matrix product's rounding depends on the
+    batch size)."""
+
+    def act(self, X: np.ndarray, t: float) -> np.ndarray:
+        return np.column_stack((-X[:, 0] - 0.3 * X[:, 2], 0.5 * X[:, 1] - 0.2 * X[:, 3]))
+
+
+def test_a_start_per_run_is_each_run_alone() -> None:
+    starts = np.random.default_rng(8).uniform(-2, 2, (3, 4))
+    conditions = [Conditions(), Conditions(velocity_noise=0.2, seed=1), Conditions(delay=0.004)]
+    together = simulate("acrobot", Elementwise(), conditions, duration=0.2, x0=starts)
+    for i in range(3):
+        alone = simulate("acrobot", Elementwise(), [conditions[i]], duration=0.2, x0=starts[i])
+        np.testing.assert_array_equal(together.X[i], alone.X[0])
+    with pytest.raises(ShapeError):
+        simulate("acrobot", Elementwise(), conditions, duration=0.2, x0=starts[:2])

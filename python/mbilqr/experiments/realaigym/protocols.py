@@ -39,7 +39,7 @@ import numpy.typing as npt
 
 from mbilqr.errors import InvalidArgumentError
 from mbilqr.experiments.realaigym.simulation import BatchPolicy, Conditions, Runs, simulate
-from mbilqr.systems.realaigym import BENCHMARK_DT, NOMINAL, TORQUE_LIMIT, end_effector_height
+from mbilqr.systems.realaigym import BENCHMARK_DT, NOMINAL, end_effector_height
 
 __all__ = [
     "MODEL_TESTS",
@@ -386,5 +386,4 @@ def global_policy(robot: str, policy: BatchPolicy, seed: int) -> dict[str, Any]:
         "max_speed": float(np.abs(runs.X[0, :, 2:]).max()),
         "T": T,
         "height": height,
-        "torque_limit": TORQUE_LIMIT,
     }

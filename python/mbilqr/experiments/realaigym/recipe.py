@@ -187,31 +187,13 @@ def _passes(
     runs: tuple[list[Conditions], FloatArray],
     seconds: float,
 ) -> tuple[npt.NDArray[np.bool_], FloatArray, FloatArray]:
-    """Which runs end within the robustness box, their states and applied torques."""
+    """Which runs are within the robustness box after ``round(seconds / 2 ms)`` steps, their
+    states and applied torques up to then (the accumulated clock runs one step further)."""
     conditions, starts = runs
-    X, U = _simulate_from(robot, controller, conditions, starts, seconds)
+    out = simulate(robot, controller, conditions, duration=seconds, x0=starts)
+    steps = round(seconds / BENCHMARK_DT)
+    X, U = out.X[:, : steps + 1], out.U[:, :steps]
     return robustness_success(X[:, -1]), X, U
-
-
-def _simulate_from(
-    robot: str,
-    controller: DoublePendulumController,
-    conditions: list[Conditions],
-    starts: FloatArray,
-    seconds: float,
-) -> tuple[FloatArray, FloatArray]:
-    """The runs of ``conditions`` from ``starts`` (grouped by start: the simulation takes one
-    start per batch, so runs are batched by unique start)."""
-    X = np.empty((len(starts), round(seconds / BENCHMARK_DT) + 1, 4))
-    U = np.empty((len(starts), X.shape[1] - 1, 2))
-    rest = np.flatnonzero(~starts.any(axis=1))
-    if rest.size:
-        out = simulate(robot, controller, [conditions[i] for i in rest], duration=seconds)
-        X[rest], U[rest] = out.X[:, : X.shape[1]], out.U[:, : U.shape[1]]
-    for i in np.flatnonzero(starts.any(axis=1)):
-        out = simulate(robot, controller, [conditions[i]], duration=seconds, x0=starts[i])
-        X[i], U[i] = out.X[0, : X.shape[1]], out.U[0, : U.shape[1]]
-    return X, U
 
 
 def _features(system: System, x: FloatArray) -> FloatArray:

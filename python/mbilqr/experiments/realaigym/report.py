@@ -17,7 +17,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from matplotlib.figure import Figure
 
 from mbilqr.errors import InvalidArgumentError
@@ -185,6 +184,12 @@ def _row(cells: list[Any]) -> str:
     return "| " + " | ".join(str(c) for c in cells) + " |"
 
 
+def _beside(ours: str, published: dict[str, float], name: str = "**mbilqr**") -> list[str]:
+    """A table of our score, bold, above the published ones."""
+    rows = ["", _row(["", "score"]), _row(["---", "---"]), _row([name, f"**{ours}**"])]
+    return rows + [_row([k, v]) for k, v in published.items()]
+
+
 def _markdown(results: dict[str, Any], about: dict[str, Any]) -> str:
     """The report's text."""
     robot = results["robot"]
@@ -210,10 +215,7 @@ def _markdown(results: dict[str, Any], about: dict[str, Any]) -> str:
         ]
         for key in ("swingup_time", "energy", "torque_cost", "smoothness", "velocity_cost"):
             lines.append(_row([key, f"{m[key]:.4g}", tv[key]]))
-        lines += ["", _row(["score", "value"]), _row(["---", "---"])]
-        lines.append(_row(["**mbilqr**", f"**{m['score']:.3f}**"]))
-        lines += [_row([k, v]) for k, v in published["performance"].items()]
-        lines.append("")
+        lines += [*_beside(f"{m['score']:.3f}", published["performance"]), ""]
     if "robustness" in results:
         r = results["robustness"]
         tv = PUBLISHED_ROBUSTNESS_TVLQR[robot]
@@ -229,10 +231,7 @@ def _markdown(results: dict[str, Any], about: dict[str, Any]) -> str:
         lines.append(_row(list(r["model_by_parameter"])))
         lines.append(_row(["---"] * len(r["model_by_parameter"])))
         lines.append(_row([f"{100 * v:.0f} %" for v in r["model_by_parameter"].values()]))
-        lines += ["", _row(["score", "value"]), _row(["---", "---"])]
-        lines.append(_row(["**mbilqr**", f"**{r['score']:.3f}**"]))
-        lines += [_row([k, v]) for k, v in published["robustness"].items()]
-        lines.append("")
+        lines += [*_beside(f"{r['score']:.3f}", published["robustness"]), ""]
     if "global" in results:
         lines += [
             "## v3 global policy",
@@ -252,14 +251,9 @@ def _markdown(results: dict[str, Any], about: dict[str, Any]) -> str:
                     ]
                 )
             )
-        lines += ["", _row(["published", "score"]), _row(["---", "---"])]
-        lines += [_row([k, v]) for k, v in published["global"].items()]
+        mean = sum(run["score"] for run in results["global"]) / len(results["global"])
+        lines += _beside(f"{mean:.3f}", published["global"], "**mbilqr**, mean of the seeds")
         lines += ["", "![height over the 60 s](global_policy.png)", ""]
     seconds = ", ".join(f"{k} {v:.1f} s" for k, v in results["seconds"].items())
     lines += [f"Wall time: {seconds}.", ""]
     return "\n".join(lines)
-
-
-def mean_global(results: dict[str, Any]) -> float:
-    """The mean global score over the seeds."""
-    return float(np.mean([run["score"] for run in results["global"]]))

@@ -113,7 +113,8 @@ def simulate(
     both_driven: bool = False,
 ) -> Runs:
     """Runs ``policy`` on ``robot`` under each of ``conditions`` in lockstep for ``duration``
-    seconds from ``x0`` (default ``[0, 0, 0, 0]``), one controller call per step (module docs).
+    seconds from ``x0`` (one start (4,) for every run or one per run (B, 4); default
+    ``[0, 0, 0, 0]``), one controller call per step (module docs).
     NonFiniteError when the policy returns a non-finite torque."""
     runs = len(conditions)
     if runs == 0:
@@ -124,7 +125,10 @@ def simulate(
     driven = 1 if robot == "acrobot" else 0
     X = np.empty((runs, steps + 1, 4))
     U = np.zeros((runs, steps, 2))
-    X[:, 0] = np.zeros(4) if x0 is None else np.asarray(x0, dtype=np.float64)
+    start = np.zeros(4) if x0 is None else np.asarray(x0, dtype=np.float64)
+    if start.shape not in ((4,), (runs, 4)):
+        raise ShapeError(f"x0 must have shape (4,) or ({runs}, 4), got {start.shape}")
+    X[:, 0] = start
     delays = np.array([int(c.delay / dt) for c in conditions])
     gain = np.array([[c.response] for c in conditions])
     noise_v = _noise(conditions, 0, [c.velocity_noise for c in conditions], (steps, 2))
