@@ -17,6 +17,7 @@ from __future__ import annotations
 from mbilqr import controllers, errors, evaluation, experiments, memory, systems
 from mbilqr._core import (
     ILQR,
+    AnalyticDoublePendulum,
     AnalyticPendulum,
     Controller,
     Solution,
@@ -40,6 +41,7 @@ from mbilqr.systems import System
 
 __all__ = [
     "ILQR",
+    "AnalyticDoublePendulum",
     "AnalyticPendulum",
     "Controller",
     "DynamicsError",

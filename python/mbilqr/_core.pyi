@@ -158,6 +158,42 @@ class AnalyticPendulum:
     def __reduce__(self) -> tuple[Any, tuple[float, float, float, float, float, float]]: ...
 
 @final
+class AnalyticDoublePendulum:
+    """The RealAIGym double pendulum in features [sin q1, cos q1, sin q2, cos q2, qd1, qd2],
+    one torque on joint ``driven`` (0 the shoulder, 1 the elbow), RK4 of ``dt``."""
+
+    def __new__(
+        cls,
+        driven: _Int,
+        dt: _Real,
+        m1: _Real,
+        m2: _Real,
+        l1: _Real,
+        r1: _Real,
+        r2: _Real,
+        I1: _Real,
+        I2: _Real,
+        g: _Real,
+        b1: _Real,
+        b2: _Real,
+        cf1: _Real,
+        cf2: _Real,
+        Ir: _Real,
+        gr: _Real,
+    ) -> AnalyticDoublePendulum: ...
+    @property
+    def driven(self) -> int: ...
+    @property
+    def dt(self) -> float: ...
+    @property
+    def state_dim(self) -> int: ...
+    @property
+    def control_dim(self) -> int: ...
+    def rollout(self, x0: ArrayLike, u: ArrayLike) -> FloatArray: ...
+    def linearize(self, x: ArrayLike, u: ArrayLike) -> tuple[FloatArray, FloatArray]: ...
+    def __reduce__(self) -> tuple[Any, tuple[float, ...]]: ...
+
+@final
 class Solution:
     """An iLQR solution: X (H+1, n), U (H, m), K (H, m, n), K_ti (H, m, n) or None.
 
@@ -223,11 +259,12 @@ class Solution:
 
 @final
 class ILQR:
-    """Control-limited iLQR over an AnalyticPendulum or a BatchedDynamics object."""
+    """Control-limited iLQR over an AnalyticPendulum, an AnalyticDoublePendulum or a
+    BatchedDynamics object."""
 
     def __new__(
         cls,
-        dynamics: AnalyticPendulum | BatchedDynamics,
+        dynamics: AnalyticPendulum | AnalyticDoublePendulum | BatchedDynamics,
         Q: ArrayLike,
         R: ArrayLike,
         Qf: ArrayLike,

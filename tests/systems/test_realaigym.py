@@ -146,3 +146,112 @@ def test_bad_parameters_and_shapes_are_refused() -> None:
         rg.Plant("acrobot", batch=2).step(np.zeros((3, 4)), np.zeros((3, 2)))
     with pytest.raises(InvalidArgumentError):
         rg.NOMINAL.scaled("mass", 1.1)
+
+
+def _perturbed(rng: np.random.Generator) -> rg.Parameters:
+    """Nominal parameters with friction, motor inertia and another m2 (the robustness grid's
+    ranges)."""
+    return rg.Parameters(
+        **{
+            **rg.NOMINAL.to_dict(),
+            "b1": rng.uniform(-0.1, 0.1),
+            "b2": rng.uniform(-0.1, 0.1),
+            "cf1": rng.uniform(-0.2, 0.2),
+            "cf2": rng.uniform(-0.2, 0.2),
+            "Ir": rng.uniform(0, 1e-4),
+            "m2": rg.NOMINAL.m2 * rng.uniform(0.75, 1.25),
+        }
+    )
+
+
+@pytest.mark.parametrize("robot", rg.ROBOTS)
+def test_the_analytic_model_is_the_mjcf_at_the_planning_step(robot: str) -> None:
+    """What iLQR plans on (the core's model) against MuJoCo's RK4 at 0.01 s through the
+    System, over a second of random torques from 20 random states."""
+    system = rg.robot_system(robot)
+    rng = np.random.default_rng(20261224)
+    worst = 0.0
+    for _ in range(20):
+        x0 = system.to_features(rng.uniform(-math.pi, math.pi, 2), rng.uniform(-5, 5, 2))
+        U = rng.uniform(-rg.TORQUE_LIMIT, rg.TORQUE_LIMIT, (100, 1))
+        worst = max(
+            worst, float(np.abs(system.analytic.rollout(x0, U) - system.rollout(x0, U)).max())
+        )
+    assert worst <= 1e-9
+
+
+@pytest.mark.parametrize("robot", rg.ROBOTS)
+def test_the_analytic_model_is_the_numpy_plant_with_friction_and_motor_inertia(
+    robot: str,
+) -> None:
+    rng = np.random.default_rng(11)
+    for _ in range(4):
+        params = _perturbed(rng)
+        model = rg.analytic_model(robot, params, dt=0.002)
+        plant = rg.Plant(robot, params)
+        x = np.concatenate((rng.uniform(-math.pi, math.pi, 2), rng.uniform(-5, 5, 2)))[None]
+        U = rng.uniform(-6, 6, (500, 1))
+        q1, q2, v1, v2 = x[0]
+        X = model.rollout([math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2), v1, v2], U)
+        for k in range(500):
+            x = plant.step(x, np.column_stack((U[k], U[k])))
+        q = np.arctan2(X[-1, [0, 2]], X[-1, [1, 3]])
+        np.testing.assert_allclose(rg.wrap_angles(q - x[0, :2]), 0.0, atol=1e-9)
+        np.testing.assert_allclose(X[-1, 4:], x[0, 2:], atol=1e-9)
+
+
+@pytest.mark.parametrize("robot", rg.ROBOTS)
+def test_the_analytic_linearization_is_mujocos(robot: str) -> None:
+    """Its Jacobians (central differences in Rust) against MuJoCo's forward differences
+    through the System's chain rule, along a random trajectory."""
+    system = rg.robot_system(robot)
+    rng = np.random.default_rng(3)
+    x0 = system.to_features(rng.uniform(-math.pi, math.pi, 2), rng.uniform(-3, 3, 2))
+    U = rng.uniform(-5.0, 5.0, (50, 1))
+    X = system.rollout(x0, U)
+    A, B = system.analytic.linearize(X, U)
+    A_mj, B_mj = system.linearize(X, U)
+    np.testing.assert_allclose(A, A_mj, atol=2e-4)
+    np.testing.assert_allclose(B, B_mj, atol=2e-4)
+
+
+def test_the_analytic_model_pickles_and_refuses_bad_input() -> None:
+    import pickle
+
+    model = rg.analytic_model("acrobot")
+    copy = pickle.loads(pickle.dumps(model))
+    assert repr(copy) == repr(model) and (copy.driven, copy.dt) == (1, rg.PLANNING_DT)
+    system = pickle.loads(pickle.dumps(rg.realaigym_pendubot()))
+    assert system.analytic.driven == 0
+    with pytest.raises(InvalidArgumentError):
+        rg.analytic_model("acrobot", dt=0.0)
+    with pytest.raises(InvalidArgumentError):
+        # I2 far below m2 l1 r2: the mass matrix is singular near q2 = 0
+        rg.analytic_model(
+            "acrobot", rg.Parameters(**{**rg.NOMINAL.to_dict(), "I1": 1e-4, "I2": 1e-4})
+        )
+    with pytest.raises(ShapeError):
+        model.rollout(np.zeros(4), np.zeros((3, 1)))
+    with pytest.raises(InvalidArgumentError):
+        # a model at another step than the system's
+        systems.System(
+            systems.ASSETS / "realaigym_acrobot.xml",
+            **{**_task(), "analytic": rg.analytic_model("acrobot", dt=0.002)},
+            timestep=rg.PLANNING_DT,
+        )
+
+
+def _task() -> dict[str, object]:
+    """The built-ins' task, for a System made by hand."""
+    system = rg.realaigym_acrobot()
+    return {
+        "angle_joints": list(system.angle_joints),
+        "goal": system.goal,
+        "Q": system.Q,
+        "R": system.R,
+        "Qf": system.Qf,
+        "horizon": system.horizon,
+        "eps": system.eps,
+        "start_low": system.start_low,
+        "start_high": system.start_high,
+    }

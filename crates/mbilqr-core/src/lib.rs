@@ -10,6 +10,7 @@
 //! - [`ilqr`]: control-limited iLQR (Li & Todorov 2004) over a batched [`dynamics::Dynamics`]
 //!   trait, with the time-independent gains of the paper's section II-D;
 //! - [`pendulum`]: the paper's torque-limited pendulum as analytic dynamics;
+//! - [`double_pendulum`]: the RealAIGym acrobot and pendubot as analytic dynamics;
 //! - [`kdtree`]: an exact static k-d tree (weighted Euclidean k-NN, ties to the lower index,
 //!   optional single-use exclusion of spent points);
 //! - [`memory`]: the memory of exemplars (state, control, TD and TI gains, provenance) with
@@ -38,6 +39,7 @@ pub mod controller;
 pub mod cost;
 pub mod dare;
 mod dense;
+pub mod double_pendulum;
 pub mod dynamics;
 pub mod error;
 pub mod format;
@@ -55,6 +57,7 @@ pub use boxqp::{BoxQp, BoxQpOptions, BoxQpStatus};
 pub use controller::{Averaging, Controller, ControllerOptions, Kernel, Selection, Variant};
 pub use cost::{QuadraticCost, StageDerivatives, TerminalValue};
 pub use dare::{Dare, DareOptions, solve_dare, solve_dare_with};
+pub use double_pendulum::{DoublePendulum, DoublePendulumParameters};
 pub use dynamics::{AffinePolicy, Dynamics};
 pub use error::{Error, Result};
 pub use ilqr::{ForwardPass, Ilqr, IlqrOptions, Solution, SolveOptions};

@@ -1,13 +1,14 @@
-//! `mbilqr._core.AnalyticPendulum` and the adapter that shows a Python dynamics object
+//! `mbilqr._core.AnalyticPendulum`, `AnalyticDoublePendulum` and the adapter that shows a Python dynamics object
 //! (batched `rollout`, `linearize`, optionally `rollout_policy`) to the core as [`Dynamics`].
 
 use mbilqr_core::Error;
+use mbilqr_core::double_pendulum::{DoublePendulum, DoublePendulumParameters};
 use mbilqr_core::dynamics::{AffinePolicy, Dynamics};
 use mbilqr_core::pendulum::{Pendulum, TORQUE_LIMIT, torque_bounds};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use crate::convert::{Array, NdArray, NdPair, Real, read, to_numpy};
+use crate::convert::{Array, Int, NdArray, NdPair, Real, read, to_numpy};
 use crate::error::{CoreResultExt, to_py};
 
 /// The constructor arguments of `AnalyticPendulum`, for pickling.
@@ -163,6 +164,154 @@ impl PyPendulum {
     }
 }
 
+/// The constructor arguments of `AnalyticDoublePendulum` after `driven` and `dt`, in order:
+/// m1, m2, l1, r1, r2, I1, I2, g, b1, b2, cf1, cf2, Ir, gr.
+type DoublePendulumArgs = (usize, f64, [f64; 14]);
+
+/// The RealAIGym double pendulum in the features [sin q1, cos q1, sin q2, cos q2, q̇1, q̇2],
+/// one torque on joint `driven`, stepped by RK4 of `dt` (the core's `DoublePendulum`).
+#[pyclass(name = "AnalyticDoublePendulum", module = "mbilqr._core", frozen)]
+#[derive(Clone, Copy)]
+pub(crate) struct PyDoublePendulum {
+    pub(crate) inner: DoublePendulum,
+}
+
+impl PyDoublePendulum {
+    /// The constructor's arguments, for pickling.
+    fn args(&self) -> DoublePendulumArgs {
+        let p = self.inner.parameters();
+        let values = [
+            p.m1, p.m2, p.l1, p.r1, p.r2, p.i1, p.i2, p.g, p.b[0], p.b[1], p.cf[0], p.cf[1], p.ir,
+            p.gr,
+        ];
+        (self.inner.driven(), self.inner.dt(), values)
+    }
+}
+
+#[pymethods]
+impl PyDoublePendulum {
+    #[new]
+    #[pyo3(signature = (driven, dt, m1, m2, l1, r1, r2, I1, I2, g, b1, b2, cf1, cf2, Ir, gr))]
+    #[allow(non_snake_case, clippy::too_many_arguments)]
+    fn new(
+        driven: Int,
+        dt: Real,
+        m1: Real,
+        m2: Real,
+        l1: Real,
+        r1: Real,
+        r2: Real,
+        I1: Real,
+        I2: Real,
+        g: Real,
+        b1: Real,
+        b2: Real,
+        cf1: Real,
+        cf2: Real,
+        Ir: Real,
+        gr: Real,
+    ) -> PyResult<Self> {
+        let parameters = DoublePendulumParameters {
+            m1: m1.0,
+            m2: m2.0,
+            l1: l1.0,
+            r1: r1.0,
+            r2: r2.0,
+            i1: I1.0,
+            i2: I2.0,
+            g: g.0,
+            b: [b1.0, b2.0],
+            cf: [cf1.0, cf2.0],
+            ir: Ir.0,
+            gr: gr.0,
+        };
+        let driven = driven.at_least("driven", 0)?;
+        let inner = DoublePendulum::new(parameters, driven, dt.0).py()?;
+        Ok(Self { inner })
+    }
+
+    /// The driven joint: 0 (the shoulder) or 1 (the elbow).
+    #[getter]
+    fn driven(&self) -> usize {
+        self.inner.driven()
+    }
+
+    /// The time step (s).
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.dt()
+    }
+
+    /// n = 6.
+    #[getter]
+    fn state_dim(&self) -> usize {
+        6
+    }
+
+    /// m = 1.
+    #[getter]
+    fn control_dim(&self) -> usize {
+        1
+    }
+
+    /// X[0] = x0, X[k+1] = f(X[k], U[k]); x0 (6,), U (H, 1) -> X (H+1, 6).
+    fn rollout<'py>(
+        &self,
+        py: Python<'py>,
+        x0: &Bound<'py, PyAny>,
+        u: &Bound<'py, PyAny>,
+    ) -> PyResult<NdArray<'py>> {
+        let x0 = read(x0, "x0", &[Some(6)])?.data;
+        let u = read(u, "U", &[None, Some(1)])?;
+        let h = u.shape[0];
+        let mut xs = vec![0.0; 6 * (h + 1)];
+        self.inner.clone().rollout(&x0, &u.data, &mut xs).py()?;
+        to_numpy(py, xs, &[h + 1, 6])
+    }
+
+    /// A[k] = df/dx, B[k] = df/du at (X[k], U[k]); X (H+1, 6), U (H, 1) -> A (H, 6, 6), B (H, 6, 1).
+    fn linearize<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+        u: &Bound<'py, PyAny>,
+    ) -> PyResult<NdPair<'py>> {
+        let u = read(u, "U", &[None, Some(1)])?;
+        let h = u.shape[0];
+        let x = read(x, "X", &[Some(h + 1), Some(6)])?;
+        let (mut a, mut b) = (vec![0.0; 36 * h], vec![0.0; 6 * h]);
+        self.inner
+            .clone()
+            .linearize(&x.data, &u.data, &mut a, &mut b)
+            .py()?;
+        Ok((to_numpy(py, a, &[h, 6, 6])?, to_numpy(py, b, &[h, 6, 1])?))
+    }
+
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let py = slf.py();
+        let (driven, dt, values) = slf.get().args();
+        let mut items = vec![
+            driven.into_pyobject(py)?.into_any(),
+            dt.into_pyobject(py)?.into_any(),
+        ];
+        for v in values {
+            items.push(v.into_pyobject(py)?.into_any());
+        }
+        Ok((slf.get_type().into_any(), PyTuple::new(py, items)?))
+    }
+
+    fn __repr__(&self) -> String {
+        let (driven, dt, v) = self.args();
+        format!(
+            "AnalyticDoublePendulum(driven={driven}, dt={dt}, m1={}, m2={}, l1={}, r1={}, \
+             r2={}, I1={}, I2={}, g={}, b1={}, b2={}, cf1={}, cf2={}, Ir={}, gr={})",
+            v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13]
+        )
+    }
+}
+
 /// A Python object with batched `rollout(x0, U) -> X` and `linearize(X, U) -> (A, B)` (and
 /// optionally `rollout_policy`), seen by the core as [`Dynamics`]. The first Python exception
 /// it meets is kept, to be re-raised as the cause of the `DynamicsError`.
@@ -180,7 +329,7 @@ impl<'a, 'py> PyDynamics<'a, 'py> {
         for method in ["rollout", "linearize"] {
             if !obj.hasattr(method)? {
                 return Err(to_py(Error::InvalidArgument(format!(
-                    "dynamics must be an AnalyticPendulum or have a `{method}` method"
+                    "dynamics must be an analytic model or have a `{method}` method"
                 ))));
             }
         }

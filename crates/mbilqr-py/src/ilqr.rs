@@ -1,8 +1,10 @@
 //! `mbilqr._core.ILQR`, `Solution` and `backward_pass`: control-limited iLQR over an
-//! `AnalyticPendulum` (run without the GIL) or a Python dynamics object.
+//! `AnalyticPendulum` or `AnalyticDoublePendulum` (run without the GIL) or a Python dynamics
+//! object.
 
 use mbilqr_core::backward::{BackwardPass, PassInputs, PassOptions};
 use mbilqr_core::cost::{QuadraticCost, StageDerivatives, TerminalValue};
+use mbilqr_core::double_pendulum::DoublePendulum;
 use mbilqr_core::dynamics::Dynamics;
 use mbilqr_core::ilqr::{Ilqr, IlqrOptions, Solution, SolveOptions};
 use mbilqr_core::pendulum::Pendulum;
@@ -11,7 +13,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
 use crate::convert::{Int, NdArray, Real, read, read_opt, to_numpy};
-use crate::dynamics::{PyDynamics, PyPendulum};
+use crate::dynamics::{PyDoublePendulum, PyDynamics, PyPendulum};
 use crate::error::{CoreResultExt, to_py};
 
 /// Registers the classes and functions of this module.
@@ -22,25 +24,53 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     Ok(())
 }
 
-/// Control-limited iLQR over an `AnalyticPendulum` (run in Rust without the GIL) or a Python
+/// Control-limited iLQR over an analytic model (run in Rust without the GIL) or a Python
 /// object with batched `rollout` and `linearize`.
 #[pyclass(name = "ILQR", module = "mbilqr._core", frozen)]
 pub(crate) struct PyIlqr {
     problem: Ilqr,
     dynamics: Py<PyAny>,
-    analytic: Option<Pendulum>,
+    analytic: Option<Analytic>,
+}
+
+/// The core's analytic models, which iLQR runs without the GIL.
+#[derive(Clone, Copy)]
+enum Analytic {
+    Pendulum(Pendulum),
+    DoublePendulum(DoublePendulum),
+}
+
+impl Analytic {
+    /// The analytic model behind `dynamics`, if it is one.
+    fn of(dynamics: &Bound<'_, PyAny>) -> Option<Self> {
+        if let Ok(p) = dynamics.cast::<PyPendulum>() {
+            return Some(Self::Pendulum(p.get().inner));
+        }
+        dynamics
+            .cast::<PyDoublePendulum>()
+            .ok()
+            .map(|p| Self::DoublePendulum(p.get().inner))
+    }
+
+    /// The model as the core's [`Dynamics`].
+    fn dynamics(&mut self) -> &mut dyn Dynamics {
+        match self {
+            Self::Pendulum(p) => p,
+            Self::DoublePendulum(p) => p,
+        }
+    }
 }
 
 impl PyIlqr {
-    /// Runs `f` on the dynamics: the analytic pendulum directly, a Python object through
+    /// Runs `f` on the dynamics: an analytic model directly, a Python object through
     /// [`PyDynamics`], re-raising its own exception as the cause of a `DynamicsError`.
     fn with_dynamics<'py, T: Send>(
         &self,
         py: Python<'py>,
         f: impl FnOnce(&mut dyn Dynamics) -> mbilqr_core::Result<T> + Send,
     ) -> PyResult<T> {
-        if let Some(mut pendulum) = self.analytic {
-            return py.detach(move || f(&mut pendulum)).py();
+        if let Some(mut model) = self.analytic {
+            return py.detach(move || f(model.dynamics())).py();
         }
         let obj = self.dynamics.bind(py);
         let (n, m) = (
@@ -153,9 +183,9 @@ impl PyIlqr {
         let lower = bound(dynamics, lower, "lower", m)?;
         let upper = bound(dynamics, upper, "upper", m)?;
         let problem = Ilqr::new(cost, lower, upper, options).py()?;
-        let analytic = dynamics.cast::<PyPendulum>().ok().map(|p| p.get().inner);
-        match analytic {
-            Some(pendulum) => problem.check_dims(&pendulum).py()?,
+        let mut analytic = Analytic::of(dynamics);
+        match analytic.as_mut() {
+            Some(model) => problem.check_dims(model.dynamics()).py()?,
             None => PyDynamics::new(dynamics, n, m).map(|_| (n, m))?,
         };
         Ok(Self {

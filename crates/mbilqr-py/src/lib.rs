@@ -30,6 +30,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("SELECTIONS", PyTuple::new(py, Selection::NAMES)?)?;
     m.add("FORWARD_PASSES", PyTuple::new(py, ForwardPass::NAMES)?)?;
     m.add_class::<dynamics::PyPendulum>()?;
+    m.add_class::<dynamics::PyDoublePendulum>()?;
     ilqr::register(m)?;
     kernels::register(m)?;
     memory::register(m)?;

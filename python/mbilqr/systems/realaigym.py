@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from mbilqr._core import AnalyticDoublePendulum
 from mbilqr.errors import InvalidArgumentError, ShapeError
 from mbilqr.systems.system import System
 
@@ -43,6 +44,7 @@ __all__ = [
     "TORQUE_LIMIT",
     "Parameters",
     "Plant",
+    "analytic_model",
     "end_effector_height",
     "realaigym_acrobot",
     "realaigym_pendubot",
@@ -243,6 +245,35 @@ def wrap_angles(q: npt.ArrayLike) -> FloatArray:
     return out
 
 
+def analytic_model(
+    robot: str, parameters: Parameters = NOMINAL, dt: float = PLANNING_DT
+) -> AnalyticDoublePendulum:
+    """The core's analytic model of ``robot`` (the module's equations, RK4 of ``dt`` with the
+    torque held) in the features ``[sin q1, cos q1, sin q2, cos q2, qd1, qd2]``: what the
+    built-in robots plan on."""
+    if robot not in ROBOTS:
+        raise InvalidArgumentError(f"robot must be one of {ROBOTS}, got {robot!r}")
+    p = parameters
+    return AnalyticDoublePendulum(
+        1 if robot == "acrobot" else 0,
+        dt,
+        p.m1,
+        p.m2,
+        p.l1,
+        p.r1,
+        p.r2,
+        p.I1,
+        p.I2,
+        p.g,
+        p.b1,
+        p.b2,
+        p.cf1,
+        p.cf2,
+        p.Ir,
+        p.gr,
+    )
+
+
 def _system(robot: str, timestep: float, **task: Any) -> System:
     """The built-in System of ``robot`` at the planning ``timestep``."""
     settings: dict[str, Any] = {
@@ -263,6 +294,7 @@ def _system(robot: str, timestep: float, **task: Any) -> System:
         timestep=timestep,
         name=f"realaigym-{robot}",
         origin=f"builtin:realaigym-{robot}",
+        analytic=analytic_model(robot, NOMINAL, timestep),
         **settings,
     )
 
@@ -275,8 +307,9 @@ def realaigym_acrobot() -> System:
     (upright at rest), ``Q = diag(1, 1, 1, 1, 0.1, 0.1)``, ``R = 0.01``, ``Qf = 1000 I``,
     H = 300 (3 s), 300 iterations, eps = 0.4 (the arena hands the goal to the LQR, whose
     basin holds these ends); starts: both angles over the full circle, velocities in
-    [-1, 1] rad/s. The MJCF itself
-    runs the benchmark's RK4 at 0.002 s (``System(ASSETS / "realaigym_acrobot.xml", ...)``)."""
+    [-1, 1] rad/s. iLQR runs on :func:`analytic_model` (the same RK4 step, in Rust); the
+    MJCF itself runs the benchmark's RK4 at 0.002 s
+    (``System(ASSETS / "realaigym_acrobot.xml", ...)``)."""
     return _system("acrobot", PLANNING_DT)
 
 

@@ -10,6 +10,11 @@ where ``A^mj, B^mj`` are MuJoCo's forward-difference transition derivatives in `
 (:mod:`mbilqr.systems.simulator`) and ``T``, ``P`` the feature Jacobians
 (:mod:`mbilqr.systems.features`). All the perturbed one-step simulations of a trajectory run in
 a single batched ``mujoco.rollout`` call, which also yields the successor states.
+
+A system may carry an *analytic* model of the same step (``analytic=``, e.g. the core's
+``AnalyticDoublePendulum`` for the RealAIGym robots): iLQR then runs on it in Rust, without
+MuJoCo or the GIL, while every simulation of the system stays MuJoCo's. The built-in that
+carries one tests that it equals the MJCF model step for step.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ import numpy.typing as npt
 
 from mbilqr._core import ILQR, Solution
 from mbilqr.checks import positive
-from mbilqr.errors import ShapeError, SpecError
+from mbilqr.errors import InvalidArgumentError, ShapeError, SpecError
 from mbilqr.systems.features import FeatureMap
 from mbilqr.systems.model import check_model, load_model, model_digest
 from mbilqr.systems.simulator import Simulator
@@ -61,6 +66,9 @@ class System:
         origin: where the system comes from, recorded in the memories built from it so that
             they find it again: ``"builtin:<name>"``, ``"spec:<absolute path>"``; by default
             ``"mjcf:<absolute path>"`` (or ``"xml"`` for a model given as a string).
+        analytic: an analytic model of the same step in the same features (``state_dim``,
+            ``control_dim``, ``dt``, ``rollout``, ``linearize``; picklable) that
+            :meth:`ilqr` solves on instead of MuJoCo; None: MuJoCo.
 
     Attributes ``state_dim`` (n), ``control_dim`` (m), ``lower`` and ``upper`` (the actuators'
     ctrlrange, shape (m,)) are what ``mbilqr.ILQR`` reads; ``features`` maps states, ``task``
@@ -86,6 +94,7 @@ class System:
         timestep: float | None = None,
         name: str | None = None,
         origin: str | None = None,
+        analytic: Any = None,
     ) -> None:
         self.model, source = load_model(model)
         check_model(self.model)
@@ -114,6 +123,7 @@ class System:
             start_high=start_high,
         )
         self.simulator = Simulator(self.model, self.upper)
+        self.analytic: Any = self._checked_analytic(analytic)
         self._last: tuple[FloatArray, FloatArray, FloatArray] = (
             np.empty(0),
             np.empty(0),
@@ -134,7 +144,23 @@ class System:
             "timestep": self.timestep,
             "name": self.name,
             "origin": self.origin,
+            "analytic": analytic,
         }
+
+    def _checked_analytic(self, analytic: Any) -> Any:
+        """``analytic`` when it matches this system's dimensions and step (or is None);
+        InvalidArgumentError otherwise."""
+        if analytic is None:
+            return None
+        shape = (getattr(analytic, "state_dim", None), getattr(analytic, "control_dim", None))
+        if shape != (self.state_dim, self.control_dim) or not np.isclose(
+            float(getattr(analytic, "dt", np.nan)), self.timestep, rtol=0, atol=1e-15
+        ):
+            raise InvalidArgumentError(
+                f"the analytic model {analytic!r} does not match this system (n = "
+                f"{self.state_dim}, m = {self.control_dim}, dt = {self.timestep})"
+            )
+        return analytic
 
     @classmethod
     def from_spec(cls, path: str | os.PathLike[str]) -> System:
@@ -335,15 +361,17 @@ class System:
     # -- iLQR -------------------------------------------------------------------------------
 
     def ilqr(self, **overrides: Any) -> ILQR:
-        """An ``mbilqr.ILQR`` over this system with its Q, R, Qf, goal, control bounds and
-        iteration cap; keyword ``overrides`` replace or add ILQR options (e.g. ``tol``)."""
+        """An ``mbilqr.ILQR`` over this system (its analytic model when it has one) with its
+        Q, R, Qf, goal, control bounds and iteration cap; keyword ``overrides`` replace or add
+        ILQR options (e.g. ``tol``)."""
         options: dict[str, Any] = {
             "lower": self.lower,
             "upper": self.upper,
             "max_iter": self.iterations,
         }
         options.update(overrides)
-        return ILQR(self, self.Q, self.R, self.Qf, self.goal, **options)
+        dynamics = self if self.analytic is None else self.analytic
+        return ILQR(dynamics, self.Q, self.R, self.Qf, self.goal, **options)
 
     def solve(
         self,
