@@ -1,6 +1,6 @@
 """DoublePendulumController: the benchmark's interface over a feature-space law, checked against
-the law applied by hand, and the goal switch in wrapped angle coordinates against its
-formula."""
+the law applied by hand; the goal switch in wrapped angle coordinates against its formula; the
+energy brake's energy against the work done on the benchmark's NumPy plant."""
 
 from __future__ import annotations
 
@@ -13,8 +13,9 @@ import pytest
 
 from mbilqr import systems
 from mbilqr.controllers import BatchController, DoublePendulumController, GoalLqr
-from mbilqr.controllers.double_pendulum import AngleBasinSwitch
+from mbilqr.controllers.double_pendulum import AngleBasinSwitch, EnergyBrake
 from mbilqr.errors import InvalidArgumentError, NonFiniteError, ShapeError
+from mbilqr.systems import realaigym as rg
 
 
 class Linear(BatchController):
@@ -118,3 +119,82 @@ def test_the_interface_refuses_what_it_cannot_serve(tmp_path: Path) -> None:
     ctrl.save_(tmp_path / "run")
     record = json.loads((tmp_path / "run" / "mbilqr_controller.json").read_text())
     assert record == {"robot": "acrobot", "variant": "C-TI-FF", "filter": 1.0}
+
+
+def _brake(robot: str, level: float = 1.0, gain: float = 2.0) -> tuple[EnergyBrake, int]:
+    """An energy brake around :class:`Linear` and its driven joint."""
+    driven = 1 if robot == "acrobot" else 0
+    return EnergyBrake(Linear(W), driven, level, gain, (-6.0, 6.0)), driven
+
+
+@pytest.mark.parametrize("robot", ["acrobot", "pendubot"])
+def test_the_brakes_energy_is_the_plants(robot: str) -> None:
+    """Along the benchmark's NumPy plant (RK4 at 0.2 ms), E changes by the work of the
+    driven torque alone, ``E(t + dt) - E(t) = tau (qd_d(t) + qd_d(t + dt)) dt / 2`` to the
+    trapezoid's error; without torque it is conserved."""
+    brake, driven = _brake(robot)
+    plant = rg.Plant(robot, batch=1)
+    rng = np.random.default_rng(5)
+    x = np.array([[0.4, -2.0, 3.0, -5.0]])
+    dt = 0.0002
+    for tau_scale in (0.0, 4.0):
+        worst = 0.0
+        for _ in range(2000):
+            tau = np.full((1, 2), tau_scale * rng.uniform(-1, 1))
+            nxt = plant.step(x, tau, dt=dt)
+            gained = np.diff(brake.energy(np.stack((_features(x[0]), _features(nxt[0])))))[0]
+            work = tau[0, driven] * 0.5 * (x[0, 2 + driven] + nxt[0, 2 + driven]) * dt
+            worst = max(worst, abs(gained - work))
+            x = nxt
+        assert worst < 1e-7
+
+
+@pytest.mark.parametrize("robot", ["acrobot", "pendubot"])
+def test_the_brake_acts_only_above_its_level_and_then_the_energy_falls(robot: str) -> None:
+    brake, driven = _brake(robot, level=1.0, gain=2.0)
+    p = rg.NOMINAL
+    upright = (p.m1 * p.r1 + p.m2 * p.l1) * p.g + p.m2 * p.r2 * p.g
+    rng = np.random.default_rng(6)
+    X = np.array(
+        [
+            _features(np.concatenate((rng.uniform(-3, 3, 2), rng.uniform(-9, 9, 2))))
+            for _ in range(200)
+        ]
+    )
+    E = brake.energy(X)
+    U = brake.batch(X)
+    hot = E > upright + 1.0
+    assert 20 < hot.sum() < 200
+    np.testing.assert_array_equal(U[~hot, 0], (X[~hot] @ W))
+    np.testing.assert_array_equal(U[hot, 0], np.clip(-2.0 * X[hot, 4 + driven], -6, 6))
+    for i in range(0, 200, 17):
+        # the outer law's single row may differ from its batch's in the last bit (BLAS)
+        np.testing.assert_allclose(brake(X[i]), U[i], rtol=1e-14, atol=1e-15)
+    # braking from a fast state on the plant: a step that starts above the level does not
+    # raise the energy (the torque held over 2 ms may see qd_d change sign: allow 1e-4 J),
+    # and the energy comes down to the level
+    plant = rg.Plant(robot, batch=1)
+    start = np.array([2.0, 1.0, 12.0, -15.0])
+    x = start[None].copy()
+    rises = []
+    for _ in range(1500):
+        f = _features(x[0])
+        tau = np.zeros((1, 2))
+        tau[0, driven] = brake(f)[0]
+        nxt = plant.step(x, tau)
+        before, after = brake.energy(np.stack((f, _features(nxt[0]))))
+        if before > upright + 1.0:
+            rises.append(after - before)
+        x = nxt
+    assert len(rises) > 10
+    assert max(rises) <= 1e-4
+    assert sum(rises) < 0.9 * (upright + 1.0 - brake.energy(_features(start)[None])[0])
+
+
+def test_the_brake_refuses_bad_settings() -> None:
+    with pytest.raises(InvalidArgumentError):
+        EnergyBrake(Linear(W), 2, 1.0, 1.0, (-6.0, 6.0))
+    with pytest.raises(InvalidArgumentError):
+        EnergyBrake(Linear(W), 0, 1.0, 0.0, (-6.0, 6.0))
+    with pytest.raises(NonFiniteError):
+        EnergyBrake(Linear(W), 0, float("nan"), 1.0, (-6.0, 6.0))

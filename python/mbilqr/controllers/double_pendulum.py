@@ -9,7 +9,8 @@ qd1, qd2]``, applies the feature-space law ``pi`` and returns
 
 on the driven joint and exactly 0 on the passive one. The law is the arena's composition of a
 memory's controller (:func:`arena_law`): the LQR at the goal where its cost-to-go is below
-``rho``, the memory's law elsewhere.
+``rho``; a brake on the driven joint where the pendulum's energy is more than ``brake`` above
+the upright state's (:class:`EnergyBrake`); the memory's law elsewhere.
 
 It offers both of the benchmark's call conventions, duck-typed (their package is not a
 dependency): ``get_control_output(x, t)``, ``init()``, ``reset()``, ``save(dir)`` for their
@@ -21,6 +22,7 @@ many episodes (:mod:`mbilqr.experiments.realaigym`).
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -32,12 +34,19 @@ import numpy.typing as npt
 
 from mbilqr import _core
 from mbilqr.checks import finite, positive
-from mbilqr.controllers.base import ControllerProtocol
+from mbilqr.controllers.base import BaseController, ControllerProtocol
 from mbilqr.controllers.lqr import BasinSwitch, GoalLqr
 from mbilqr.errors import InvalidArgumentError, NonFiniteError, ShapeError, SystemMismatchError
 from mbilqr.systems import System, load_system
+from mbilqr.systems.realaigym import NOMINAL, Parameters
 
-__all__ = ["ARENA_DEFAULTS", "AngleBasinSwitch", "DoublePendulumController", "arena_law"]
+__all__ = [
+    "ARENA_DEFAULTS",
+    "AngleBasinSwitch",
+    "DoublePendulumController",
+    "EnergyBrake",
+    "arena_law",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -47,12 +56,16 @@ ARENA_DEFAULTS: dict[str, Any] = {
     "selection": "nearest",
     "rho": None,
     "lqr_R": None,
+    "brake": None,
+    "brake_gain": 1.0,
     "filter": 1.0,
 }
 """How a memory is run in the arena unless its ``meta["realaigym"]`` says otherwise: the
 memory's ``variant``, ``k`` neighbours and ``selection``; ``rho`` the goal LQR's switching
 level (None: no switch) and ``lqr_R`` its control weight (None: the system's ``R``);
-``filter`` the output filter's gain ``a`` (1: none)."""
+``brake`` the energy above the upright state's (J) beyond which :class:`EnergyBrake` brakes
+with gain ``brake_gain`` (None: no brake); ``filter`` the output filter's gain ``a`` (1:
+none)."""
 
 
 class AngleBasinSwitch(BasinSwitch):
@@ -115,11 +128,87 @@ class AngleBasinSwitch(BasinSwitch):
         return AngleBasinSwitch(self.lqr, self.rho, outer)
 
 
+class EnergyBrake(BaseController):
+    """``u = clip(-c qd_d, lower, upper)`` on the driven joint ``d`` where the energy of the
+    nominal plant,
+
+        E(x) = 1/2 qd' M(q2) qd - (m1 r1 + m2 l1) g cos q1 - m2 r2 g cos(q1 + q2),
+
+    is more than ``level`` above the upright state's ``E_up = (m1 r1 + m2 l1) g + m2 r2 g``;
+    ``outer(x)`` elsewhere. Braking takes the power ``-c qd_d^2 <= 0`` out of a frictionless
+    plant, so above the level the energy can only fall: out of the memory's coverage at high
+    speed (where a reset can leave the pendulum) nothing spins it up further."""
+
+    def __init__(
+        self,
+        outer: ControllerProtocol,
+        driven: int,
+        level: float,
+        gain: float,
+        bounds: tuple[float, float],
+        parameters: Parameters = NOMINAL,
+    ) -> None:
+        if driven not in (0, 1):
+            raise InvalidArgumentError(f"driven must be 0 or 1, got {driven!r}")
+        self.outer, self.driven = outer, int(driven)
+        self.level, self.gain = float(finite("brake", level)), positive("brake_gain", gain)
+        self._low, self._high = float(bounds[0]), float(bounds[1])
+        p = parameters
+        self._h = p.m2 * p.l1 * p.r2
+        self._m = (p.I1 + p.I2 + p.m2 * p.l1 * p.l1, p.I2)
+        self._g = ((p.m1 * p.r1 + p.m2 * p.l1) * p.g, p.m2 * p.r2 * p.g)
+        self._limit = self._g[0] + self._g[1] + self.level
+
+    @property
+    def stateful(self) -> bool:  # type: ignore[override]
+        """Whether the outer controller is."""
+        return bool(self.outer.stateful)
+
+    def energy(self, X: FloatArray) -> FloatArray:
+        """``E(x)`` (B,) of feature states (B, 6)."""
+        s1, c1, s2, c2, v1, v2 = X.T
+        m11 = self._m[0] + 2.0 * self._h * c2
+        m12 = self._m[1] + self._h * c2
+        kinetic = 0.5 * (m11 * v1 * v1 + 2.0 * m12 * v1 * v2 + self._m[1] * v2 * v2)
+        out: FloatArray = kinetic - self._g[0] * c1 - self._g[1] * (c1 * c2 - s1 * s2)
+        return out
+
+    def __call__(self, x: npt.ArrayLike, /) -> FloatArray:
+        """The control for one feature state (6,)."""
+        values = np.asarray(x, dtype=np.float64)
+        s1, c1, s2, c2, v1, v2 = values.tolist()
+        m11 = self._m[0] + 2.0 * self._h * c2
+        m12 = self._m[1] + self._h * c2
+        kinetic = 0.5 * (m11 * v1 * v1 + 2.0 * m12 * v1 * v2 + self._m[1] * v2 * v2)
+        if kinetic - self._g[0] * c1 - self._g[1] * (c1 * c2 - s1 * s2) > self._limit:
+            brake = -self.gain * (v1 if self.driven == 0 else v2)
+            return np.array((min(max(brake, self._low), self._high),))
+        return np.asarray(self.outer(values), dtype=np.float64)
+
+    def batch(self, X: npt.ArrayLike, /) -> FloatArray:
+        """The controls (B, 1) of independent feature states (B, 6)."""
+        states = np.ascontiguousarray(X, dtype=np.float64)
+        U = np.array(self.outer.batch(states), dtype=np.float64).reshape(len(states), -1)
+        hot = self.energy(states) > self._limit
+        U[hot, 0] = np.clip(-self.gain * states[hot, 4 + self.driven], self._low, self._high)
+        return U
+
+    def reset(self) -> None:
+        """Resets the outer controller."""
+        self.outer.reset()
+
+    def fresh(self) -> EnergyBrake:
+        """The same brake over a fresh copy of the outer controller."""
+        twin = copy.copy(self)
+        twin.outer = self.outer.fresh()
+        return twin
+
+
 def arena_law(memory: Any, system: System, settings: dict[str, Any]) -> ControllerProtocol:
     """The feature-space law of ``settings`` (keys of :data:`ARENA_DEFAULTS`) over ``memory``
     (an :class:`mbilqr.Memory` or the core's, anything with their ``controller`` method):
-    its controller, inside an :class:`AngleBasinSwitch` to the goal LQR when ``rho`` is
-    set."""
+    its controller, inside an :class:`EnergyBrake` when ``brake`` is set, inside an
+    :class:`AngleBasinSwitch` to the goal LQR when ``rho`` is set."""
     unknown = set(settings) - set(ARENA_DEFAULTS) - {"robot"}
     if unknown:
         raise InvalidArgumentError(f"unknown arena settings {sorted(unknown)}")
@@ -127,6 +216,10 @@ def arena_law(memory: Any, system: System, settings: dict[str, Any]) -> Controll
     law: ControllerProtocol = memory.controller(
         merged["variant"], merged["k"], selection=merged["selection"]
     )
+    if merged["brake"] is not None:
+        driven = int(system.model.actuator_trnid[0, 0])
+        bounds = (float(system.lower[0]), float(system.upper[0]))
+        law = EnergyBrake(law, driven, merged["brake"], merged["brake_gain"], bounds)
     if merged["rho"] is not None:
         lqr = GoalLqr(system, None if merged["lqr_R"] is None else [[merged["lqr_R"]]])
         law = AngleBasinSwitch(lqr, positive("rho", merged["rho"]), law)

@@ -59,7 +59,7 @@ from mbilqr.memory.runner import AttemptRunner
 from mbilqr.systems import System
 from mbilqr.systems.realaigym import BENCHMARK_DT, NOMINAL, robot_system
 
-__all__ = ["GOAL_RHO", "Recipe", "grow_arena", "warm_controls"]
+__all__ = ["BRAKE", "GOAL_RHO", "Recipe", "grow_arena", "warm_controls"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -69,6 +69,12 @@ GOAL_RHO = {"acrobot": 8.0, "pendubot": 20.0}
 """The goal LQR's switching level ``V(x) = dx' P dx <= rho`` by robot: below the smallest
 cost-to-go of 400 states near the goal (angles within 0.6 rad, velocities within 3 rad/s)
 from which the LQR alone failed at 500 Hz (11.8 and 29.8)."""
+
+BRAKE = {"acrobot": (3.0, 10.0), "pendubot": (3.0, 10.0)}
+"""The energy brake's level (J above the upright state) and gain by robot
+(:class:`~mbilqr.controllers.double_pendulum.EnergyBrake`): on a pendubot memory grown
+without it, the global protocol's mean score over seeds 1-6 rose from 0.216 to 0.317 (levels
+1, 2, 3, 5 J and gains 1, 3, 10 tried: 0.213-0.317)."""
 
 
 @dataclass(frozen=True)
@@ -251,6 +257,9 @@ def grow_arena(
     recipe.check()
     if recipe.law.get("rho") is None:
         recipe = replace(recipe, law={**recipe.law, "rho": GOAL_RHO[robot]})
+    if recipe.law.get("brake") is None:
+        level, gain = BRAKE[robot]
+        recipe = replace(recipe, law={**recipe.law, "brake": level, "brake_gain": gain})
     target = Path(path)
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target} exists; pass --overwrite to replace it")
