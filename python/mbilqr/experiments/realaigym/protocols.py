@@ -363,7 +363,8 @@ def global_policy(robot: str, policy: BatchPolicy, seed: int) -> dict[str, Any]:
     """The v3 global-policy protocol for one seed: 60 s under :class:`ResetWrapper` on the
     plant with both joints driven (limits 6 N m each); the score, the uptime, the number of
     swing-ups (rising edges of *up* more than 1 s after the last one counted), the reset
-    windows, and the height and time series."""
+    windows, and the time, height and state series (``T``, ``height`` (30,000,), ``X``
+    (30,001, 4))."""
     targets, times = reset_schedule(seed)
     wrapper = ResetWrapper(policy, targets, times)
     runs = simulate(robot, wrapper, [Conditions()], duration=60.0, both_driven=True)
@@ -386,4 +387,5 @@ def global_policy(robot: str, policy: BatchPolicy, seed: int) -> dict[str, Any]:
         "max_speed": float(np.abs(runs.X[0, :, 2:]).max()),
         "T": T,
         "height": height,
+        "X": runs.X[0],
     }

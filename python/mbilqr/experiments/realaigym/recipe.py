@@ -10,10 +10,11 @@ arena's own runs fail.
    :func:`~mbilqr.experiments.realaigym.simulation.simulate`), half of them from
    rest under a random disturbance of the robustness protocol's classes (a model parameter,
    velocity or torque noise, a torque response, a delay, a perturbation profile) and half
-   from where a reset of the global protocol leaves the pendulum: its PID, 0.2 s towards
-   random target angles, from upright at rest or from a random state (both angles over the
-   circle, velocities within ``velocity``). A run fails when its
-   final state is not within the robustness protocol's box around the goal.
+   from where the global protocol's resets leave the pendulum under the controller itself:
+   the states at the ends of the resets of 60 s runs of the protocol (schedules of fresh
+   seeds, the controller over the memory so far), so the probes follow the states that the
+   controller's own failures lead the resets to. A run fails when its final state is not
+   within the robustness protocol's box around the goal.
 3. From the first ``failures_per_round`` failures it solves iLQR (on the nominal planning
    model) from the run's start and from its state ``replan_at`` seconds in, each warm-started
    from the torques the controller applied there (averaged over each planning step) and from
@@ -23,8 +24,9 @@ arena's own runs fail.
    the memory without it.
 
 Round ``r`` draws from ``default_rng([seed, 11, r])``, the validation runs from
-``default_rng([seed, 12])``; the solves run on any executor and are used in task order, so the
-memory depends on the budget only through how many rounds fit in it.
+``default_rng([seed, 12])`` (their reset states under the anchors' memory); the solves run on
+any executor and are used in task order, so the memory depends on the budget only through how
+many rounds fit in it.
 """
 
 from __future__ import annotations
@@ -45,8 +47,7 @@ from mbilqr.controllers.double_pendulum import ARENA_DEFAULTS, DoublePendulumCon
 from mbilqr.errors import InvalidArgumentError
 from mbilqr.experiments.realaigym.protocols import (
     MODEL_TESTS,
-    RESET_LENGTH,
-    ResetWrapper,
+    global_policy,
     perturbation_profile,
     robustness_success,
 )
@@ -82,8 +83,8 @@ class Recipe:
     """The arena growth's settings (module docs): the wall-time budget in ``minutes`` (and
     at most ``max_rounds`` rounds when given), the seed, the anchor solves, the probes and
     validation runs per round and their length, the failures planned from per round, when
-    into a failed run to plan again, the velocity box of the random states that resets
-    start from, and the arena law grown for (:data:`ARENA_DEFAULTS` keys)."""
+    into a failed run to plan again, and the arena law grown for (:data:`ARENA_DEFAULTS`
+    keys; ``rho`` and ``brake`` None take :data:`GOAL_RHO` and :data:`BRAKE`)."""
 
     minutes: float = 30.0
     seed: int = 0
@@ -93,7 +94,6 @@ class Recipe:
     failures_per_round: int = 4
     probe_seconds: float = 3.0
     replan_at: float = 1.0
-    velocity: tuple[float, float] = (6.0, 6.0)
     max_rounds: int | None = None
     law: dict[str, Any] = field(default_factory=lambda: dict(ARENA_DEFAULTS))
 
@@ -142,48 +142,32 @@ def _probe_conditions(rng: np.random.Generator) -> Conditions:
     return Conditions(perturbation=perturbation_profile(rng))
 
 
-class _Idle:
-    """The inner policy of a reset alone: no torque (it is called at most once, after)."""
-
-    def start(self, runs: int) -> None:
-        """Nothing to forget."""
-
-    def act(self, X: FloatArray, t: float) -> FloatArray:
-        """Zero torques."""
-        return np.zeros((len(X), 2))
-
-
-def _after_reset(robot: str, rng: np.random.Generator, velocity: tuple[float, float]) -> FloatArray:
-    """Where one of the global protocol's resets leaves the pendulum: from upright at rest
-    (half the draws) or a random state of the box (both angles over the circle, velocities
-    within ``velocity``), the protocol's PID drives both joints for 0.2 s towards random
-    target angles (:class:`~mbilqr.experiments.realaigym.protocols.ResetWrapper`)."""
-    if rng.random() < 0.5:
-        before = np.array([np.pi, 0.0, 0.0, 0.0])
-    else:
-        before = np.concatenate(
-            (rng.uniform(-np.pi, np.pi, 2), rng.uniform(-1, 1, 2) * np.asarray(velocity))
-        )
-    targets = np.zeros((1, 4))
-    targets[0, :2] = rng.uniform(-np.pi, np.pi, 2)
-    wrapper = ResetWrapper(_Idle(), targets, np.array([0.0]))
-    duration = RESET_LENGTH + 2 * BENCHMARK_DT
-    runs = simulate(robot, wrapper, [Conditions()], duration=duration, x0=before, both_driven=True)
-    end: FloatArray = runs.X[0, -1]
-    return end
+def _reset_starts(
+    robot: str, controller: DoublePendulumController, rng: np.random.Generator, count: int
+) -> FloatArray:
+    """``count`` states (count, 4) where the global protocol's resets leave the pendulum under
+    ``controller``: the state at the end of each reset of 60 s runs of the protocol, their
+    schedules drawn from seeds of ``rng``, in order."""
+    states: list[FloatArray] = []
+    while len(states) < count:
+        run = global_policy(robot, controller, int(rng.integers(2**31)))
+        ends = [end for _, end in run["resets"] if math.isfinite(end)]
+        states.extend(run["X"][np.searchsorted(run["T"], ends)])
+    return np.array(states[:count])
 
 
 def _probes(
-    robot: str, rng: np.random.Generator, count: int, velocity: tuple[float, float]
+    robot: str, controller: DoublePendulumController, rng: np.random.Generator, count: int
 ) -> tuple[list[Conditions], FloatArray]:
     """``count`` probe runs: their conditions and start states (count, 4) (module docs)."""
     conditions, starts = [], np.zeros((count, 4))
+    resets = _reset_starts(robot, controller, rng, count // 2)
     for i in range(count):
         if i % 2 == 0:
             conditions.append(_probe_conditions(rng))
         else:
             conditions.append(Conditions())
-            starts[i] = _after_reset(robot, rng, velocity)
+            starts[i] = resets[i // 2]
     return conditions, starts
 
 
@@ -280,17 +264,11 @@ def grow_arena(
         anchors = [a.trajectory for a in _solve_all(runner, tasks, plans) if a.kept]
         kept: list[Trajectory] = [t for t in anchors if t is not None][:2]
         memory = _with_meta(assemble(Memory, system, None, kept, meta), system, recipe, log, began)
+        first = _controller(memory, system, recipe.law)
         validation = _probes(
-            robot,
-            np.random.default_rng([recipe.seed, _VALIDATION]),
-            recipe.validation,
-            recipe.velocity,
+            robot, first, np.random.default_rng([recipe.seed, _VALIDATION]), recipe.validation
         )
-        passed = int(
-            _passes(
-                robot, _controller(memory, system, recipe.law), validation, recipe.probe_seconds
-            )[0].sum()
-        )
+        passed = int(_passes(robot, first, validation, recipe.probe_seconds)[0].sum())
         _say(
             progress,
             f"anchors: {len(kept)} of {recipe.anchor_tries} kept; "
@@ -338,8 +316,9 @@ def _round(
 ) -> tuple[Memory, int, dict[str, Any]]:
     """One round (module docs): the memory after it, its validation passes, its log entry."""
     rng = np.random.default_rng([recipe.seed, _ROUND, round_index])
-    probes = _probes(robot, rng, recipe.probes, recipe.velocity)
-    ok, X, U = _passes(robot, _controller(memory, system, recipe.law), probes, recipe.probe_seconds)
+    controller = _controller(memory, system, recipe.law)
+    probes = _probes(robot, controller, rng, recipe.probes)
+    ok, X, U = _passes(robot, controller, probes, recipe.probe_seconds)
     failed = np.flatnonzero(~ok)[: recipe.failures_per_round]
     later = round(recipe.replan_at / BENCHMARK_DT)
     plans = []

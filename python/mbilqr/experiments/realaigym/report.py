@@ -157,7 +157,7 @@ def _jsonable(results: dict[str, Any]) -> dict[str, Any]:
     out = dict(results)
     if "global" in out:
         out["global"] = [
-            {k: v for k, v in run.items() if k not in ("T", "height")} for run in out["global"]
+            {k: v for k, v in run.items() if k not in ("T", "height", "X")} for run in out["global"]
         ]
     return out
 
