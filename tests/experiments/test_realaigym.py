@@ -26,9 +26,26 @@ from mbilqr.systems import realaigym as rg
 def arena_memory(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A pendubot arena memory of its anchors alone (two tries from rest, no rounds)."""
     path = tmp_path_factory.mktemp("arena") / "pendubot.mbq"
-    recipe = Recipe(minutes=1e-3, anchor_tries=2, probes=2, validation=2)
+    recipe = Recipe(minutes=1e-3, anchor_tries=2, anchor_R=(0.01, 3.0), probes=2, validation=2)
     grow_arena("pendubot", path, recipe, progress=False)
     return path
+
+
+def test_the_anchor_is_the_best_kept_solve_by_the_performance_protocol(tmp_path: Path) -> None:
+    """One anchor, no rounds: the saved memory, loaded as the score command loads it, scores
+    on the v2 performance protocol exactly what its log says of the best kept solve."""
+    path = tmp_path / "one.mbq"
+    recipe = Recipe(
+        minutes=1e-3, anchor_tries=2, anchor_R=(0.01, 3.0), anchors=1, probes=2, validation=2
+    )
+    memory = grow_arena("pendubot", path, recipe, progress=False)
+    log = memory.meta["realaigym_anchors"]
+    assert len(log) >= 2 and {entry["R"] for entry in log} <= {0.01, 3.0}
+    scores = [entry["score"] for entry in log]
+    assert scores == sorted(scores, reverse=True)
+    assert np.unique(memory.solution_ids).size == 1
+    metrics, _ = P.performance("pendubot", DoublePendulumController.load(path))
+    assert metrics == pytest.approx({k: v for k, v in log[0].items() if k != "R"}, rel=1e-12)
 
 
 class Recorder:
@@ -329,7 +346,13 @@ def testwarm_controls_average_each_planning_step() -> None:
 @pytest.mark.slow
 def test_the_arena_growth_is_the_same_on_any_executor(tmp_path: Path) -> None:
     recipe = Recipe(
-        minutes=30, anchor_tries=2, probes=2, validation=2, failures_per_round=1, max_rounds=1
+        minutes=30,
+        anchor_tries=1,
+        anchor_R=(0.01, 3.0),
+        probes=2,
+        validation=2,
+        failures_per_round=1,
+        max_rounds=1,
     )
     serial = grow_arena("pendubot", tmp_path / "a.mbq", recipe, progress=False)
     with local_pool(2) as pool:

@@ -319,8 +319,9 @@ def realaigym_pendubot() -> System:
     return _system("pendubot", PLANNING_DT)
 
 
-def robot_system(robot: str) -> System:
-    """The built-in system of ``robot`` (``"acrobot"`` or ``"pendubot"``)."""
+def robot_system(robot: str, **task: Any) -> System:
+    """The built-in system of ``robot`` (``"acrobot"`` or ``"pendubot"``); keyword ``task``
+    settings (e.g. ``R=[1.0]``) replace the built-in's."""
     if robot not in ROBOTS:
         raise InvalidArgumentError(f"robot must be one of {ROBOTS}, got {robot!r}")
-    return realaigym_acrobot() if robot == "acrobot" else realaigym_pendubot()
+    return _system(robot, PLANNING_DT, **task)

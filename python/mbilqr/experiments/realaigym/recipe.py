@@ -3,7 +3,10 @@ arena's own runs fail.
 
 1. **Anchors.** iLQR from the protocols' start ``[0, 0, 0, 0]`` from ``anchor_tries`` initial
    control sequences (uniform random, as the paper's, and sinusoids of random frequency,
-   amplitude and phase); the kept ones become the first solutions.
+   amplitude and phase), the same ones for each control weight of ``anchor_R`` (the task's
+   ``R`` replaced: a larger one plans smoother, gentler swing-ups); each kept solution is
+   scored by the v2 performance protocol as a memory of its own under the arena law, and
+   the ``anchors`` best become the first solutions.
 2. **Rounds**, while the longest round so far still fits in the budget. Each round
    simulates ``probes`` runs of the arena controller over the memory so far on the
    benchmark's plant (RK4 at 2 ms, the controller every step,
@@ -48,6 +51,7 @@ from mbilqr.errors import InvalidArgumentError
 from mbilqr.experiments.realaigym.protocols import (
     MODEL_TESTS,
     global_policy,
+    performance,
     perturbation_profile,
     robustness_success,
 )
@@ -81,14 +85,17 @@ without it, the global protocol's mean score over seeds 1-6 rose from 0.216 to 0
 @dataclass(frozen=True)
 class Recipe:
     """The arena growth's settings (module docs): the wall-time budget in ``minutes`` (and
-    at most ``max_rounds`` rounds when given), the seed, the anchor solves, the probes and
+    at most ``max_rounds`` rounds when given), the seed, the anchor solves (tries per control
+    weight, the weights, how many are kept), the probes and
     validation runs per round and their length, the failures planned from per round, when
     into a failed run to plan again, and the arena law grown for (:data:`ARENA_DEFAULTS`
     keys; ``rho`` and ``brake`` None take :data:`GOAL_RHO` and :data:`BRAKE`)."""
 
     minutes: float = 30.0
     seed: int = 0
-    anchor_tries: int = 12
+    anchor_tries: int = 6
+    anchor_R: tuple[float, ...] = (0.01, 0.3, 1.0, 3.0, 10.0)
+    anchors: int = 2
     probes: int = 24
     validation: int = 48
     failures_per_round: int = 4
@@ -101,9 +108,11 @@ class Recipe:
         """InvalidArgumentError for a budget or a count that is not positive."""
         if not (math.isfinite(self.minutes) and self.minutes > 0):
             raise InvalidArgumentError(f"minutes must be a positive number, got {self.minutes!r}")
-        for name in ("anchor_tries", "probes", "validation", "failures_per_round"):
+        for name in ("anchor_tries", "anchors", "probes", "validation", "failures_per_round"):
             if int(getattr(self, name)) < 1:
                 raise InvalidArgumentError(f"{name} must be >= 1")
+        if not self.anchor_R or not all(math.isfinite(r) and r > 0 for r in self.anchor_R):
+            raise InvalidArgumentError(f"anchor_R must be positive numbers, got {self.anchor_R!r}")
 
 
 def _anchor_controls(system: System, rng: np.random.Generator, index: int) -> FloatArray:
@@ -256,22 +265,21 @@ def grow_arena(
     tasks: dict[int, tuple[Any, ...]] = {}
     runner = AttemptRunner(lambda i: (solve_attempt, tasks[i]), executor, None)
     log: list[dict[str, Any]] = []
-    meta = {"origin": system.origin, "realaigym": {"robot": robot, **recipe.law}}
+    meta: dict[str, Any] = {"origin": system.origin, "realaigym": {"robot": robot, **recipe.law}}
     try:
-        rng = np.random.default_rng([recipe.seed, 10])
-        rest = _features(system, np.zeros(4))
-        plans = [(blob, rest, _anchor_controls(system, rng, j)) for j in range(recipe.anchor_tries)]
-        anchors = [a.trajectory for a in _solve_all(runner, tasks, plans) if a.kept]
-        kept: list[Trajectory] = [t for t in anchors if t is not None][:2]
+        kept, anchor_log = _anchors(robot, system, runner, tasks, recipe)
+        meta["realaigym_anchors"] = anchor_log
         memory = _with_meta(assemble(Memory, system, None, kept, meta), system, recipe, log, began)
         first = _controller(memory, system, recipe.law)
         validation = _probes(
             robot, first, np.random.default_rng([recipe.seed, _VALIDATION]), recipe.validation
         )
         passed = int(_passes(robot, first, validation, recipe.probe_seconds)[0].sum())
+        best = ", ".join(f"{a['score']:.3f} (R {a['R']:g})" for a in anchor_log[: recipe.anchors])
         _say(
             progress,
-            f"anchors: {len(kept)} of {recipe.anchor_tries} kept; "
+            f"anchors: {len(anchor_log)} of {recipe.anchor_tries * len(recipe.anchor_R)} kept, "
+            f"performance {best}; "
             f"validation {passed}/{recipe.validation}",
         )
         round_index = 0
@@ -300,6 +308,35 @@ def grow_arena(
     memory = _with_meta(memory, system, recipe, log, began)
     memory.save(target, overwrite=True)
     return memory
+
+
+def _anchors(
+    robot: str,
+    system: System,
+    runner: AttemptRunner,
+    tasks: dict[int, tuple[Any, ...]],
+    recipe: Recipe,
+) -> tuple[list[Trajectory], list[dict[str, float]]]:
+    """The ``anchors`` best kept solves from rest (module docs) and the log of every kept one,
+    best first: its control weight and its v2 performance metrics."""
+    rest = _features(system, np.zeros(4))
+    plans, weights = [], []
+    for R in recipe.anchor_R:
+        rng = np.random.default_rng([recipe.seed, 10])
+        blob = pickle.dumps(robot_system(robot, R=[R]))
+        plans += [
+            (blob, rest, _anchor_controls(system, rng, j)) for j in range(recipe.anchor_tries)
+        ]
+        weights += [R] * recipe.anchor_tries
+    solved = _solve_all(runner, tasks, plans)
+    scored = []
+    for R, attempt in zip(weights, solved, strict=True):
+        if attempt.kept and attempt.trajectory is not None:
+            alone = assemble(Memory, system, None, [attempt.trajectory], {})
+            metrics, _ = performance(robot, _controller(alone, system, recipe.law))
+            scored.append(({"R": R, **metrics}, attempt.trajectory))
+    scored.sort(key=lambda pair: -pair[0]["score"])
+    return [t for _, t in scored[: recipe.anchors]], [entry for entry, _ in scored]
 
 
 def _round(
