@@ -351,11 +351,14 @@ def _round(
     validation: tuple[list[Conditions], FloatArray],
     passed: int,
 ) -> tuple[Memory, int, dict[str, Any]]:
-    """One round (module docs): the memory after it, its validation passes, its log entry."""
+    """One round (module docs): the memory after it, its validation passes, its log entry
+    (with the wall time of its three phases: the probes, the solves, the acceptance)."""
+    clock = [time.perf_counter()]
     rng = np.random.default_rng([recipe.seed, _ROUND, round_index])
     controller = _controller(memory, system, recipe.law)
     probes = _probes(robot, controller, rng, recipe.probes)
     ok, X, U = _passes(robot, controller, probes, recipe.probe_seconds)
+    clock.append(time.perf_counter())
     failed = np.flatnonzero(~ok)[: recipe.failures_per_round]
     later = round(recipe.replan_at / BENCHMARK_DT)
     plans = []
@@ -365,6 +368,7 @@ def _round(
             plans.append((blob, x0, warm_controls(system, U[i], first)))
             plans.append((blob, x0, system.random_controls(rng)))
     attempts = _solve_all(runner, tasks, plans) if plans else []
+    clock.append(time.perf_counter())
     candidates = [a.trajectory for a in attempts if a.kept and a.trajectory is not None]
     added = 0
     for trajectory in candidates:
@@ -376,6 +380,7 @@ def _round(
         )
         if score >= passed:
             memory, passed, added = candidate, score, added + 1
+    clock.append(time.perf_counter())
     entry = {
         "round": round_index,
         "failures": int(np.count_nonzero(~ok)),
@@ -383,6 +388,9 @@ def _round(
         "kept": len(candidates),
         "added": added,
         "validation": passed,
+        "phase_seconds": dict(
+            zip(("probes", "solves", "acceptance"), np.diff(clock).tolist(), strict=True)
+        ),
     }
     return memory, passed, entry
 
