@@ -44,6 +44,7 @@ def _score(args: argparse.Namespace) -> int:
         "exemplars": len(memory),
         "solutions": len(set(memory.solution_ids.tolist())),
         "law": {**controller.settings, "filter": controller.filter},
+        "anchors": memory.meta.get("realaigym_anchors", []),
     }
     write_report(out, results, about)
     summary = []

@@ -254,6 +254,28 @@ def _markdown(results: dict[str, Any], about: dict[str, Any]) -> str:
         mean = sum(run["score"] for run in results["global"]) / len(results["global"])
         lines += _beside(f"{mean:.3f}", published["global"], "**mbilqr**, mean of the seeds")
         lines += ["", "![height over the 60 s](global_policy.png)", ""]
+    lines += _anchors(about.get("anchors", []))
     seconds = ", ".join(f"{k} {v:.1f} s" for k, v in results["seconds"].items())
     lines += [f"Wall time: {seconds}.", ""]
     return "\n".join(lines)
+
+
+def _anchors(log: list[dict[str, float]]) -> list[str]:
+    """The growth's anchors by control weight: how many were kept and the best one's v2
+    performance as a memory of its own (none when the memory has no anchor log)."""
+    if not log:
+        return []
+    lines = [
+        "## The growth's anchors",
+        "",
+        "Kept solves from rest by control weight R, each scored alone by v2 performance:",
+        "",
+        _row(["R", "kept", "best score", "swing-up (s)", "torque cost", "smoothness"]),
+        _row(["---"] * 6),
+    ]
+    for weight in sorted({entry["R"] for entry in log}):
+        mine = [entry for entry in log if entry["R"] == weight]
+        best = max(mine, key=lambda entry: entry["score"])
+        cells = [f"{best[k]:.3g}" for k in ("swingup_time", "torque_cost", "smoothness")]
+        lines.append(_row([f"{weight:g}", len(mine), f"{best['score']:.3f}", *cells]))
+    return [*lines, ""]
