@@ -64,7 +64,7 @@ from mbilqr.memory.runner import AttemptRunner
 from mbilqr.systems import System
 from mbilqr.systems.realaigym import BENCHMARK_DT, NOMINAL, robot_system
 
-__all__ = ["BRAKE", "GOAL_RHO", "Recipe", "grow_arena", "warm_controls"]
+__all__ = ["BRAKE", "GOAL_RHO", "LAW", "Recipe", "grow_arena", "warm_controls"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -74,6 +74,13 @@ GOAL_RHO = {"acrobot": 8.0, "pendubot": 20.0}
 """The goal LQR's switching level ``V(x) = dx' P dx <= rho`` by robot: below the smallest
 cost-to-go of 400 states near the goal (angles within 0.6 rad, velocities within 3 rad/s)
 from which the LQR alone failed at 500 Hz (11.8 and 29.8)."""
+
+LAW = {**ARENA_DEFAULTS, "k": 16, "selection": "value"}
+"""The arena law the recipe grows for: the memory's C-TI-FF law of the exemplar of least
+predicted cost-to-go among the 16 nearest. On a pendubot memory of 10 minutes' growth, over
+the global protocol's seeds 1-6 (not the leaderboard's) and v2 robustness, against the
+nearest exemplar: mean 0.346 and 0.798 (k 1), 0.388 (k 8), 0.471 and 0.829 (k 16), 0.413
+(k 32), 0.323 (k 64, and v2 performance 0.175)."""
 
 BRAKE = {"acrobot": (3.0, 10.0), "pendubot": (3.0, 10.0)}
 """The energy brake's level (J above the upright state) and gain by robot
@@ -88,8 +95,8 @@ class Recipe:
     at most ``max_rounds`` rounds when given), the seed, the anchor solves (tries per control
     weight, the weights, how many are kept), the probes and
     validation runs per round and their length, the failures planned from per round, when
-    into a failed run to plan again, and the arena law grown for (:data:`ARENA_DEFAULTS`
-    keys; ``rho`` and ``brake`` None take :data:`GOAL_RHO` and :data:`BRAKE`)."""
+    into a failed run to plan again, and the arena law grown for (:data:`LAW`;
+    ``rho`` and ``brake`` None take :data:`GOAL_RHO` and :data:`BRAKE`)."""
 
     minutes: float = 30.0
     seed: int = 0
@@ -102,7 +109,7 @@ class Recipe:
     probe_seconds: float = 3.0
     replan_at: float = 1.0
     max_rounds: int | None = None
-    law: dict[str, Any] = field(default_factory=lambda: dict(ARENA_DEFAULTS))
+    law: dict[str, Any] = field(default_factory=lambda: dict(LAW))
 
     def check(self) -> None:
         """InvalidArgumentError for a budget or a count that is not positive."""
