@@ -3,6 +3,7 @@ recipe with ``max_rounds``), the anchors' wall time and the mean wall time of ea
 phases (the probes, the iLQR solves on the executor, the acceptance's validation runs).
 
     .venv/bin/python benches/realaigym_growth.py --robot pendubot [--rounds 5] [--workers 2]
+    .venv/bin/python benches/realaigym_growth.py --memory pendubot.mbq   # a grown memory's log
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from mbilqr.experiments.realaigym.recipe import Recipe, grow_arena
-from mbilqr.memory import local_pool
+from mbilqr.memory import Memory, local_pool
 
 
 def main() -> None:
@@ -23,17 +24,23 @@ def main() -> None:
     parser.add_argument("--robot", default="pendubot")
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--memory", help="summarize this grown memory's log instead")
     args = parser.parse_args()
-    with tempfile.TemporaryDirectory() as folder, local_pool(args.workers) as pool:
-        began = time.perf_counter()
-        memory = grow_arena(
-            args.robot,
-            Path(folder) / "memory.mbq",
-            Recipe(minutes=60.0, max_rounds=args.rounds),
-            executor=pool,
-            progress=False,
-        )
-        total = time.perf_counter() - began
+    if args.memory:
+        memory = Memory.load(args.memory)
+        total = float(memory.meta["realaigym_growth"]["seconds"])
+        args.robot = memory.meta["realaigym"]["robot"]
+    else:
+        with tempfile.TemporaryDirectory() as folder, local_pool(args.workers) as pool:
+            began = time.perf_counter()
+            memory = grow_arena(
+                args.robot,
+                Path(folder) / "memory.mbq",
+                Recipe(minutes=60.0, max_rounds=args.rounds),
+                executor=pool,
+                progress=False,
+            )
+            total = time.perf_counter() - began
     rounds = memory.meta["realaigym_growth"]["rounds"]
     phases = {k: [r["phase_seconds"][k] for r in rounds] for k in rounds[0]["phase_seconds"]}
     in_rounds = sum(sum(v) for v in phases.values())
