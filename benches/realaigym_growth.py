@@ -45,7 +45,7 @@ def main() -> None:
     phases = {k: [r["phase_seconds"][k] for r in rounds] for k in rounds[0]["phase_seconds"]}
     in_rounds = sum(sum(v) for v in phases.values())
     print(
-        f"{args.robot}, {args.workers} workers: {total:.1f} s in all, anchors and the first "
+        f"{args.robot}: {total:.1f} s in all, anchors and the first "
         f"validation {total - in_rounds:.1f} s, {len(rounds)} rounds"
     )
     print("| phase | mean s per round | share of the rounds |")
