@@ -55,6 +55,7 @@ ARENA_DEFAULTS: dict[str, Any] = {
     "k": 1,
     "selection": "nearest",
     "rho": None,
+    "blend": 1.0,
     "lqr_R": None,
     "brake": None,
     "brake_gain": 1.0,
@@ -62,7 +63,9 @@ ARENA_DEFAULTS: dict[str, Any] = {
 }
 """How a memory is run in the arena unless its ``meta["realaigym"]`` says otherwise: the
 memory's ``variant``, ``k`` neighbours and ``selection``; ``rho`` the goal LQR's switching
-level (None: no switch) and ``lqr_R`` its control weight (None: the system's ``R``);
+level (None: no switch), ``blend`` the share of it below which the LQR acts alone
+(:class:`AngleBasinSwitch`; 1: a plain switch) and ``lqr_R`` its control weight (None: the
+system's ``R``);
 ``brake`` the energy above the upright state's (J) beyond which :class:`EnergyBrake` brakes
 with gain ``brake_gain`` (None: no brake); ``filter`` the output filter's gain ``a`` (1:
 none)."""
@@ -71,12 +74,21 @@ none)."""
 class AngleBasinSwitch(BasinSwitch):
     """``lqr(x)`` where the goal LQR's cost-to-go in wrapped angle coordinates,
     ``V(d) = d' T'PT d`` with ``d = (wrap(q1 - pi), wrap(q2), qd1, qd2)`` and ``T`` the
-    features' Jacobian at the goal, is at most ``rho``; ``outer(x)`` elsewhere. (The feature
-    form ``(x - x_G)' P (x - x_G)`` sees a state hanging down as close: ``P`` is small along
+    features' Jacobian at the goal, is at most ``blend rho``; ``outer(x)`` where it is above
+    ``rho``; between them the blend ``lam lqr(x) + (1 - lam) outer(x)``,
+    ``lam = (rho - V) / ((1 - blend) rho)``, so that the torque does not jump where the
+    switch takes over (``blend = 1``: a plain switch at ``rho``). (The feature form
+    ``(x - x_G)' P (x - x_G)`` sees a state hanging down as close: ``P`` is small along
     ``cos q``, to which the linearization is blind.)"""
 
-    def __init__(self, lqr: GoalLqr, rho: float, outer: ControllerProtocol) -> None:
+    def __init__(
+        self, lqr: GoalLqr, rho: float, outer: ControllerProtocol, blend: float = 1.0
+    ) -> None:
         super().__init__(lqr, rho, outer)
+        self.blend = positive("blend", blend)
+        if self.blend > 1:
+            raise InvalidArgumentError(f"blend must be in (0, 1], got {blend!r}")
+        self._band = (1.0 - self.blend) * self.rho
         jacobian = np.zeros((6, 4))
         jacobian[0, 0], jacobian[2, 1], jacobian[4, 2], jacobian[5, 3] = -1.0, 1.0, 1.0, 1.0
         self._p = jacobian.T @ lqr.P @ jacobian
@@ -101,31 +113,55 @@ class AngleBasinSwitch(BasinSwitch):
             + 2.0 * (p[0][1] * a * b + p[0][2] * a * v1 + p[0][3] * a * v2)
             + 2.0 * (p[1][2] * b * v1 + p[1][3] * b * v2 + p[2][3] * v1 * v2)
         )
-        if value <= self.rho:
-            k, g = self._gain, self._goal
-            feedback = -(
-                k[0] * (s1 - g[0])
-                + k[1] * (c1 - g[1])
-                + k[2] * (s2 - g[2])
-                + k[3] * (c2 - g[3])
-                + k[4] * (v1 - g[4])
-                + k[5] * (v2 - g[5])
-            )
-            return np.array((min(max(feedback, self._low), self._high),))
-        return np.asarray(self.outer(values), dtype=np.float64)
+        if value > self.rho:
+            return np.asarray(self.outer(values), dtype=np.float64)
+        k, g = self._gain, self._goal
+        feedback = -(
+            k[0] * (s1 - g[0])
+            + k[1] * (c1 - g[1])
+            + k[2] * (s2 - g[2])
+            + k[3] * (c2 - g[3])
+            + k[4] * (v1 - g[4])
+            + k[5] * (v2 - g[5])
+        )
+        u = min(max(feedback, self._low), self._high)
+        weight = 1.0 if self._band == 0.0 else min((self.rho - value) / self._band, 1.0)
+        if weight < 1.0:
+            u = weight * u + (1.0 - weight) * float(np.asarray(self.outer(values))[0])
+        return np.array((u,))
 
-    def inside(self, X: FloatArray) -> npt.NDArray[np.bool_]:
-        """Where the LQR applies: ``V(d) <= rho`` for feature states (B, 6)."""
+    def batch(self, X: npt.ArrayLike, /) -> FloatArray:
+        """The controls (B, 1) for independent feature states (B, 6)."""
+        states = np.ascontiguousarray(X, dtype=np.float64)
+        U = np.array(self.outer.batch(states), dtype=np.float64).reshape(len(states), -1)
+        value = self.values(states)
+        inside = value <= self.rho
+        if inside.any():
+            weight = (
+                np.ones(int(inside.sum()))
+                if self._band == 0.0
+                else np.minimum((self.rho - value[inside]) / self._band, 1.0)
+            )[:, None]
+            U[inside] = weight * self.lqr.batch(states[inside]) + (1.0 - weight) * U[inside]
+        return U
+
+    def values(self, X: FloatArray) -> FloatArray:
+        """``V(d)`` (B,) of feature states (B, 6)."""
         d = np.column_stack(
             (np.arctan2(-X[:, 0], -X[:, 1]), np.arctan2(X[:, 2], X[:, 3]), X[:, 4], X[:, 5])
         )
-        inside: npt.NDArray[np.bool_] = np.einsum("bi,ij,bj->b", d, self._p, d) <= self.rho
+        out: FloatArray = np.einsum("bi,ij,bj->b", d, self._p, d)
+        return out
+
+    def inside(self, X: FloatArray) -> npt.NDArray[np.bool_]:
+        """Where the LQR takes part: ``V(d) <= rho`` for feature states (B, 6)."""
+        inside: npt.NDArray[np.bool_] = self.values(X) <= self.rho
         return inside
 
     def fresh(self) -> AngleBasinSwitch:
         """The same switch over a fresh copy of the outer controller."""
         outer: Any = self.outer.fresh()
-        return AngleBasinSwitch(self.lqr, self.rho, outer)
+        return AngleBasinSwitch(self.lqr, self.rho, outer, self.blend)
 
 
 class EnergyBrake(BaseController):
@@ -222,7 +258,7 @@ def arena_law(memory: Any, system: System, settings: dict[str, Any]) -> Controll
         law = EnergyBrake(law, driven, merged["brake"], merged["brake_gain"], bounds)
     if merged["rho"] is not None:
         lqr = GoalLqr(system, None if merged["lqr_R"] is None else [[merged["lqr_R"]]])
-        law = AngleBasinSwitch(lqr, positive("rho", merged["rho"]), law)
+        law = AngleBasinSwitch(lqr, positive("rho", merged["rho"]), law, merged["blend"])
     return law
 
 

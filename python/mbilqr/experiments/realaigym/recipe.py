@@ -75,12 +75,16 @@ GOAL_RHO = {"acrobot": 8.0, "pendubot": 20.0}
 cost-to-go of 400 states near the goal (angles within 0.6 rad, velocities within 3 rad/s)
 from which the LQR alone failed at 500 Hz (11.8 and 29.8)."""
 
-LAW = {**ARENA_DEFAULTS, "k": 16, "selection": "value"}
+LAW = {**ARENA_DEFAULTS, "k": 16, "selection": "value", "blend": 0.5}
 """The arena law the recipe grows for: the memory's C-TI-FF law of the exemplar of least
 predicted cost-to-go among the 16 nearest. On a pendubot memory of 10 minutes' growth, over
 the global protocol's seeds 1-6 (not the leaderboard's) and v2 robustness, against the
 nearest exemplar: mean 0.346 and 0.798 (k 1), 0.388 (k 8), 0.471 and 0.829 (k 16), 0.413
-(k 32), 0.323 (k 64, and v2 performance 0.175)."""
+(k 32), 0.323 (k 64, and v2 performance 0.175). The goal switch blends over the upper half
+of its level: on a memory of the two best anchors after one round, v2 performance 0.583 to
+0.632 (smoothness 0.028 to 0.016: the plain switch made the largest torque jump of the
+swing-up, 1.57 N m), robustness 0.713 to 0.708; on the 10-minute memory above 0.488 to 0.492,
+robustness 0.829 both, global 0.471 to 0.442 (seeds 1-6)."""
 
 BRAKE = {"acrobot": (3.0, 10.0), "pendubot": (3.0, 10.0)}
 """The energy brake's level (J above the upright state) and gain by robot
