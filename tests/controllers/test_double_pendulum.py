@@ -96,6 +96,31 @@ def test_the_goal_switch_measures_the_wrapped_angles() -> None:
         np.testing.assert_allclose(switch(X[i]), switch.batch(X)[i], rtol=1e-14, atol=1e-14)
 
 
+def test_the_blended_switch_ramps_from_the_outer_law_to_the_lqr() -> None:
+    """With blend 0.5 and rho 20: the outer law above V = 20, the LQR below V = 10, and the
+    weight (20 - V) / 10 between; so the torque is continuous where the switch takes over."""
+    system = systems.BUILTIN["realaigym-pendubot"]()
+    lqr = GoalLqr(system)
+    plain = AngleBasinSwitch(lqr, 20.0, Linear(W))
+    blended = AngleBasinSwitch(lqr, 20.0, Linear(W), blend=0.5)
+    rng = np.random.default_rng(8)
+    states = np.column_stack((math.pi + rng.uniform(-0.5, 0.5, 400), rng.uniform(-0.5, 0.5, 400)))
+    X = np.array([_features(x) for x in np.column_stack((states, rng.uniform(-2, 2, (400, 2))))])
+    V = blended.values(X)
+    assert (V < 10).sum() > 5 and ((V > 10) & (V < 20)).sum() > 5 and (V > 20).sum() > 5
+    U = blended.batch(X)
+    outer, near = Linear(W).batch(X)[:, 0], lqr.batch(X)[:, 0]
+    weight = np.clip((20.0 - V) / 10.0, 0.0, 1.0)
+    np.testing.assert_allclose(
+        U[:, 0], weight * near + (1 - weight) * outer, rtol=1e-12, atol=1e-12
+    )
+    np.testing.assert_array_equal(U[V <= 10], plain.batch(X[V <= 10]))
+    for i in range(0, 400, 23):
+        np.testing.assert_allclose(blended(X[i]), U[i], rtol=1e-12, atol=1e-12)
+    with pytest.raises(InvalidArgumentError):
+        AngleBasinSwitch(lqr, 20.0, Linear(W), blend=1.5)
+
+
 def test_the_interface_refuses_what_it_cannot_serve(tmp_path: Path) -> None:
     system = systems.BUILTIN["realaigym-acrobot"]()
     ctrl = DoublePendulumController(Linear(W), system, settings={"variant": "C-TI-FF"})
