@@ -156,8 +156,9 @@ impl DoublePendulum {
         self.dt
     }
 
-    /// `d/dt (q, q̇) = (q̇, M⁻¹ (G + D τ - C q̇ - F))` at `s = (q1, q2, q̇1, q̇2)`.
-    fn derivative(&self, s: &[f64; 4], tau: f64) -> [f64; 4] {
+    /// `q̈ = M⁻¹ (G + f - C q̇ - F)` at `s = (q1, q2, q̇1, q̇2)` under the generalized forces
+    /// `f` on the two joints (the plant's actuation already applied).
+    pub fn acceleration(&self, s: &[f64; 4], forces: [f64; 2]) -> [f64; 2] {
         let p = &self.parameters;
         let (v1, v2) = (s[2], s[3]);
         let (s2, c2) = s[1].sin_cos();
@@ -167,35 +168,46 @@ impl DoublePendulum {
         let m12 = self.mass[1] + self.coupling * c2;
         let m22 = self.mass[2];
         let friction = |i: usize, v: f64| p.b[i] * v + p.cf[i] * (100.0 * v).atan();
-        let mut f1 = -self.gravity[0] * s[0].sin() - self.gravity[1] * s12
+        let f1 = -self.gravity[0] * s[0].sin() - self.gravity[1] * s12
             + hs * (2.0 * v1 * v2 + v2 * v2)
-            - friction(0, v1);
-        let mut f2 = -self.gravity[1] * s12 - hs * v1 * v1 - friction(1, v2);
-        if self.driven == 0 {
-            f1 += tau;
-        } else {
-            f2 += tau;
-        }
+            - friction(0, v1)
+            + forces[0];
+        let f2 = -self.gravity[1] * s12 - hs * v1 * v1 - friction(1, v2) + forces[1];
         let det = m11 * m22 - m12 * m12;
-        [
-            v1,
-            v2,
-            (m22 * f1 - m12 * f2) / det,
-            (m11 * f2 - m12 * f1) / det,
-        ]
+        [(m22 * f1 - m12 * f2) / det, (m11 * f2 - m12 * f1) / det]
     }
 
-    /// One RK4 step in the coordinates `s = (q1, q2, q̇1, q̇2)`:
-    /// `s + dt/6 (k1 + 2 k2 + 2 k3 + k4)`, `k1 = f(s)`, `k2 = f(s + dt/2 k1)`,
-    /// `k3 = f(s + dt/2 k2)`, `k4 = f(s + dt k3)`.
-    pub fn step_coords(&self, s: &[f64; 4], tau: f64) -> [f64; 4] {
-        let h = self.dt;
+    /// `d/dt (q, q̇) = (q̇, q̈)` under the generalized forces `f`.
+    fn derivative(&self, s: &[f64; 4], forces: [f64; 2]) -> [f64; 4] {
+        let [a1, a2] = self.acceleration(s, forces);
+        [s[2], s[3], a1, a2]
+    }
+
+    /// The generalized forces of the torque `τ` on the driven joint.
+    fn forces(&self, tau: f64) -> [f64; 2] {
+        if self.driven == 0 {
+            [tau, 0.0]
+        } else {
+            [0.0, tau]
+        }
+    }
+
+    /// One RK4 step of `dt` in the coordinates `s = (q1, q2, q̇1, q̇2)` with the forces `f`
+    /// held: `s + dt/6 (k1 + 2 k2 + 2 k3 + k4)`, `k1 = F(s)`, `k2 = F(s + dt/2 k1)`,
+    /// `k3 = F(s + dt/2 k2)`, `k4 = F(s + dt k3)`.
+    pub fn step_forces(&self, s: &[f64; 4], forces: [f64; 2], dt: f64) -> [f64; 4] {
         let shifted = |k: &[f64; 4], c: f64| std::array::from_fn(|i| s[i] + c * k[i]);
-        let k1 = self.derivative(s, tau);
-        let k2 = self.derivative(&shifted(&k1, 0.5 * h), tau);
-        let k3 = self.derivative(&shifted(&k2, 0.5 * h), tau);
-        let k4 = self.derivative(&shifted(&k3, h), tau);
-        std::array::from_fn(|i| s[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
+        let k1 = self.derivative(s, forces);
+        let k2 = self.derivative(&shifted(&k1, 0.5 * dt), forces);
+        let k3 = self.derivative(&shifted(&k2, 0.5 * dt), forces);
+        let k4 = self.derivative(&shifted(&k3, dt), forces);
+        std::array::from_fn(|i| s[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
+    }
+
+    /// One step of the model (RK4 of its `dt`) in the coordinates, the torque `τ` on the
+    /// driven joint.
+    pub fn step_coords(&self, s: &[f64; 4], tau: f64) -> [f64; 4] {
+        self.step_forces(s, self.forces(tau), self.dt)
     }
 
     /// One step in the features: `x' = f(x, τ)`.
@@ -262,6 +274,35 @@ impl DoublePendulum {
             b[row] = scale * jac[coord][4];
         }
     }
+}
+
+/// One RK4 step of `dt` of many plants at once, the forces held: `out[b] =
+/// models[b].step_forces(xs[b], forces[b], dt)` for row-major `xs`, `out` (B x 4) and
+/// `forces` (B x 2), one model a row.
+///
+/// Errors: buffers that do not match `models` ([`Error::Shape`]); a `dt` that is not finite
+/// and `> 0` ([`Error::InvalidArgument`]).
+pub fn step_batch(
+    models: &[DoublePendulum],
+    xs: &[f64],
+    forces: &[f64],
+    dt: f64,
+    out: &mut [f64],
+) -> Result<()> {
+    let b = models.len();
+    ensure_len("X", xs, 4 * b)?;
+    ensure_len("forces", forces, 2 * b)?;
+    ensure_len("out", out, 4 * b)?;
+    if !(dt > 0.0 && dt.is_finite()) {
+        return Err(Error::InvalidArgument(format!(
+            "dt must be finite and > 0, got {dt}"
+        )));
+    }
+    let rows = xs.as_chunks::<4>().0.iter().zip(forces.as_chunks::<2>().0);
+    for ((model, (x, f)), o) in models.iter().zip(rows).zip(out.as_chunks_mut::<4>().0) {
+        *o = model.step_forces(x, *f, dt);
+    }
+    Ok(())
 }
 
 /// `(q1, q2, q̇1, q̇2)` of features, `q = atan2(sin q, cos q)`.
@@ -421,7 +462,7 @@ mod tests {
         // At rest hanging down, q̈ = M⁻¹ D τ: the passive joint's row of M q̈ is zero.
         for driven in 0..2 {
             let model = DoublePendulum::new(nominal(), driven, 0.01).unwrap();
-            let acc = model.derivative(&[0.0, 0.0, 0.0, 0.0], 1.0);
+            let acc = model.derivative(&[0.0, 0.0, 0.0, 0.0], model.forces(1.0));
             let m11 = model.mass[0] + 2.0 * model.coupling;
             let m12 = model.mass[1] + model.coupling;
             let row = [
@@ -454,6 +495,33 @@ mod tests {
             )
             .is_err()
         );
+    }
+
+    #[test]
+    fn a_batch_step_is_each_models_own_step() {
+        let heavy = DoublePendulumParameters {
+            m2: 0.8,
+            cf: [0.1, -0.1],
+            ..nominal()
+        };
+        let models = [
+            DoublePendulum::new(nominal(), 0, 0.01).unwrap(),
+            DoublePendulum::new(heavy, 1, 0.01).unwrap(),
+        ];
+        let xs = [0.1, 0.2, 0.3, 0.4, -1.0, 2.0, -3.0, 4.0];
+        let forces = [1.0, -2.0, 0.5, 3.0];
+        let mut out = [0.0; 8];
+        step_batch(&models, &xs, &forces, 0.002, &mut out).unwrap();
+        assert_eq!(
+            out[..4],
+            models[0].step_forces(&[0.1, 0.2, 0.3, 0.4], [1.0, -2.0], 0.002)
+        );
+        assert_eq!(
+            out[4..],
+            models[1].step_forces(&[-1.0, 2.0, -3.0, 4.0], [0.5, 3.0], 0.002)
+        );
+        assert!(step_batch(&models, &xs, &forces, 0.0, &mut out).is_err());
+        assert!(step_batch(&models, &xs[..4], &forces, 0.002, &mut out).is_err());
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! (batched `rollout`, `linearize`, optionally `rollout_policy`) to the core as [`Dynamics`].
 
 use mbilqr_core::Error;
-use mbilqr_core::double_pendulum::{DoublePendulum, DoublePendulumParameters};
+use mbilqr_core::double_pendulum::{DoublePendulum, DoublePendulumParameters, step_batch};
 use mbilqr_core::dynamics::{AffinePolicy, Dynamics};
 use mbilqr_core::pendulum::{Pendulum, TORQUE_LIMIT, torque_bounds};
 use pyo3::prelude::*;
@@ -309,6 +309,69 @@ impl PyDoublePendulum {
              r2={}, I1={}, I2={}, g={}, b1={}, b2={}, cf1={}, cf2={}, Ir={}, gr={})",
             v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13]
         )
+    }
+}
+
+/// Many double pendulums stepped at once (the benchmark's lockstep runs, one model a run).
+#[pyclass(name = "DoublePendulumBatch", module = "mbilqr._core", frozen)]
+pub(crate) struct PyDoublePendulumBatch {
+    models: Vec<DoublePendulum>,
+}
+
+#[pymethods]
+impl PyDoublePendulumBatch {
+    #[new]
+    fn new(models: Vec<PyRef<'_, PyDoublePendulum>>) -> PyResult<Self> {
+        if models.is_empty() {
+            return Err(to_py(Error::InvalidArgument(
+                "a batch needs at least one model".into(),
+            )));
+        }
+        Ok(Self {
+            models: models.iter().map(|m| m.inner).collect(),
+        })
+    }
+
+    fn __len__(&self) -> usize {
+        self.models.len()
+    }
+
+    /// One RK4 step of `dt` of every row, the generalized forces held: X (B, 4) rows
+    /// [q1, q2, q̇1, q̇2], forces (B, 2) -> (B, 4).
+    fn step<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+        forces: &Bound<'py, PyAny>,
+        dt: Real,
+    ) -> PyResult<NdArray<'py>> {
+        let b = self.models.len();
+        let x = read(x, "X", &[Some(b), Some(4)])?.data;
+        let forces = read(forces, "forces", &[Some(b), Some(2)])?.data;
+        let mut out = vec![0.0; 4 * b];
+        step_batch(&self.models, &x, &forces, dt.0, &mut out).py()?;
+        to_numpy(py, out, &[b, 4])
+    }
+
+    /// q̈ (B, 2) of every row under the generalized forces (B, 2).
+    fn acceleration<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+        forces: &Bound<'py, PyAny>,
+    ) -> PyResult<NdArray<'py>> {
+        let b = self.models.len();
+        let x = read(x, "X", &[Some(b), Some(4)])?.data;
+        let forces = read(forces, "forces", &[Some(b), Some(2)])?.data;
+        let (states, _) = x.as_chunks::<4>();
+        let (rows, _) = forces.as_chunks::<2>();
+        let out: Vec<f64> = self
+            .models
+            .iter()
+            .zip(states.iter().zip(rows))
+            .flat_map(|(m, (s, f))| m.acceleration(s, *f))
+            .collect();
+        to_numpy(py, out, &[b, 2])
     }
 }
 

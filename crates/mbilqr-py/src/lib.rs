@@ -31,6 +31,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("FORWARD_PASSES", PyTuple::new(py, ForwardPass::NAMES)?)?;
     m.add_class::<dynamics::PyPendulum>()?;
     m.add_class::<dynamics::PyDoublePendulum>()?;
+    m.add_class::<dynamics::PyDoublePendulumBatch>()?;
     ilqr::register(m)?;
     kernels::register(m)?;
     memory::register(m)?;

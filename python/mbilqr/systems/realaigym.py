@@ -1,6 +1,6 @@
 """The RealAIGym double pendulum (design C.1, model 1.1) as the benchmark defines it: its
 parameters, the two built-in robots (the acrobot, elbow driven; the pendubot, shoulder driven)
-and a batched NumPy plant of its manipulator equations, integrated as the benchmark does (RK4
+and a batched plant of its manipulator equations, integrated as the benchmark does (RK4
 at 0.002 s, the torque held over the step).
 
 With ``q = (q1, q2)`` (q1 from hanging straight down, q2 relative to link 1), the plant is
@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from mbilqr._core import AnalyticDoublePendulum
+from mbilqr._core import AnalyticDoublePendulum, DoublePendulumBatch
 from mbilqr.errors import InvalidArgumentError, ShapeError
 from mbilqr.systems.system import System
 
@@ -134,8 +134,9 @@ NOMINAL = Parameters(
 
 class Plant:
     """The batched plant of the module docs: B copies, each with its own :class:`Parameters`,
-    driven through the robot's actuation matrix. States are ``(B, 4)`` arrays
-    ``[q1, q2, qd1, qd2]``, torques ``(B, 2)``.
+    driven through the robot's actuation matrix, stepped by the core
+    (``mbilqr._core.DoublePendulumBatch``, one :func:`analytic_model` a copy). States are
+    ``(B, 4)`` arrays ``[q1, q2, qd1, qd2]``, torques ``(B, 2)``.
 
     Args:
         robot: ``"acrobot"`` or ``"pendubot"`` (which joint the torque reaches).
@@ -167,52 +168,33 @@ class Plant:
             if robot == "acrobot"
             else np.array([1.0, 0.0])
         )
-        column = {f.name: np.array([getattr(p, f.name) for p in rows]) for f in fields(Parameters)}
-        p = column
-        self._h = p["m2"] * p["l1"] * p["r2"]
-        self._m11 = p["I1"] + p["I2"] + p["m2"] * p["l1"] ** 2 + (p["gr"] ** 2 + 1) * p["Ir"]
-        self._m12 = p["I2"] - p["gr"] * p["Ir"]
-        self._m22 = p["I2"] + p["gr"] ** 2 * p["Ir"]
-        self._g1 = (p["m1"] * p["r1"] + p["m2"] * p["l1"]) * p["g"]
-        self._g2 = p["m2"] * p["r2"] * p["g"]
-        self._b = np.stack((p["b1"], p["b2"]), axis=1)
-        self._cf = np.stack((p["cf1"], p["cf2"]), axis=1)
-        self._l1 = p["l1"]
-        self._l2 = p["l2"]
+        self._models = DoublePendulumBatch([analytic_model(robot, p, BENCHMARK_DT) for p in rows])
+        self._l1 = np.array([p.l1 for p in rows])
+        self._l2 = np.array([p.l2 for p in rows])
 
-    def acceleration(self, x: FloatArray, tau: FloatArray) -> FloatArray:
+    def acceleration(self, x: npt.ArrayLike, tau: npt.ArrayLike) -> FloatArray:
         """``qdd = M^-1 (G + D tau - C qd - F)`` (B, 2) at states (B, 4), torques (B, 2)."""
-        q1, q2, v1, v2 = x[:, 0], x[:, 1], x[:, 2], x[:, 3]
-        c2, s2 = np.cos(q2), np.sin(q2)
-        hs = self._h * s2
-        m11 = self._m11 + 2 * self._h * c2
-        m12 = self._m12 + self._h * c2
-        s12 = np.sin(q1 + q2)
-        f1 = -self._g1 * np.sin(q1) - self._g2 * s12 + hs * (2 * v1 * v2 + v2 * v2)
-        f2 = -self._g2 * s12 - hs * v1 * v1
-        force = tau * self.actuation - self._b * x[:, 2:] - self._cf * np.arctan(100 * x[:, 2:])
-        f1 = f1 + force[:, 0]
-        f2 = f2 + force[:, 1]
-        det = m11 * self._m22 - m12 * m12
-        return np.stack(((self._m22 * f1 - m12 * f2) / det, (m11 * f2 - m12 * f1) / det), axis=1)
+        out: FloatArray = self._models.acceleration(self._states(x), self._forces(tau))
+        return out
 
-    def derivative(self, x: FloatArray, tau: FloatArray) -> FloatArray:
+    def derivative(self, x: npt.ArrayLike, tau: npt.ArrayLike) -> FloatArray:
         """``dx/dt = (qd, qdd)`` (B, 4)."""
-        return np.concatenate((x[:, 2:], self.acceleration(x, tau)), axis=1)
+        state = self._states(x)
+        return np.concatenate((state[:, 2:], self.acceleration(state, tau)), axis=1)
 
     def step(self, x: npt.ArrayLike, tau: npt.ArrayLike, dt: float = BENCHMARK_DT) -> FloatArray:
         """One classical RK4 step of ``dt`` with the torque held:
         ``x + dt/6 (k1 + 2 k2 + 2 k3 + k4)``, ``k1 = f(x)``, ``k2 = f(x + dt/2 k1)``,
-        ``k3 = f(x + dt/2 k2)``, ``k4 = f(x + dt k3)``."""
-        state = self._states(x)
+        ``k3 = f(x + dt/2 k2)``, ``k4 = f(x + dt k3)`` (the core's, one model a copy)."""
+        out: FloatArray = self._models.step(self._states(x), self._forces(tau), dt)
+        return out
+
+    def _forces(self, tau: npt.ArrayLike) -> FloatArray:
+        """The generalized forces ``D tau`` (B, 2) of torques (B, 2)."""
         torque = np.asarray(tau, dtype=np.float64)
         if torque.shape != (self.batch, 2):
             raise ShapeError(f"tau must have shape ({self.batch}, 2), got {torque.shape}")
-        k1 = self.derivative(state, torque)
-        k2 = self.derivative(state + 0.5 * dt * k1, torque)
-        k3 = self.derivative(state + 0.5 * dt * k2, torque)
-        k4 = self.derivative(state + dt * k3, torque)
-        out: FloatArray = state + (dt / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        out: FloatArray = torque * self.actuation
         return out
 
     def height(self, x: npt.ArrayLike) -> FloatArray:
