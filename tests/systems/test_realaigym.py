@@ -98,16 +98,23 @@ def test_the_plant_solves_the_manipulator_equations_with_friction_and_motor_iner
 
 
 def test_rk4_of_the_plant_is_the_classical_scheme() -> None:
-    plant = rg.Plant("acrobot")
-    x = np.array([[0.3, -0.2, 1.0, -2.0]])
-    tau = np.array([[0.0, 2.5]])
+    """The plant's step (the core's RK4) against classical RK4 of the per-state NumPy solve
+    above, with friction and motor inertia."""
+    params = rg.Parameters(**{**rg.NOMINAL.to_dict(), "b2": 0.05, "cf1": -0.1, "Ir": 5e-5})
+    plant = rg.Plant("acrobot", params)
+    x = np.array([0.3, -0.2, 1.0, -2.0])
+    tau = np.array([0.0, 2.5])
     dt = 0.002
-    f = lambda s: plant.derivative(s, tau)  # noqa: E731
+
+    def f(s: np.ndarray) -> np.ndarray:
+        return np.concatenate((s[2:], _acceleration(params, "acrobot", s, tau)))
+
     k1 = f(x)
     k2 = f(x + dt / 2 * k1)
     k3 = f(x + dt / 2 * k2)
     k4 = f(x + dt * k3)
-    np.testing.assert_array_equal(plant.step(x, tau), x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+    expected = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    np.testing.assert_allclose(plant.step(x[None], tau[None])[0], expected, rtol=0, atol=1e-13)
 
 
 def test_the_height_is_the_end_effectors() -> None:
@@ -255,3 +262,18 @@ def _task() -> dict[str, object]:
         "start_low": system.start_low,
         "start_high": system.start_high,
     }
+
+
+def test_the_plants_batch_refuses_bad_input() -> None:
+    from mbilqr._core import DoublePendulumBatch
+
+    with pytest.raises(InvalidArgumentError):
+        DoublePendulumBatch([])
+    batch = DoublePendulumBatch([rg.analytic_model("acrobot"), rg.analytic_model("pendubot")])
+    assert len(batch) == 2
+    with pytest.raises(InvalidArgumentError):
+        batch.step(np.zeros((2, 4)), np.zeros((2, 2)), 0.0)
+    with pytest.raises(ShapeError):
+        batch.step(np.zeros((3, 4)), np.zeros((2, 2)), 0.002)
+    with pytest.raises(ShapeError):
+        rg.Plant("acrobot", batch=2).step(np.zeros((2, 4)), np.zeros((2, 3)))
