@@ -19,6 +19,7 @@ from collections.abc import Callable
 import numpy as np
 
 from mbilqr.controllers import DoublePendulumController
+from mbilqr.controllers.double_pendulum import ARENA_DEFAULTS
 from mbilqr.experiments.realaigym.protocols import performance
 from mbilqr.memory import Memory
 
@@ -41,8 +42,8 @@ def main() -> None:
     _, runs = performance(adapter.robot, adapter)
     raw = [np.ascontiguousarray(x) for x in runs.X[0, :-1]]
     features = [adapter.system.to_features(x[:2], x[2:]) for x in raw]
-    variant = adapter.settings.get("variant", "C-TI-FF")
-    own = memory.controller(variant)
+    law = {**ARENA_DEFAULTS, **adapter.settings}
+    own = memory.controller(law["variant"], law["k"], selection=law["selection"])
     adapter.init()
     steps = {
         "memory step (features)": (own, features),
