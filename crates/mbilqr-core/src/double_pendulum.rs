@@ -18,7 +18,7 @@
 //! integrator and the benchmark's own simulator step it. The angles are read back from the
 //! features as `q = atan2(sin q, cos q)`.
 
-use crate::dynamics::{AffinePolicy, Dynamics};
+use crate::dynamics::{AffinePolicy, Dynamics, SingleControlStep};
 use crate::error::{Error, Result, ensure_len};
 
 /// The feature dimension n = 6.
@@ -317,6 +317,16 @@ fn features(s: &[f64; 4]) -> [f64; N] {
     [s1, c1, s2, c2, s[2], s[3]]
 }
 
+impl SingleControlStep<N, { N * N }> for DoublePendulum {
+    fn step_one(&self, x: &[f64; N], u: f64, next: &mut [f64; N]) {
+        self.step(x, u, next);
+    }
+
+    fn jacobian_one(&self, x: &[f64; N], u: f64, a: &mut [f64; N * N], b: &mut [f64; N]) {
+        self.jacobian(x, u, a, b);
+    }
+}
+
 impl Dynamics for DoublePendulum {
     fn state_dim(&self) -> usize {
         N
@@ -327,29 +337,11 @@ impl Dynamics for DoublePendulum {
     }
 
     fn rollout(&mut self, x0: &[f64], us: &[f64], xs: &mut [f64]) -> Result<()> {
-        ensure_len("x0", x0, N)?;
-        ensure_len("X", xs, N * (us.len() + 1))?;
-        xs[..N].copy_from_slice(x0);
-        let (states, _) = xs.as_chunks_mut::<N>();
-        for (k, &u) in us.iter().enumerate() {
-            let (cur, next) = states[k..k + 2].split_at_mut(1);
-            self.step(&cur[0], u, &mut next[0]);
-        }
-        Ok(())
+        self.rollout_steps(x0, us, xs)
     }
 
     fn linearize(&mut self, xs: &[f64], us: &[f64], a: &mut [f64], b: &mut [f64]) -> Result<()> {
-        let h = us.len();
-        ensure_len("X", xs, N * (h + 1))?;
-        ensure_len("A", a, N * N * h)?;
-        ensure_len("B", b, N * h)?;
-        let states = xs.as_chunks::<N>().0.iter();
-        let jacobians = a.as_chunks_mut::<{ N * N }>().0.iter_mut();
-        let inputs = b.as_chunks_mut::<N>().0.iter_mut();
-        for (((x, &u), a), b) in states.zip(us).zip(jacobians).zip(inputs) {
-            self.jacobian(x, u, a, b);
-        }
-        Ok(())
+        self.linearize_steps(xs, us, a, b)
     }
 
     fn rollout_policy(
@@ -359,22 +351,7 @@ impl Dynamics for DoublePendulum {
         xs: &mut [f64],
         us: &mut [f64],
     ) -> Option<Result<()>> {
-        let h = policy.horizon();
-        if x0.len() != N || xs.len() != N * (h + 1) || us.len() != h {
-            return Some(Err(Error::Shape(
-                "closed-loop rollout buffers do not match the policy".into(),
-            )));
-        }
-        xs[..N].copy_from_slice(x0);
-        let (states, _) = xs.as_chunks_mut::<N>();
-        for k in 0..h {
-            let (cur, next) = states[k..k + 2].split_at_mut(1);
-            if let Err(e) = policy.control(k, &cur[0], &mut us[k..k + 1]) {
-                return Some(Err(e));
-            }
-            self.step(&cur[0], us[k], &mut next[0]);
-        }
-        Some(Ok(()))
+        Some(self.rollout_policy_steps(x0, policy, xs, us))
     }
 }
 

@@ -141,3 +141,66 @@ impl AffinePolicy<'_> {
         Ok(())
     }
 }
+
+/// A model of `N` states and one control whose step is `step(x, u, next)`: the loops of
+/// [`Dynamics::rollout`], [`Dynamics::linearize`] and [`Dynamics::rollout_policy`] over a
+/// trajectory, shared by the analytic models. `NN = N * N`.
+pub(crate) trait SingleControlStep<const N: usize, const NN: usize> {
+    /// One step `next = f(x, u)`.
+    fn step_one(&self, x: &[f64; N], u: f64, next: &mut [f64; N]);
+
+    /// `A = df/dx` (row-major) and `B = df/du` at `(x, u)`.
+    fn jacobian_one(&self, x: &[f64; N], u: f64, a: &mut [f64; NN], b: &mut [f64; N]);
+
+    /// [`Dynamics::rollout`]: `xs[0] = x0`, `xs[k+1] = f(xs[k], us[k])`.
+    fn rollout_steps(&self, x0: &[f64], us: &[f64], xs: &mut [f64]) -> Result<()> {
+        crate::error::ensure_len("x0", x0, N)?;
+        crate::error::ensure_len("X", xs, N * (us.len() + 1))?;
+        xs[..N].copy_from_slice(x0);
+        let (states, _) = xs.as_chunks_mut::<N>();
+        for (k, &u) in us.iter().enumerate() {
+            let (cur, next) = states[k..k + 2].split_at_mut(1);
+            self.step_one(&cur[0], u, &mut next[0]);
+        }
+        Ok(())
+    }
+
+    /// [`Dynamics::linearize`]: the Jacobians at every step of `(xs, us)`.
+    fn linearize_steps(&self, xs: &[f64], us: &[f64], a: &mut [f64], b: &mut [f64]) -> Result<()> {
+        let h = us.len();
+        crate::error::ensure_len("X", xs, N * (h + 1))?;
+        crate::error::ensure_len("A", a, NN * h)?;
+        crate::error::ensure_len("B", b, N * h)?;
+        let states = xs.as_chunks::<N>().0.iter();
+        let jacobians = a.as_chunks_mut::<NN>().0.iter_mut();
+        let inputs = b.as_chunks_mut::<N>().0.iter_mut();
+        for (((x, &u), a), b) in states.zip(us).zip(jacobians).zip(inputs) {
+            self.jacobian_one(x, u, a, b);
+        }
+        Ok(())
+    }
+
+    /// [`Dynamics::rollout_policy`]: `us[k] = policy(k, xs[k])`, `xs[k+1] = f(xs[k], us[k])`.
+    fn rollout_policy_steps(
+        &self,
+        x0: &[f64],
+        policy: &AffinePolicy<'_>,
+        xs: &mut [f64],
+        us: &mut [f64],
+    ) -> Result<()> {
+        let h = policy.horizon();
+        if x0.len() != N || xs.len() != N * (h + 1) || us.len() != h {
+            return Err(Error::Shape(
+                "closed-loop rollout buffers do not match the policy".into(),
+            ));
+        }
+        xs[..N].copy_from_slice(x0);
+        let (states, _) = xs.as_chunks_mut::<N>();
+        for k in 0..h {
+            let (cur, next) = states[k..k + 2].split_at_mut(1);
+            policy.control(k, &cur[0], &mut us[k..k + 1])?;
+            self.step_one(&cur[0], us[k], &mut next[0]);
+        }
+        Ok(())
+    }
+}

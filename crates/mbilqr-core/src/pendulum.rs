@@ -12,8 +12,8 @@
 //! so that it matches a MuJoCo model of the same pendulum step for step. The angle is read
 //! back from the features as `θ = atan2(sin θ, cos θ)`.
 
-use crate::dynamics::{AffinePolicy, Dynamics};
-use crate::error::{Error, Result, ensure_len};
+use crate::dynamics::{AffinePolicy, Dynamics, SingleControlStep};
+use crate::error::{Error, Result};
 
 /// The paper's torque bound `|τ| <= 0.4` N m (Table I).
 pub const TORQUE_LIMIT: f64 = 0.4;
@@ -172,6 +172,16 @@ impl Pendulum {
     }
 }
 
+impl SingleControlStep<3, 9> for Pendulum {
+    fn step_one(&self, x: &[f64; 3], u: f64, next: &mut [f64; 3]) {
+        self.step(x, u, next);
+    }
+
+    fn jacobian_one(&self, x: &[f64; 3], u: f64, a: &mut [f64; 9], b: &mut [f64; 3]) {
+        self.jacobian(x, u, a, b);
+    }
+}
+
 impl Dynamics for Pendulum {
     fn state_dim(&self) -> usize {
         3
@@ -182,29 +192,11 @@ impl Dynamics for Pendulum {
     }
 
     fn rollout(&mut self, x0: &[f64], us: &[f64], xs: &mut [f64]) -> Result<()> {
-        ensure_len("x0", x0, 3)?;
-        ensure_len("X", xs, 3 * (us.len() + 1))?;
-        xs[..3].copy_from_slice(x0);
-        let (states, _) = xs.as_chunks_mut::<3>();
-        for (k, &u) in us.iter().enumerate() {
-            let (cur, next) = states[k..k + 2].split_at_mut(1);
-            self.step(&cur[0], u, &mut next[0]);
-        }
-        Ok(())
+        self.rollout_steps(x0, us, xs)
     }
 
     fn linearize(&mut self, xs: &[f64], us: &[f64], a: &mut [f64], b: &mut [f64]) -> Result<()> {
-        let h = us.len();
-        ensure_len("X", xs, 3 * (h + 1))?;
-        ensure_len("A", a, 9 * h)?;
-        ensure_len("B", b, 3 * h)?;
-        let states = xs.as_chunks::<3>().0.iter();
-        let jacobians = a.as_chunks_mut::<9>().0.iter_mut();
-        let inputs = b.as_chunks_mut::<3>().0.iter_mut();
-        for (((x, &u), a), b) in states.zip(us).zip(jacobians).zip(inputs) {
-            self.jacobian(x, u, a, b);
-        }
-        Ok(())
+        self.linearize_steps(xs, us, a, b)
     }
 
     fn rollout_policy(
@@ -214,22 +206,7 @@ impl Dynamics for Pendulum {
         xs: &mut [f64],
         us: &mut [f64],
     ) -> Option<Result<()>> {
-        let h = policy.horizon();
-        if x0.len() != 3 || xs.len() != 3 * (h + 1) || us.len() != h {
-            return Some(Err(Error::Shape(
-                "closed-loop rollout buffers do not match the policy".into(),
-            )));
-        }
-        xs[..3].copy_from_slice(x0);
-        let (states, _) = xs.as_chunks_mut::<3>();
-        for k in 0..h {
-            let (cur, next) = states[k..k + 2].split_at_mut(1);
-            if let Err(e) = policy.control(k, &cur[0], &mut us[k..k + 1]) {
-                return Some(Err(e));
-            }
-            self.step(&cur[0], us[k], &mut next[0]);
-        }
-        Some(Ok(()))
+        Some(self.rollout_policy_steps(x0, policy, xs, us))
     }
 }
 

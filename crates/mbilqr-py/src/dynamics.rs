@@ -120,12 +120,7 @@ impl PyPendulum {
         x0: &Bound<'py, PyAny>,
         u: &Bound<'py, PyAny>,
     ) -> PyResult<NdArray<'py>> {
-        let x0 = read(x0, "x0", &[Some(3)])?.data;
-        let u = read(u, "U", &[None, Some(1)])?;
-        let h = u.shape[0];
-        let mut xs = vec![0.0; 3 * (h + 1)];
-        self.inner.clone().rollout(&x0, &u.data, &mut xs).py()?;
-        to_numpy(py, xs, &[h + 1, 3])
+        rollout_of(self.inner, py, x0, u)
     }
 
     /// A[k] = df/dx, B[k] = df/du at (X[k], U[k]); X (H+1, 3), U (H, 1) -> A (H, 3, 3), B (H, 3, 1).
@@ -135,15 +130,7 @@ impl PyPendulum {
         x: &Bound<'py, PyAny>,
         u: &Bound<'py, PyAny>,
     ) -> PyResult<NdPair<'py>> {
-        let u = read(u, "U", &[None, Some(1)])?;
-        let h = u.shape[0];
-        let x = read(x, "X", &[Some(h + 1), Some(3)])?;
-        let (mut a, mut b) = (vec![0.0; 9 * h], vec![0.0; 3 * h]);
-        self.inner
-            .clone()
-            .linearize(&x.data, &u.data, &mut a, &mut b)
-            .py()?;
-        Ok((to_numpy(py, a, &[h, 3, 3])?, to_numpy(py, b, &[h, 3, 1])?))
+        linearize_of(self.inner, py, x, u)
     }
 
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, PendulumArgs)> {
@@ -162,6 +149,40 @@ impl PyPendulum {
             i.dt, i.mass, i.length, i.damping, i.gravity, self.torque_limit
         )
     }
+}
+
+/// `rollout(x0, U) -> X` of an analytic model of n states and one control: x0 (n,),
+/// U (H, 1) -> X (H+1, n).
+fn rollout_of<'py>(
+    mut model: impl Dynamics,
+    py: Python<'py>,
+    x0: &Bound<'py, PyAny>,
+    u: &Bound<'py, PyAny>,
+) -> PyResult<NdArray<'py>> {
+    let n = model.state_dim();
+    let x0 = read(x0, "x0", &[Some(n)])?.data;
+    let u = read(u, "U", &[None, Some(1)])?;
+    let h = u.shape[0];
+    let mut xs = vec![0.0; n * (h + 1)];
+    model.rollout(&x0, &u.data, &mut xs).py()?;
+    to_numpy(py, xs, &[h + 1, n])
+}
+
+/// `linearize(X, U) -> (A, B)` of an analytic model of n states and one control:
+/// X (H+1, n), U (H, 1) -> A (H, n, n), B (H, n, 1).
+fn linearize_of<'py>(
+    mut model: impl Dynamics,
+    py: Python<'py>,
+    x: &Bound<'py, PyAny>,
+    u: &Bound<'py, PyAny>,
+) -> PyResult<NdPair<'py>> {
+    let n = model.state_dim();
+    let u = read(u, "U", &[None, Some(1)])?;
+    let h = u.shape[0];
+    let x = read(x, "X", &[Some(h + 1), Some(n)])?;
+    let (mut a, mut b) = (vec![0.0; n * n * h], vec![0.0; n * h]);
+    model.linearize(&x.data, &u.data, &mut a, &mut b).py()?;
+    Ok((to_numpy(py, a, &[h, n, n])?, to_numpy(py, b, &[h, n, 1])?))
 }
 
 /// The constructor arguments of `AnalyticDoublePendulum` after `driven` and `dt`, in order:
@@ -261,12 +282,7 @@ impl PyDoublePendulum {
         x0: &Bound<'py, PyAny>,
         u: &Bound<'py, PyAny>,
     ) -> PyResult<NdArray<'py>> {
-        let x0 = read(x0, "x0", &[Some(6)])?.data;
-        let u = read(u, "U", &[None, Some(1)])?;
-        let h = u.shape[0];
-        let mut xs = vec![0.0; 6 * (h + 1)];
-        self.inner.clone().rollout(&x0, &u.data, &mut xs).py()?;
-        to_numpy(py, xs, &[h + 1, 6])
+        rollout_of(self.inner, py, x0, u)
     }
 
     /// A[k] = df/dx, B[k] = df/du at (X[k], U[k]); X (H+1, 6), U (H, 1) -> A (H, 6, 6), B (H, 6, 1).
@@ -276,15 +292,7 @@ impl PyDoublePendulum {
         x: &Bound<'py, PyAny>,
         u: &Bound<'py, PyAny>,
     ) -> PyResult<NdPair<'py>> {
-        let u = read(u, "U", &[None, Some(1)])?;
-        let h = u.shape[0];
-        let x = read(x, "X", &[Some(h + 1), Some(6)])?;
-        let (mut a, mut b) = (vec![0.0; 36 * h], vec![0.0; 6 * h]);
-        self.inner
-            .clone()
-            .linearize(&x.data, &u.data, &mut a, &mut b)
-            .py()?;
-        Ok((to_numpy(py, a, &[h, 6, 6])?, to_numpy(py, b, &[h, 6, 1])?))
+        linearize_of(self.inner, py, x, u)
     }
 
     fn __reduce__<'py>(
