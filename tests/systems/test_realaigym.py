@@ -71,25 +71,28 @@ def _acceleration(p: rg.Parameters, robot: str, x: np.ndarray, tau: np.ndarray) 
     return np.asarray(np.linalg.solve(M, G + D @ tau - C @ np.array([v1, v2]) - F))
 
 
+def _perturbed(rng: np.random.Generator) -> rg.Parameters:
+    """Nominal parameters with friction, motor inertia and another m2 (the robustness grid's
+    ranges)."""
+    return rg.Parameters(
+        **{
+            **rg.NOMINAL.to_dict(),
+            "b1": rng.uniform(-0.1, 0.1),
+            "b2": rng.uniform(-0.1, 0.1),
+            "cf1": rng.uniform(-0.2, 0.2),
+            "cf2": rng.uniform(-0.2, 0.2),
+            "Ir": rng.uniform(0, 1e-4),
+            "m2": rg.NOMINAL.m2 * rng.uniform(0.75, 1.25),
+        }
+    )
+
+
 @pytest.mark.parametrize("robot", rg.ROBOTS)
 def test_the_plant_solves_the_manipulator_equations_with_friction_and_motor_inertia(
     robot: str,
 ) -> None:
     rng = np.random.default_rng(7)
-    params = [
-        rg.Parameters(
-            **{
-                **rg.NOMINAL.to_dict(),
-                "b1": rng.uniform(-0.1, 0.1),
-                "b2": rng.uniform(-0.1, 0.1),
-                "cf1": rng.uniform(-0.2, 0.2),
-                "cf2": rng.uniform(-0.2, 0.2),
-                "Ir": rng.uniform(0, 1e-4),
-                "m2": rg.NOMINAL.m2 * rng.uniform(0.75, 1.25),
-            }
-        )
-        for _ in range(8)
-    ]
+    params = [_perturbed(rng) for _ in range(8)]
     plant = rg.Plant(robot, params)
     X = np.column_stack((rng.uniform(-4, 4, (8, 2)), rng.uniform(-8, 8, (8, 2))))
     tau = rng.uniform(-6, 6, (8, 2))
@@ -153,22 +156,6 @@ def test_bad_parameters_and_shapes_are_refused() -> None:
         rg.Plant("acrobot", batch=2).step(np.zeros((3, 4)), np.zeros((3, 2)))
     with pytest.raises(InvalidArgumentError):
         rg.NOMINAL.scaled("mass", 1.1)
-
-
-def _perturbed(rng: np.random.Generator) -> rg.Parameters:
-    """Nominal parameters with friction, motor inertia and another m2 (the robustness grid's
-    ranges)."""
-    return rg.Parameters(
-        **{
-            **rg.NOMINAL.to_dict(),
-            "b1": rng.uniform(-0.1, 0.1),
-            "b2": rng.uniform(-0.1, 0.1),
-            "cf1": rng.uniform(-0.2, 0.2),
-            "cf2": rng.uniform(-0.2, 0.2),
-            "Ir": rng.uniform(0, 1e-4),
-            "m2": rg.NOMINAL.m2 * rng.uniform(0.75, 1.25),
-        }
-    )
 
 
 @pytest.mark.parametrize("robot", rg.ROBOTS)
