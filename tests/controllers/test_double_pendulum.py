@@ -69,6 +69,31 @@ def test_the_filter_is_first_order_and_forgotten_by_reset() -> None:
     )
 
 
+def test_the_filter_acts_only_where_the_switchs_value_is_above_its_level() -> None:
+    """``u_n = law(x_n)`` where ``V(x_n) <= filter_above``, ``u_{n-1} + a (law(x_n) - u_{n-1})``
+    elsewhere, by hand along a sequence that goes in and out; the batch path is the same
+    recursion run by run."""
+    system = systems.BUILTIN["realaigym-pendubot"]()
+    switch = AngleBasinSwitch(GoalLqr(system), 20.0, Linear(W))
+    ctrl = DoublePendulumController(switch, system, filter=0.25, filter_above=60.0)
+    rng = np.random.default_rng(4)
+    xs = np.column_stack((math.pi + rng.uniform(-0.4, 0.4, 40), rng.uniform(-0.4, 0.4, 40)))
+    xs = np.column_stack((xs, rng.uniform(-2, 2, (40, 2))))
+    X = np.array([_features(x) for x in xs])
+    V, wanted = switch.values(X), switch.batch(X)[:, 0]
+    near = V <= 60.0
+    assert near.sum() > 5 and (~near).sum() > 5
+    last, expected = 0.0, []
+    for i in range(40):
+        last = float(wanted[i]) if near[i] else last + 0.25 * (float(wanted[i]) - last)
+        expected.append(last)
+        assert ctrl.get_control_output(xs[i])[0] == pytest.approx(last, rel=1e-12, abs=1e-12)
+    batch = DoublePendulumController(switch, system, filter=0.25, filter_above=60.0)
+    batch.start(2)
+    rows = [batch.act(np.stack((x, x)))[:, 0] for x in xs]
+    np.testing.assert_allclose(np.array(rows), np.tile(expected, (2, 1)).T, rtol=1e-12, atol=1e-12)
+
+
 def test_the_goal_switch_measures_the_wrapped_angles() -> None:
     system = systems.BUILTIN["realaigym-pendubot"]()
     lqr = GoalLqr(system)
@@ -143,7 +168,9 @@ def test_the_interface_refuses_what_it_cannot_serve(tmp_path: Path) -> None:
         DoublePendulumController(Linear(W), system, filter=1.5)
     ctrl.save_(tmp_path / "run")
     record = json.loads((tmp_path / "run" / "mbilqr_controller.json").read_text())
-    assert record == {"robot": "acrobot", "variant": "C-TI-FF", "filter": 1.0}
+    assert record == {"robot": "acrobot", "variant": "C-TI-FF", "filter": 1.0, "filter_above": None}
+    with pytest.raises(InvalidArgumentError):  # the level is the goal switch's
+        DoublePendulumController(Linear(W), system, filter=0.5, filter_above=10.0)
 
 
 def _brake(robot: str, level: float = 1.0, gain: float = 2.0) -> tuple[EnergyBrake, int]:

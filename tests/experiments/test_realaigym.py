@@ -13,9 +13,10 @@ import pytest
 
 from mbilqr.cli import main
 from mbilqr.controllers import DoublePendulumController
+from mbilqr.controllers.lqr import GoalLqr
 from mbilqr.errors import InvalidArgumentError, NonFiniteError, ShapeError
 from mbilqr.experiments.realaigym import protocols as P
-from mbilqr.experiments.realaigym.recipe import Recipe, grow_arena, warm_controls
+from mbilqr.experiments.realaigym.recipe import Recipe, _passes, grow_arena, warm_controls
 from mbilqr.experiments.realaigym.report import PUBLISHED_PERFORMANCE_TVLQR, check_output
 from mbilqr.experiments.realaigym.simulation import Conditions, simulate, time_grid
 from mbilqr.memory import local_pool
@@ -341,6 +342,38 @@ def testwarm_controls_average_each_planning_step() -> None:
     np.testing.assert_allclose(U[:, 0], expected)
     short = warm_controls(system, torques[:13], 3)
     np.testing.assert_allclose(short[:, 0], [5.0, 10.0] + [10.0] * 298)
+
+
+def test_a_probe_passes_in_the_box_and_up_for_good_after_its_deadline() -> None:
+    """``_passes`` against a loop over the run's rows written out here: the final state
+    within (0.35, 0.35, 1, 1) of the goal (angles wrapped), and the height
+    ``-0.2 cos q1 - 0.3 cos(q1 + q2)`` above 0.45 m in every row after the deadline's."""
+    system = rg.robot_system("pendubot")
+    controller = DoublePendulumController(GoalLqr(system), system)
+    pi = math.pi
+    starts = np.array(
+        [
+            [pi, 0, 0, 0],
+            [pi - 0.1, 0.7, 0, -2],
+            [pi + 0.2, 0, 0.5, -1],
+            [pi, 0, 0, 3],
+            [0.3, 0, 0, 0],
+        ]
+    )
+    seconds, outcomes = 1.0, set()
+    for deadline in (0.0, 0.01, 0.5, 1.0):
+        runs = ([Conditions()] * len(starts), starts, np.full(len(starts), deadline))
+        ok, X, _ = _passes("pendubot", controller, runs, seconds)
+        assert X.shape == (len(starts), 501, 4)
+        for i in range(len(starts)):
+            q1, q2, v1, v2 = X[i, -1]
+            off = (abs(q1 % (2 * math.pi) - math.pi), abs((q2 + math.pi) % (2 * math.pi) - math.pi))
+            boxed = off[0] < 0.35 and off[1] < 0.35 and abs(v1) < 1 and abs(v2) < 1
+            heights = [-0.2 * math.cos(a) - 0.3 * math.cos(a + b) for a, b in X[i, :, :2]]
+            up = all(h > 0.45 for k, h in enumerate(heights) if k > round(deadline / 0.002))
+            assert bool(ok[i]) == (boxed and up)
+            outcomes.add((i, bool(ok[i])))
+    assert (1, False) in outcomes and (1, True) in outcomes  # caught after 0 s, before 0.5 s
 
 
 @pytest.mark.slow

@@ -43,7 +43,11 @@ def _score(args: argparse.Namespace) -> int:
         "memory": args.memory,
         "exemplars": len(memory),
         "solutions": len(set(memory.solution_ids.tolist())),
-        "law": {**controller.settings, "filter": controller.filter},
+        "law": {
+            **controller.settings,
+            "filter": controller.filter,
+            "filter_above": controller.filter_above,
+        },
         "anchors": memory.meta.get("realaigym_anchors", []),
     }
     write_report(out, results, about)

@@ -5,9 +5,12 @@ The benchmark's simulator and scripts hand a controller the state ``x = [q1, q2,
 adapter maps the state to the system's features ``phi(x) = [sin q1, cos q1, sin q2, cos q2,
 qd1, qd2]``, applies the feature-space law ``pi`` and returns
 
-    u_n = u_{n-1} + a (pi(phi(x_n)) - u_{n-1})      (a = 1: no filter, u_{-1} = 0)
+    u_n = u_{n-1} + a_n (pi(phi(x_n)) - u_{n-1})      (a = 1: no filter, u_{-1} = 0)
 
-on the driven joint and exactly 0 on the passive one. The law is the arena's composition of a
+on the driven joint and exactly 0 on the passive one; ``a_n = a`` everywhere, or, with a
+level ``filter_above``, only where the goal switch's cost-to-go ``V(x_n)`` exceeds it
+(``a_n = 1`` nearer the goal, where a lag would cost the stabiliser its margin under
+measurement noise). The law is the arena's composition of a
 memory's controller (:func:`arena_law`): the LQR at the goal where its cost-to-go is below
 ``rho``; a brake on the driven joint where the pendulum's energy is more than ``brake`` above
 the upright state's (:class:`EnergyBrake`); the memory's law elsewhere.
@@ -60,6 +63,7 @@ ARENA_DEFAULTS: dict[str, Any] = {
     "brake": None,
     "brake_gain": 1.0,
     "filter": 1.0,
+    "filter_above": None,
 }
 """How a memory is run in the arena unless its ``meta["realaigym"]`` says otherwise: the
 memory's ``variant``, ``k`` neighbours and ``selection``; ``rho`` the goal LQR's switching
@@ -68,7 +72,7 @@ level (None: no switch), ``blend`` the share of it below which the LQR acts alon
 system's ``R``);
 ``brake`` the energy above the upright state's (J) beyond which :class:`EnergyBrake` brakes
 with gain ``brake_gain`` (None: no brake); ``filter`` the output filter's gain ``a`` (1:
-none)."""
+none) and ``filter_above`` the switch's cost-to-go above which it acts (None: everywhere)."""
 
 
 class AngleBasinSwitch(BasinSwitch):
@@ -99,13 +103,12 @@ class AngleBasinSwitch(BasinSwitch):
         self._goal = tuple(lqr.goal.tolist())
         self._low, self._high = float(lqr.lower[0]), float(lqr.upper[0])
 
-    def __call__(self, x: npt.ArrayLike, /) -> FloatArray:
-        """The control for one feature state (6,)."""
-        values = np.asarray(x, dtype=np.float64)
-        s1, c1, s2, c2, v1, v2 = values.tolist()
+    def value(self, x: tuple[float, ...], /) -> float:
+        """``V(d)`` of one feature state given as six floats."""
+        s1, c1, s2, c2, v1, v2 = x
         a, b = math.atan2(-s1, -c1), math.atan2(s2, c2)
         p = self._rows
-        value = (
+        return float(
             p[0][0] * a * a
             + p[1][1] * b * b
             + p[2][2] * v1 * v1
@@ -113,6 +116,12 @@ class AngleBasinSwitch(BasinSwitch):
             + 2.0 * (p[0][1] * a * b + p[0][2] * a * v1 + p[0][3] * a * v2)
             + 2.0 * (p[1][2] * b * v1 + p[1][3] * b * v2 + p[2][3] * v1 * v2)
         )
+
+    def __call__(self, x: npt.ArrayLike, /) -> FloatArray:
+        """The control for one feature state (6,)."""
+        values = np.asarray(x, dtype=np.float64)
+        s1, c1, s2, c2, v1, v2 = floats = tuple(values.tolist())
+        value = self.value(floats)
         if value > self.rho:
             return np.asarray(self.outer(values), dtype=np.float64)
         k, g = self._gain, self._goal
@@ -270,6 +279,8 @@ class DoublePendulumController:
         system: the system the law was made for: a double pendulum with two angle joints and
             one actuator (which joint it drives makes the robot).
         filter: the output filter's gain ``a`` in (0, 1]; 1 passes the law through.
+        filter_above: the level of the goal switch's cost-to-go above which the filter acts
+            (None: everywhere); it needs the law to be an :class:`AngleBasinSwitch`.
         settings: what :meth:`save` records besides the filter (the arena settings of a
             loaded memory).
     """
@@ -280,6 +291,7 @@ class DoublePendulumController:
         system: System,
         *,
         filter: float = 1.0,
+        filter_above: float | None = None,
         settings: dict[str, Any] | None = None,
     ) -> None:
         if system.state_dim != 6 or system.control_dim != 1 or len(system.angle_joints) != 2:
@@ -291,7 +303,11 @@ class DoublePendulumController:
         gain = positive("filter", filter)
         if gain > 1:
             raise InvalidArgumentError(f"filter must be in (0, 1], got {filter!r}")
+        self._switch = law if isinstance(law, AngleBasinSwitch) else None
+        if filter_above is not None and self._switch is None:
+            raise InvalidArgumentError("filter_above needs a law with a goal switch (rho)")
         self.law, self.system, self.filter = law, system, gain
+        self.filter_above = None if filter_above is None else positive("filter_above", filter_above)
         self.driven = int(system.model.actuator_trnid[0, 0])
         self.robot = "acrobot" if self.driven == 1 else "pendubot"
         self.settings = dict(settings or {})
@@ -314,8 +330,23 @@ class DoublePendulumController:
             )
         settings = dict(meta.get("realaigym", {}))
         settings.pop("robot", None)
-        gain = float(settings.pop("filter", ARENA_DEFAULTS["filter"]))
-        return cls(arena_law(memory, system, settings), system, filter=gain, settings=settings)
+        return cls.from_settings(memory, system, settings)
+
+    @classmethod
+    def from_settings(
+        cls, memory: Any, system: System, settings: dict[str, Any]
+    ) -> DoublePendulumController:
+        """The controller of the arena ``settings`` (keys of :data:`ARENA_DEFAULTS`) over
+        ``memory`` on ``system``: :func:`arena_law` of the law's settings, the filter of
+        ``filter`` and ``filter_above``."""
+        law = {k: v for k, v in settings.items() if k not in ("filter", "filter_above")}
+        return cls(
+            arena_law(memory, system, law),
+            system,
+            filter=float(settings.get("filter", ARENA_DEFAULTS["filter"])),
+            filter_above=settings.get("filter_above", ARENA_DEFAULTS["filter_above"]),
+            settings=law,
+        )
 
     # -- mbilqr's lockstep runs -------------------------------------------------------------
 
@@ -343,9 +374,11 @@ class DoublePendulumController:
             raise NonFiniteError(f"the law returned {wanted!r} for {states.shape[0]} states")
         out = np.zeros_like(self._last)
         previous = self._last[:, self.driven]
-        out[:, self.driven] = (
-            wanted if self.filter == 1.0 else previous + self.filter * (wanted - previous)
-        )
+        filtered = previous + self.filter * (wanted - previous)
+        if self._switch is not None and self.filter_above is not None:
+            near = self._switch.values(features) <= self.filter_above
+            filtered = np.where(near, wanted, filtered)
+        out[:, self.driven] = wanted if self.filter == 1.0 else filtered
         self._last = out
         result: FloatArray = out.copy()
         return result
@@ -367,11 +400,14 @@ class DoublePendulumController:
         if wanted.shape != (1,) or not math.isfinite(wanted[0]):
             raise NonFiniteError(f"the law returned {wanted!r} for {state.tolist()}")
         previous = float(self._last[0, self.driven])
-        u = (
-            float(wanted[0])
-            if self.filter == 1.0
-            else previous + self.filter * (wanted[0] - previous)
-        )
+        gain = self.filter
+        if (
+            self._switch is not None
+            and self.filter_above is not None
+            and self._switch.value(tuple(features.tolist())) <= self.filter_above
+        ):
+            gain = 1.0
+        u = float(wanted[0]) if gain == 1.0 else previous + gain * (float(wanted[0]) - previous)
         torques = np.zeros(2)
         torques[self.driven] = u
         self._last[0] = torques
@@ -390,7 +426,12 @@ class DoublePendulumController:
         ``save_dir``, created when missing."""
         folder = Path(save_dir)
         folder.mkdir(parents=True, exist_ok=True)
-        record = {"robot": self.robot, **self.settings, "filter": self.filter}
+        record = {
+            "robot": self.robot,
+            **self.settings,
+            "filter": self.filter,
+            "filter_above": self.filter_above,
+        }
         (folder / "mbilqr_controller.json").write_text(json.dumps(record, indent=2) + "\n")
 
     def set_goal(self, x: npt.ArrayLike) -> None:

@@ -17,11 +17,15 @@ arena's own runs fail.
    the states at the ends of the resets of 60 s runs of the protocol (schedules of fresh
    seeds, the controller over the memory so far), so the probes follow the states that the
    controller's own failures lead the resets to. A run fails when its final state is not
-   within the robustness protocol's box around the goal.
+   within the robustness protocol's box around the goal, and a run from a reset state also
+   when the end effector is not up (above 0.45 m) over the whole of the run after its first
+   ``catch`` seconds: the global protocol scores the time up, and a law that lets the
+   pendulum fall from near the top and swings it up again still ends in the box.
 3. From the first ``failures_per_round`` failures it solves iLQR (on the nominal planning
-   model) from the run's start and from its state ``replan_at`` seconds in, each warm-started
-   from the torques the controller applied there (averaged over each planning step) and from
-   random controls; the solutions that end within eps are candidates.
+   model, its control weight replaced by ``round_R``) from the run's start and from its state
+   ``replan_at`` seconds in, each warm-started from the torques the controller applied there
+   (averaged over each planning step) and from random controls; the solutions that end within
+   eps are candidates.
 4. **Acceptance**: in turn, each candidate stays when the memory with it passes at least as
    many of a fixed set of ``validation`` runs (drawn like the probes, from their own seed) as
    the memory without it.
@@ -46,10 +50,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from mbilqr.controllers.double_pendulum import ARENA_DEFAULTS, DoublePendulumController, arena_law
+from mbilqr.controllers.double_pendulum import ARENA_DEFAULTS, DoublePendulumController
 from mbilqr.errors import InvalidArgumentError
 from mbilqr.experiments.realaigym.protocols import (
     MODEL_TESTS,
+    UP_HEIGHT,
     global_policy,
     performance,
     perturbation_profile,
@@ -62,9 +67,19 @@ from mbilqr.memory.attempt import Attempt, Trajectory, solve_attempt
 from mbilqr.memory.build_log import BuildLog
 from mbilqr.memory.runner import AttemptRunner
 from mbilqr.systems import System
-from mbilqr.systems.realaigym import BENCHMARK_DT, NOMINAL, robot_system
+from mbilqr.systems.realaigym import BENCHMARK_DT, NOMINAL, end_effector_height, robot_system
 
-__all__ = ["BRAKE", "GOAL_RHO", "LAW", "Recipe", "grow_arena", "warm_controls"]
+__all__ = [
+    "BRAKE",
+    "CATCH",
+    "FILTER_ABOVE",
+    "GOAL_RHO",
+    "LAW",
+    "ROUND_R",
+    "Recipe",
+    "grow_arena",
+    "warm_controls",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -75,7 +90,8 @@ GOAL_RHO = {"acrobot": 8.0, "pendubot": 20.0}
 cost-to-go of 400 states near the goal (angles within 0.6 rad, velocities within 3 rad/s)
 from which the LQR alone failed at 500 Hz (11.8 and 29.8)."""
 
-LAW = {**ARENA_DEFAULTS, "k": 16, "selection": "value", "blend": 0.5}
+LAW = {**ARENA_DEFAULTS, "k": 16, "selection": "value", "blend": 0.5, "filter": 0.3}
+del LAW["filter_above"]
 """The arena law the recipe grows for: the memory's C-TI-FF law of the exemplar of least
 predicted cost-to-go among the 16 nearest. On a pendubot memory of 10 minutes' growth, over
 the global protocol's seeds 1-6 (not the leaderboard's) and v2 robustness, against the
@@ -84,7 +100,16 @@ nearest exemplar: mean 0.346 and 0.798 (k 1), 0.388 (k 8), 0.471 and 0.829 (k 16
 of its level: on a memory of the two best anchors after one round, v2 performance 0.583 to
 0.632 (smoothness 0.028 to 0.016: the plain switch made the largest torque jump of the
 swing-up, 1.57 N m), robustness 0.713 to 0.708; on the 10-minute memory above 0.488 to 0.492,
-robustness 0.829 both, global 0.471 to 0.442 (seeds 1-6)."""
+robustness 0.829 both, global 0.471 to 0.442 (seeds 1-6). The output filter of gain 0.3 acts
+where the goal switch's cost-to-go is above :data:`FILTER_ABOVE` ``rho`` (module docs)."""
+
+FILTER_ABOVE = 20.0
+"""Where the output filter acts, in units of the switch's level ``rho``: ``filter_above`` is
+this times ``rho`` unless the recipe's law sets it (None: everywhere). On a pendubot memory
+(30 minutes, the rounds planned at R = 1), against no filter: v2 performance 0.583 to 0.660
+(smoothness 0.030 to 0.012), robustness 0.844 to 0.843, global 0.527 to 0.512 (mean over
+seeds 1-16). Acting everywhere it cost the robustness 0.07-0.09 (velocity noise 90 % to
+43-48 %): the lag near the goal takes the stabiliser's margin under noise; at 5 rho, 0.808."""
 
 BRAKE = {"acrobot": (3.0, 10.0), "pendubot": (3.0, 10.0)}
 """The energy brake's level (J above the upright state) and gain by robot
@@ -93,14 +118,31 @@ without it, the global protocol's mean score over seeds 1-6 rose from 0.216 to 0
 1, 2, 3, 5 J and gains 1, 3, 10 tried: 0.213-0.317)."""
 
 
+ROUND_R = {"acrobot": 1.0, "pendubot": 1.0}
+"""The control weight the rounds plan with, by robot (the goal LQR and the memory's system
+keep the task's R = 0.01): the task's weight plans bang-bang swing-ups that, under the value
+selection, take the path from rest over from the gentle anchors. On one 30-minute pendubot
+growth, R = 1 against 0.01: v2 performance 0.583 against 0.479, robustness 0.844 against
+0.832, global 0.536 against 0.507 (mean over seeds 1-6)."""
+
+
+CATCH = {"acrobot": 1.5, "pendubot": 1.0}
+"""The seconds by which a probe from a reset state must be up for good, by robot (module
+docs). From 4,000 states near the top (angle errors within 0.8 and 1.2 rad, velocities within
+6 and 10 rad/s), a pendubot memory grown without it ended 93-97 % of 3 s runs in the box, but
+was up only about 60 % of the time: it let the pendulum fall and swung it up again."""
+
+
 @dataclass(frozen=True)
 class Recipe:
     """The arena growth's settings (module docs): the wall-time budget in ``minutes`` (and
     at most ``max_rounds`` rounds when given), the seed, the anchor solves (tries per control
     weight, the weights, how many are kept), the probes and
     validation runs per round and their length, the failures planned from per round, when
-    into a failed run to plan again, and the arena law grown for (:data:`LAW`;
-    ``rho`` and ``brake`` None take :data:`GOAL_RHO` and :data:`BRAKE`)."""
+    into a failed run to plan again, the control weight the rounds plan with (``round_R``,
+    None: :data:`ROUND_R`), the seconds by which a run from a reset state must be up for good
+    (``catch``, None: :data:`CATCH`) and the arena law grown for (:data:`LAW`; ``rho`` and ``brake``
+    None take :data:`GOAL_RHO` and :data:`BRAKE`)."""
 
     minutes: float = 30.0
     seed: int = 0
@@ -112,6 +154,8 @@ class Recipe:
     failures_per_round: int = 4
     probe_seconds: float = 3.0
     replan_at: float = 1.0
+    round_R: float | None = None
+    catch: float | None = None
     max_rounds: int | None = None
     law: dict[str, Any] = field(default_factory=lambda: dict(LAW))
 
@@ -124,6 +168,13 @@ class Recipe:
                 raise InvalidArgumentError(f"{name} must be >= 1")
         if not self.anchor_R or not all(math.isfinite(r) and r > 0 for r in self.anchor_R):
             raise InvalidArgumentError(f"anchor_R must be positive numbers, got {self.anchor_R!r}")
+        if self.round_R is not None and not (math.isfinite(self.round_R) and self.round_R > 0):
+            raise InvalidArgumentError(f"round_R must be a positive number, got {self.round_R!r}")
+        if self.catch is not None and not (0 <= self.catch <= self.probe_seconds):
+            raise InvalidArgumentError(
+                f"catch must be within [0, probe_seconds = {self.probe_seconds}], "
+                f"got {self.catch!r}"
+            )
 
 
 def _anchor_controls(system: System, rng: np.random.Generator, index: int) -> FloatArray:
@@ -176,11 +227,21 @@ def _reset_starts(
     return np.array(states[:count])
 
 
+Runs = tuple[list[Conditions], FloatArray, FloatArray]
+"""Probe runs: their conditions, start states (B, 4) and catch deadlines (B,) in seconds."""
+
+
 def _probes(
-    robot: str, controller: DoublePendulumController, rng: np.random.Generator, count: int
-) -> tuple[list[Conditions], FloatArray]:
-    """``count`` probe runs: their conditions and start states (count, 4) (module docs)."""
+    robot: str,
+    controller: DoublePendulumController,
+    rng: np.random.Generator,
+    count: int,
+    recipe: Recipe,
+) -> Runs:
+    """``count`` probe runs (module docs): the even ones from rest under a random disturbance
+    (no catch deadline: ``probe_seconds``), the odd ones from reset states (``catch``)."""
     conditions, starts = [], np.zeros((count, 4))
+    deadlines = np.full(count, recipe.probe_seconds)
     resets = _reset_starts(robot, controller, rng, count // 2)
     for i in range(count):
         if i % 2 == 0:
@@ -188,22 +249,25 @@ def _probes(
         else:
             conditions.append(Conditions())
             starts[i] = resets[i // 2]
-    return conditions, starts
+            deadlines[i] = float(recipe.catch if recipe.catch is not None else CATCH[robot])
+    return conditions, starts, deadlines
 
 
 def _passes(
-    robot: str,
-    controller: DoublePendulumController,
-    runs: tuple[list[Conditions], FloatArray],
-    seconds: float,
+    robot: str, controller: DoublePendulumController, runs: Runs, seconds: float
 ) -> tuple[npt.NDArray[np.bool_], FloatArray, FloatArray]:
-    """Which runs are within the robustness box after ``round(seconds / 2 ms)`` steps, their
-    states and applied torques up to then (the accumulated clock runs one step further)."""
-    conditions, starts = runs
+    """Which runs pass after ``N = round(seconds / 2 ms)`` steps: the state of row N within
+    the robustness box, and the end effector up in every row after ``round(deadline / 2 ms)``
+    (none for a deadline of ``seconds``); their states and applied torques up to then (the
+    accumulated clock runs one step further)."""
+    conditions, starts, deadlines = runs
     out = simulate(robot, controller, conditions, duration=seconds, x0=starts)
     steps = round(seconds / BENCHMARK_DT)
     X, U = out.X[:, : steps + 1], out.U[:, :steps]
-    return robustness_success(X[:, -1]), X, U
+    up = end_effector_height(X[:, :, :2]) > UP_HEIGHT
+    late = np.arange(steps + 1)[None, :] > np.round(deadlines / BENCHMARK_DT)[:, None]
+    caught = np.all(up | ~late, axis=1)
+    return robustness_success(X[:, -1]) & caught, X, U
 
 
 def _features(system: System, x: FloatArray) -> FloatArray:
@@ -238,11 +302,7 @@ def _solve_all(
 
 def _controller(memory: Memory, system: System, law: dict[str, Any]) -> DoublePendulumController:
     """The arena controller of ``law`` over ``memory``."""
-    settings = {k: v for k, v in law.items() if k != "filter"}
-    gain = float(law.get("filter", 1.0))
-    return DoublePendulumController(
-        arena_law(memory, system, settings), system, filter=gain, settings=settings
-    )
+    return DoublePendulumController.from_settings(memory, system, law)
 
 
 def grow_arena(
@@ -261,9 +321,16 @@ def grow_arena(
     recipe.check()
     if recipe.law.get("rho") is None:
         recipe = replace(recipe, law={**recipe.law, "rho": GOAL_RHO[robot]})
+    if "filter_above" not in recipe.law:
+        above = FILTER_ABOVE * float(recipe.law["rho"])
+        recipe = replace(recipe, law={**recipe.law, "filter_above": above})
     if recipe.law.get("brake") is None:
         level, gain = BRAKE[robot]
         recipe = replace(recipe, law={**recipe.law, "brake": level, "brake_gain": gain})
+    if recipe.round_R is None:
+        recipe = replace(recipe, round_R=ROUND_R[robot])
+    if recipe.catch is None:
+        recipe = replace(recipe, catch=CATCH[robot])
     target = Path(path)
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target} exists; pass --overwrite to replace it")
@@ -272,7 +339,7 @@ def grow_arena(
     began = time.perf_counter()
     deadline = began + 60.0 * recipe.minutes
     system = robot_system(robot)
-    blob = pickle.dumps(system)
+    blob = pickle.dumps(robot_system(robot, R=[recipe.round_R]))
     tasks: dict[int, tuple[Any, ...]] = {}
     runner = AttemptRunner(lambda i: (solve_attempt, tasks[i]), executor, None)
     log: list[dict[str, Any]] = []
@@ -283,7 +350,11 @@ def grow_arena(
         memory = _with_meta(assemble(Memory, system, None, kept, meta), system, recipe, log, began)
         first = _controller(memory, system, recipe.law)
         validation = _probes(
-            robot, first, np.random.default_rng([recipe.seed, _VALIDATION]), recipe.validation
+            robot,
+            first,
+            np.random.default_rng([recipe.seed, _VALIDATION]),
+            recipe.validation,
+            recipe,
         )
         passed = int(_passes(robot, first, validation, recipe.probe_seconds)[0].sum())
         best = ", ".join(f"{a['score']:.3f} (R {a['R']:g})" for a in anchor_log[: recipe.anchors])
@@ -359,7 +430,7 @@ def _round(
     tasks: dict[int, tuple[Any, ...]],
     recipe: Recipe,
     round_index: int,
-    validation: tuple[list[Conditions], FloatArray],
+    validation: Runs,
     passed: int,
 ) -> tuple[Memory, int, dict[str, Any]]:
     """One round (module docs): the memory after it, its validation passes, its log entry
@@ -367,7 +438,7 @@ def _round(
     clock = [time.perf_counter()]
     rng = np.random.default_rng([recipe.seed, _ROUND, round_index])
     controller = _controller(memory, system, recipe.law)
-    probes = _probes(robot, controller, rng, recipe.probes)
+    probes = _probes(robot, controller, rng, recipe.probes, recipe)
     ok, X, U = _passes(robot, controller, probes, recipe.probe_seconds)
     clock.append(time.perf_counter())
     failed = np.flatnonzero(~ok)[: recipe.failures_per_round]
