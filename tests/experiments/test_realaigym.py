@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -342,6 +343,28 @@ def testwarm_controls_average_each_planning_step() -> None:
     np.testing.assert_allclose(U[:, 0], expected)
     short = warm_controls(system, torques[:13], 3)
     np.testing.assert_allclose(short[:, 0], [5.0, 10.0] + [10.0] * 298)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"round_R": 0.0},
+        {"round_R": math.inf},
+        {"catch": -0.5},
+        {"catch": 3.5},
+        {"catch_plan": (0.0, 100)},
+        {"catch_plan": (0.01, 0)},
+        {"anchor_R": ()},
+        {"validation": 0},
+    ],
+)
+def test_the_recipe_refuses_settings_it_cannot_grow_with(
+    tmp_path: Path, bad: dict[str, Any]
+) -> None:
+    """Refused before any work: nothing is written."""
+    with pytest.raises(InvalidArgumentError):
+        grow_arena("pendubot", tmp_path / "m.mbq", Recipe(**bad), progress=False)
+    assert not (tmp_path / "m.mbq").exists()
 
 
 def test_a_probe_passes_in_the_box_and_up_for_good_after_its_deadline() -> None:

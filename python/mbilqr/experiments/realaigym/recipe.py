@@ -21,11 +21,13 @@ arena's own runs fail.
    when the end effector is not up (above 0.45 m) over the whole of the run after its first
    ``catch`` seconds: the global protocol scores the time up, and a law that lets the
    pendulum fall from near the top and swings it up again still ends in the box.
-3. From the first ``failures_per_round`` failures it solves iLQR (on the nominal planning
-   model, its control weight replaced by ``round_R``) from the run's start and from its state
-   ``replan_at`` seconds in, each warm-started from the torques the controller applied there
-   (averaged over each planning step) and from random controls; the solutions that end within
-   eps are candidates.
+3. From the first ``failures_per_round`` failures it solves iLQR on the nominal planning
+   model from the run's start and from its state ``replan_at`` seconds in, each warm-started
+   from the torques the controller applied there (averaged over each planning step) and from
+   random controls; the solutions that end within eps are candidates. A run from rest plans
+   with the control weight ``round_R``, a run from a reset state with the weight and horizon
+   of ``catch_plan``: iLQR's solutions settle at the goal only at the end of their horizon
+   (before it they pass the top and swing on), so the horizon sets how fast they catch.
 4. **Acceptance**: in turn, each candidate stays when the memory with it passes at least as
    many of a fixed set of ``validation`` runs (drawn like the probes, from their own seed) as
    the memory without it.
@@ -72,6 +74,7 @@ from mbilqr.systems.realaigym import BENCHMARK_DT, NOMINAL, end_effector_height,
 __all__ = [
     "BRAKE",
     "CATCH",
+    "CATCH_PLAN",
     "FILTER_ABOVE",
     "GOAL_RHO",
     "LAW",
@@ -133,6 +136,16 @@ docs). From 4,000 states near the top (angle errors within 0.8 and 1.2 rad, velo
 was up only about 60 % of the time: it let the pendulum fall and swung it up again."""
 
 
+CATCH_PLAN = {"acrobot": (0.01, 150), "pendubot": (0.01, 100)}
+"""The control weight and horizon (planning steps of 0.01 s) of the solves from reset
+states, by robot. From the states where 6 resets of a global-protocol run ended, the best
+of 4 solves (zero and random initial controls) settled up for good (above 0.45 m) at 2.6-2.9 s
+with the built-in's H = 300 (pendubot, R = 0.01, 5 of 6 kept; R = 1 at 2.9 s), though they
+first passed the top at 0.15-1.3 s; with H = 150 at 1.37-1.44 s (5 kept), with H = 100 at
+0.93-0.97 s (4 kept; R = 1: 2 kept). The acrobot kept 2 of 6 at H = 100 and 150 (settled at
+0.92-1.45 s), 5 at H = 200 (1.5-2.0 s)."""
+
+
 @dataclass(frozen=True)
 class Recipe:
     """The arena growth's settings (module docs): the wall-time budget in ``minutes`` (and
@@ -141,8 +154,9 @@ class Recipe:
     validation runs per round and their length, the failures planned from per round, when
     into a failed run to plan again, the control weight the rounds plan with (``round_R``,
     None: :data:`ROUND_R`), the seconds by which a run from a reset state must be up for good
-    (``catch``, None: :data:`CATCH`) and the arena law grown for (:data:`LAW`; ``rho`` and ``brake``
-    None take :data:`GOAL_RHO` and :data:`BRAKE`)."""
+    (``catch``, None: :data:`CATCH`), the control weight and horizon its solves plan with
+    (``catch_plan``, None: :data:`CATCH_PLAN`) and the arena law grown for (:data:`LAW`;
+    ``rho`` and ``brake`` None take :data:`GOAL_RHO` and :data:`BRAKE`)."""
 
     minutes: float = 30.0
     seed: int = 0
@@ -156,6 +170,7 @@ class Recipe:
     replan_at: float = 1.0
     round_R: float | None = None
     catch: float | None = None
+    catch_plan: tuple[float, int] | None = None
     max_rounds: int | None = None
     law: dict[str, Any] = field(default_factory=lambda: dict(LAW))
 
@@ -170,6 +185,12 @@ class Recipe:
             raise InvalidArgumentError(f"anchor_R must be positive numbers, got {self.anchor_R!r}")
         if self.round_R is not None and not (math.isfinite(self.round_R) and self.round_R > 0):
             raise InvalidArgumentError(f"round_R must be a positive number, got {self.round_R!r}")
+        if self.catch_plan is not None:
+            weight, horizon = self.catch_plan
+            if not (math.isfinite(weight) and weight > 0) or int(horizon) < 1:
+                raise InvalidArgumentError(
+                    f"catch_plan must be (a positive R, a horizon >= 1), got {self.catch_plan!r}"
+                )
         if self.catch is not None and not (0 <= self.catch <= self.probe_seconds):
             raise InvalidArgumentError(
                 f"catch must be within [0, probe_seconds = {self.probe_seconds}], "
@@ -331,6 +352,8 @@ def grow_arena(
         recipe = replace(recipe, round_R=ROUND_R[robot])
     if recipe.catch is None:
         recipe = replace(recipe, catch=CATCH[robot])
+    if recipe.catch_plan is None:
+        recipe = replace(recipe, catch_plan=CATCH_PLAN[robot])
     target = Path(path)
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target} exists; pass --overwrite to replace it")
@@ -339,7 +362,14 @@ def grow_arena(
     began = time.perf_counter()
     deadline = began + 60.0 * recipe.minutes
     system = robot_system(robot)
-    blob = pickle.dumps(robot_system(robot, R=[recipe.round_R]))
+    weight, horizon = recipe.catch_plan or CATCH_PLAN[robot]
+    planners = tuple(
+        (model, pickle.dumps(model))
+        for model in (
+            robot_system(robot, R=[recipe.round_R]),
+            robot_system(robot, R=[weight], horizon=int(horizon)),
+        )
+    )
     tasks: dict[int, tuple[Any, ...]] = {}
     runner = AttemptRunner(lambda i: (solve_attempt, tasks[i]), executor, None)
     log: list[dict[str, Any]] = []
@@ -371,7 +401,16 @@ def grow_arena(
         ):
             started = time.perf_counter()
             memory, passed, entry = _round(
-                robot, system, blob, memory, runner, tasks, recipe, round_index, validation, passed
+                robot,
+                system,
+                planners,
+                memory,
+                runner,
+                tasks,
+                recipe,
+                round_index,
+                validation,
+                passed,
             )
             entry["seconds"] = time.perf_counter() - began
             longest = max(longest, time.perf_counter() - started)
@@ -424,7 +463,7 @@ def _anchors(
 def _round(
     robot: str,
     system: System,
-    blob: bytes,
+    planners: tuple[tuple[System, bytes], ...],
     memory: Memory,
     runner: AttemptRunner,
     tasks: dict[int, tuple[Any, ...]],
@@ -434,7 +473,9 @@ def _round(
     passed: int,
 ) -> tuple[Memory, int, dict[str, Any]]:
     """One round (module docs): the memory after it, its validation passes, its log entry
-    (with the wall time of its three phases: the probes, the solves, the acceptance)."""
+    (with the wall time of its three phases: the probes, the solves, the acceptance).
+    ``planners`` are the planning systems (and their pickles) of the runs from rest and of
+    those from reset states."""
     clock = [time.perf_counter()]
     rng = np.random.default_rng([recipe.seed, _ROUND, round_index])
     controller = _controller(memory, system, recipe.law)
@@ -445,10 +486,11 @@ def _round(
     later = round(recipe.replan_at / BENCHMARK_DT)
     plans = []
     for i in failed:
+        planner, blob = planners[int(i) % 2]
         for first in (0, later):
             x0 = _features(system, X[i, first])
-            plans.append((blob, x0, warm_controls(system, U[i], first)))
-            plans.append((blob, x0, system.random_controls(rng)))
+            plans.append((blob, x0, warm_controls(planner, U[i], first)))
+            plans.append((blob, x0, planner.random_controls(rng)))
     attempts = _solve_all(runner, tasks, plans) if plans else []
     clock.append(time.perf_counter())
     candidates = [a.trajectory for a in attempts if a.kept and a.trajectory is not None]
