@@ -126,7 +126,9 @@ ROUND_R = {"acrobot": 1.0, "pendubot": 1.0}
 keep the task's R = 0.01): the task's weight plans bang-bang swing-ups that, under the value
 selection, take the path from rest over from the gentle anchors. On one 30-minute pendubot
 growth, R = 1 against 0.01: v2 performance 0.583 against 0.479, robustness 0.844 against
-0.832, global 0.536 against 0.507 (mean over seeds 1-6)."""
+0.832, global 0.536 against 0.507 (mean over seeds 1-6); on the acrobot, performance 0.638
+against 0.509, robustness 0.656 against 0.679, global 0.299 / 0.334 against 0.195 / 0.175
+(seeds 777 / 333)."""
 
 
 CATCH = {"acrobot": 1.5, "pendubot": 1.0}
