@@ -13,7 +13,7 @@ import pytest
 
 from mbilqr import systems
 from mbilqr.controllers import BatchController, DoublePendulumController, GoalLqr
-from mbilqr.controllers.double_pendulum import AngleBasinSwitch, EnergyBrake
+from mbilqr.controllers.double_pendulum import AngleBasinSwitch, EnergyBrake, consulted
 from mbilqr.errors import InvalidArgumentError, NonFiniteError, ShapeError
 from mbilqr.systems import realaigym as rg
 
@@ -144,6 +144,49 @@ def test_the_blended_switch_ramps_from_the_outer_law_to_the_lqr() -> None:
         np.testing.assert_allclose(blended(X[i]), U[i], rtol=1e-12, atol=1e-12)
     with pytest.raises(InvalidArgumentError):
         AngleBasinSwitch(lqr, 20.0, Linear(W), blend=1.5)
+
+
+class Spy(Linear):
+    """:class:`Linear` that records the rows it is asked for."""
+
+    def __init__(self, w: np.ndarray) -> None:
+        super().__init__(w)
+        self.seen: list[np.ndarray] = []
+
+    def batch(self, X: np.ndarray, /) -> np.ndarray:
+        self.seen.append(np.array(X))
+        return super().batch(X)
+
+
+def test_the_law_asks_the_memory_only_where_it_takes_part() -> None:
+    """Around a spy, the blended switch over the brake asks the spy exactly for the rows
+    with ``V > blend rho`` (by the formula's own values) and energy at most the brake's
+    level, which is what :func:`consulted` says; the controls are those of the same chain
+    around the plain law, row by row."""
+    system = systems.BUILTIN["realaigym-pendubot"]()
+    lqr = GoalLqr(system)
+    spy = Spy(W)
+    switch = AngleBasinSwitch(lqr, 20.0, EnergyBrake(spy, 0, 1.0, 2.0, (-6, 6)), blend=0.5)
+    rng = np.random.default_rng(9)
+    states = np.column_stack(
+        (
+            math.pi + rng.uniform(-0.3, 0.3, 600),
+            rng.uniform(-0.3, 0.3, 600),
+            rng.uniform(-3, 3, (600, 2)),
+        )
+    )
+    X = np.array([_features(x) for x in states])
+    U = switch.batch(X)
+    V, E = switch.values(X), switch.outer.energy(X)
+    expected = (V > 10.0) & (E <= switch.outer._limit)
+    assert (
+        20 < expected.sum() < 580 and (V <= 10).sum() > 20 and (E > switch.outer._limit).sum() > 20
+    )
+    assert len(spy.seen) == 1
+    np.testing.assert_array_equal(spy.seen[0], X[expected])
+    np.testing.assert_array_equal(consulted(switch, X), expected)
+    for i in range(0, 600, 29):
+        np.testing.assert_allclose(switch(X[i]), U[i], rtol=1e-12, atol=1e-12)
 
 
 def test_the_interface_refuses_what_it_cannot_serve(tmp_path: Path) -> None:

@@ -49,6 +49,7 @@ __all__ = [
     "DoublePendulumController",
     "EnergyBrake",
     "arena_law",
+    "consulted",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -140,19 +141,29 @@ class AngleBasinSwitch(BasinSwitch):
         return np.array((u,))
 
     def batch(self, X: npt.ArrayLike, /) -> FloatArray:
-        """The controls (B, 1) for independent feature states (B, 6)."""
+        """The controls (B, 1) for independent feature states (B, 6); the outer controller is
+        called only on the rows where it takes part (:meth:`consults`)."""
         states = np.ascontiguousarray(X, dtype=np.float64)
-        U = np.array(self.outer.batch(states), dtype=np.float64).reshape(len(states), -1)
         value = self.values(states)
         inside = value <= self.rho
+        weight = np.zeros(len(states))
+        weight[inside] = (
+            1.0 if self._band == 0.0 else np.minimum((self.rho - value[inside]) / self._band, 1.0)
+        )
+        U = np.zeros((len(states), 1))
+        outer = weight < 1.0
+        if outer.any():
+            U[outer] = np.asarray(self.outer.batch(states[outer]), dtype=np.float64).reshape(-1, 1)
         if inside.any():
-            weight = (
-                np.ones(int(inside.sum()))
-                if self._band == 0.0
-                else np.minimum((self.rho - value[inside]) / self._band, 1.0)
-            )[:, None]
-            U[inside] = weight * self.lqr.batch(states[inside]) + (1.0 - weight) * U[inside]
+            w = weight[inside, None]
+            U[inside] = w * self.lqr.batch(states[inside]) + (1.0 - w) * U[inside]
         return U
+
+    def consults(self, X: FloatArray) -> npt.NDArray[np.bool_]:
+        """Where the outer controller takes part in the control of feature states (B, 6):
+        ``V(d) > blend rho`` (and where the outer controller consults its own, when it says)."""
+        out: npt.NDArray[np.bool_] = self.values(X) > self.blend * self.rho
+        return _consults(self.outer, X, out)
 
     def values(self, X: FloatArray) -> FloatArray:
         """``V(d)`` (B,) of feature states (B, 6)."""
@@ -231,12 +242,21 @@ class EnergyBrake(BaseController):
         return np.asarray(self.outer(values), dtype=np.float64)
 
     def batch(self, X: npt.ArrayLike, /) -> FloatArray:
-        """The controls (B, 1) of independent feature states (B, 6)."""
+        """The controls (B, 1) of independent feature states (B, 6); the outer controller is
+        called only on the rows below the level."""
         states = np.ascontiguousarray(X, dtype=np.float64)
-        U = np.array(self.outer.batch(states), dtype=np.float64).reshape(len(states), -1)
         hot = self.energy(states) > self._limit
+        U = np.zeros((len(states), 1))
+        if not hot.all():
+            U[~hot] = np.asarray(self.outer.batch(states[~hot]), dtype=np.float64).reshape(-1, 1)
         U[hot, 0] = np.clip(-self.gain * states[hot, 4 + self.driven], self._low, self._high)
         return U
+
+    def consults(self, X: FloatArray) -> npt.NDArray[np.bool_]:
+        """Where the outer controller takes part in the control of feature states (B, 6):
+        at most ``level`` above the upright state's energy."""
+        out: npt.NDArray[np.bool_] = self.energy(X) <= self._limit
+        return _consults(self.outer, X, out)
 
     def reset(self) -> None:
         """Resets the outer controller."""
@@ -247,6 +267,25 @@ class EnergyBrake(BaseController):
         twin = copy.copy(self)
         twin.outer = self.outer.fresh()
         return twin
+
+
+def _consults(outer: Any, X: FloatArray, where: npt.NDArray[np.bool_]) -> npt.NDArray[np.bool_]:
+    """``where``, narrowed by ``outer.consults(X)`` when the outer controller has it."""
+    inner = getattr(outer, "consults", None)
+    if inner is None or not where.any():
+        return where
+    out = where.copy()
+    out[where] = inner(X[where])
+    return out
+
+
+def consulted(law: Any, X: FloatArray) -> npt.NDArray[np.bool_]:
+    """Where the innermost controller of ``law`` (a chain of :class:`AngleBasinSwitch` and
+    :class:`EnergyBrake` around a memory's controller, or that controller alone) takes part
+    in the control of feature states (B, 6): elsewhere the law's output does not depend on
+    it, so a memory that gives the same control at every consulted state of a run gives the
+    same run."""
+    return _consults(law, X, np.ones(len(X), dtype=bool))
 
 
 def arena_law(memory: Any, system: System, settings: dict[str, Any]) -> ControllerProtocol:
