@@ -274,7 +274,7 @@ def _consults(outer: Any, X: FloatArray, where: npt.NDArray[np.bool_]) -> npt.ND
     inner = getattr(outer, "consults", None)
     if inner is None or not where.any():
         return where
-    out = where.copy()
+    out: npt.NDArray[np.bool_] = np.array(where, copy=True)
     out[where] = inner(X[where])
     return out
 
