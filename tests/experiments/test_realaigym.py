@@ -17,20 +17,12 @@ from mbilqr.controllers import DoublePendulumController
 from mbilqr.controllers.lqr import GoalLqr
 from mbilqr.errors import InvalidArgumentError, NonFiniteError, ShapeError
 from mbilqr.experiments.realaigym import protocols as P
-from mbilqr.experiments.realaigym.recipe import Recipe, _passes, grow_arena, warm_controls
+from mbilqr.experiments.realaigym.recipe import Recipe, grow_arena, warm_controls
 from mbilqr.experiments.realaigym.report import PUBLISHED_PERFORMANCE_TVLQR, check_output
 from mbilqr.experiments.realaigym.simulation import Conditions, simulate, time_grid
+from mbilqr.experiments.realaigym.validation import passes
 from mbilqr.memory import local_pool
 from mbilqr.systems import realaigym as rg
-
-
-@pytest.fixture(scope="module")
-def arena_memory(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A pendubot arena memory of its anchors alone (two tries from rest, no rounds)."""
-    path = tmp_path_factory.mktemp("arena") / "pendubot.mbq"
-    recipe = Recipe(minutes=1e-3, anchor_tries=2, anchor_R=(0.01, 3.0), probes=2, validation=2)
-    grow_arena("pendubot", path, recipe, progress=False)
-    return path
 
 
 def test_the_anchor_is_the_best_kept_solve_by_the_performance_protocol(tmp_path: Path) -> None:
@@ -368,7 +360,7 @@ def test_the_recipe_refuses_settings_it_cannot_grow_with(
 
 
 def test_a_probe_passes_in_the_box_and_up_for_good_after_its_deadline() -> None:
-    """``_passes`` against a loop over the run's rows written out here: the final state
+    """``passes`` against a loop over the run's rows written out here: the final state
     within (0.35, 0.35, 1, 1) of the goal (angles wrapped), and the height
     ``-0.2 cos q1 - 0.3 cos(q1 + q2)`` above 0.45 m in every row after the deadline's."""
     system = rg.robot_system("pendubot")
@@ -386,7 +378,7 @@ def test_a_probe_passes_in_the_box_and_up_for_good_after_its_deadline() -> None:
     seconds, outcomes = 1.0, set()
     for deadline in (0.0, 0.01, 0.5, 1.0):
         runs = ([Conditions()] * len(starts), starts, np.full(len(starts), deadline))
-        ok, X, _ = _passes("pendubot", controller, runs, seconds)
+        ok, X, _ = passes("pendubot", controller, runs, seconds)
         assert X.shape == (len(starts), 501, 4)
         for i in range(len(starts)):
             q1, q2, v1, v2 = X[i, -1]

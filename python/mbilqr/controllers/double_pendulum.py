@@ -389,6 +389,14 @@ class DoublePendulumController:
 
     # -- mbilqr's lockstep runs -------------------------------------------------------------
 
+    @staticmethod
+    def features(X: FloatArray) -> FloatArray:
+        """``phi(x) = [sin q1, cos q1, sin q2, cos q2, qd1, qd2]`` (B, 6) of states (B, 4)."""
+        out: FloatArray = np.column_stack(
+            (np.sin(X[:, 0]), np.cos(X[:, 0]), np.sin(X[:, 1]), np.cos(X[:, 1]), X[:, 2:])
+        )
+        return out
+
     def start(self, runs: int) -> None:
         """Forgets the filter state and sizes it for ``runs`` runs in lockstep."""
         self._last = np.zeros((runs, 2))
@@ -399,15 +407,7 @@ class DoublePendulumController:
         states = np.asarray(X, dtype=np.float64)
         if states.ndim != 2 or states.shape[1] != 4 or states.shape[0] != self._last.shape[0]:
             raise ShapeError(f"X must have shape ({self._last.shape[0]}, 4), got {states.shape}")
-        features = np.column_stack(
-            (
-                np.sin(states[:, 0]),
-                np.cos(states[:, 0]),
-                np.sin(states[:, 1]),
-                np.cos(states[:, 1]),
-                states[:, 2:],
-            )
-        )
+        features = self.features(states)
         wanted = np.asarray(self.law.batch(features), dtype=np.float64).reshape(-1)
         if wanted.shape[0] != states.shape[0] or not np.all(np.isfinite(wanted)):
             raise NonFiniteError(f"the law returned {wanted!r} for {states.shape[0]} states")

@@ -56,20 +56,19 @@ from mbilqr.controllers.double_pendulum import ARENA_DEFAULTS, DoublePendulumCon
 from mbilqr.errors import InvalidArgumentError
 from mbilqr.experiments.realaigym.protocols import (
     MODEL_TESTS,
-    UP_HEIGHT,
     global_policy,
     performance,
     perturbation_profile,
-    robustness_success,
 )
-from mbilqr.experiments.realaigym.simulation import Conditions, simulate
+from mbilqr.experiments.realaigym.simulation import Conditions
+from mbilqr.experiments.realaigym.validation import ProbeRuns, Validation, passes
 from mbilqr.memory import Memory
 from mbilqr.memory.assemble import assemble
 from mbilqr.memory.attempt import Attempt, Trajectory, solve_attempt
 from mbilqr.memory.build_log import BuildLog
 from mbilqr.memory.runner import AttemptRunner
 from mbilqr.systems import System
-from mbilqr.systems.realaigym import BENCHMARK_DT, NOMINAL, end_effector_height, robot_system
+from mbilqr.systems.realaigym import BENCHMARK_DT, NOMINAL, robot_system
 
 __all__ = [
     "BRAKE",
@@ -250,17 +249,13 @@ def _reset_starts(
     return np.array(states[:count])
 
 
-Runs = tuple[list[Conditions], FloatArray, FloatArray]
-"""Probe runs: their conditions, start states (B, 4) and catch deadlines (B,) in seconds."""
-
-
 def _probes(
     robot: str,
     controller: DoublePendulumController,
     rng: np.random.Generator,
     count: int,
     recipe: Recipe,
-) -> Runs:
+) -> ProbeRuns:
     """``count`` probe runs (module docs): the even ones from rest under a random disturbance
     (no catch deadline: ``probe_seconds``), the odd ones from reset states (``catch``)."""
     conditions, starts = [], np.zeros((count, 4))
@@ -274,23 +269,6 @@ def _probes(
             starts[i] = resets[i // 2]
             deadlines[i] = float(recipe.catch if recipe.catch is not None else CATCH[robot])
     return conditions, starts, deadlines
-
-
-def _passes(
-    robot: str, controller: DoublePendulumController, runs: Runs, seconds: float
-) -> tuple[npt.NDArray[np.bool_], FloatArray, FloatArray]:
-    """Which runs pass after ``N = round(seconds / 2 ms)`` steps: the state of row N within
-    the robustness box, and the end effector up in every row after ``round(deadline / 2 ms)``
-    (none for a deadline of ``seconds``); their states and applied torques up to then (the
-    accumulated clock runs one step further)."""
-    conditions, starts, deadlines = runs
-    out = simulate(robot, controller, conditions, duration=seconds, x0=starts)
-    steps = round(seconds / BENCHMARK_DT)
-    X, U = out.X[:, : steps + 1], out.U[:, :steps]
-    up = end_effector_height(X[:, :, :2]) > UP_HEIGHT
-    late = np.arange(steps + 1)[None, :] > np.round(deadlines / BENCHMARK_DT)[:, None]
-    caught = np.all(up | ~late, axis=1)
-    return robustness_success(X[:, -1]) & caught, X, U
 
 
 def _features(system: System, x: FloatArray) -> FloatArray:
@@ -380,21 +358,20 @@ def grow_arena(
         kept, anchor_log = _anchors(robot, system, runner, tasks, recipe)
         meta["realaigym_anchors"] = anchor_log
         memory = _with_meta(assemble(Memory, system, None, kept, meta), system, recipe, log, began)
-        first = _controller(memory, system, recipe.law)
-        validation = _probes(
+        runs = _probes(
             robot,
-            first,
+            _controller(memory, system, recipe.law),
             np.random.default_rng([recipe.seed, _VALIDATION]),
             recipe.validation,
             recipe,
         )
-        passed = int(_passes(robot, first, validation, recipe.probe_seconds)[0].sum())
+        validation = Validation(robot, system, recipe.law, runs, recipe.probe_seconds, memory)
         best = ", ".join(f"{a['score']:.3f} (R {a['R']:g})" for a in anchor_log[: recipe.anchors])
         _say(
             progress,
             f"anchors: {len(anchor_log)} of {recipe.anchor_tries * len(recipe.anchor_R)} kept, "
             f"performance {best}; "
-            f"validation {passed}/{recipe.validation}",
+            f"validation {validation.passed}/{recipe.validation}",
         )
         round_index = 0
         longest = 0.0
@@ -402,17 +379,8 @@ def grow_arena(
             recipe.max_rounds is None or round_index < recipe.max_rounds
         ):
             started = time.perf_counter()
-            memory, passed, entry = _round(
-                robot,
-                system,
-                planners,
-                memory,
-                runner,
-                tasks,
-                recipe,
-                round_index,
-                validation,
-                passed,
+            memory, entry = _round(
+                robot, system, planners, memory, runner, tasks, recipe, round_index, validation
             )
             entry["seconds"] = time.perf_counter() - began
             longest = max(longest, time.perf_counter() - started)
@@ -422,7 +390,7 @@ def grow_arena(
             _say(
                 progress,
                 f"round {round_index}: {entry['failures']} of {recipe.probes} probes failed, "
-                f"{entry['kept']} kept, {entry['added']} added; validation {passed}/"
+                f"{entry['kept']} kept, {entry['added']} added; validation {validation.passed}/"
                 f"{recipe.validation}; {_solutions(memory)} solutions, {entry['seconds']:.0f} s",
             )
             round_index += 1
@@ -471,18 +439,18 @@ def _round(
     tasks: dict[int, tuple[Any, ...]],
     recipe: Recipe,
     round_index: int,
-    validation: Runs,
-    passed: int,
-) -> tuple[Memory, int, dict[str, Any]]:
-    """One round (module docs): the memory after it, its validation passes, its log entry
-    (with the wall time of its three phases: the probes, the solves, the acceptance).
+    validation: Validation,
+) -> tuple[Memory, dict[str, Any]]:
+    """One round (module docs): the memory after it (``validation`` accepts it) and its log
+    entry (with the wall time of its three phases: the probes, the solves, the acceptance,
+    and the validation runs the acceptance simulated).
     ``planners`` are the planning systems (and their pickles) of the runs from rest and of
     those from reset states."""
     clock = [time.perf_counter()]
     rng = np.random.default_rng([recipe.seed, _ROUND, round_index])
     controller = _controller(memory, system, recipe.law)
     probes = _probes(robot, controller, rng, recipe.probes, recipe)
-    ok, X, U = _passes(robot, controller, probes, recipe.probe_seconds)
+    ok, X, U = passes(robot, controller, probes, recipe.probe_seconds)
     clock.append(time.perf_counter())
     failed = np.flatnonzero(~ok)[: recipe.failures_per_round]
     later = round(recipe.replan_at / BENCHMARK_DT)
@@ -496,16 +464,13 @@ def _round(
     attempts = _solve_all(runner, tasks, plans) if plans else []
     clock.append(time.perf_counter())
     candidates = [a.trajectory for a in attempts if a.kept and a.trajectory is not None]
-    added = 0
+    added, simulated = 0, validation.simulated
     for trajectory in candidates:
         candidate = assemble(Memory, system, memory, [trajectory], memory.meta, memory.weights)
-        score = int(
-            _passes(
-                robot, _controller(candidate, system, recipe.law), validation, recipe.probe_seconds
-            )[0].sum()
-        )
-        if score >= passed:
-            memory, passed, added = candidate, score, added + 1
+        verdict = validation.judge(candidate, trajectory.states)
+        if verdict.score >= validation.passed:
+            validation.accept(verdict)
+            memory, added = candidate, added + 1
     clock.append(time.perf_counter())
     entry = {
         "round": round_index,
@@ -513,12 +478,13 @@ def _round(
         "solves": len(plans),
         "kept": len(candidates),
         "added": added,
-        "validation": passed,
+        "validation": validation.passed,
+        "validation_runs_simulated": validation.simulated - simulated,
         "phase_seconds": dict(
             zip(("probes", "solves", "acceptance"), np.diff(clock).tolist(), strict=True)
         ),
     }
-    return memory, passed, entry
+    return memory, entry
 
 
 def _solutions(memory: Memory) -> int:
