@@ -143,6 +143,10 @@ class AngleBasinSwitch(BasinSwitch):
     def batch(self, X: npt.ArrayLike, /) -> FloatArray:
         """The controls (B, 1) for independent feature states (B, 6); the outer controller is
         called only on the rows where it takes part (:meth:`consults`)."""
+        return self.batch_values(X)[0]
+
+    def batch_values(self, X: npt.ArrayLike, /) -> tuple[FloatArray, FloatArray]:
+        """:meth:`batch` and :meth:`values` of feature states (B, 6) at once."""
         states = np.ascontiguousarray(X, dtype=np.float64)
         value = self.values(states)
         inside = value <= self.rho
@@ -157,7 +161,7 @@ class AngleBasinSwitch(BasinSwitch):
         if inside.any():
             w = weight[inside, None]
             U[inside] = w * self.lqr.batch(states[inside]) + (1.0 - w) * U[inside]
-        return U
+        return U, value
 
     def consults(self, X: FloatArray) -> npt.NDArray[np.bool_]:
         """Where the outer controller takes part in the control of feature states (B, 6):
@@ -167,9 +171,10 @@ class AngleBasinSwitch(BasinSwitch):
 
     def values(self, X: FloatArray) -> FloatArray:
         """``V(d)`` (B,) of feature states (B, 6)."""
-        d = np.column_stack(
-            (np.arctan2(-X[:, 0], -X[:, 1]), np.arctan2(X[:, 2], X[:, 3]), X[:, 4], X[:, 5])
-        )
+        d = np.empty((len(X), 4))
+        np.arctan2(-X[:, 0], -X[:, 1], out=d[:, 0])
+        np.arctan2(X[:, 2], X[:, 3], out=d[:, 1])
+        d[:, 2:] = X[:, 4:]
         out: FloatArray = np.einsum("bi,ij,bj->b", d, self._p, d)
         return out
 
@@ -392,9 +397,12 @@ class DoublePendulumController:
     @staticmethod
     def features(X: FloatArray) -> FloatArray:
         """``phi(x) = [sin q1, cos q1, sin q2, cos q2, qd1, qd2]`` (B, 6) of states (B, 4)."""
-        out: FloatArray = np.column_stack(
-            (np.sin(X[:, 0]), np.cos(X[:, 0]), np.sin(X[:, 1]), np.cos(X[:, 1]), X[:, 2:])
-        )
+        out: FloatArray = np.empty((len(X), 6))
+        np.sin(X[:, 0], out=out[:, 0])
+        np.cos(X[:, 0], out=out[:, 1])
+        np.sin(X[:, 1], out=out[:, 2])
+        np.cos(X[:, 1], out=out[:, 3])
+        out[:, 4:] = X[:, 2:]
         return out
 
     def start(self, runs: int) -> None:
@@ -408,16 +416,22 @@ class DoublePendulumController:
         if states.ndim != 2 or states.shape[1] != 4 or states.shape[0] != self._last.shape[0]:
             raise ShapeError(f"X must have shape ({self._last.shape[0]}, 4), got {states.shape}")
         features = self.features(states)
-        wanted = np.asarray(self.law.batch(features), dtype=np.float64).reshape(-1)
-        if wanted.shape[0] != states.shape[0] or not np.all(np.isfinite(wanted)):
+        near: npt.NDArray[np.bool_] | None = None
+        if self._switch is not None and self.filter_above is not None:
+            law, value = self._switch.batch_values(features)
+            near = value <= self.filter_above
+        else:
+            law = self.law.batch(features)
+        wanted = np.asarray(law, dtype=np.float64).reshape(-1)
+        if wanted.shape[0] != states.shape[0] or not np.isfinite(wanted).all():
             raise NonFiniteError(f"the law returned {wanted!r} for {states.shape[0]} states")
         out = np.zeros_like(self._last)
-        previous = self._last[:, self.driven]
-        filtered = previous + self.filter * (wanted - previous)
-        if self._switch is not None and self.filter_above is not None:
-            near = self._switch.values(features) <= self.filter_above
-            filtered = np.where(near, wanted, filtered)
-        out[:, self.driven] = wanted if self.filter == 1.0 else filtered
+        if self.filter == 1.0:
+            out[:, self.driven] = wanted
+        else:
+            previous = self._last[:, self.driven]
+            filtered = previous + self.filter * (wanted - previous)
+            out[:, self.driven] = filtered if near is None else np.where(near, wanted, filtered)
         self._last = out
         result: FloatArray = out.copy()
         return result
