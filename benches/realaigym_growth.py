@@ -1,6 +1,7 @@
 """Where the arena growth spends its time: the recipe's first rounds (``mbilqr realaigym grow``'s
 recipe with ``max_rounds``), the anchors' wall time and the mean wall time of each round's three
-phases (the probes, the iLQR solves on the executor, the acceptance's validation runs).
+phases (the probes, the iLQR solves on the executor, the acceptance's validation runs), and
+the share of the candidates' validation runs that the acceptance simulated again.
 
     .venv/bin/python benches/realaigym_growth.py --robot pendubot [--rounds 5] [--workers 2]
     .venv/bin/python benches/realaigym_growth.py --memory pendubot.mbq   # a grown memory's log
@@ -52,6 +53,14 @@ def main() -> None:
     print("|---|---|---|")
     for name, values in phases.items():
         print(f"| {name} | {np.mean(values):.2f} | {100 * sum(values) / in_rounds:.0f} % |")
+    simulated = [r["validation_runs_simulated"] for r in rounds if "validation_runs_simulated" in r]
+    if simulated:
+        runs = int(memory.meta["realaigym_growth"]["recipe"]["validation"])
+        judged = runs * sum(r["kept"] for r in rounds if "validation_runs_simulated" in r)
+        print(
+            f"the acceptance simulated {sum(simulated):,} of the {judged:,} validation runs of its "
+            f"{judged // runs:,} candidates ({100 * sum(simulated) / max(judged, 1):.0f} %)"
+        )
 
 
 if __name__ == "__main__":
