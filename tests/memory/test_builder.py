@@ -238,9 +238,10 @@ def test_a_crashed_default_worker_is_replaced(
 
 # -- resume ---------------------------------------------------------------------------------
 
-RESUMED = 10
+RESUMED = 100
 """The solutions of the killed build: enough that it is still running when it is killed, once
-its third attempt is journaled (it takes 16 attempts of about 0.05 s)."""
+its third attempt is journaled (274 attempts, about 1.1 s on the project machine: with 10
+solutions a loaded CI machine once let the build finish before the poll saw its third attempt)."""
 
 RESUMABLE = """
 import sys
