@@ -211,7 +211,13 @@ def test_the_interface_refuses_what_it_cannot_serve(tmp_path: Path) -> None:
         DoublePendulumController(Linear(W), system, filter=1.5)
     ctrl.save_(tmp_path / "run")
     record = json.loads((tmp_path / "run" / "mbilqr_controller.json").read_text())
-    assert record == {"robot": "acrobot", "variant": "C-TI-FF", "filter": 1.0, "filter_above": None}
+    assert record == {
+        "robot": "acrobot",
+        "variant": "C-TI-FF",
+        "filter": 1.0,
+        "filter_above": None,
+        "velocity": "measured",
+    }
     with pytest.raises(InvalidArgumentError):  # the level is the goal switch's
         DoublePendulumController(Linear(W), system, filter=0.5, filter_above=10.0)
 

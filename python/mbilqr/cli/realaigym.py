@@ -12,6 +12,7 @@ import time
 from mbilqr.cli.types import Subparsers, seed
 from mbilqr.cli.workers import add_workers, executor_of
 from mbilqr.controllers import DoublePendulumController
+from mbilqr.controllers.double_pendulum import VELOCITIES
 from mbilqr.errors import InvalidArgumentError
 from mbilqr.experiments.realaigym.recipe import Recipe, grow_arena
 from mbilqr.experiments.realaigym.report import (
@@ -30,7 +31,7 @@ __all__ = ["add_realaigym"]
 def _score(args: argparse.Namespace) -> int:
     """Score a memory in the arena and write the report."""
     out = check_output(args.output, args.overwrite)
-    controller = DoublePendulumController.load(args.memory)
+    controller = DoublePendulumController.load(args.memory, velocity=args.velocity)
     if controller.robot != args.robot:
         raise InvalidArgumentError(
             f"{args.memory} is a memory of the {controller.robot}, not of the {args.robot}"
@@ -47,6 +48,7 @@ def _score(args: argparse.Namespace) -> int:
             **controller.settings,
             "filter": controller.filter,
             "filter_above": controller.filter_above,
+            "velocity": controller.velocity,
         },
         "anchors": memory.meta.get("realaigym_anchors", []),
     }
@@ -112,6 +114,13 @@ def add_realaigym(sub: Subparsers) -> None:
         nargs="+",
         default=list(SEEDS),
         help=f"the global protocol's seeds (default {' '.join(map(str, SEEDS))})",
+    )
+    s.add_argument(
+        "--velocity",
+        choices=VELOCITIES,
+        default=None,
+        help="the velocities the law sees: the measured ones, or differenced from the measured "
+        "angles (default: the memory's setting, measured unless it records one)",
     )
     s.add_argument("--overwrite", action="store_true", help="replace an existing report folder")
     s.set_defaults(func=_score)

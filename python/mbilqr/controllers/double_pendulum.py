@@ -39,12 +39,14 @@ from mbilqr import _core
 from mbilqr.checks import finite, positive
 from mbilqr.controllers.base import BaseController, ControllerProtocol
 from mbilqr.controllers.lqr import BasinSwitch, GoalLqr
+from mbilqr.controllers.velocity import PositionDifference
 from mbilqr.errors import InvalidArgumentError, NonFiniteError, ShapeError, SystemMismatchError
 from mbilqr.systems import System, load_system
 from mbilqr.systems.realaigym import NOMINAL, Parameters
 
 __all__ = [
     "ARENA_DEFAULTS",
+    "VELOCITIES",
     "AngleBasinSwitch",
     "DoublePendulumController",
     "EnergyBrake",
@@ -65,6 +67,7 @@ ARENA_DEFAULTS: dict[str, Any] = {
     "brake_gain": 1.0,
     "filter": 1.0,
     "filter_above": None,
+    "velocity": "measured",
 }
 """How a memory is run in the arena unless its ``meta["realaigym"]`` says otherwise: the
 memory's ``variant``, ``k`` neighbours and ``selection``; ``rho`` the goal LQR's switching
@@ -73,7 +76,12 @@ level (None: no switch), ``blend`` the share of it below which the LQR acts alon
 system's ``R``);
 ``brake`` the energy above the upright state's (J) beyond which :class:`EnergyBrake` brakes
 with gain ``brake_gain`` (None: no brake); ``filter`` the output filter's gain ``a`` (1:
-none) and ``filter_above`` the switch's cost-to-go above which it acts (None: everywhere)."""
+none) and ``filter_above`` the switch's cost-to-go above which it acts (None: everywhere);
+``velocity`` the velocities the law sees: ``"measured"``, or ``"differenced"`` from the
+measured angles (:class:`~mbilqr.controllers.velocity.PositionDifference`)."""
+
+VELOCITIES = ("measured", "differenced")
+"""The adapter's ``velocity`` settings."""
 
 
 class AngleBasinSwitch(BasinSwitch):
@@ -325,6 +333,9 @@ class DoublePendulumController:
         filter: the output filter's gain ``a`` in (0, 1]; 1 passes the law through.
         filter_above: the level of the goal switch's cost-to-go above which the filter acts
             (None: everywhere); it needs the law to be an :class:`AngleBasinSwitch`.
+        velocity: ``"measured"`` hands the law the measured velocities, ``"differenced"``
+            those of :class:`~mbilqr.controllers.velocity.PositionDifference` (which needs the
+            calls' times).
         settings: what :meth:`save` records besides the filter (the arena settings of a
             loaded memory).
     """
@@ -336,6 +347,7 @@ class DoublePendulumController:
         *,
         filter: float = 1.0,
         filter_above: float | None = None,
+        velocity: str = "measured",
         settings: dict[str, Any] | None = None,
     ) -> None:
         if system.state_dim != 6 or system.control_dim != 1 or len(system.angle_joints) != 2:
@@ -355,14 +367,21 @@ class DoublePendulumController:
         self.driven = int(system.model.actuator_trnid[0, 0])
         self.robot = "acrobot" if self.driven == 1 else "pendubot"
         self.settings = dict(settings or {})
+        if velocity not in VELOCITIES:
+            raise InvalidArgumentError(f"velocity must be one of {VELOCITIES}, got {velocity!r}")
+        self.velocity = velocity
+        self._estimate = PositionDifference() if velocity == "differenced" else None
         self.goal: FloatArray = np.array([math.pi, 0.0, 0.0, 0.0])
         self._last = np.zeros((1, 2))
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> DoublePendulumController:
+    def load(
+        cls, path: str | os.PathLike[str], *, velocity: str | None = None
+    ) -> DoublePendulumController:
         """The controller of a memory file exactly as ``mbilqr realaigym score`` runs it: the
-        system the memory records, the variant, neighbours, goal switch and filter of its
-        ``meta["realaigym"]`` (:data:`ARENA_DEFAULTS` for a memory without it).
+        system the memory records, the variant, neighbours, goal switch, filter and velocity
+        setting of its ``meta["realaigym"]`` (:data:`ARENA_DEFAULTS` for a memory without
+        it), the ``velocity`` given replacing the recorded one.
         SystemMismatchError when the recorded system's settings have changed."""
         memory = _core.Memory.load(path)
         meta = json.loads(memory.meta_json)
@@ -374,6 +393,8 @@ class DoublePendulumController:
             )
         settings = dict(meta.get("realaigym", {}))
         settings.pop("robot", None)
+        if velocity is not None:
+            settings["velocity"] = velocity
         return cls.from_settings(memory, system, settings)
 
     @classmethod
@@ -382,13 +403,15 @@ class DoublePendulumController:
     ) -> DoublePendulumController:
         """The controller of the arena ``settings`` (keys of :data:`ARENA_DEFAULTS`) over
         ``memory`` on ``system``: :func:`arena_law` of the law's settings, the filter of
-        ``filter`` and ``filter_above``."""
-        law = {k: v for k, v in settings.items() if k not in ("filter", "filter_above")}
+        ``filter`` and ``filter_above``, the velocities of ``velocity``."""
+        adapter = ("filter", "filter_above", "velocity")
+        law = {k: v for k, v in settings.items() if k not in adapter}
         return cls(
             arena_law(memory, system, law),
             system,
             filter=float(settings.get("filter", ARENA_DEFAULTS["filter"])),
             filter_above=settings.get("filter_above", ARENA_DEFAULTS["filter_above"]),
+            velocity=str(settings.get("velocity", ARENA_DEFAULTS["velocity"])),
             settings=law,
         )
 
@@ -406,8 +429,11 @@ class DoublePendulumController:
         return out
 
     def start(self, runs: int) -> None:
-        """Forgets the filter state and sizes it for ``runs`` runs in lockstep."""
+        """Forgets the filter's and the velocity estimate's state and sizes the filter's for
+        ``runs`` runs in lockstep."""
         self._last = np.zeros((runs, 2))
+        if self._estimate is not None:
+            self._estimate.start()
 
     def act(self, X: npt.ArrayLike, t: float = 0.0) -> FloatArray:
         """The torques (B, 2) for states (B, 4) of B runs in lockstep (module docs);
@@ -415,6 +441,8 @@ class DoublePendulumController:
         states = np.asarray(X, dtype=np.float64)
         if states.ndim != 2 or states.shape[1] != 4 or states.shape[0] != self._last.shape[0]:
             raise ShapeError(f"X must have shape ({self._last.shape[0]}, 4), got {states.shape}")
+        if self._estimate is not None:
+            states = self._estimate.states(states, t)
         features = self.features(states)
         near: npt.NDArray[np.bool_] | None = None
         if self._switch is not None and self.filter_above is not None:
@@ -448,6 +476,8 @@ class DoublePendulumController:
             raise NonFiniteError(f"x must be finite, got {state.tolist()}")
         if self._last.shape[0] != 1:
             self.start(1)
+        if self._estimate is not None:
+            v1, v2 = self._estimate.states(state[None], t)[0, 2:].tolist()
         features = np.array((math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2), v1, v2))
         wanted = np.asarray(self.law(features), dtype=np.float64).reshape(-1)
         if wanted.shape != (1,) or not math.isfinite(wanted[0]):
@@ -484,6 +514,7 @@ class DoublePendulumController:
             **self.settings,
             "filter": self.filter,
             "filter_above": self.filter_above,
+            "velocity": self.velocity,
         }
         (folder / "mbilqr_controller.json").write_text(json.dumps(record, indent=2) + "\n")
 
