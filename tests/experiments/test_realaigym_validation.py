@@ -9,19 +9,23 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from mbilqr.controllers import DoublePendulumController
+from mbilqr.controllers.velocity import PositionDifference
 from mbilqr.experiments.realaigym.recipe import GOAL_RHO, LAW
-from mbilqr.experiments.realaigym.simulation import Conditions, simulate
-from mbilqr.experiments.realaigym.validation import Validation, passes
+from mbilqr.experiments.realaigym.simulation import Conditions, simulate, time_grid
+from mbilqr.experiments.realaigym.validation import Validation, _Recording, passes
 from mbilqr.memory import Memory
 from mbilqr.systems import realaigym as rg
+from tests.controllers.test_double_pendulum import Spy, W
 
 SECONDS = 1.0
 
 
-def _law() -> dict[str, object]:
-    return {**LAW, "rho": GOAL_RHO["pendubot"], "filter_above": 20.0 * GOAL_RHO["pendubot"]}
+def _law(velocity: str = "measured") -> dict[str, object]:
+    rho = GOAL_RHO["pendubot"]
+    return {**LAW, "rho": rho, "filter_above": 20.0 * rho, "velocity": velocity}
 
 
 def _runs() -> tuple[list[Conditions], np.ndarray, np.ndarray]:
@@ -40,13 +44,16 @@ def _runs() -> tuple[list[Conditions], np.ndarray, np.ndarray]:
     return conditions, starts, np.array([SECONDS] * 4 + [0.5] * 4)
 
 
-def _full(memory: Memory, runs: tuple[list[Conditions], np.ndarray, np.ndarray]) -> np.ndarray:
+def _full(
+    memory: Memory, runs: tuple[list[Conditions], np.ndarray, np.ndarray], velocity: str
+) -> np.ndarray:
     system = rg.robot_system("pendubot")
-    controller = DoublePendulumController.from_settings(memory, system, _law())
+    controller = DoublePendulumController.from_settings(memory, system, _law(velocity))
     return passes("pendubot", controller, runs, SECONDS)[0]
 
 
-def test_the_incremental_verdicts_are_the_whole_batchs(arena_memory: Path) -> None:
+@pytest.mark.parametrize("velocity", ["measured", "differenced"])
+def test_the_incremental_verdicts_are_the_whole_batchs(arena_memory: Path, velocity: str) -> None:
     grown = Memory.load(arena_memory)
     ids = np.unique(grown.solution_ids)
     assert len(ids) == 2
@@ -54,8 +61,8 @@ def test_the_incremental_verdicts_are_the_whole_batchs(arena_memory: Path) -> No
     second = grown.select(np.flatnonzero(grown.solution_ids == ids[1]))
     base = grown.select(first)
     system, runs = rg.robot_system("pendubot"), _runs()
-    validation = Validation("pendubot", system, _law(), runs, SECONDS, base)
-    np.testing.assert_array_equal(validation.ok, _full(base, runs))
+    validation = Validation("pendubot", system, _law(velocity), runs, SECONDS, base)
+    np.testing.assert_array_equal(validation.ok, _full(base, runs, velocity))
     # far from every run (velocities 60 rad/s above the solution's): nothing is simulated
     far_states = second.states + np.array([0, 0, 0, 0, 60.0, 60.0])
     far = Memory.concat([base, second.replace(states=far_states)])
@@ -68,7 +75,7 @@ def test_the_incremental_verdicts_are_the_whole_batchs(arena_memory: Path) -> No
     for part, states in ((second, second.states), (base.replace(states=near_states), near_states)):
         candidate = Memory.concat([memory, part])
         verdict = validation.judge(candidate, states)
-        expected = _full(candidate, runs)
+        expected = _full(candidate, runs, velocity)
         ok = validation.ok.copy()
         ok[verdict.rows] = verdict.ok
         np.testing.assert_array_equal(ok, expected)
@@ -76,7 +83,7 @@ def test_the_incremental_verdicts_are_the_whole_batchs(arena_memory: Path) -> No
         assert len(verdict.rows) > 0
         validation.accept(verdict)
         memory = candidate
-    np.testing.assert_array_equal(validation.ok, _full(memory, runs))
+    np.testing.assert_array_equal(validation.ok, _full(memory, runs, velocity))
 
 
 def test_a_run_of_a_smaller_batch_is_the_whole_batchs(arena_memory: Path) -> None:
@@ -102,3 +109,23 @@ def test_a_run_of_a_smaller_batch_is_the_whole_batchs(arena_memory: Path) -> Non
     )
     np.testing.assert_array_equal(part.X, whole.X[rows])
     np.testing.assert_array_equal(part.U, whole.U[rows])
+
+
+def test_the_recorded_states_are_what_the_law_was_handed() -> None:
+    """Under velocity noise with the velocities differenced, the states the validation
+    records are the law's own inputs (a spy law's), not the measured states."""
+    system = rg.robot_system("pendubot")
+    spy = Spy(W)
+    controller = DoublePendulumController(spy, system, velocity="differenced")
+    recording = _Recording(controller)
+    runs = ([Conditions(velocity_noise=0.3, seed=2)] * 2, np.zeros((2, 4)), np.full(2, 0.1))
+    _, X, _ = passes("pendubot", recording, runs, 0.1)
+    assert len(recording.seen) == len(spy.seen) >= 50
+    for seen, handed in zip(recording.seen, spy.seen, strict=True):
+        np.testing.assert_array_equal(seen, handed)
+    # the handed velocities are the true angles' differences, not the noisy measurements
+    oracle, T = PositionDifference(), time_grid(0.1)
+    for n in range(len(spy.seen)):
+        clean = oracle.states(X[:, n], float(T[n]))
+        if n >= 2:
+            np.testing.assert_allclose(spy.seen[n][:, 4:], clean[:, 2:], rtol=1e-12, atol=1e-12)

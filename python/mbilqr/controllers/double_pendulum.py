@@ -373,6 +373,8 @@ class DoublePendulumController:
         self._estimate = PositionDifference() if velocity == "differenced" else None
         self.goal: FloatArray = np.array([math.pi, 0.0, 0.0, 0.0])
         self._last = np.zeros((1, 2))
+        self.last_features: FloatArray = np.zeros((0, 6))
+        """The feature states (B, 6) the law was handed at the last lockstep call."""
 
     @classmethod
     def load(
@@ -443,7 +445,7 @@ class DoublePendulumController:
             raise ShapeError(f"X must have shape ({self._last.shape[0]}, 4), got {states.shape}")
         if self._estimate is not None:
             states = self._estimate.states(states, t)
-        features = self.features(states)
+        features = self.last_features = self.features(states)
         near: npt.NDArray[np.bool_] | None = None
         if self._switch is not None and self.filter_above is not None:
             law, value = self._switch.batch_values(features)

@@ -6,8 +6,10 @@ simulation.Conditions`) and passes after ``N = round(seconds / 2 ms)`` steps whe
 row N is within the robustness protocol's box around the goal and the end effector is up in
 every row after its catch deadline (:func:`passes`).
 
-**Which runs a candidate can change.** The arena controller's torque at a measured state
-depends on the memory only through the law's innermost controller, and only where the law
+**Which runs a candidate can change.** The arena controller's torque at a step depends on
+the memory only through the feature state its law is handed (the measured state's, with the
+velocities differenced under ``velocity = "differenced"``), the law's innermost controller,
+and only where the law
 consults it (:func:`~mbilqr.controllers.double_pendulum.consulted`: outside the goal
 switch's LQR-only core, below the brake's level); there it depends only on the ``k`` nearest
 exemplars (the k-d tree's order, nearest first, ties to the lower index). A candidate
@@ -30,7 +32,7 @@ import numpy.typing as npt
 
 from mbilqr.controllers.double_pendulum import ARENA_DEFAULTS, DoublePendulumController, consulted
 from mbilqr.experiments.realaigym.protocols import UP_HEIGHT, robustness_success
-from mbilqr.experiments.realaigym.simulation import Conditions, simulate
+from mbilqr.experiments.realaigym.simulation import BatchPolicy, Conditions, simulate
 from mbilqr.memory import Memory
 from mbilqr.systems import System
 from mbilqr.systems.realaigym import BENCHMARK_DT, end_effector_height
@@ -45,26 +47,29 @@ ProbeRuns = tuple[list[Conditions], FloatArray, FloatArray]
 
 
 class _Recording:
-    """A lockstep policy that keeps the measured states it was called with."""
+    """A lockstep controller that keeps the feature states its law was handed."""
 
     def __init__(self, policy: DoublePendulumController) -> None:
         self.policy = policy
-        self.measured: list[FloatArray] = []
+        self.seen: list[FloatArray] = []
 
     def start(self, runs: int) -> None:
-        self.measured = []
+        self.seen = []
         self.policy.start(runs)
 
     def act(self, X: FloatArray, t: float) -> FloatArray:
-        self.measured.append(np.array(X, dtype=np.float64))
-        return self.policy.act(X, t)
+        out = self.policy.act(X, t)
+        self.seen.append(self.policy.last_features)
+        return out
 
 
-def _verdicts(
-    robot: str, policy: Any, runs: ProbeRuns, seconds: float
+def passes(
+    robot: str, policy: BatchPolicy, runs: ProbeRuns, seconds: float
 ) -> tuple[BoolArray, FloatArray, FloatArray]:
-    """The verdicts of ``runs`` under ``policy`` (module docs), their states and applied
-    torques up to row N."""
+    """Which runs pass under ``policy`` after ``N = round(seconds / 2 ms)`` steps: the state
+    of row N within the robustness box, and the end effector up in every row after
+    ``round(deadline / 2 ms)`` (none for a deadline of ``seconds``); their states and applied
+    torques up to then (the accumulated clock runs one step further)."""
     conditions, starts, deadlines = runs
     out = simulate(robot, policy, conditions, duration=seconds, x0=starts)
     steps = round(seconds / BENCHMARK_DT)
@@ -73,16 +78,6 @@ def _verdicts(
     late = np.arange(steps + 1)[None, :] > np.round(deadlines / BENCHMARK_DT)[:, None]
     caught = np.all(up | ~late, axis=1)
     return robustness_success(X[:, -1]) & caught, X, U
-
-
-def passes(
-    robot: str, controller: DoublePendulumController, runs: ProbeRuns, seconds: float
-) -> tuple[BoolArray, FloatArray, FloatArray]:
-    """Which runs pass after ``N = round(seconds / 2 ms)`` steps: the state of row N within
-    the robustness box, and the end effector up in every row after ``round(deadline / 2 ms)``
-    (none for a deadline of ``seconds``); their states and applied torques up to then (the
-    accumulated clock runs one step further)."""
-    return _verdicts(robot, controller, runs, seconds)
 
 
 @dataclass(frozen=True)
@@ -129,10 +124,8 @@ class Validation:
         self.k = int(law.get("k", ARENA_DEFAULTS["k"]))
         self.simulated = 0
         rows = np.arange(len(runs[0]))
-        ok, states = self._simulate(memory, rows)
-        self.memory, self.ok = memory, ok
-        self._consulted = states
-        self._kth = [self._kth_distance(memory, s) for s in states]
+        self.ok, self._consulted = self._simulate(memory, rows)
+        self._kth = [self._kth_distance(memory, s) for s in self._consulted]
 
     @property
     def passed(self) -> int:
@@ -148,12 +141,9 @@ class Validation:
         recording = _Recording(controller)
         conditions, starts, deadlines = self.runs
         subset = ([conditions[i] for i in rows], starts[rows], deadlines[rows])
-        ok, _, _ = _verdicts(self.robot, recording, subset, self.seconds)
-        measured = np.stack(recording.measured, axis=1)  # (rows, steps, 4)
-        states = []
-        for run in measured:
-            features = DoublePendulumController.features(run)
-            states.append(features[consulted(controller.law, features)])
+        ok, _, _ = passes(self.robot, recording, subset, self.seconds)
+        seen = np.stack(recording.seen, axis=1)  # (rows, steps, 6)
+        states = [run[consulted(controller.law, run)] for run in seen]
         self.simulated += len(rows)
         return ok, states
 
@@ -189,7 +179,6 @@ class Validation:
 
     def accept(self, verdict: Verdict) -> None:
         """Makes ``verdict``'s memory the accepted one."""
-        self.memory = verdict.memory
         self.ok = self.ok.copy()
         self.ok[verdict.rows] = verdict.ok
         for row, states in zip(verdict.rows.tolist(), verdict.consulted, strict=True):
