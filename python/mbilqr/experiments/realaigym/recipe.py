@@ -30,7 +30,9 @@ arena's own runs fail.
    (before it they pass the top and swing on), so the horizon sets how fast they catch.
 4. **Acceptance**: in turn, each candidate stays when the memory with it passes at least as
    many of a fixed set of ``validation`` runs (drawn like the probes, from their own seed) as
-   the memory without it.
+   the memory without it; only the runs the candidate can change are simulated again
+   (:class:`~mbilqr.experiments.realaigym.validation.Validation`), which gives the same
+   verdicts as simulating them all.
 
 Round ``r`` draws from ``default_rng([seed, 11, r])``, the validation runs from
 ``default_rng([seed, 12])`` (their reset states under the anchors' memory); the solves run on
