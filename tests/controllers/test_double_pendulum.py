@@ -52,21 +52,26 @@ def test_the_torques_are_the_law_on_the_features_with_the_passive_joint_at_zero(
         np.testing.assert_array_equal(ctrl.get_control_output_(x, 0.3), u)
 
 
-def test_the_filter_is_first_order_and_forgotten_by_reset() -> None:
+def test_the_filter_is_first_order_from_the_laws_first_output_and_forgotten_by_reset() -> None:
+    """``u_0 = law(x_0)``, then ``u_n = u_{n-1} + a (law(x_n) - u_{n-1})``, by hand; a reset
+    starts it again; the batch path is the same recursion run by run."""
     system = systems.BUILTIN["realaigym-acrobot"]()
     ctrl = DoublePendulumController(Linear(W), system, filter=0.25)
     xs = np.random.default_rng(2).uniform(-2, 2, (6, 4))
-    last = 0.0
-    for x in xs:
-        last = last + 0.25 * (float(_features(x) @ W) - last)
+    wanted = np.array([_features(x) @ W for x in xs])
+    expected = [float(wanted[0])]
+    for w in wanted[1:]:
+        expected.append(expected[-1] + 0.25 * (float(w) - expected[-1]))
+    for x, last in zip(xs, expected, strict=True):
         assert ctrl.get_control_output(x, 0.0)[1] == pytest.approx(last, rel=1e-12)
     ctrl.reset_()
-    assert ctrl.get_control_output(xs[0], 0.0)[1] == pytest.approx(0.25 * _features(xs[0]) @ W)
+    assert ctrl.get_control_output(xs[3], 0.0)[1] == pytest.approx(wanted[3], rel=1e-12)
     batch = DoublePendulumController(Linear(W), system, filter=0.25)
+    batch.start(2)
+    rows = [batch.act(np.stack((x, -x)))[:, 1] for x in xs]
+    np.testing.assert_allclose(np.array(rows)[:, 0], expected, rtol=1e-12)
     batch.start(6)
-    np.testing.assert_allclose(
-        batch.act(xs)[:, 1], 0.25 * (np.array([_features(x) for x in xs]) @ W)
-    )
+    np.testing.assert_allclose(batch.act(xs)[:, 1], wanted, rtol=1e-12)
 
 
 def test_the_filter_acts_only_where_the_switchs_value_is_above_its_level() -> None:
@@ -85,7 +90,8 @@ def test_the_filter_acts_only_where_the_switchs_value_is_above_its_level() -> No
     assert near.sum() > 5 and (~near).sum() > 5
     last, expected = 0.0, []
     for i in range(40):
-        last = float(wanted[i]) if near[i] else last + 0.25 * (float(wanted[i]) - last)
+        start = near[i] or i == 0
+        last = float(wanted[i]) if start else last + 0.25 * (float(wanted[i]) - last)
         expected.append(last)
         assert ctrl.get_control_output(xs[i])[0] == pytest.approx(last, rel=1e-12, abs=1e-12)
     batch = DoublePendulumController(switch, system, filter=0.25, filter_above=60.0)
@@ -217,6 +223,8 @@ def test_the_interface_refuses_what_it_cannot_serve(tmp_path: Path) -> None:
         "filter": 1.0,
         "filter_above": None,
         "velocity": "measured",
+        "predict": 0,
+        "predict_below": None,
     }
     with pytest.raises(InvalidArgumentError):  # the level is the goal switch's
         DoublePendulumController(Linear(W), system, filter=0.5, filter_above=10.0)

@@ -290,15 +290,15 @@ def test_the_score_command_writes_the_report(tmp_path: Path, arena_memory: Path)
     assert data["robustness"]["score"] == pytest.approx(np.mean(list(shares.values())))
     assert (out / "global_policy.png").stat().st_size > 1000
     assert "v3 global policy" in (out / "report.md").read_text()
-    assert data["law"]["velocity"] == "measured"
+    assert data["law"]["velocity"] == "differenced"  # the recipe's law
     # --velocity replaces the memory's setting; the report runs what load gives with it
-    differenced = tmp_path / "differenced"
+    measured = tmp_path / "measured"
     argv = ["realaigym", "score", "--robot", "pendubot", "--memory", str(arena_memory)]
-    assert main([*argv, "-o", str(differenced), "--protocol", "performance",
-                 "--velocity", "differenced"]) == 0  # fmt: skip
-    other = json.loads((differenced / "results.json").read_text())
-    assert other["law"]["velocity"] == "differenced"
-    loaded = DoublePendulumController.load(arena_memory, velocity="differenced")
+    assert main([*argv, "-o", str(measured), "--protocol", "performance",
+                 "--velocity", "measured"]) == 0  # fmt: skip
+    other = json.loads((measured / "results.json").read_text())
+    assert other["law"]["velocity"] == "measured"
+    loaded = DoublePendulumController.load(arena_memory, velocity="measured")
     assert other["performance"] == pytest.approx(P.performance("pendubot", loaded)[0], rel=1e-12)
     # a second run refuses the folder, and leaves it as it was
     before = (out / "results.json").read_bytes()

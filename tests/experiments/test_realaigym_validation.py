@@ -13,7 +13,7 @@ import pytest
 
 from mbilqr.controllers import DoublePendulumController
 from mbilqr.controllers.velocity import PositionDifference
-from mbilqr.experiments.realaigym.recipe import GOAL_RHO, LAW
+from mbilqr.experiments.realaigym.recipe import LAW, robot_law
 from mbilqr.experiments.realaigym.simulation import Conditions, simulate, time_grid
 from mbilqr.experiments.realaigym.validation import Validation, _Recording, passes
 from mbilqr.memory import Memory
@@ -24,8 +24,7 @@ SECONDS = 1.0
 
 
 def _law(velocity: str = "measured") -> dict[str, object]:
-    rho = GOAL_RHO["pendubot"]
-    return {**LAW, "rho": rho, "filter_above": 20.0 * rho, "velocity": velocity}
+    return robot_law("pendubot", {**LAW, "velocity": velocity})
 
 
 def _runs() -> tuple[list[Conditions], np.ndarray, np.ndarray]:

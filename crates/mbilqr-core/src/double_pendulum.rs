@@ -305,6 +305,43 @@ pub fn step_batch(
     Ok(())
 }
 
+/// Many plants carried forward over `P` held forces, the steps of each row in turn:
+/// `s_b <- models[b].step_forces(s_b, forces[p][b], dts[p])` for `p = 0 .. P` from
+/// `s_b = xs[b]`, for row-major `xs`, `out` (B x 4) and `forces` (P x B x 2). `P = 0`
+/// copies `xs`.
+///
+/// Errors: buffers that do not match `models` and `dts` ([`Error::Shape`]); a `dt` that is
+/// not finite and `> 0` ([`Error::InvalidArgument`]).
+pub fn advance_batch(
+    models: &[DoublePendulum],
+    xs: &[f64],
+    forces: &[f64],
+    dts: &[f64],
+    out: &mut [f64],
+) -> Result<()> {
+    let b = models.len();
+    ensure_len("X", xs, 4 * b)?;
+    ensure_len("forces", forces, 2 * b * dts.len())?;
+    ensure_len("out", out, 4 * b)?;
+    if let Some(dt) = dts.iter().find(|dt| !(**dt > 0.0 && dt.is_finite())) {
+        return Err(Error::InvalidArgument(format!(
+            "every dt must be finite and > 0, got {dt}"
+        )));
+    }
+    out.copy_from_slice(xs);
+    for (layer, &dt) in forces.chunks_exact(2 * b.max(1)).zip(dts) {
+        let rows = out
+            .as_chunks_mut::<4>()
+            .0
+            .iter_mut()
+            .zip(layer.as_chunks::<2>().0);
+        for (model, (s, f)) in models.iter().zip(rows) {
+            *s = model.step_forces(s, *f, dt);
+        }
+    }
+    Ok(())
+}
+
 /// `(q1, q2, q̇1, q̇2)` of features, `q = atan2(sin q, cos q)`.
 fn coords(x: &[f64; N]) -> [f64; 4] {
     [x[0].atan2(x[1]), x[2].atan2(x[3]), x[4], x[5]]
@@ -499,6 +536,40 @@ mod tests {
         );
         assert!(step_batch(&models, &xs, &forces, 0.0, &mut out).is_err());
         assert!(step_batch(&models, &xs[..4], &forces, 0.002, &mut out).is_err());
+    }
+
+    /// Advancing over P held forces is P single steps of each row, in order.
+    #[test]
+    fn advance_is_the_steps_in_turn() {
+        let heavy = DoublePendulumParameters {
+            m2: 0.8,
+            b: [0.02, -0.05],
+            ..nominal()
+        };
+        let models = [
+            DoublePendulum::new(nominal(), 0, 0.01).unwrap(),
+            DoublePendulum::new(heavy, 1, 0.01).unwrap(),
+        ];
+        let xs = [0.1, 0.2, 0.3, 0.4, -1.0, 2.0, -3.0, 4.0];
+        let forces = [
+            1.0, -2.0, 0.5, 3.0, -1.5, 0.0, 2.0, -0.5, 0.25, 0.75, -4.0, 1.0,
+        ];
+        let dts = [0.002, 0.003, 0.001];
+        let mut out = [0.0; 8];
+        advance_batch(&models, &xs, &forces, &dts, &mut out).unwrap();
+        for (row, model) in models.iter().enumerate() {
+            let mut s: [f64; 4] = std::array::from_fn(|i| xs[4 * row + i]);
+            for (p, dt) in dts.iter().enumerate() {
+                let f = [forces[4 * p + 2 * row], forces[4 * p + 2 * row + 1]];
+                s = model.step_forces(&s, f, *dt);
+            }
+            assert_eq!(out[4 * row..4 * row + 4], s);
+        }
+        advance_batch(&models, &xs, &[], &[], &mut out).unwrap();
+        assert_eq!(out, xs);
+        assert!(advance_batch(&models, &xs, &forces, &[0.002, f64::NAN, 0.001], &mut out).is_err());
+        assert!(advance_batch(&models, &xs, &forces[..8], &dts, &mut out).is_err());
+        assert!(advance_batch(&models, &xs[..4], &forces, &dts, &mut out).is_err());
     }
 
     #[test]

@@ -2,7 +2,9 @@
 //! (batched `rollout`, `linearize`, optionally `rollout_policy`) to the core as [`Dynamics`].
 
 use mbilqr_core::Error;
-use mbilqr_core::double_pendulum::{DoublePendulum, DoublePendulumParameters, step_batch};
+use mbilqr_core::double_pendulum::{
+    DoublePendulum, DoublePendulumParameters, advance_batch, step_batch,
+};
 use mbilqr_core::dynamics::{AffinePolicy, Dynamics};
 use mbilqr_core::pendulum::{Pendulum, TORQUE_LIMIT, torque_bounds};
 use pyo3::prelude::*;
@@ -358,6 +360,24 @@ impl PyDoublePendulumBatch {
         let forces = read(forces, "forces", &[Some(b), Some(2)])?.data;
         let mut out = vec![0.0; 4 * b];
         step_batch(&self.models, &x, &forces, dt.0, &mut out).py()?;
+        to_numpy(py, out, &[b, 4])
+    }
+
+    /// Every row carried forward over P held generalized forces (P, B, 2), the p-th for
+    /// `dts[p]` seconds: X (B, 4) -> (B, 4); P = 0 returns a copy of X.
+    fn advance<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+        forces: &Bound<'py, PyAny>,
+        dts: &Bound<'py, PyAny>,
+    ) -> PyResult<NdArray<'py>> {
+        let b = self.models.len();
+        let x = read(x, "X", &[Some(b), Some(4)])?.data;
+        let dts = read(dts, "dts", &[None])?.data;
+        let forces = read(forces, "forces", &[Some(dts.len()), Some(b), Some(2)])?.data;
+        let mut out = vec![0.0; 4 * b];
+        advance_batch(&self.models, &x, &forces, &dts, &mut out).py()?;
         to_numpy(py, out, &[b, 4])
     }
 

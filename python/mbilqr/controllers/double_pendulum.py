@@ -5,12 +5,17 @@ The benchmark's simulator and scripts hand a controller the state ``x = [q1, q2,
 adapter maps the state to the system's features ``phi(x) = [sin q1, cos q1, sin q2, cos q2,
 qd1, qd2]``, applies the feature-space law ``pi`` and returns
 
-    u_n = u_{n-1} + a_n (pi(phi(x_n)) - u_{n-1})      (a = 1: no filter, u_{-1} = 0)
+    u_n = u_{n-1} + a_n (pi(phi(x_n)) - u_{n-1}),     u_0 = pi(phi(x_0))   (a = 1: no filter)
 
 on the driven joint and exactly 0 on the passive one; ``a_n = a`` everywhere, or, with a
 level ``filter_above``, only where the goal switch's cost-to-go ``V(x_n)`` exceeds it
 (``a_n = 1`` nearer the goal, where a lag would cost the stabiliser its margin under
-measurement noise). The law is the arena's composition of a
+measurement noise). The filter starts from the law's first output: from rest, a
+filter started at 0 would ramp up to it in jumps. The state the law sees may be the
+measured one, or built from it: the velocities differenced from the angles
+(:class:`~mbilqr.controllers.velocity.PositionDifference`), then, below a level of the
+switch's cost-to-go, carried forward over the adapter's last outputs
+(:class:`~mbilqr.controllers.prediction.DelayPrediction`). The law is the arena's composition of a
 memory's controller (:func:`arena_law`): the LQR at the goal where its cost-to-go is below
 ``rho``; a brake on the driven joint where the pendulum's energy is more than ``brake`` above
 the upright state's (:class:`EnergyBrake`); the memory's law elsewhere.
@@ -39,6 +44,7 @@ from mbilqr import _core
 from mbilqr.checks import finite, positive
 from mbilqr.controllers.base import BaseController, ControllerProtocol
 from mbilqr.controllers.lqr import BasinSwitch, GoalLqr
+from mbilqr.controllers.prediction import DelayPrediction
 from mbilqr.controllers.velocity import PositionDifference
 from mbilqr.errors import InvalidArgumentError, NonFiniteError, ShapeError, SystemMismatchError
 from mbilqr.systems import System, load_system
@@ -68,6 +74,8 @@ ARENA_DEFAULTS: dict[str, Any] = {
     "filter": 1.0,
     "filter_above": None,
     "velocity": "measured",
+    "predict": 0,
+    "predict_below": None,
 }
 """How a memory is run in the arena unless its ``meta["realaigym"]`` says otherwise: the
 memory's ``variant``, ``k`` neighbours and ``selection``; ``rho`` the goal LQR's switching
@@ -78,7 +86,10 @@ system's ``R``);
 with gain ``brake_gain`` (None: no brake); ``filter`` the output filter's gain ``a`` (1:
 none) and ``filter_above`` the switch's cost-to-go above which it acts (None: everywhere);
 ``velocity`` the velocities the law sees: ``"measured"``, or ``"differenced"`` from the
-measured angles (:class:`~mbilqr.controllers.velocity.PositionDifference`)."""
+measured angles (:class:`~mbilqr.controllers.velocity.PositionDifference`); ``predict`` the
+number of the adapter's last outputs over which the state is carried forward
+(:class:`~mbilqr.controllers.prediction.DelayPrediction`; 0: none) and ``predict_below`` the
+switch's cost-to-go below which the law sees the prediction (None: everywhere)."""
 
 VELOCITIES = ("measured", "differenced")
 """The adapter's ``velocity`` settings."""
@@ -336,6 +347,12 @@ class DoublePendulumController:
         velocity: ``"measured"`` hands the law the measured velocities, ``"differenced"``
             those of :class:`~mbilqr.controllers.velocity.PositionDifference` (which needs the
             calls' times).
+        predict: the number of the adapter's last outputs over which
+            :class:`~mbilqr.controllers.prediction.DelayPrediction` carries the state forward
+            on the nominal plant (0: no prediction; it needs the calls' times).
+        predict_below: the level of the goal switch's cost-to-go (of the state before the
+            prediction) below which the law sees the prediction (None: everywhere); it needs
+            an :class:`AngleBasinSwitch` law.
         settings: what :meth:`save` records besides the filter (the arena settings of a
             loaded memory).
     """
@@ -348,6 +365,8 @@ class DoublePendulumController:
         filter: float = 1.0,
         filter_above: float | None = None,
         velocity: str = "measured",
+        predict: int = 0,
+        predict_below: float | None = None,
         settings: dict[str, Any] | None = None,
     ) -> None:
         if system.state_dim != 6 or system.control_dim != 1 or len(system.angle_joints) != 2:
@@ -371,6 +390,16 @@ class DoublePendulumController:
             raise InvalidArgumentError(f"velocity must be one of {VELOCITIES}, got {velocity!r}")
         self.velocity = velocity
         self._estimate = PositionDifference() if velocity == "differenced" else None
+        if isinstance(predict, bool) or not isinstance(predict, (int, np.integer)) or predict < 0:
+            raise InvalidArgumentError(f"predict must be an integer >= 0, got {predict!r}")
+        if predict_below is not None and self._switch is None:
+            raise InvalidArgumentError("predict_below needs a law with a goal switch (rho)")
+        self.predict = int(predict)
+        self.predict_below = (
+            None if predict_below is None else positive("predict_below", predict_below)
+        )
+        self._prediction = DelayPrediction(self.robot, self.predict) if self.predict else None
+        self._first = True
         self.goal: FloatArray = np.array([math.pi, 0.0, 0.0, 0.0])
         self._last = np.zeros((1, 2))
         self.last_features: FloatArray = np.zeros((0, 6))
@@ -405,8 +434,9 @@ class DoublePendulumController:
     ) -> DoublePendulumController:
         """The controller of the arena ``settings`` (keys of :data:`ARENA_DEFAULTS`) over
         ``memory`` on ``system``: :func:`arena_law` of the law's settings, the filter of
-        ``filter`` and ``filter_above``, the velocities of ``velocity``."""
-        adapter = ("filter", "filter_above", "velocity")
+        ``filter`` and ``filter_above``, the velocities of ``velocity``, the prediction of
+        ``predict`` and ``predict_below``."""
+        adapter = ("filter", "filter_above", "velocity", "predict", "predict_below")
         law = {k: v for k, v in settings.items() if k not in adapter}
         return cls(
             arena_law(memory, system, law),
@@ -414,6 +444,8 @@ class DoublePendulumController:
             filter=float(settings.get("filter", ARENA_DEFAULTS["filter"])),
             filter_above=settings.get("filter_above", ARENA_DEFAULTS["filter_above"]),
             velocity=str(settings.get("velocity", ARENA_DEFAULTS["velocity"])),
+            predict=settings.get("predict", ARENA_DEFAULTS["predict"]),
+            predict_below=settings.get("predict_below", ARENA_DEFAULTS["predict_below"]),
             settings=law,
         )
 
@@ -431,11 +463,14 @@ class DoublePendulumController:
         return out
 
     def start(self, runs: int) -> None:
-        """Forgets the filter's and the velocity estimate's state and sizes the filter's for
-        ``runs`` runs in lockstep."""
+        """Forgets the filter's, the velocity estimate's and the prediction's state and sizes
+        them for ``runs`` runs in lockstep."""
         self._last = np.zeros((runs, 2))
+        self._first = True
         if self._estimate is not None:
             self._estimate.start()
+        if self._prediction is not None:
+            self._prediction.start(runs)
 
     def act(self, X: npt.ArrayLike, t: float = 0.0) -> FloatArray:
         """The torques (B, 2) for states (B, 4) of B runs in lockstep (module docs);
@@ -445,7 +480,10 @@ class DoublePendulumController:
             raise ShapeError(f"X must have shape ({self._last.shape[0]}, 4), got {states.shape}")
         if self._estimate is not None:
             states = self._estimate.states(states, t)
-        features = self.last_features = self.features(states)
+        features = self.features(states)
+        if self._prediction is not None:
+            features = self._predicted(features, states, t)
+        self.last_features = features
         near: npt.NDArray[np.bool_] | None = None
         if self._switch is not None and self.filter_above is not None:
             law, value = self._switch.batch_values(features)
@@ -456,15 +494,29 @@ class DoublePendulumController:
         if wanted.shape[0] != states.shape[0] or not np.isfinite(wanted).all():
             raise NonFiniteError(f"the law returned {wanted!r} for {states.shape[0]} states")
         out = np.zeros_like(self._last)
-        if self.filter == 1.0:
+        if self.filter == 1.0 or self._first:
             out[:, self.driven] = wanted
         else:
             previous = self._last[:, self.driven]
             filtered = previous + self.filter * (wanted - previous)
             out[:, self.driven] = filtered if near is None else np.where(near, wanted, filtered)
-        self._last = out
+        self._last, self._first = out, False
+        if self._prediction is not None:
+            self._prediction.record(out)
         result: FloatArray = out.copy()
         return result
+
+    def _predicted(self, features: FloatArray, states: FloatArray, t: float | None) -> FloatArray:
+        """The features the law sees: those of the prediction (``predict``), where the
+        switch's cost-to-go of ``features`` is at most ``predict_below`` (everywhere when it
+        is None), ``features`` elsewhere."""
+        assert self._prediction is not None
+        ahead = self.features(self._prediction.states(states, t))
+        if self.predict_below is None or self._switch is None:
+            return ahead
+        near = self._switch.values(features) <= self.predict_below
+        out: FloatArray = np.where(near[:, None], ahead, features)
+        return out
 
     # -- the benchmark's interface ------------------------------------------------------------
 
@@ -481,11 +533,13 @@ class DoublePendulumController:
         if self._estimate is not None:
             v1, v2 = self._estimate.states(state[None], t)[0, 2:].tolist()
         features = np.array((math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2), v1, v2))
+        if self._prediction is not None:
+            features = self._predicted(features[None], np.array([[q1, q2, v1, v2]]), t)[0]
         wanted = np.asarray(self.law(features), dtype=np.float64).reshape(-1)
         if wanted.shape != (1,) or not math.isfinite(wanted[0]):
             raise NonFiniteError(f"the law returned {wanted!r} for {state.tolist()}")
         previous = float(self._last[0, self.driven])
-        gain = self.filter
+        gain = 1.0 if self._first else self.filter
         if (
             self._switch is not None
             and self.filter_above is not None
@@ -495,7 +549,9 @@ class DoublePendulumController:
         u = float(wanted[0]) if gain == 1.0 else previous + gain * (float(wanted[0]) - previous)
         torques = np.zeros(2)
         torques[self.driven] = u
-        self._last[0] = torques
+        self._last[0], self._first = torques, False
+        if self._prediction is not None:
+            self._prediction.record(torques[None])
         return torques
 
     def init(self) -> None:
@@ -517,6 +573,8 @@ class DoublePendulumController:
             "filter": self.filter,
             "filter_above": self.filter_above,
             "velocity": self.velocity,
+            "predict": self.predict,
+            "predict_below": self.predict_below,
         }
         (folder / "mbilqr_controller.json").write_text(json.dumps(record, indent=2) + "\n")
 

@@ -189,6 +189,15 @@ class Plant:
         out: FloatArray = self._models.step(self._states(x), self._forces(tau), dt)
         return out
 
+    def advance(self, x: npt.ArrayLike, taus: npt.ArrayLike, dts: npt.ArrayLike) -> FloatArray:
+        """The states ``x`` (B, 4) carried forward over P held torques ``taus`` (P, B, 2), the
+        p-th for ``dts[p]`` seconds: :meth:`step` P times, in one call to the core."""
+        torque = np.asarray(taus, dtype=np.float64)
+        if torque.ndim != 3 or torque.shape[1:] != (self.batch, 2):
+            raise ShapeError(f"taus must have shape (P, {self.batch}, 2), got {torque.shape}")
+        out: FloatArray = self._models.advance(self._states(x), torque * self.actuation, dts)
+        return out
+
     def _forces(self, tau: npt.ArrayLike) -> FloatArray:
         """The generalized forces ``D tau`` (B, 2) of torques (B, 2)."""
         torque = np.asarray(tau, dtype=np.float64)

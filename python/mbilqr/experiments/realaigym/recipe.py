@@ -77,11 +77,14 @@ __all__ = [
     "CATCH",
     "CATCH_PLAN",
     "FILTER_ABOVE",
+    "GOAL_R",
     "GOAL_RHO",
     "LAW",
+    "PREDICT",
     "ROUND_R",
     "Recipe",
     "grow_arena",
+    "robot_law",
     "warm_controls",
 ]
 
@@ -94,8 +97,16 @@ GOAL_RHO = {"acrobot": 8.0, "pendubot": 20.0}
 cost-to-go of 400 states near the goal (angles within 0.6 rad, velocities within 3 rad/s)
 from which the LQR alone failed at 500 Hz (11.8 and 29.8)."""
 
-LAW = {**ARENA_DEFAULTS, "k": 16, "selection": "value", "blend": 0.5, "filter": 0.3}
-del LAW["filter_above"]
+LAW = {
+    **ARENA_DEFAULTS,
+    "k": 16,
+    "selection": "value",
+    "blend": 0.5,
+    "filter": 0.3,
+    "velocity": "differenced",
+    "predict": None,
+}
+del LAW["filter_above"], LAW["predict_below"]
 """The arena law the recipe grows for: the memory's C-TI-FF law of the exemplar of least
 predicted cost-to-go among the 16 nearest. On a pendubot memory of 10 minutes' growth, over
 the global protocol's seeds 1-6 (not the leaderboard's) and v2 robustness, against the
@@ -105,7 +116,9 @@ of its level: on a memory of the two best anchors after one round, v2 performanc
 0.632 (smoothness 0.028 to 0.016: the plain switch made the largest torque jump of the
 swing-up, 1.57 N m), robustness 0.713 to 0.708; on the 10-minute memory above 0.488 to 0.492,
 robustness 0.829 both, global 0.471 to 0.442 (seeds 1-6). The output filter of gain 0.3 acts
-where the goal switch's cost-to-go is above :data:`FILTER_ABOVE` ``rho`` (module docs)."""
+where the goal switch's cost-to-go is above :data:`FILTER_ABOVE` ``rho`` (module docs). The
+law sees the velocities differenced from the measured angles; :data:`GOAL_R` and
+:data:`PREDICT` set its goal LQR's weight and its prediction by robot."""
 
 FILTER_ABOVE = 20.0
 """Where the output filter acts, in units of the switch's level ``rho``: ``filter_above`` is
@@ -114,6 +127,24 @@ this times ``rho`` unless the recipe's law sets it (None: everywhere). On a pend
 (smoothness 0.030 to 0.012), robustness 0.844 to 0.843, global 0.527 to 0.512 (mean over
 seeds 1-16). Acting everywhere it cost the robustness 0.07-0.09 (velocity noise 90 % to
 43-48 %): the lag near the goal takes the stabiliser's margin under noise; at 5 rho, 0.808."""
+
+GOAL_R = {"acrobot": None, "pendubot": 0.3}
+"""The goal LQR's control weight by robot (None: the task's R = 0.01). On the pendubot memory
+of the last recipe (velocities differenced), v2 robustness 0.863 (R = 0.01), 0.917 (0.3),
+0.910 (1), 0.894 (3 and 10), the delay test 38 % to 57-71 %, v2 performance 0.652 to
+0.665-0.666, the global mean over seeds 1-16 0.697-0.711. On the acrobot's, robustness 0.818
+(0.01) to 0.844-0.854 (0.3-3), but the global mean over seeds 1-16 0.442 to 0.386-0.407."""
+
+PREDICT = {"acrobot": 0, "pendubot": 4}
+"""The outputs over which the law's state is carried forward, by robot (the law's
+``predict``, None in :data:`LAW`; 0: no prediction), below the level ``predict_below`` of the
+switch's cost-to-go (``filter_above``: where the output filter does not act). On the pendubot
+memory of the last recipe, with :data:`GOAL_R`: v2 robustness 0.917 to 0.948 (the delay test
+71 % to 90 %), performance 0.665 to 0.660, the global mean over seeds 1-16 0.697 to 0.702; 7
+outputs gave 0.960 (delay 100 %) but performance 0.616; predicting everywhere made the
+swing-up chatter (smoothness 0.011 to 0.09, performance 0.53). On the acrobot's, 4 and 7
+outputs: robustness 0.818 to 0.835 and 0.848, the perturbation test 98 % to 80-82 %, global
+over seeds 1-16 0.442 to 0.412-0.417."""
 
 BRAKE = {"acrobot": (3.0, 10.0), "pendubot": (3.0, 10.0)}
 """The energy brake's level (J above the upright state) and gain by robot
@@ -158,8 +189,8 @@ class Recipe:
     into a failed run to plan again, the control weight the rounds plan with (``round_R``,
     None: :data:`ROUND_R`), the seconds by which a run from a reset state must be up for good
     (``catch``, None: :data:`CATCH`), the control weight and horizon its solves plan with
-    (``catch_plan``, None: :data:`CATCH_PLAN`) and the arena law grown for (:data:`LAW`;
-    ``rho`` and ``brake`` None take :data:`GOAL_RHO` and :data:`BRAKE`)."""
+    (``catch_plan``, None: :data:`CATCH_PLAN`) and the arena law grown for (:data:`LAW`,
+    completed by robot by :func:`robot_law`)."""
 
     minutes: float = 30.0
     seed: int = 0
@@ -199,6 +230,25 @@ class Recipe:
                 f"catch must be within [0, probe_seconds = {self.probe_seconds}], "
                 f"got {self.catch!r}"
             )
+
+
+def robot_law(robot: str, law: dict[str, Any]) -> dict[str, Any]:
+    """The arena law ``law`` with its settings by robot filled in: ``rho``, ``lqr_R``,
+    ``brake`` (and ``brake_gain``) and ``predict`` None from :data:`GOAL_RHO`,
+    :data:`GOAL_R`, :data:`BRAKE` and :data:`PREDICT`; ``filter_above`` and
+    ``predict_below``, when missing, :data:`FILTER_ABOVE` ``rho``."""
+    out = dict(law)
+    if out.get("rho") is None:
+        out["rho"] = GOAL_RHO[robot]
+    out.setdefault("filter_above", FILTER_ABOVE * float(out["rho"]))
+    out.setdefault("predict_below", FILTER_ABOVE * float(out["rho"]))
+    if out.get("lqr_R") is None:
+        out["lqr_R"] = GOAL_R[robot]
+    if out.get("predict") is None:
+        out["predict"] = PREDICT[robot]
+    if out.get("brake") is None:
+        out["brake"], out["brake_gain"] = BRAKE[robot]
+    return out
 
 
 def _anchor_controls(system: System, rng: np.random.Generator, index: int) -> FloatArray:
@@ -322,14 +372,7 @@ def grow_arena(
     ``meta["realaigym_growth"]``. FileExistsError when ``path`` exists and not
     ``overwrite`` (checked before any work)."""
     recipe.check()
-    if recipe.law.get("rho") is None:
-        recipe = replace(recipe, law={**recipe.law, "rho": GOAL_RHO[robot]})
-    if "filter_above" not in recipe.law:
-        above = FILTER_ABOVE * float(recipe.law["rho"])
-        recipe = replace(recipe, law={**recipe.law, "filter_above": above})
-    if recipe.law.get("brake") is None:
-        level, gain = BRAKE[robot]
-        recipe = replace(recipe, law={**recipe.law, "brake": level, "brake_gain": gain})
+    recipe = replace(recipe, law=robot_law(robot, recipe.law))
     if recipe.round_R is None:
         recipe = replace(recipe, round_R=ROUND_R[robot])
     if recipe.catch is None:
