@@ -1,7 +1,8 @@
 """Why the velocity-noise test fails: 10 runs from rest at each noise level (noise seeds
 1000-1009, not the protocol's), counted by the test's final-state box and by being up (above
-0.45 m) for the whole of the last 5 s, under the memory's recorded law, under gentler goal
-LQRs (``lqr_R``), and with the velocities differenced from the angles.
+0.45 m) for the whole of the last 5 s, under the memory's recorded law, and under the law
+with the measured velocities and no prediction: with its own goal LQR, with gentler ones
+(``lqr_R``), and with the velocities differenced from the angles instead.
 
     .venv/bin/python benches/realaigym_noise.py --memory pendubot.mbq
 """
@@ -40,9 +41,11 @@ def main() -> None:
     law: dict[str, Any] = dict(memory.meta["realaigym"])
     robot = law.pop("robot")
     system = robot_system(robot)
+    plain = {"velocity": "measured", "predict": 0}
     variants: list[tuple[str, dict[str, Any]]] = [("the recorded law", {})]
-    variants += [(f"lqr_R {r:g}", {"lqr_R": r}) for r in (0.1, 1.0, 10.0)]
-    variants += [("velocity differenced", {"velocity": "differenced"})]
+    variants += [("measured velocities", plain)]
+    variants += [(f"measured, lqr_R {r:g}", {**plain, "lqr_R": r}) for r in (0.1, 1.0, 10.0)]
+    variants += [("differenced velocities", {**plain, "velocity": "differenced"})]
     print(f"{robot}: runs of 10 at velocity noise {' / '.join(map(str, LEVELS))}")
     print("| law | in the box | up for the last 5 s |")
     print("|---|---|---|")

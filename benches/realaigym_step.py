@@ -4,7 +4,8 @@ and the benchmark's call through the adapter (``DoublePendulumController.get_con
 on ``[q1, q2, qd1, qd2]``), in one run, taking turns over rounds.
 
 The states are those of the arena's own v2 performance run of the memory (5,000 states), so the
-queries are where the controller runs.
+queries are where the controller runs; the adapter is handed them with the run's clock, in
+order, from a fresh start each round (its velocity estimate and prediction need the times).
 
     .venv/bin/python benches/realaigym_step.py --memory pendubot.mbq [--rounds 7]
 """
@@ -41,18 +42,20 @@ def main() -> None:
     memory = Memory.load(args.memory)
     _, runs = performance(adapter.robot, adapter)
     raw = [np.ascontiguousarray(x) for x in runs.X[0, :-1]]
+    clock = iter(())
     features = [adapter.system.to_features(x[:2], x[2:]) for x in raw]
     law = {**ARENA_DEFAULTS, **adapter.settings}
     own = memory.controller(law["variant"], law["k"], selection=law["selection"])
-    adapter.init()
     steps = {
         "memory step (features)": (own, features),
         "arena law (features)": (adapter.law, features),
-        "adapter get_control_output": (lambda x: adapter.get_control_output(x, 0.0), raw),
+        "adapter get_control_output": (lambda x: adapter.get_control_output(x, next(clock)), raw),
     }
     times: dict[str, list[float]] = {name: [] for name in steps}
     for _ in range(args.rounds):
         for name, (step, states) in steps.items():
+            adapter.init()
+            clock = iter(runs.T[:-1].tolist())
             times[name].append(per_call_us(step, states))
     for name, values in times.items():
         print(
