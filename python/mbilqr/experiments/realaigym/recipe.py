@@ -81,6 +81,7 @@ __all__ = [
     "GOAL_RHO",
     "LAW",
     "PREDICT",
+    "PROBE_CHANGES",
     "ROUND_R",
     "Recipe",
     "grow_arena",
@@ -146,6 +147,15 @@ swing-up chatter (smoothness 0.011 to 0.09, performance 0.53). On the acrobot's,
 outputs: robustness 0.818 to 0.835 and 0.848, the perturbation test 98 % to 80-82 %, global
 over seeds 1-16 0.442 to 0.412-0.417."""
 
+PROBE_CHANGES: dict[str, Any] = {"velocity": "measured", "predict": 0, "lqr_R": None}
+"""What the growth's probe and validation runs change in the recorded law: the measured
+velocities, no prediction, the task's goal LQR (R = 0.01). The run law's estimates hold the
+pendulum better under the disturbances, so probing with them fails fewer runs and accepts
+fewer solutions: one 30-minute pendubot growth with the recorded law in its probes (198
+rounds, 333 solutions, 39,500 exemplars) scored v2 performance 0.628, robustness 0.924 and
+global 0.552 / 0.616 (seeds 777 / 333), where the memory grown by the measured law (288
+rounds, 1,651 solutions) scored 0.672, 0.941 and 0.773 / 0.752 under the same run law."""
+
 BRAKE = {"acrobot": (3.0, 10.0), "pendubot": (3.0, 10.0)}
 """The energy brake's level (J above the upright state) and gain by robot
 (:class:`~mbilqr.controllers.double_pendulum.EnergyBrake`): on a pendubot memory grown
@@ -189,8 +199,10 @@ class Recipe:
     into a failed run to plan again, the control weight the rounds plan with (``round_R``,
     None: :data:`ROUND_R`), the seconds by which a run from a reset state must be up for good
     (``catch``, None: :data:`CATCH`), the control weight and horizon its solves plan with
-    (``catch_plan``, None: :data:`CATCH_PLAN`) and the arena law grown for (:data:`LAW`,
-    completed by robot by :func:`robot_law`)."""
+    (``catch_plan``, None: :data:`CATCH_PLAN`), the arena law grown for and recorded
+    (:data:`LAW`, completed by robot by :func:`robot_law`; the anchors are scored under it)
+    and what the probe and validation runs change in it (``probe_changes``:
+    :data:`PROBE_CHANGES`)."""
 
     minutes: float = 30.0
     seed: int = 0
@@ -207,6 +219,7 @@ class Recipe:
     catch_plan: tuple[float, int] | None = None
     max_rounds: int | None = None
     law: dict[str, Any] = field(default_factory=lambda: dict(LAW))
+    probe_changes: dict[str, Any] = field(default_factory=lambda: dict(PROBE_CHANGES))
 
     def check(self) -> None:
         """InvalidArgumentError for a budget or a count that is not positive."""
@@ -353,6 +366,12 @@ def _solve_all(
     return runner.run_all(range(first, first + len(plans)))
 
 
+def _probe_law(recipe: Recipe) -> dict[str, Any]:
+    """The law of the growth's probe and validation runs: the recipe's, with its
+    ``probe_changes``."""
+    return {**recipe.law, **recipe.probe_changes}
+
+
 def _controller(memory: Memory, system: System, law: dict[str, Any]) -> DoublePendulumController:
     """The arena controller of ``law`` over ``memory``."""
     return DoublePendulumController.from_settings(memory, system, law)
@@ -405,12 +424,14 @@ def grow_arena(
         memory = _with_meta(assemble(Memory, system, None, kept, meta), system, recipe, log, began)
         runs = _probes(
             robot,
-            _controller(memory, system, recipe.law),
+            _controller(memory, system, _probe_law(recipe)),
             np.random.default_rng([recipe.seed, _VALIDATION]),
             recipe.validation,
             recipe,
         )
-        validation = Validation(robot, system, recipe.law, runs, recipe.probe_seconds, memory)
+        validation = Validation(
+            robot, system, _probe_law(recipe), runs, recipe.probe_seconds, memory
+        )
         best = ", ".join(f"{a['score']:.3f} (R {a['R']:g})" for a in anchor_log[: recipe.anchors])
         _say(
             progress,
@@ -493,7 +514,7 @@ def _round(
     those from reset states."""
     clock = [time.perf_counter()]
     rng = np.random.default_rng([recipe.seed, _ROUND, round_index])
-    controller = _controller(memory, system, recipe.law)
+    controller = _controller(memory, system, _probe_law(recipe))
     probes = _probes(robot, controller, rng, recipe.probes, recipe)
     ok, X, U = passes(robot, controller, probes, recipe.probe_seconds)
     clock.append(time.perf_counter())
