@@ -194,6 +194,17 @@ class AnalyticDoublePendulum:
     def __reduce__(self) -> tuple[Any, tuple[float, ...]]: ...
 
 @final
+class DelayPredictor:
+    def __new__(
+        cls, model: AnalyticDoublePendulum, calls: _Int, max_gap: _Real
+    ) -> DelayPredictor: ...
+    def predict(
+        self, x: tuple[float, float, float, float], t: float | None
+    ) -> tuple[float, float, float, float]: ...
+    def record(self, f1: float, f2: float) -> None: ...
+    def clear(self) -> None: ...
+
+@final
 class DoublePendulumBatch:
     """Many AnalyticDoublePendulum models stepped at once, one a row."""
 

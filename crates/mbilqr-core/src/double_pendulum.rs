@@ -342,6 +342,82 @@ pub fn advance_batch(
     Ok(())
 }
 
+/// The measured state of one run carried forward over its controller's last outputs, for a
+/// plant whose measurements arrive late. With the generalized forces `f_j` applied from the
+/// call at `t_j` to the next (at most `calls` of them, the last to the present call at `t`),
+/// `predict(y, t) = step(.. step(y, f_{n-P}, t_{n-P+1} - t_{n-P}) .., f_{n-1}, t - t_{n-1})`,
+/// each [`DoublePendulum::step_forces`]. The history starts again at a call more than
+/// `max_gap` after the one before, at a clock that goes back and at a call without a clock.
+#[derive(Clone, Debug)]
+pub struct DelayPredictor {
+    model: DoublePendulum,
+    calls: usize,
+    max_gap: f64,
+    history: std::collections::VecDeque<(f64, [f64; 2])>,
+    pending: Option<f64>,
+}
+
+impl DelayPredictor {
+    /// A predictor over the last `calls` outputs on `model`.
+    ///
+    /// Errors: `calls` 0 or a `max_gap` that is not finite and `> 0`
+    /// ([`Error::InvalidArgument`]).
+    pub fn new(model: DoublePendulum, calls: usize, max_gap: f64) -> Result<Self> {
+        if calls == 0 || !(max_gap > 0.0 && max_gap.is_finite()) {
+            return Err(Error::InvalidArgument(format!(
+                "a delay predictor needs calls >= 1 and a finite max_gap > 0, got {calls} and \
+                 {max_gap}"
+            )));
+        }
+        Ok(Self {
+            model,
+            calls,
+            max_gap,
+            history: std::collections::VecDeque::with_capacity(calls + 1),
+            pending: None,
+        })
+    }
+
+    /// Forgets the calls before.
+    pub fn clear(&mut self) {
+        self.history.clear();
+        self.pending = None;
+    }
+
+    /// The prediction for the state `y` measured at time `t` (`None`: no clock, `y`
+    /// itself); the call is recorded by the next [`DelayPredictor::record`].
+    pub fn predict(&mut self, y: [f64; 4], t: Option<f64>) -> [f64; 4] {
+        let Some(now) = t.filter(|t| t.is_finite()) else {
+            self.clear();
+            return y;
+        };
+        if let Some(&(last, _)) = self.history.back()
+            && !(now - last > 0.0 && now - last <= self.max_gap)
+        {
+            self.history.clear();
+        }
+        self.pending = Some(now);
+        let mut s = y;
+        let mut steps = self.history.iter().peekable();
+        while let Some(&(at, forces)) = steps.next() {
+            let until = steps.peek().map_or(now, |next| next.0);
+            s = self.model.step_forces(&s, forces, until - at);
+        }
+        s
+    }
+
+    /// The generalized forces applied from the call last predicted for; nothing when that
+    /// call had no clock.
+    pub fn record(&mut self, forces: [f64; 2]) {
+        if let Some(at) = self.pending.take() {
+            self.history.push_back((at, forces));
+            if self.history.len() > self.calls {
+                self.history.pop_front();
+            }
+        }
+    }
+}
+
 /// `(q1, q2, q̇1, q̇2)` of features, `q = atan2(sin q, cos q)`.
 fn coords(x: &[f64; N]) -> [f64; 4] {
     [x[0].atan2(x[1]), x[2].atan2(x[3]), x[4], x[5]]
@@ -570,6 +646,36 @@ mod tests {
         assert!(advance_batch(&models, &xs, &forces, &[0.002, f64::NAN, 0.001], &mut out).is_err());
         assert!(advance_batch(&models, &xs, &forces[..8], &dts, &mut out).is_err());
         assert!(advance_batch(&models, &xs[..4], &forces, &dts, &mut out).is_err());
+    }
+
+    /// The predictor replays the recorded forces over their intervals, keeps the last
+    /// `calls`, and starts again after a gap, a clock that goes back or none.
+    #[test]
+    fn the_predictor_replays_the_last_forces() {
+        let model = DoublePendulum::new(nominal(), 0, 0.01).unwrap();
+        let mut p = DelayPredictor::new(model, 2, 0.005).unwrap();
+        let y = [3.0, 0.1, 0.5, -0.5];
+        assert_eq!(p.predict(y, Some(0.0)), y);
+        p.record([1.0, 0.0]);
+        p.predict(y, Some(0.002));
+        p.record([2.0, 0.0]);
+        let got = p.predict(y, Some(0.005));
+        p.record([3.0, 0.0]);
+        let s = model.step_forces(&y, [1.0, 0.0], 0.002);
+        assert_eq!(got, model.step_forces(&s, [2.0, 0.0], 0.003));
+        // only the last two forces are kept
+        let got = p.predict(y, Some(0.007));
+        let s = model.step_forces(&y, [2.0, 0.0], 0.003);
+        assert_eq!(got, model.step_forces(&s, [3.0, 0.0], 0.002));
+        p.record([4.0, 0.0]);
+        assert_eq!(p.predict(y, Some(0.1)), y); // a gap
+        p.record([4.0, 0.0]);
+        assert_eq!(p.predict(y, Some(0.05)), y); // the clock went back
+        assert_eq!(p.predict(y, None), y);
+        p.record([5.0, 0.0]); // not recorded: no clock
+        assert_eq!(p.predict(y, Some(0.052)), y);
+        assert!(DelayPredictor::new(model, 0, 0.005).is_err());
+        assert!(DelayPredictor::new(model, 2, f64::NAN).is_err());
     }
 
     #[test]

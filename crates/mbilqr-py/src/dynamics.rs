@@ -3,7 +3,7 @@
 
 use mbilqr_core::Error;
 use mbilqr_core::double_pendulum::{
-    DoublePendulum, DoublePendulumParameters, advance_batch, step_batch,
+    DelayPredictor, DoublePendulum, DoublePendulumParameters, advance_batch, step_batch,
 };
 use mbilqr_core::dynamics::{AffinePolicy, Dynamics};
 use mbilqr_core::pendulum::{Pendulum, TORQUE_LIMIT, torque_bounds};
@@ -400,6 +400,40 @@ impl PyDoublePendulumBatch {
             .flat_map(|(m, (s, f))| m.acceleration(s, *f))
             .collect();
         to_numpy(py, out, &[b, 2])
+    }
+}
+
+/// One run's delay prediction (the core's [`DelayPredictor`]): the measured state carried
+/// forward over the generalized forces recorded after the last `calls` predictions.
+#[pyclass(name = "DelayPredictor", module = "mbilqr._core")]
+pub(crate) struct PyDelayPredictor {
+    inner: DelayPredictor,
+}
+
+#[pymethods]
+impl PyDelayPredictor {
+    #[new]
+    fn new(model: PyRef<'_, PyDoublePendulum>, calls: Int, max_gap: Real) -> PyResult<Self> {
+        let calls = calls.at_least("calls", 0)?;
+        Ok(Self {
+            inner: DelayPredictor::new(model.inner, calls, max_gap.0).py()?,
+        })
+    }
+
+    /// The prediction (q1, q2, q̇1, q̇2) for the state measured at time `t` (None: no clock).
+    fn predict(&mut self, x: (f64, f64, f64, f64), t: Option<f64>) -> (f64, f64, f64, f64) {
+        let s = self.inner.predict([x.0, x.1, x.2, x.3], t);
+        (s[0], s[1], s[2], s[3])
+    }
+
+    /// The generalized forces applied from the call last predicted for.
+    fn record(&mut self, f1: f64, f2: f64) {
+        self.inner.record([f1, f2]);
+    }
+
+    /// Forgets the calls before.
+    fn clear(&mut self) {
+        self.inner.clear();
     }
 }
 

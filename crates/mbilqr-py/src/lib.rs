@@ -32,6 +32,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<dynamics::PyPendulum>()?;
     m.add_class::<dynamics::PyDoublePendulum>()?;
     m.add_class::<dynamics::PyDoublePendulumBatch>()?;
+    m.add_class::<dynamics::PyDelayPredictor>()?;
     ilqr::register(m)?;
     kernels::register(m)?;
     memory::register(m)?;

@@ -531,10 +531,19 @@ class DoublePendulumController:
         if self._last.shape[0] != 1:
             self.start(1)
         if self._estimate is not None:
-            v1, v2 = self._estimate.states(state[None], t)[0, 2:].tolist()
+            v1, v2 = self._estimate.velocities(q1, q2, v1, v2, t)
         features = np.array((math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2), v1, v2))
         if self._prediction is not None:
-            features = self._predicted(features[None], np.array([[q1, q2, v1, v2]]), t)[0]
+            ahead = self._prediction.state((q1, q2, v1, v2), t)
+            if (
+                self.predict_below is None
+                or self._switch is None
+                or self._switch.value(tuple(features.tolist())) <= self.predict_below
+            ):
+                q1, q2, v1, v2 = ahead
+                features = np.array(
+                    (math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2), v1, v2)
+                )
         wanted = np.asarray(self.law(features), dtype=np.float64).reshape(-1)
         if wanted.shape != (1,) or not math.isfinite(wanted[0]):
             raise NonFiniteError(f"the law returned {wanted!r} for {state.tolist()}")
@@ -551,7 +560,7 @@ class DoublePendulumController:
         torques[self.driven] = u
         self._last[0], self._first = torques, False
         if self._prediction is not None:
-            self._prediction.record(torques[None])
+            self._prediction.record_one(float(torques[0]), float(torques[1]))
         return torques
 
     def init(self) -> None:

@@ -6,7 +6,8 @@ prediction at a call at time ``t_n`` with measured state ``y_n`` is the nominal 
 
     x_hat_n = Phi(y_n; (u_{n-P}, h_{n-P}), .., (u_{n-1}, h_{n-1})),    h_j = t_{j+1} - t_j,
 
-RK4 over each held output in turn (:meth:`mbilqr.systems.realaigym.Plant.advance`): the
+RK4 over each held output in turn (:meth:`mbilqr.systems.realaigym.Plant.advance` for a
+batch, the core's ``DelayPredictor`` for one run's calls): the
 measurement taken as ``h_{n-P} + .. + h_{n-1}`` seconds old (8 ms for P = 4 at 500 Hz) and
 the torques applied since replayed on it. Fewer than P calls reach back at the first calls
 and after a gap: a call more than ``max_gap`` after the one before (the global protocol's
@@ -28,9 +29,10 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from mbilqr._core import DelayPredictor
 from mbilqr.checks import positive
 from mbilqr.errors import InvalidArgumentError
-from mbilqr.systems.realaigym import NOMINAL, Parameters, Plant
+from mbilqr.systems.realaigym import BENCHMARK_DT, NOMINAL, Parameters, Plant, analytic_model
 
 __all__ = ["DelayPrediction"]
 
@@ -53,6 +55,9 @@ class DelayPrediction:
         self.robot, self.calls, self.parameters = robot, int(calls), parameters
         self.max_gap = positive("max_gap", max_gap)
         self._plant = Plant(robot, parameters, 1)
+        self._actuation = self._plant.actuation.tolist()
+        model = analytic_model(robot, parameters, BENCHMARK_DT)
+        self._single = DelayPredictor(model, self.calls, self.max_gap)
         self.start(1)
 
     def start(self, runs: int) -> None:
@@ -62,6 +67,7 @@ class DelayPrediction:
         self._u: list[FloatArray] = []
         self._t: list[float] = []
         self._pending: float | None = None
+        self._single.clear()
 
     def states(self, X: FloatArray, t: float | None) -> FloatArray:
         """The predicted states (B, 4) for measured states ``X`` (B, 4) at time ``t`` (module
@@ -80,6 +86,18 @@ class DelayPrediction:
         times = [*self._t, t]
         predicted: FloatArray = self._plant.advance(out, np.stack(self._u), np.diff(times))
         return predicted
+
+    def state(
+        self, x: tuple[float, float, float, float], t: float | None
+    ) -> tuple[float, float, float, float]:
+        """:meth:`states` for one run's call, in plain floats, by the core's
+        ``DelayPredictor`` on the same plant (its own calls, recorded by :meth:`record_one`)."""
+        return self._single.predict(x, t)
+
+    def record_one(self, u1: float, u2: float) -> None:
+        """The two torques of the call :meth:`state` was last asked for."""
+        a1, a2 = self._actuation
+        self._single.record(a1 * u1, a2 * u2)
 
     def record(self, U: FloatArray) -> None:
         """The outputs (B, 2) of the call :meth:`states` was last asked for; a call without a

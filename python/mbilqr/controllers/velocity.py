@@ -40,6 +40,11 @@ def _wrap(a: FloatArray) -> FloatArray:
     return out
 
 
+def _wrap1(a: float) -> float:
+    """An angle wrapped to ``(-pi, pi]``."""
+    return math.atan2(math.sin(a), math.cos(a))
+
+
 class PositionDifference:
     """The velocity estimate of the module docs for B runs in lockstep (one clock)."""
 
@@ -51,6 +56,32 @@ class PositionDifference:
         """Forgets the calls before."""
         self._q: list[FloatArray] = []
         self._t: list[float] = []
+        self._one: list[tuple[float, float, float]] = []
+
+    def velocities(
+        self, q1: float, q2: float, v1: float, v2: float, t: float | None
+    ) -> tuple[float, float]:
+        """The estimated velocities of one run's call with measured ``[q1, q2, v1, v2]``:
+        :meth:`states` for a batch of one, in plain floats (the two paths keep their own
+        calls)."""
+        one = self._one
+        if t is None or not math.isfinite(t):
+            self._one = []
+            return v1, v2
+        if one and 0.0 < t - one[-1][0] <= self.max_gap:
+            t1, p1, p2 = one[-1]
+            h = t - t1
+            d1, d2 = _wrap1(q1 - p1), _wrap1(q2 - p2)
+            if len(one) == 2 and abs((t1 - one[0][0]) - h) <= _SPACING:
+                _, r1, r2 = one[0]
+                v1 = (3.0 * d1 - _wrap1(p1 - r1)) / (2.0 * h)
+                v2 = (3.0 * d2 - _wrap1(p2 - r2)) / (2.0 * h)
+            else:
+                v1, v2 = d1 / h, d2 / h
+            self._one = [one[-1], (t, q1, q2)]
+        else:
+            self._one = [(t, q1, q2)]
+        return v1, v2
 
     def states(self, X: FloatArray, t: float | None) -> FloatArray:
         """States (B, 4) ``[q1, q2, qd1, qd2]`` with the velocities estimated from this
