@@ -81,7 +81,9 @@ __all__ = [
     "GOAL_RHO",
     "LAW",
     "PREDICT",
+    "PREDICT_BELOW",
     "PROBE_CHANGES",
+    "PROBE_FILTER_ABOVE",
     "ROUND_R",
     "Recipe",
     "grow_arena",
@@ -121,13 +123,31 @@ where the goal switch's cost-to-go is above :data:`FILTER_ABOVE` ``rho`` (module
 law sees the velocities differenced from the measured angles; :data:`GOAL_R` and
 :data:`PREDICT` set its goal LQR's weight and its prediction by robot."""
 
-FILTER_ABOVE = 20.0
-"""Where the output filter acts, in units of the switch's level ``rho``: ``filter_above`` is
-this times ``rho`` unless the recipe's law sets it (None: everywhere). On a pendubot memory
-(30 minutes, the rounds planned at R = 1), against no filter: v2 performance 0.583 to 0.660
-(smoothness 0.030 to 0.012), robustness 0.844 to 0.843, global 0.527 to 0.512 (mean over
-seeds 1-16). Acting everywhere it cost the robustness 0.07-0.09 (velocity noise 90 % to
-43-48 %): the lag near the goal takes the stabiliser's margin under noise; at 5 rho, 0.808."""
+FILTER_ABOVE = {"acrobot": 20.0, "pendubot": 1.0}
+"""Where the output filter acts, by robot, in units of the switch's level ``rho``:
+``filter_above`` is this times ``rho`` unless the recipe's law sets it (None: everywhere).
+With the measured velocities (a pendubot memory of 30 minutes, the rounds planned at R = 1),
+against no filter, above 20 rho: v2 performance 0.583 to 0.660 (smoothness 0.030 to 0.012),
+robustness 0.844 to 0.843, global 0.527 to 0.512 (mean over seeds 1-16); acting everywhere
+it cost the robustness 0.07-0.09 (velocity noise 90 % to 43-48 %: the lag near the goal takes
+the stabiliser's margin under noise), above 5 rho 0.036. With the velocities differenced and
+the prediction, on a pendubot memory of this recipe (259 rounds), above rho against above 20
+rho: performance 0.627 to 0.672 (smoothness 0.018 to 0.010: the torque jumped where the
+prediction moved the selection between exemplars, between rho and 20 rho), robustness 0.932
+to 0.940, global over seeds 1-16 0.698 both; above rho / 2, robustness 0.925. On the last
+recipe's acrobot memory, above rho against 20 rho: performance 0.601 both, robustness 0.823
+against 0.818, global over seeds 1-16 0.421 against 0.442: the acrobot keeps 20."""
+
+PREDICT_BELOW = 20.0
+"""Where the prediction acts (:data:`PREDICT`), in units of ``rho``: ``predict_below`` is this
+times ``rho`` unless the recipe's law sets it. On the pendubot memory above (filtered above
+20 rho), below 5 rho instead: robustness 0.932 to 0.937 (delay 76 % both), performance 0.627
+to 0.649."""
+
+PROBE_FILTER_ABOVE = 20.0
+"""Where the output filter acts in the growth's probe and validation runs (with
+:data:`PROBE_CHANGES`), in units of ``rho``: the level the measured velocities were grown
+with."""
 
 GOAL_R = {"acrobot": None, "pendubot": 0.3}
 """The goal LQR's control weight by robot (None: the task's R = 0.01). On the pendubot memory
@@ -249,12 +269,13 @@ def robot_law(robot: str, law: dict[str, Any]) -> dict[str, Any]:
     """The arena law ``law`` with its settings by robot filled in: ``rho``, ``lqr_R``,
     ``brake`` (and ``brake_gain``) and ``predict`` None from :data:`GOAL_RHO`,
     :data:`GOAL_R`, :data:`BRAKE` and :data:`PREDICT`; ``filter_above`` and
-    ``predict_below``, when missing, :data:`FILTER_ABOVE` ``rho``."""
+    ``predict_below``, when missing, :data:`FILTER_ABOVE` and :data:`PREDICT_BELOW` times
+    ``rho``."""
     out = dict(law)
     if out.get("rho") is None:
         out["rho"] = GOAL_RHO[robot]
-    out.setdefault("filter_above", FILTER_ABOVE * float(out["rho"]))
-    out.setdefault("predict_below", FILTER_ABOVE * float(out["rho"]))
+    out.setdefault("filter_above", FILTER_ABOVE[robot] * float(out["rho"]))
+    out.setdefault("predict_below", PREDICT_BELOW * float(out["rho"]))
     if out.get("lqr_R") is None:
         out["lqr_R"] = GOAL_R[robot]
     if out.get("predict") is None:
@@ -367,9 +388,11 @@ def _solve_all(
 
 
 def _probe_law(recipe: Recipe) -> dict[str, Any]:
-    """The law of the growth's probe and validation runs: the recipe's, with its
-    ``probe_changes``."""
-    return {**recipe.law, **recipe.probe_changes}
+    """The law of the growth's probe and validation runs: the recipe's (completed by
+    :func:`robot_law`), with its ``probe_changes`` and the filter above
+    :data:`PROBE_FILTER_ABOVE` ``rho``."""
+    above = PROBE_FILTER_ABOVE * float(recipe.law["rho"])
+    return {**recipe.law, "filter_above": above, **recipe.probe_changes}
 
 
 def _controller(memory: Memory, system: System, law: dict[str, Any]) -> DoublePendulumController:
