@@ -17,7 +17,7 @@ from mbilqr.controllers import DoublePendulumController
 from mbilqr.controllers.lqr import GoalLqr
 from mbilqr.errors import InvalidArgumentError, NonFiniteError, ShapeError
 from mbilqr.experiments.realaigym import protocols as P
-from mbilqr.experiments.realaigym.recipe import Recipe, grow_arena, warm_controls
+from mbilqr.experiments.realaigym.recipe import PREDICT, Recipe, grow_arena, warm_controls
 from mbilqr.experiments.realaigym.report import PUBLISHED_PERFORMANCE_TVLQR, check_output
 from mbilqr.experiments.realaigym.simulation import Conditions, simulate, time_grid
 from mbilqr.experiments.realaigym.validation import passes
@@ -290,7 +290,8 @@ def test_the_score_command_writes_the_report(tmp_path: Path, arena_memory: Path)
     assert data["robustness"]["score"] == pytest.approx(np.mean(list(shares.values())))
     assert (out / "global_policy.png").stat().st_size > 1000
     assert "v3 global policy" in (out / "report.md").read_text()
-    assert data["law"]["velocity"] == "differenced"  # the recipe's law
+    assert data["law"]["velocity"] == "differenced"  # the recipe's law, the adapter's part too
+    assert data["law"]["predict"] == PREDICT["pendubot"] > 0
     # --velocity replaces the memory's setting; the report runs what load gives with it
     measured = tmp_path / "measured"
     argv = ["realaigym", "score", "--robot", "pendubot", "--memory", str(arena_memory)]

@@ -44,12 +44,7 @@ def _score(args: argparse.Namespace) -> int:
         "memory": args.memory,
         "exemplars": len(memory),
         "solutions": len(set(memory.solution_ids.tolist())),
-        "law": {
-            **controller.settings,
-            "filter": controller.filter,
-            "filter_above": controller.filter_above,
-            "velocity": controller.velocity,
-        },
+        "law": controller.arena_settings,
         "anchors": memory.meta.get("realaigym_anchors", []),
     }
     write_report(out, results, about)

@@ -572,12 +572,18 @@ class DoublePendulumController:
         self.start(1)
 
     def save(self, save_dir: str | os.PathLike[str]) -> None:
-        """Writes ``mbilqr_controller.json`` (the robot, the arena settings, the filter) to
+        """Writes ``mbilqr_controller.json`` (the robot and :attr:`arena_settings`) to
         ``save_dir``, created when missing."""
         folder = Path(save_dir)
         folder.mkdir(parents=True, exist_ok=True)
-        record = {
-            "robot": self.robot,
+        record = {"robot": self.robot, **self.arena_settings}
+        (folder / "mbilqr_controller.json").write_text(json.dumps(record, indent=2) + "\n")
+
+    @property
+    def arena_settings(self) -> dict[str, Any]:
+        """What the controller runs: the law's settings and the adapter's (the filter, the
+        velocities, the prediction), keys of :data:`ARENA_DEFAULTS`."""
+        return {
             **self.settings,
             "filter": self.filter,
             "filter_above": self.filter_above,
@@ -585,7 +591,6 @@ class DoublePendulumController:
             "predict": self.predict,
             "predict_below": self.predict_below,
         }
-        (folder / "mbilqr_controller.json").write_text(json.dumps(record, indent=2) + "\n")
 
     def set_goal(self, x: npt.ArrayLike) -> None:
         """Accepts the upright goal ``[pi, 0, 0, 0]`` (angles modulo 2 pi) only: the memory
