@@ -17,11 +17,21 @@ from mbilqr.controllers import DoublePendulumController
 from mbilqr.controllers.lqr import GoalLqr
 from mbilqr.errors import InvalidArgumentError, NonFiniteError, ShapeError
 from mbilqr.experiments.realaigym import protocols as P
-from mbilqr.experiments.realaigym.recipe import PREDICT, Recipe, grow_arena, warm_controls
+from mbilqr.experiments.realaigym.recipe import (
+    LAW,
+    PREDICT,
+    PROBE_CHANGES,
+    PROBE_FILTER_ABOVE,
+    Recipe,
+    _probe_law,
+    grow_arena,
+    robot_law,
+    warm_controls,
+)
 from mbilqr.experiments.realaigym.report import PUBLISHED_PERFORMANCE_TVLQR, check_output
 from mbilqr.experiments.realaigym.simulation import Conditions, simulate, time_grid
 from mbilqr.experiments.realaigym.validation import passes
-from mbilqr.memory import local_pool
+from mbilqr.memory import Memory, local_pool
 from mbilqr.systems import realaigym as rg
 
 
@@ -274,6 +284,23 @@ def test_an_existing_report_folder_is_kept_without_overwrite(tmp_path: Path) -> 
         check_output(folder, overwrite=False)
     with pytest.raises(FileNotFoundError):
         check_output(tmp_path / "no" / "report", overwrite=False)
+
+
+def test_the_memory_records_the_run_law_and_the_probes_measure(arena_memory: Path) -> None:
+    """The memory records the recipe's law completed by robot, which ``load`` runs (the
+    velocities differenced, the prediction); the growth's probes and validation run it with
+    the measured velocities, no prediction, the task's goal LQR and the probes' filter
+    level."""
+    meta = Memory.load(arena_memory).meta
+    law = robot_law("pendubot", LAW)
+    assert meta["realaigym"] == {"robot": "pendubot", **law}
+    assert meta["realaigym_growth"]["recipe"]["probe_changes"] == PROBE_CHANGES
+    loaded = DoublePendulumController.load(arena_memory)
+    assert (loaded.velocity, loaded.predict) == ("differenced", PREDICT["pendubot"])
+    probe = _probe_law(Recipe(law=law))
+    assert {k: probe[k] for k in PROBE_CHANGES} == PROBE_CHANGES
+    assert probe["velocity"] == "measured" and probe["predict"] == 0 and probe["lqr_R"] is None
+    assert probe["filter_above"] == PROBE_FILTER_ABOVE * law["rho"] != law["filter_above"]
 
 
 @pytest.mark.slow
