@@ -7,9 +7,10 @@ row N is within the robustness protocol's box around the goal and the end effect
 every row after its catch deadline (:func:`passes`).
 
 **Which runs a candidate can change.** The arena controller's torque at a step depends on
-the memory only through the feature state its law is handed (the measured state's, with the
-velocities differenced under ``velocity = "differenced"``), the law's innermost controller,
-and only where the law
+the memory only through the feature state its law is handed (built from the measured state
+by the velocity estimate and the prediction, which depend only on the earlier steps'
+measurements and outputs: a run unchanged up to a step is unchanged at it), the law's
+innermost controller, and only where the law
 consults it (:func:`~mbilqr.controllers.double_pendulum.consulted`: outside the goal
 switch's LQR-only core, below the brake's level); there it depends only on the ``k`` nearest
 exemplars (the k-d tree's order, nearest first, ties to the lower index). A candidate
